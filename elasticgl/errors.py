@@ -1,0 +1,16 @@
+"""Errors the user can fix: one line, no traceback."""
+
+from __future__ import annotations
+
+
+class UserError(Exception):
+    """A problem with the user's input: a file, a field or a value.
+
+    The message is one line that names the file, field or value and what is allowed.
+    The CLI prints it as ``elasticgl: error: <message>`` and exits with status 2.
+    """
+
+    exit_status = 2
+
+    def __init__(self, message: str) -> None:
+        super().__init__(" ".join(str(message).split()))
