@@ -1,0 +1,142 @@
+"""Reading and writing images: explicit conversions, EXIF orientation, atomic writes."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, ImageOps, UnidentifiedImageError
+
+from .errors import UserError
+
+#: Extensions `write_image` accepts, mapped to Pillow format names.
+WRITE_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG"}
+
+
+def to_uint8(image: np.ndarray) -> np.ndarray:
+    """Convert an image array to ``uint8``, the one place dtypes are converted.
+
+    ``uint8`` passes through; ``uint16`` is scaled by 255/65535; floats are taken in
+    [0, 1], clipped and rounded; ``bool`` maps to 0/255.
+    """
+    array = np.asarray(image)
+    if array.dtype == np.uint8:
+        return array
+    if array.dtype == np.bool_:
+        return array.astype(np.uint8) * 255
+    if array.dtype == np.uint16:
+        return ((array.astype(np.uint32) * 255 + 32767) // 65535).astype(np.uint8)
+    if np.issubdtype(array.dtype, np.floating):
+        return np.round(np.clip(array, 0.0, 1.0) * 255.0).astype(np.uint8)
+    raise TypeError(f"image dtype {array.dtype} is not supported (uint8, uint16, float, bool)")
+
+
+def _pil_to_array(img: Image.Image) -> np.ndarray:
+    """Pillow image (any mode) to ``uint8`` RGB or RGBA, converting explicitly."""
+    mode = img.mode
+    if mode in ("RGB", "RGBA"):
+        return np.asarray(img, dtype=np.uint8).copy()
+    if mode in ("I;16", "I;16B", "I;16L", "I;16N", "I"):
+        # 16-bit (or 32-bit integer) grayscale: scale to 8 bits, replicate to RGB.
+        wide = np.asarray(img).astype(np.int64)
+        peak = 65535 if mode.startswith("I;16") or wide.max(initial=0) > 255 else 255
+        gray = np.clip((wide * 255 + peak // 2) // peak, 0, 255).astype(np.uint8)
+        return np.repeat(gray[..., None], 3, axis=2)
+    if mode == "F":
+        gray = to_uint8(np.asarray(img, dtype=np.float32))
+        return np.repeat(gray[..., None], 3, axis=2)
+    has_alpha = mode in ("LA", "PA", "RGBa", "La") or (mode == "P" and "transparency" in img.info)
+    return np.asarray(img.convert("RGBA" if has_alpha else "RGB"), dtype=np.uint8).copy()
+
+
+def read_image(path: str | os.PathLike[str]) -> np.ndarray:
+    """Read an image file as ``uint8`` RGB (H, W, 3) or RGBA (H, W, 4).
+
+    PNG, JPEG, WebP, TIFF and whatever else Pillow reads. EXIF orientation is applied;
+    grayscale, palette, 16-bit and CMYK images are converted explicitly.
+
+    Raises
+    ------
+    UserError
+        The file is missing, unreadable or not an image.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise UserError(f"{path}: no such file")
+    if path.is_dir():
+        raise UserError(f"{path}: is a folder, not an image file")
+    try:
+        with Image.open(path) as img:
+            img.load()
+            img = ImageOps.exif_transpose(img)
+            array = _pil_to_array(img)
+    except UnidentifiedImageError:
+        raise UserError(f"{path}: not an image Pillow can read (PNG, JPEG, WebP, TIFF)") from None
+    except (OSError, SyntaxError, ValueError) as exc:
+        raise UserError(f"{path}: cannot read image ({exc})") from None
+    if array.shape[0] == 0 or array.shape[1] == 0:
+        raise UserError(f"{path}: image is empty ({array.shape[1]}x{array.shape[0]})")
+    return array
+
+
+@contextlib.contextmanager
+def atomic_output(path: str | os.PathLike[str], *, suffix: str | None = None) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
+
+    On any exception (KeyboardInterrupt included) the temporary file is removed and
+    ``path`` is left as it was. The temporary name keeps ``path``'s extension (or
+    ``suffix``) so that encoders that look at it pick the right format.
+    """
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise UserError(f"{path}: folder {folder} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise UserError(f"{path}: folder {folder} is not writable")
+    fd, tmp_name = tempfile.mkstemp(
+        prefix=f".{path.name}.tmp-",
+        suffix=suffix if suffix is not None else path.suffix,
+        dir=folder,
+    )
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        raise
+
+
+def check_not_input(output: str | os.PathLike[str], *inputs: str | os.PathLike[str] | None) -> None:
+    """Refuse to write ``output`` over one of the ``inputs``."""
+    out = Path(output)
+    for item in inputs:
+        if item is None:
+            continue
+        src = Path(item)
+        if out.exists() and src.exists() and out.resolve() == src.resolve():
+            raise UserError(f"{out}: refusing to overwrite the input {src}; choose another -o")
+
+
+def write_image(path: str | os.PathLike[str], image: np.ndarray, *, quality: int = 95) -> None:
+    """Write ``image`` (uint8 (H, W, 3|4)) to a PNG or JPEG file, atomically."""
+    path = Path(path)
+    fmt = WRITE_FORMATS.get(path.suffix.lower())
+    if fmt is None:
+        allowed = ", ".join(sorted(WRITE_FORMATS))
+        raise UserError(f"{path}: unknown output extension '{path.suffix}' (allowed: {allowed})")
+    array = to_uint8(image)
+    img = Image.fromarray(array)
+    if fmt == "JPEG" and img.mode == "RGBA":
+        img = img.convert("RGB")
+    with atomic_output(path) as tmp:
+        try:
+            img.save(tmp, format=fmt, **({"quality": quality} if fmt == "JPEG" else {}))
+        except OSError as exc:
+            raise UserError(f"{path}: cannot write image ({exc})") from None
