@@ -1,0 +1,286 @@
+"""Control vectors (METHOD.md 1.1, E1), their std140 packing, and the fold check (E2).
+
+A control vector is a control point ``P1 = (x, y)``, a unit direction ``u``, a radius
+``sigma`` along ``u`` (``sigma_q`` across it) and a strength ``d0``, all in pixels in
+image coordinates (origin top-left, y down).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: floats per control vector in the std140 uniform block: two vec4.
+STD140_FLOATS_PER_CONTROL = 8
+#: bytes per control vector in the std140 uniform block.
+STD140_BYTES_PER_CONTROL = 4 * STD140_FLOATS_PER_CONTROL
+#: influence is cut off beyond this many sigmas (exp(-CUTOFF^2 / 2) ~ 1.5e-8 of d0).
+CUTOFF_SIGMAS = 6.0
+
+
+def _finite(name: str, value: float) -> float:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(number):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return number
+
+
+@dataclass(frozen=True)
+class ControlVector:
+    """One elastic-force control vector in pixel coordinates.
+
+    Parameters
+    ----------
+    x, y
+        The control point ``P1`` in pixels (image coordinates, y down).
+    sigma
+        Gaussian radius in pixels along the direction (``sigma_i`` of E1); > 0.
+    d0
+        Displacement at the control point itself, in pixels; >= 0.
+    toward
+        The paper's direction point ``P2 = (x2, y2)``; only its direction from ``P1`` counts.
+    angle
+        Direction in degrees, counter-clockwise on screen from +x (90 points up).
+    sigma_q
+        Gaussian radius across the direction (E1); defaults to ``sigma``.
+
+    Exactly one of ``toward`` and ``angle`` must be given.
+    """
+
+    x: float
+    y: float
+    sigma: float
+    d0: float
+    toward: tuple[float, float] | None = field(default=None, kw_only=True)
+    angle: float | None = field(default=None, kw_only=True)
+    sigma_q: float | None = field(default=None, kw_only=True)
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        set_(self, "x", _finite("x", self.x))
+        set_(self, "y", _finite("y", self.y))
+        set_(self, "sigma", _finite("sigma", self.sigma))
+        set_(self, "d0", _finite("d0", self.d0))
+        if self.sigma <= 0:
+            raise ValueError(f"sigma must be > 0 pixels, got {self.sigma!r}")
+        if self.d0 < 0:
+            raise ValueError(f"d0 must be >= 0 pixels, got {self.d0!r}")
+        if self.sigma_q is None:
+            set_(self, "sigma_q", self.sigma)
+        else:
+            set_(self, "sigma_q", _finite("sigma_q", self.sigma_q))
+            if self.sigma_q <= 0:  # type: ignore[operator]
+                raise ValueError(f"sigma_q must be > 0 pixels, got {self.sigma_q!r}")
+        if (self.toward is None) == (self.angle is None):
+            raise ValueError(
+                "give exactly one of toward=(x2, y2) and angle (degrees); "
+                f"got toward={self.toward!r}, angle={self.angle!r}"
+            )
+        if self.toward is not None:
+            try:
+                tx, ty = self.toward
+            except (TypeError, ValueError):
+                raise ValueError(f"toward must be a point (x2, y2), got {self.toward!r}") from None
+            tx, ty = _finite("toward x", tx), _finite("toward y", ty)
+            if tx == self.x and ty == self.y:
+                raise ValueError(
+                    f"toward {(tx, ty)!r} equals the control point; it must give a direction"
+                )
+            set_(self, "toward", (tx, ty))
+        else:
+            set_(self, "angle", _finite("angle", self.angle))  # type: ignore[arg-type]
+
+    @property
+    def direction(self) -> tuple[float, float]:
+        """The unit direction ``u`` in image coordinates (y down)."""
+        if self.toward is not None:
+            dx, dy = self.toward[0] - self.x, self.toward[1] - self.y
+            norm = math.hypot(dx, dy)
+            return (dx / norm, dy / norm)
+        theta = math.radians(self.angle)  # type: ignore[arg-type]
+        return (math.cos(theta), -math.sin(theta))
+
+    @property
+    def theta(self) -> float:
+        """The direction as an angle in degrees, counter-clockwise on screen from +x."""
+        if self.angle is not None:
+            return self.angle
+        ux, uy = self.direction
+        return math.degrees(math.atan2(-uy, ux))
+
+    @property
+    def tip(self) -> tuple[float, float]:
+        """The direction point drawn for this vector: ``P1 + d0 * u`` (or ``sigma`` if d0 = 0)."""
+        ux, uy = self.direction
+        length = self.d0 if self.d0 > 0 else self.sigma
+        return (self.x + length * ux, self.y + length * uy)
+
+    def scaled(self, factor: float) -> ControlVector:
+        """A copy with ``d0`` multiplied by ``factor`` (>= 0): the intensity of E6."""
+        return self.replace(d0=self.d0 * factor)
+
+    def replace(self, **changes: object) -> ControlVector:
+        """A copy with some fields changed (a direction change replaces the other form)."""
+        values: dict[str, object] = {
+            "x": self.x,
+            "y": self.y,
+            "sigma": self.sigma,
+            "d0": self.d0,
+            "toward": self.toward,
+            "angle": self.angle,
+            "sigma_q": self.sigma_q,
+        }
+        if "toward" in changes:
+            values["angle"] = None
+        if "angle" in changes:
+            values["toward"] = None
+        values.update(changes)
+        return ControlVector(**values)  # type: ignore[arg-type]
+
+
+def as_arrays(controls: Sequence[ControlVector]) -> dict[str, np.ndarray]:
+    """The vectors as float64 arrays: p, u (N, 2) and sigma_i, sigma_q, d0 (N,)."""
+    n = len(controls)
+    p = np.zeros((n, 2))
+    u = np.zeros((n, 2))
+    sigma_i = np.zeros(n)
+    sigma_q = np.zeros(n)
+    d0 = np.zeros(n)
+    for k, c in enumerate(controls):
+        p[k] = (c.x, c.y)
+        u[k] = c.direction
+        sigma_i[k] = c.sigma
+        sigma_q[k] = c.sigma_q
+        d0[k] = c.d0
+    return {"p": p, "u": u, "sigma_i": sigma_i, "sigma_q": sigma_q, "d0": d0}
+
+
+def pack_std140(controls: Sequence[ControlVector], capacity: int | None = None) -> bytes:
+    """Pack vectors for ``layout(std140) uniform Controls`` (shaders/controls.glsl).
+
+    Each vector is two ``vec4``: ``(x, y, ux, uy)`` and
+    ``(1 / (2 sigma_i^2), 1 / (2 sigma_q^2), d0, cutoff_radius^2)``; the array is padded
+    with zeros to ``capacity`` vectors when given.
+    """
+    count = len(controls)
+    if capacity is not None and count > capacity:
+        raise ValueError(f"{count} control vectors do not fit the uniform block ({capacity} max)")
+    rows = np.zeros((capacity if capacity is not None else count, 8), dtype=np.float32)
+    for k, c in enumerate(controls):
+        ux, uy = c.direction
+        sq = c.sigma_q if c.sigma_q is not None else c.sigma
+        reach = CUTOFF_SIGMAS * max(c.sigma, sq)
+        rows[k] = (
+            c.x,
+            c.y,
+            ux,
+            uy,
+            1.0 / (2.0 * c.sigma**2),
+            1.0 / (2.0 * sq**2),
+            c.d0,
+            reach * reach,
+        )
+    return rows.tobytes()
+
+
+@dataclass(frozen=True)
+class FoldReport:
+    """Result of :func:`find_folds`.
+
+    ``min_det`` is the smallest Jacobian determinant of ``T(y) = y + d(y)`` on the grid;
+    the warp folds where it is <= 0. ``where`` holds up to a few grid points (x, y) with the
+    smallest determinants, ``culprits`` the indices of vectors that dominate there.
+    """
+
+    folds: bool
+    min_det: float
+    where: tuple[tuple[float, float], ...]
+    culprits: tuple[int, ...]
+
+    def describe(self, controls: Sequence[ControlVector]) -> str:
+        """A one-line human description of the fold, naming the offending vectors."""
+        if not self.folds:
+            return f"no fold (min Jacobian determinant {self.min_det:.3f})"
+        parts = []
+        for k in self.culprits:
+            c = controls[k]
+            parts.append(
+                f"#{k} at ({c.x:.1f}, {c.y:.1f}) d0={c.d0:g} sigma={c.sigma:g}"
+                + (f" sigma_q={c.sigma_q:g}" if c.sigma_q != c.sigma else "")
+                + f" (d0/sigma={c.d0 / min(c.sigma, c.sigma_q or c.sigma):.2f}, fold-free < 1.65)"
+            )
+        x, y = self.where[0]
+        return (
+            f"the warp folds (Jacobian determinant {self.min_det:.3f} <= 0 "
+            f"near ({x:.0f}, {y:.0f})); "
+            "offending vectors: " + "; ".join(parts)
+        )
+
+
+def find_folds(
+    controls: Sequence[ControlVector],
+    shape: tuple[int, int],
+    *,
+    step: float = 1.0,
+    margin: float = 0.0,
+) -> FoldReport:
+    """Check whether the forward map ``T(y) = y + d(y)`` folds anywhere on a grid.
+
+    Parameters
+    ----------
+    controls
+        The vectors in pixel coordinates.
+    shape
+        ``(height, width)`` of the image in pixels.
+    step
+        Grid spacing in pixels (default 1: every pixel centre).
+    margin
+        Extra pixels checked outside the image on each side.
+
+    Returns
+    -------
+    FoldReport
+        ``folds`` is True when ``det(I + grad d) <= 0`` at some grid point.
+    """
+    from . import reference  # the analytic Jacobian lives with the maths it checks
+
+    height, width = shape
+    if not controls:
+        return FoldReport(False, 1.0, (), ())
+    xs = np.arange(0.5 - margin, width + margin, step)
+    ys = np.arange(0.5 - margin, height + margin, step)
+    grid = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
+    min_det = np.inf
+    worst: list[tuple[float, np.ndarray]] = []
+    for start in range(0, len(grid), 1 << 16):
+        chunk = grid[start : start + (1 << 16)]
+        jac = reference.jacobian(chunk, controls)
+        det = (1 + jac[:, 0, 0]) * (1 + jac[:, 1, 1]) - jac[:, 0, 1] * jac[:, 1, 0]
+        k = int(np.argmin(det))
+        min_det = min(min_det, float(det[k]))
+        bad = np.nonzero(det <= 0)[0]
+        if bad.size:
+            order = bad[np.argsort(det[bad])][:5]
+            worst.extend((float(det[i]), chunk[i]) for i in order)
+    if min_det > 0:
+        return FoldReport(False, float(min_det), (), ())
+    worst.sort(key=lambda item: item[0])
+    where = tuple((float(pt[0]), float(pt[1])) for _, pt in worst[:5])
+    culprits: set[int] = set()
+    for _, pt in worst[:5]:
+        strengths = np.array(
+            [np.linalg.norm(reference.jacobian(pt[None], [c])[0], ord=2) for c in controls]
+        )
+        culprits.update(int(i) for i in np.nonzero(strengths >= 0.25 * strengths.max())[0])
+    return FoldReport(True, float(min_det), where, tuple(sorted(culprits)))
+
+
+def total_reach(controls: Iterable[ControlVector]) -> float:
+    """An upper bound on |d| anywhere: the sum of all d0 (pixels)."""
+    return float(sum(c.d0 for c in controls))
