@@ -284,3 +284,30 @@ def find_folds(
 def total_reach(controls: Iterable[ControlVector]) -> float:
     """An upper bound on |d| anywhere: the sum of all d0 (pixels)."""
     return float(sum(c.d0 for c in controls))
+
+
+#: Default bound, in pixels, on the bilinear interpolation error of the coarse field grid.
+FIELD_TOLERANCE = 0.05
+#: Coarsest and finest field grid spacing chosen automatically, in pixels.
+FIELD_STEP_RANGE = (1.0, 8.0)
+
+
+def auto_field_step(
+    controls: Sequence[ControlVector], *, tolerance: float = FIELD_TOLERANCE
+) -> float:
+    """The coarsest field-grid spacing (pixels) whose bilinear error stays below ``tolerance``.
+
+    Tensor-product linear interpolation on a grid of spacing h errs by at most
+    ``h^2 / 8 (max|d_xx| + max|d_yy|)``. For one vector every second derivative of
+    ``d0 g`` is bounded by ``d0 / s^2`` with ``s = min(sigma_i, sigma_q)``, so the error is
+    at most ``h^2 d0 / (4 s^2)`` and ``h = 2 s sqrt(tolerance / d0)``. The smallest h over
+    the vectors is used, clamped to :data:`FIELD_STEP_RANGE`.
+    """
+    lo, hi = FIELD_STEP_RANGE
+    step = hi
+    for c in controls:
+        if c.d0 <= 0:
+            continue
+        s = min(c.sigma, c.sigma_q if c.sigma_q is not None else c.sigma)
+        step = min(step, 2.0 * s * math.sqrt(tolerance / c.d0))
+    return float(max(lo, step))

@@ -1,0 +1,28 @@
+"""A plain 1:1 textured copy: the memory floor the bench measures against."""
+
+from __future__ import annotations
+
+import moderngl
+
+from ..gl import load_program
+
+
+class CopyPass:
+    """Copy a texture into a framebuffer of the same size."""
+
+    def __init__(self, ctx: moderngl.Context) -> None:
+        self.ctx = ctx
+        self.program = load_program(ctx, "fullscreen.vert", "copy.frag")
+        self.vao = ctx.vertex_array(self.program, [])
+
+    def render(self, source: moderngl.Texture, target: moderngl.Framebuffer) -> None:
+        """Draw ``source`` into ``target``."""
+        target.use()
+        source.use(location=0)
+        self.program["source"].value = 0
+        self.vao.render(moderngl.TRIANGLES, vertices=3)
+
+    def release(self) -> None:
+        """Release the program and vertex array."""
+        self.vao.release()
+        self.program.release()

@@ -1,0 +1,209 @@
+"""The warp pass: the elastic-force field and its exact inverse (METHOD.md 1.3, E1, E2).
+
+Two programs: ``field.frag`` evaluates the force sum and its Jacobian on a coarse grid
+into two float textures; ``warp.frag`` inverts ``T(y) = y + d(y)`` per output pixel by
+Newton steps on that field (sampled bilinearly) and samples the neutral image. With
+``field_step=None`` the force sum is evaluated per pixel instead (the exact path).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import moderngl
+
+from ..controls import STD140_BYTES_PER_CONTROL, ControlVector, pack_std140
+from ..gl import load_program, uniform_block_capacity
+
+_BINDING = 0
+
+
+@dataclass(frozen=True)
+class FieldGrid:
+    """Where the coarse field's nodes are: node (i, j) is at ``origin + (i, j) * step``."""
+
+    origin: float
+    step: float
+    columns: int
+    rows: int
+
+    @classmethod
+    def covering(cls, width: int, height: int, step: float, margin: float) -> FieldGrid:
+        """A grid over ``[-margin, width + margin] x [-margin, height + margin]``."""
+        columns = math.ceil((width + 2 * margin) / step) + 1
+        rows = math.ceil((height + 2 * margin) / step) + 1
+        return cls(-margin, step, columns, rows)
+
+
+def _set(program: moderngl.Program, name: str, value: object) -> None:
+    """Set a uniform if the compiler kept it (unused uniforms are optimised away)."""
+    member = program.get(name, None)
+    if member is not None:
+        member.value = value  # type: ignore[union-attr]
+
+
+class WarpPass:
+    """Owns the Controls uniform buffer, the field and warp programs and the field textures.
+
+    Parameters
+    ----------
+    ctx
+        The context to create objects in (not owned).
+    capacity
+        Control vectors the uniform block holds; default: as many as
+        ``GL_MAX_UNIFORM_BLOCK_SIZE`` allows.
+    """
+
+    def __init__(self, ctx: moderngl.Context, *, capacity: int | None = None) -> None:
+        self.ctx = ctx
+        self.capacity = capacity or uniform_block_capacity(ctx, STD140_BYTES_PER_CONTROL)
+        self.controls: tuple[ControlVector, ...] = ()
+        self.ubo = ctx.buffer(reserve=self.capacity * STD140_BYTES_PER_CONTROL)
+        self._programs: dict[tuple[str, bool, bool], moderngl.Program] = {}
+        self._vaos: dict[tuple[str, bool, bool], moderngl.VertexArray] = {}
+        self._field_textures: tuple[moderngl.Texture, moderngl.Texture] | None = None
+        self._field_fbo: moderngl.Framebuffer | None = None
+        self.grid: FieldGrid | None = None
+        self._grid_controls: tuple[ControlVector, ...] | None = None
+        self.uploads = 0  # how many times the uniform buffer was written (for tests)
+        # Compile the default programs now so errors surface at construction.
+        self._program("field", False, False)
+        self._program("warp", True, False)
+
+    def _program(self, kind: str, from_texture: bool, positions: bool) -> moderngl.VertexArray:
+        key = (kind, from_texture, positions)
+        if key not in self._vaos:
+            defines: dict[str, int | float | str] = {"MAX_CONTROLS": self.capacity}
+            if kind == "warp":
+                defines["FIELD_FROM_TEXTURE"] = int(from_texture)
+                defines["OUTPUT_POSITIONS"] = int(positions)
+            program = load_program(self.ctx, "fullscreen.vert", f"{kind}.frag", defines)
+            program["Controls"].binding = _BINDING  # type: ignore[union-attr]
+            self._programs[key] = program
+            self._vaos[key] = self.ctx.vertex_array(program, [])
+        return self._vaos[key]
+
+    def set_controls(self, controls: Sequence[ControlVector]) -> None:
+        """Upload the vectors to the uniform buffer if they changed."""
+        controls = tuple(controls)
+        if len(controls) > self.capacity:
+            raise ValueError(
+                f"{len(controls)} control vectors do not fit this GPU's uniform block "
+                f"({self.capacity} max, from GL_MAX_UNIFORM_BLOCK_SIZE)"
+            )
+        if controls == self.controls and self.uploads:
+            return
+        if controls:
+            self.ubo.write(pack_std140(controls))
+        self.controls = controls
+        self.uploads += 1
+
+    def _ensure_field(self, width: int, height: int, step: float) -> FieldGrid:
+        reach = sum(c.d0 for c in self.controls)
+        margin = step * math.ceil(min(max(reach, 2 * step), 128.0) / step)
+        grid = FieldGrid.covering(width, height, step, margin)
+        if self.grid is not None and self._field_textures is not None:
+            if (self.grid.columns, self.grid.rows) == (grid.columns, grid.rows):
+                if self.grid == grid and self._grid_controls == self.controls:
+                    return grid  # nothing changed: the field is still valid
+                self.grid = grid
+                self._evaluate_field()
+                return grid
+            self._release_field()
+        size = (grid.columns, grid.rows)
+        textures = (
+            self.ctx.texture(size, 4, dtype="f4"),
+            self.ctx.texture(size, 4, dtype="f4"),
+        )
+        for tex in textures:
+            tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+            tex.repeat_x = tex.repeat_y = False
+        self._field_textures = textures
+        self._field_fbo = self.ctx.framebuffer(color_attachments=list(textures))
+        self.grid = grid
+        self._evaluate_field()
+        return grid
+
+    def _evaluate_field(self) -> None:
+        assert self._field_fbo is not None and self.grid is not None
+        vao = self._program("field", False, False)
+        program = vao.program
+        self._field_fbo.use()
+        self.ubo.bind_to_uniform_block(_BINDING)
+        _set(program, "control_count", len(self.controls))
+        _set(program, "field_origin", (self.grid.origin, self.grid.origin))
+        _set(program, "field_step", self.grid.step)
+        vao.render(moderngl.TRIANGLES, vertices=3)
+        self._grid_controls = self.controls
+
+    def render(
+        self,
+        source: moderngl.Texture,
+        target: moderngl.Framebuffer,
+        *,
+        newton_steps: int,
+        field_step: float | None,
+        output_positions: bool = False,
+    ) -> None:
+        """Warp ``source`` into ``target`` (same size) with the current vectors.
+
+        ``field_step`` is the coarse field grid spacing in pixels, or None to evaluate the
+        force sum per pixel. ``output_positions`` writes ``(y, |F(y)|, 0)`` instead of
+        colour (``target`` must then be a float target).
+        """
+        width, height = source.size
+        from_texture = field_step is not None
+        if from_texture:
+            grid = self._ensure_field(width, height, float(field_step))  # type: ignore[arg-type]
+        vao = self._program("warp", from_texture, output_positions)
+        program = vao.program
+        target.use()
+        self.ubo.bind_to_uniform_block(_BINDING)
+        source.use(location=0)
+        _set(program, "neutral", 0)
+        _set(program, "image_size", (float(width), float(height)))
+        _set(program, "newton_steps", int(newton_steps))
+        _set(program, "control_count", len(self.controls))
+        if from_texture:
+            assert self._field_textures is not None
+            self._field_textures[0].use(location=1)
+            self._field_textures[1].use(location=2)
+            _set(program, "field_d_j0_tex", 1)
+            _set(program, "field_j1_tex", 2)
+            _set(program, "field_origin", (grid.origin, grid.origin))
+            _set(program, "field_step", grid.step)
+            _set(program, "field_size", (float(grid.columns), float(grid.rows)))
+        vao.render(moderngl.TRIANGLES, vertices=3)
+
+    def read_field(self) -> tuple[FieldGrid, bytes, bytes]:
+        """The last evaluated field grid and its two float textures' bytes (for tests)."""
+        assert self.grid is not None and self._field_textures is not None
+        return (
+            self.grid,
+            self._field_textures[0].read(),
+            self._field_textures[1].read(),
+        )
+
+    def _release_field(self) -> None:
+        if self._field_fbo is not None:
+            self._field_fbo.release()
+        if self._field_textures is not None:
+            for tex in self._field_textures:
+                tex.release()
+        self._field_fbo = None
+        self._field_textures = None
+        self.grid = None
+        self._grid_controls = None
+
+    def release(self) -> None:
+        """Release every GL object this pass made."""
+        self._release_field()
+        for vao in self._vaos.values():
+            vao.release()
+        for program in self._programs.values():
+            program.release()
+        self._vaos.clear()
+        self._programs.clear()
+        self.ubo.release()

@@ -1,0 +1,7 @@
+#version 330 core
+// A plain textured copy at 1:1 (the memory floor the bench compares against).
+uniform sampler2D source;
+out vec4 frag;
+void main() {
+    frag = texelFetch(source, ivec2(gl_FragCoord.xy), 0);
+}

@@ -1,0 +1,59 @@
+#version 330 core
+// The exact inverse warp of METHOD.md E2: out(x) = in(T^-1(x)) with T(y) = y + d(y).
+// Newton's method on F(y) = y + d(y) - x with the analytic Jacobian of d, started from
+// the first-order guess y0 = x - d(x); then the neutral image is sampled bilinearly.
+//
+// Defines from Python:
+//   MAX_CONTROLS        capacity of the Controls block (controls.glsl)
+//   FIELD_FROM_TEXTURE  1: d and J come from the field pass's textures (bilinear);
+//                       0: the force sum is evaluated per pixel and per step (exact)
+//   OUTPUT_POSITIONS    1: write (y, |F(y)|, 0) as floats instead of the colour
+#include "controls.glsl"
+
+uniform sampler2D neutral;       // the input image, row 0 = top, LINEAR, CLAMP_TO_EDGE
+uniform vec2 image_size;         // (W, H) in pixels
+uniform int newton_steps;
+
+#if FIELD_FROM_TEXTURE
+uniform sampler2D field_d_j0_tex;
+uniform sampler2D field_j1_tex;
+uniform vec2 field_origin;
+uniform float field_step;
+uniform vec2 field_size;         // grid nodes (columns, rows)
+
+void field_at(vec2 p, out vec2 d, out mat2 J) {
+    vec2 uv = ((p - field_origin) / field_step + 0.5) / field_size;
+    vec4 t0 = texture(field_d_j0_tex, uv);
+    vec2 t1 = texture(field_j1_tex, uv).xy;
+    d = t0.xy;
+    J = mat2(t0.zw, t1);
+}
+#else
+void field_at(vec2 p, out vec2 d, out mat2 J) {
+    elastic_field(p, d, J);
+}
+#endif
+
+out vec4 frag;
+
+void main() {
+    vec2 x = gl_FragCoord.xy;  // pixel centre, image coordinates (row 0 = top)
+    vec2 d;
+    mat2 J;
+    field_at(x, d, J);
+    vec2 y = x - d;
+    for (int k = 0; k < newton_steps; ++k) {
+        field_at(y, d, J);
+        vec2 F = y + d - x;
+        mat2 A = mat2(1.0) + J;
+        float det = determinant(A);
+        // Newton step; where I + J is singular (a fold) fall back to fixed-point.
+        y -= abs(det) > 1e-6 ? inverse(A) * F : F;
+    }
+#if OUTPUT_POSITIONS
+    field_at(y, d, J);
+    frag = vec4(y, length(y + d - x), 0.0);
+#else
+    frag = texture(neutral, y / image_size);
+#endif
+}
