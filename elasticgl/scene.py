@@ -1,0 +1,139 @@
+"""Scene files: pixel-space control vectors (and an optional detail section) in TOML.
+
+version = 1                 # optional
+image = "face.jpg"          # optional: the image the scene was made for (relative path)
+
+[[control]]
+x = 233.5                   # control point P1, pixels
+y = 281.5
+sigma = 12.0                # pixels, > 0
+d0 = 7.0                    # pixels, >= 0
+angle = 120.0               # degrees CCW on screen from +x ... or:
+# toward = [220.0, 270.0]   # the paper's direction point P2
+# sigma_q = 8.0             # optional, across the direction (E1)
+
+[detail]                    # optional, see elasticgl.detail
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .controls import ControlVector
+from .errors import UserError
+from .toml_io import check_keys, get_number, get_point, load_toml, write_toml
+
+SCENE_VERSION = 1
+CONTROL_KEYS = ("x", "y", "sigma", "d0", "angle", "toward", "sigma_q")
+TOP_KEYS = ("version", "image", "description", "control", "detail")
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A parsed scene file: vectors in pixels, the raw ``[detail]`` table, where it came from."""
+
+    controls: tuple[ControlVector, ...]
+    path: Path | None = None
+    image: Path | None = None
+    detail_table: dict[str, Any] | None = None
+
+    def detail(self) -> Any:
+        """The scene's :class:`elasticgl.detail.DetailSpec`, or None without ``[detail]``."""
+        if self.detail_table is None:
+            return None
+        from .detail import DetailSpec
+
+        return DetailSpec.from_table(self.detail_table, file=self.path or Path("<scene>"))
+
+
+def parse_control(table: Any, *, where: str) -> ControlVector:
+    """One ``[[control]]`` table to a :class:`ControlVector`; errors name ``where``."""
+    if not isinstance(table, dict):
+        raise UserError(f"{where}: must be a table, got {table!r}")
+    check_keys(table, CONTROL_KEYS, where=where)
+    x = get_number(table, "x", where=where)
+    y = get_number(table, "y", where=where)
+    sigma = get_number(table, "sigma", where=where, exclusive_minimum=0.0)
+    d0 = get_number(table, "d0", where=where, minimum=0.0)
+    sigma_q = (
+        get_number(table, "sigma_q", where=where, exclusive_minimum=0.0)
+        if "sigma_q" in table
+        else None
+    )
+    has_toward, has_angle = "toward" in table, "angle" in table
+    if has_toward == has_angle:
+        raise UserError(f"{where}: give exactly one of 'angle' (degrees) and 'toward' ([x, y])")
+    toward = get_point(table, "toward", where=where) if has_toward else None
+    angle = get_number(table, "angle", where=where) if has_angle else None
+    try:
+        return ControlVector(x, y, sigma, d0, toward=toward, angle=angle, sigma_q=sigma_q)
+    except ValueError as exc:
+        raise UserError(f"{where}: {exc}") from None
+
+
+def load_scene(path: str | os.PathLike[str]) -> Scene:
+    """Read a scene file.
+
+    Raises
+    ------
+    UserError
+        Missing file, TOML syntax error (with its line), unknown key, wrong type or
+        invalid value; the message names the file and the control's index.
+    """
+    path = Path(path)
+    data = load_toml(path, what="scene file")
+    check_keys(data, TOP_KEYS, where=str(path))
+    version = data.get("version", SCENE_VERSION)
+    if version != SCENE_VERSION:
+        raise UserError(f"{path}: 'version' must be {SCENE_VERSION}, got {version!r}")
+    raw = data.get("control", [])
+    if not isinstance(raw, list):
+        raise UserError(f"{path}: 'control' must be an array of tables ([[control]])")
+    controls = tuple(
+        parse_control(table, where=f"{path}: control #{k + 1}") for k, table in enumerate(raw)
+    )
+    image = data.get("image")
+    if image is not None and not isinstance(image, str):
+        raise UserError(f"{path}: 'image' must be a string path, got {image!r}")
+    detail = data.get("detail")
+    if detail is not None and not isinstance(detail, dict):
+        raise UserError(f"{path}: 'detail' must be a table ([detail])")
+    return Scene(
+        controls=controls,
+        path=path,
+        image=(path.parent / image) if image else None,
+        detail_table=detail,
+    )
+
+
+def control_to_table(c: ControlVector) -> dict[str, Any]:
+    """A :class:`ControlVector` as a ``[[control]]`` table (round-trips exactly)."""
+    table: dict[str, Any] = {"x": c.x, "y": c.y, "sigma": c.sigma, "d0": c.d0}
+    if c.toward is not None:
+        table["toward"] = [c.toward[0], c.toward[1]]
+    else:
+        table["angle"] = c.angle
+    if c.sigma_q != c.sigma:
+        table["sigma_q"] = c.sigma_q
+    return table
+
+
+def save_scene(
+    path: str | os.PathLike[str],
+    controls: Sequence[ControlVector],
+    *,
+    image: str | None = None,
+    detail_table: dict[str, Any] | None = None,
+) -> None:
+    """Write a scene file atomically; numbers round-trip exactly."""
+    data: dict[str, Any] = {"version": SCENE_VERSION}
+    if image:
+        data["image"] = image
+    data["control"] = [control_to_table(c) for c in controls]
+    if detail_table:
+        data["detail"] = detail_table
+    write_toml(path, data, comments={"": "elasticgl scene: control vectors in pixels"})
