@@ -1,0 +1,543 @@
+"""68-point facial landmarks: files, automatic detection, the bundled faces, overlays.
+
+The layout is the iBUG / Multi-PIE 68-point one that CK+ ships (0-based indices):
+
+====== ======================================================================
+0-16   jaw, from the image's left (subject's right ear) to the image's right
+17-21  subject's right brow (image left), 22-26 subject's left brow
+27-30  nose bridge, top to tip; 31-35 nose base, image left to right
+36-41  subject's right eye (image left), 42-47 subject's left eye
+48-59  outer lip contour (48 and 54 are the mouth corners), 60-67 inner contour
+====== ======================================================================
+
+Points are in elasticgl pixel coordinates: x right, y down, origin at the image's
+top-left corner, the centre of pixel (col i, row j) at (i + 0.5, j + 0.5).
+
+This module uses NumPy and Pillow only; dlib is imported lazily by
+`detect_landmarks` (the optional ``elasticgl[landmarks]`` extra).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import UserError
+from .imageio import WRITE_FORMATS, atomic_output, check_not_input, read_image, write_image
+from .resources import data_dir
+
+#: Number of points in the iBUG / Multi-PIE layout.
+N_LANDMARKS = 68
+
+JAW: tuple[int, ...] = tuple(range(0, 17))
+#: The subject's right brow, which appears on the image's left.
+RIGHT_BROW: tuple[int, ...] = tuple(range(17, 22))
+LEFT_BROW: tuple[int, ...] = tuple(range(22, 27))
+#: Nose bridge (27-30, top to tip) then the nose base (31-35).
+NOSE: tuple[int, ...] = tuple(range(27, 36))
+NOSE_BRIDGE: tuple[int, ...] = tuple(range(27, 31))
+#: The subject's right eye (image left): 36 outer corner, 39 inner corner.
+RIGHT_EYE: tuple[int, ...] = tuple(range(36, 42))
+#: The subject's left eye (image right): 42 inner corner, 45 outer corner.
+LEFT_EYE: tuple[int, ...] = tuple(range(42, 48))
+#: Outer lip contour; 48 and 54 are the mouth corners, 51 the top, 57 the bottom.
+MOUTH_OUTER: tuple[int, ...] = tuple(range(48, 60))
+#: Inner lip contour; 60 and 64 are the inner corners.
+MOUTH_INNER: tuple[int, ...] = tuple(range(60, 68))
+
+#: Named groups, in index order (used by `draw_landmarks` and documentation).
+GROUPS: dict[str, tuple[int, ...]] = {
+    "jaw": JAW,
+    "right_brow": RIGHT_BROW,
+    "left_brow": LEFT_BROW,
+    "nose": NOSE,
+    "right_eye": RIGHT_EYE,
+    "left_eye": LEFT_EYE,
+    "mouth_outer": MOUTH_OUTER,
+    "mouth_inner": MOUTH_INNER,
+}
+
+
+def _mirror_index() -> tuple[int, ...]:
+    pairs = [(i, 16 - i) for i in range(8)]  # jaw; 8 (chin) maps to itself
+    pairs += [(17 + k, 26 - k) for k in range(5)]  # brows
+    pairs += [(31, 35), (32, 34)]  # nose base; 27-30 and 33 lie on the centre line
+    pairs += [(36, 45), (37, 44), (38, 43), (39, 42), (40, 47), (41, 46)]  # eyes
+    pairs += [(48, 54), (49, 53), (50, 52), (55, 59), (56, 58)]  # outer lips; 51, 57 centre
+    pairs += [(60, 64), (61, 63), (65, 67)]  # inner lips; 62, 66 centre
+    table = list(range(N_LANDMARKS))
+    for a, b in pairs:
+        table[a], table[b] = b, a
+    return tuple(table)
+
+
+#: ``MIRROR_INDEX[i]`` is the left-right twin of landmark ``i`` (an involution). A face
+#: flipped horizontally has landmarks ``flipped = points[MIRROR_INDEX]`` with x -> W - x.
+MIRROR_INDEX: tuple[int, ...] = _mirror_index()
+
+#: The model file that `detect_landmarks` uses, from the ``face_recognition_models`` package.
+PREDICTOR_FILE = "shape_predictor_68_face_landmarks.dat"
+#: The ``source`` field written into detected landmark files.
+DLIB_SOURCE = "dlib shape_predictor_68_face_landmarks"
+
+_INSTALL_HINT = "pip install 'elasticgl[landmarks]', or give the points with --landmarks FILE"
+
+#: Loaded dlib detector and predictor, keyed by the predictor's path.
+_MODEL_CACHE: dict[str, tuple[Any, Any]] = {}
+
+#: The bundled sample faces: name -> (image file, landmark file) inside `data_dir()`.
+_BUNDLED = {
+    "hopper": ("hopper.jpg", "hopper.landmarks.json"),
+    "astronaut": ("astronaut.png", "astronaut.landmarks.json"),
+}
+
+
+def mirror_landmarks(points: np.ndarray, width: float) -> np.ndarray:
+    """Landmarks of the horizontally flipped image (x -> ``width`` - x, twins swapped).
+
+    Parameters
+    ----------
+    points : (68, 2) float array, pixels
+    width : image width in pixels
+    """
+    pts = _as_points(points)
+    out = pts[list(MIRROR_INDEX)].copy()
+    out[:, 0] = width - out[:, 0]
+    return out
+
+
+def _as_points(points: np.ndarray) -> np.ndarray:
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.shape != (N_LANDMARKS, 2):
+        raise ValueError(f"landmarks must have shape ({N_LANDMARKS}, 2), not {pts.shape}")
+    return pts
+
+
+# --------------------------------------------------------------------------- files
+
+
+def _check_count(path: Path, count: int) -> None:
+    if count != N_LANDMARKS:
+        raise UserError(
+            f"{path}: found {count} landmark points, {N_LANDMARKS} are required "
+            "(the iBUG/Multi-PIE 68-point layout)"
+        )
+
+
+def _parse_json(path: Path, text: str) -> np.ndarray:
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise UserError(
+            f"{path}: invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}"
+        ) from None
+    if not isinstance(data, dict) or "landmarks" not in data:
+        raise UserError(
+            f'{path}: no "landmarks" key; expected {{"landmarks": [[x, y], ...]}} '
+            f"with {N_LANDMARKS} points"
+        )
+    items = data["landmarks"]
+    if not isinstance(items, list):
+        raise UserError(
+            f'{path}: "landmarks" must be a list of [x, y] pairs, not {type(items).__name__}'
+        )
+    _check_count(path, len(items))
+    out = np.empty((N_LANDMARKS, 2), dtype=np.float64)
+    for i, item in enumerate(items):
+        if not isinstance(item, list) or len(item) != 2:
+            raise UserError(f"{path}: landmark {i} must be a pair [x, y], not {item!r}")
+        for k, value in enumerate(item):
+            # bool is an int subclass; true/false are not coordinates.
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise UserError(f"{path}: landmark {i} has a non-numeric value {value!r}")
+            if not math.isfinite(value):
+                raise UserError(f"{path}: landmark {i} has a non-finite value {value!r}")
+            out[i, k] = float(value)
+    return out
+
+
+def _parse_text(path: Path, text: str) -> np.ndarray:
+    rows: list[tuple[int, list[str]]] = []
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        fields = line.split()
+        if fields:
+            rows.append((lineno, fields))
+    if not rows:
+        raise UserError(
+            f'{path}: empty landmark file; expected JSON {{"landmarks": [[x, y], ...]}} '
+            f"or {N_LANDMARKS} lines of 'x y'"
+        )
+    _check_count(path, len(rows))
+    out = np.empty((N_LANDMARKS, 2), dtype=np.float64)
+    for i, (lineno, fields) in enumerate(rows):
+        if len(fields) != 2:
+            raise UserError(
+                f"{path}: line {lineno} (landmark {i}) has {len(fields)} values, expected 'x y'"
+            )
+        for k, field in enumerate(fields):
+            try:
+                value = float(field)
+            except ValueError:
+                raise UserError(
+                    f"{path}: line {lineno} (landmark {i}): {field!r} is not a number"
+                ) from None
+            if not math.isfinite(value):
+                raise UserError(
+                    f"{path}: line {lineno} (landmark {i}) has a non-finite value {field!r}"
+                )
+            out[i, k] = value
+    return out
+
+
+def load_landmarks(path: str | os.PathLike[str]) -> np.ndarray:
+    """Read 68 landmarks from a JSON or CK+ text file.
+
+    The format is picked from the content, not the extension: a file whose first
+    non-blank character is ``{`` or ``[`` is JSON (``{"landmarks": [[x, y], ...]}``),
+    anything else is the CK+ text format (68 lines of two whitespace-separated floats,
+    e.g. ``   1.2345678e+02   2.3456789e+02``). Coordinates are taken as elasticgl
+    pixel coordinates (x right, y down, pixel centres at +0.5).
+
+    Returns
+    -------
+    (68, 2) float64 array, pixels.
+
+    Raises
+    ------
+    UserError
+        Missing or unreadable file, invalid JSON (with its line), no ``landmarks`` key,
+        a count other than 68, a non-numeric or non-finite value (naming the index).
+    """
+    path = Path(path)
+    if not path.exists():
+        raise UserError(f"{path}: no such landmark file")
+    if path.is_dir():
+        raise UserError(f"{path}: is a folder, not a landmark file")
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read landmark file ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise UserError(
+            f"{path}: not a text file; expected JSON or {N_LANDMARKS} lines of 'x y'"
+        ) from None
+    if text.lstrip().startswith(("{", "[")):
+        return _parse_json(path, text)
+    return _parse_text(path, text)
+
+
+def save_landmarks(
+    path: str | os.PathLike[str],
+    points: np.ndarray,
+    *,
+    image: str | None = None,
+    source: str | None = None,
+) -> None:
+    """Write 68 landmarks as JSON (``{"image": ..., "source": ..., "landmarks": [...]}``).
+
+    The file is written atomically. ``image`` (the image's file name) and ``source``
+    (how the points were made) are optional informative fields.
+    """
+    pts = _as_points(points)
+    if not np.all(np.isfinite(pts)):
+        raise ValueError("landmarks must be finite")
+    header: dict[str, str] = {}
+    if image is not None:
+        header["image"] = str(image)
+    if source is not None:
+        header["source"] = str(source)
+    lines = ["{"]
+    lines += [f"  {json.dumps(key)}: {json.dumps(value)}," for key, value in header.items()]
+    lines.append('  "landmarks": [')
+    rows = [f"    [{float(x)!r}, {float(y)!r}]" for x, y in pts]
+    lines.append(",\n".join(rows))
+    lines.append("  ]")
+    lines.append("}")
+    text = "\n".join(lines) + "\n"
+    with atomic_output(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+
+
+# --------------------------------------------------------------------------- detection
+
+
+def predictor_path() -> Path | None:
+    """Where the ``face_recognition_models`` 68-point predictor is, or None.
+
+    The package is located with `importlib.util.find_spec`, never imported (its
+    ``__init__`` imports ``pkg_resources``, which recent setuptools lacks).
+    """
+    try:
+        spec = importlib.util.find_spec("face_recognition_models")
+    except (ImportError, ValueError):
+        return None
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    for folder in spec.submodule_search_locations:
+        candidate = Path(folder) / "models" / PREDICTOR_FILE
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def detector_available() -> bool:
+    """True when dlib and the 68-point model are installed (detection will work)."""
+    return importlib.util.find_spec("dlib") is not None and predictor_path() is not None
+
+
+def _load_models() -> tuple[Any, Any]:
+    """The (cached) dlib frontal face detector and 68-point shape predictor."""
+    try:
+        import dlib
+    except ImportError:
+        raise UserError(f"landmark detection needs dlib: {_INSTALL_HINT}") from None
+    model = predictor_path()
+    if model is None:
+        raise UserError(
+            f"landmark detection needs the face_recognition_models 68-point model "
+            f"({PREDICTOR_FILE}): {_INSTALL_HINT}"
+        )
+    key = str(model)
+    cached = _MODEL_CACHE.get(key)
+    if cached is None:
+        try:
+            cached = (dlib.get_frontal_face_detector(), dlib.shape_predictor(key))
+        except RuntimeError as exc:
+            raise UserError(f"{model}: cannot load the landmark model ({exc})") from None
+        _MODEL_CACHE[key] = cached
+    return cached
+
+
+def detect_landmarks(image: np.ndarray, *, face: int = 0) -> np.ndarray:
+    """Detect the 68 landmarks of a face with dlib.
+
+    Faces are found with dlib's frontal face detector (one upsampling), sorted by
+    detection score, highest first; ``face`` picks one (0: the best).
+
+    Parameters
+    ----------
+    image : uint8 (H, W, 3) or (H, W, 4) array (alpha is ignored)
+    face : index of the face, in descending score order
+
+    Returns
+    -------
+    (68, 2) float64 array in elasticgl pixel coordinates (dlib's integer pixel
+    indices + 0.5).
+
+    Raises
+    ------
+    UserError
+        dlib or its model is not installed, no face was found, ``face`` is out of range.
+    """
+    array = np.asarray(image)
+    if array.dtype != np.uint8 or array.ndim != 3 or array.shape[2] not in (3, 4):
+        raise ValueError(f"image must be uint8 (H, W, 3|4), not {array.dtype} {array.shape}")
+    if face < 0:
+        raise UserError(f"--face {face}: must be 0 (the best face) or more")
+    detector, predictor = _load_models()
+    rgb = np.ascontiguousarray(array[:, :, :3])
+    rects, scores, _kinds = detector.run(rgb, 1, 0)
+    if len(rects) == 0:
+        raise UserError("no face found in the image; give the 68 points with --landmarks FILE")
+    order = sorted(range(len(rects)), key=lambda k: -scores[k])
+    if face >= len(rects):
+        found = f"{len(rects)} face" + ("" if len(rects) == 1 else "s")
+        raise UserError(f"--face {face}: only {found} found (use 0 to {len(rects) - 1})")
+    shape = predictor(rgb, rects[order[face]])
+    if shape.num_parts != N_LANDMARKS:
+        raise UserError(f"the landmark model gave {shape.num_parts} points, not {N_LANDMARKS}")
+    pts = np.array([[shape.part(i).x, shape.part(i).y] for i in range(N_LANDMARKS)], float)
+    return pts + 0.5
+
+
+# --------------------------------------------------------------------------- bundled faces
+
+
+def bundled_faces() -> dict[str, tuple[Path, Path]]:
+    """The bundled sample faces: name -> (image path, landmark path)."""
+    root = data_dir()
+    return {name: (root / img, root / pts) for name, (img, pts) in _BUNDLED.items()}
+
+
+def sample_landmarks(name: str) -> np.ndarray:
+    """The bundled landmarks of sample face ``name`` ("hopper" or "astronaut")."""
+    faces = bundled_faces()
+    if name not in faces:
+        raise UserError(f"unknown sample face {name!r} (available: {', '.join(faces)})")
+    return load_landmarks(faces[name][1])
+
+
+def _bundled_landmark_file(image_path: str | os.PathLike[str]) -> Path | None:
+    try:
+        resolved = Path(image_path).resolve()
+    except OSError:
+        return None
+    for img, pts in bundled_faces().values():
+        if img.resolve() == resolved:
+            return pts
+    return None
+
+
+# --------------------------------------------------------------------------- overlays
+
+_GROUP_COLOURS: dict[str, tuple[int, int, int]] = {
+    "jaw": (255, 214, 0),
+    "right_brow": (255, 120, 0),
+    "left_brow": (255, 120, 0),
+    "nose": (0, 220, 255),
+    "right_eye": (40, 255, 80),
+    "left_eye": (40, 255, 80),
+    "mouth_outer": (255, 40, 90),
+    "mouth_inner": (230, 80, 255),
+}
+
+
+def draw_landmarks(image: np.ndarray, points: np.ndarray, *, numbers: bool = True) -> np.ndarray:
+    """Draw landmarks on a copy of ``image``: filled dots coloured per group, indices.
+
+    Parameters
+    ----------
+    image : uint8 (H, W, 3) or (H, W, 4); alpha is dropped
+    points : (N, 2) pixels (usually the 68 landmarks)
+    numbers : write each point's index beside it
+
+    Returns
+    -------
+    uint8 (H, W, 3) RGB array.
+    """
+    from PIL import Image, ImageDraw, ImageFont
+
+    array = np.asarray(image)
+    if array.dtype != np.uint8 or array.ndim != 3 or array.shape[2] not in (3, 4):
+        raise ValueError(f"image must be uint8 (H, W, 3|4), not {array.dtype} {array.shape}")
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    canvas = Image.fromarray(np.ascontiguousarray(array[:, :, :3]), "RGB")
+    draw = ImageDraw.Draw(canvas)
+    # Sizes follow the face (the points' extent), not the image, so that a small face in
+    # a large photo stays readable.
+    finite = pts[np.all(np.isfinite(pts), axis=1)]
+    extent = float(np.ptp(finite, axis=0).max()) if len(finite) > 1 else min(canvas.size)
+    extent = min(max(extent, 40.0), float(max(canvas.size)))
+    radius = max(1.2, extent / 130.0)
+    font_size = max(7, round(extent / 24.0))
+    try:
+        font: Any = ImageFont.load_default(size=font_size)
+    except TypeError:  # Pillow < 10.1: bitmap font only
+        font = ImageFont.load_default()
+    colour_of = {i: _GROUP_COLOURS[g] for g, idx in GROUPS.items() for i in idx}
+    for i, (x, y) in enumerate(pts):
+        if not (math.isfinite(x) and math.isfinite(y)):
+            continue
+        colour = colour_of.get(i, (255, 255, 255))
+        # Pillow puts pixel (i, j)'s centre at integer (i, j); elasticgl at (i + .5, j + .5).
+        cx, cy = x - 0.5, y - 0.5
+        draw.ellipse(
+            (cx - radius, cy - radius, cx + radius, cy + radius),
+            fill=colour,
+            outline=(0, 0, 0),
+        )
+        if numbers:
+            draw.text(
+                (cx + radius + 1, cy - radius - font_size * 0.5),
+                str(i),
+                fill=colour,
+                font=font,
+                stroke_width=1,
+                stroke_fill=(0, 0, 0),
+            )
+    return np.asarray(canvas, dtype=np.uint8).copy()
+
+
+# --------------------------------------------------------------------------- CLI glue
+
+
+def _check_inside(path: Path, points: np.ndarray, width: int, height: int) -> None:
+    margin_x, margin_y = 0.25 * width, 0.25 * height
+    for i, (x, y) in enumerate(points):
+        if not (-margin_x <= x <= width + margin_x and -margin_y <= y <= height + margin_y):
+            raise UserError(
+                f"{path}: landmark {i} at ({x:g}, {y:g}) is outside the {width}x{height} "
+                "image; are these the landmarks of another image?"
+            )
+
+
+def _landmarks_and_source(
+    image_path: str | os.PathLike[str] | None,
+    image: np.ndarray,
+    *,
+    landmarks: str | os.PathLike[str] | None,
+    face: int,
+) -> tuple[np.ndarray, str]:
+    height, width = np.asarray(image).shape[:2]
+    if landmarks is not None:
+        path = Path(landmarks)
+        pts = load_landmarks(path)
+        _check_inside(path, pts, width, height)
+        return pts, f"file {path.name}"
+    if image_path is not None:
+        bundled = _bundled_landmark_file(image_path)
+        if bundled is not None:
+            return load_landmarks(bundled), f"bundled {bundled.name}"
+    return detect_landmarks(image, face=face), DLIB_SOURCE
+
+
+def landmarks_for_image(
+    image_path: str | os.PathLike[str] | None,
+    image: np.ndarray,
+    *,
+    landmarks: str | os.PathLike[str] | None = None,
+    face: int = 0,
+) -> np.ndarray:
+    """The 68 landmarks for ``image``, from the best source available.
+
+    1. ``landmarks`` (a JSON or CK+ file) when given; its points must lie within the
+       image, give or take 25% of its size.
+    2. The bundled landmark file, when ``image_path`` is one of the bundled faces.
+    3. `detect_landmarks` (needs the ``elasticgl[landmarks]`` extra), face ``face``.
+
+    Returns
+    -------
+    (68, 2) float64 array, pixels.
+    """
+    pts, _source = _landmarks_and_source(image_path, image, landmarks=landmarks, face=face)
+    return pts
+
+
+def landmarks_command(
+    image_path: str | os.PathLike[str],
+    output: str | os.PathLike[str],
+    *,
+    overlay: str | os.PathLike[str] | None = None,
+    face: int = 0,
+    landmarks: str | os.PathLike[str] | None = None,
+) -> None:
+    """``elasticgl landmarks IMAGE -o POINTS.json [--overlay OUT.png]``.
+
+    Reads ``image_path``, gets its landmarks (`landmarks_for_image`), writes them as JSON
+    to ``output`` and, with ``overlay``, a PNG/JPEG of the image with the points drawn.
+    """
+    image_path = Path(image_path)
+    check_not_input(output, image_path, landmarks)
+    if overlay is not None:
+        overlay = Path(overlay)
+        if overlay.suffix.lower() not in WRITE_FORMATS:
+            allowed = ", ".join(sorted(WRITE_FORMATS))
+            raise UserError(
+                f"{overlay}: unknown overlay extension '{overlay.suffix}' (allowed: {allowed})"
+            )
+        check_not_input(overlay, image_path, landmarks)
+        if Path(output).resolve() == overlay.resolve():
+            raise UserError(f"{overlay}: the overlay and the points file must differ")
+    image = read_image(image_path)
+    pts, source = _landmarks_and_source(image_path, image, landmarks=landmarks, face=face)
+    save_landmarks(output, pts, image=image_path.name, source=source)
+    if overlay is not None:
+        write_image(overlay, draw_landmarks(image, pts))
