@@ -27,7 +27,8 @@ def _terms(points: np.ndarray, c: ControlVector) -> tuple[np.ndarray, ...]:
     r_i = rel @ u  # eq. 1
     r_q = rel @ n  # eq. 2
     sigma_q = c.sigma_q if c.sigma_q is not None else c.sigma
-    g = np.exp(-(r_i**2) / (2 * c.sigma**2)) * np.exp(-(r_q**2) / (2 * sigma_q**2))  # eq. 3
+    with np.errstate(under="ignore"):  # far from P1 the force underflows to 0, as it should
+        g = np.exp(-(r_i**2) / (2 * c.sigma**2)) * np.exp(-(r_q**2) / (2 * sigma_q**2))  # eq. 3
     return g, r_i, r_q, u, n
 
 
@@ -63,7 +64,7 @@ def jacobian(points: np.ndarray, controls: Sequence[ControlVector]) -> np.ndarra
     for c in controls:
         g, r_i, r_q, u, n = _terms(points, c)
         sigma_q = c.sigma_q if c.sigma_q is not None else c.sigma
-        grad_g = -g[:, None] * (
+        grad_g = -g[:, None] * (  # products of underflowed g are exact zeros
             (r_i / c.sigma**2)[:, None] * u[None, :] + (r_q / sigma_q**2)[:, None] * n[None, :]
         )
         jac += c.d0 * u[None, :, None] * grad_g[:, None, :]
@@ -161,3 +162,248 @@ def first_order_warp(image: np.ndarray, controls: Sequence[ControlVector]) -> np
     x = pixel_centres(image.shape[:2])
     y = x - displacement(x.reshape(-1, 2), controls).reshape(x.shape)
     return bilinear_sample(image, y)
+
+
+# --------------------------------------------------------------------------- detail section
+#
+# The Laplacian-pyramid detail transfer (METHOD.md 1.5, E5), after Burt & Adelson (1983):
+#
+#     reduce(G)  = (w * G)[::2, ::2],  w = [1 4 6 4 1]^T [1 4 6 4 1] / 256   (level l+1 has
+#                                     ceil(n / 2) pixels along each side)
+#     expand(G)  = 4 w * up(G),         up() puts G at the even pixels, zeros elsewhere
+#     G_0 = image,  G_{l+1} = reduce(G_l)                 (Gaussian pyramid)
+#     L_l = G_l - expand(G_{l+1}),  l < N;   L_N = G_N    (Laplacian pyramid)
+#     L'_l = L_l(T) + strength * m_l * (L_l(S) - L_l(T)),  l < levels     (the blend)
+#     L'_l = L_l(T),  l >= levels;   result = collapse(L'),  m = G(mask)
+#
+# Border rule, the same in the shaders: reflect-101 (``dcb|abcd|cba``, OpenCV's
+# BORDER_REFLECT_101), applied at the resolution the kernel runs at. For ``expand`` that is
+# the fine resolution of the zero-interleaved signal; reflect-101 maps even indices to even
+# ones, so reflected taps still land on coarse samples or on zeros.
+
+#: The Burt-Adelson 5-tap binomial kernel (a = 3/8).
+BINOMIAL_5 = np.array([1.0, 4.0, 6.0, 4.0, 1.0]) / 16.0
+
+#: Luma weights of ITU-R BT.601 (R, G, B), used by ``mode="luma"``.
+LUMA_WEIGHTS = np.array([0.299, 0.587, 0.114])
+
+#: Detail modes: per RGB channel (the paper's) or luminance only (E5).
+DETAIL_MODES = ("rgb", "luma")
+
+
+def reflect101(index: np.ndarray, n: int) -> np.ndarray:
+    """Reflect-101 indices into ``[0, n)``: ``-1 -> 1``, ``n -> n - 2`` (``n == 1``: all 0)."""
+    index = np.asarray(index)
+    if n == 1:
+        return np.zeros_like(index)
+    period = 2 * n - 2
+    folded = np.abs(index) % period
+    return np.where(folded < n, folded, period - folded)
+
+
+def _reduce_axis(a: np.ndarray, axis: int) -> np.ndarray:
+    n = a.shape[axis]
+    centres = 2 * np.arange((n + 1) // 2)  # keep pixels 0, 2, 4, ...: ceil(n / 2) of them
+    out = 0.0
+    for k, weight in zip(range(-2, 3), BINOMIAL_5, strict=True):
+        out = out + weight * np.take(a, reflect101(centres + k, n), axis=axis)
+    return out
+
+
+def _expand_axis(a: np.ndarray, axis: int, n_fine: int) -> np.ndarray:
+    n = a.shape[axis]
+    if not 2 * n - 1 <= n_fine <= 2 * n:
+        raise ValueError(f"cannot expand {n} samples to {n_fine}: need 2n - 1 or 2n")
+    shape = list(a.shape)
+    shape[axis] = n_fine
+    up = np.zeros(shape)  # up(G): coarse samples at the even fine pixels, zeros between
+    even = [slice(None)] * a.ndim
+    even[axis] = slice(0, n_fine, 2)
+    up[tuple(even)] = a
+    positions = np.arange(n_fine)
+    out = 0.0
+    for k, weight in zip(range(-2, 3), BINOMIAL_5, strict=True):
+        # 2 w per axis: the 2-D kernel is 4 w w^T, so expand keeps a constant constant
+        out = out + 2.0 * weight * np.take(up, reflect101(positions + k, n_fine), axis=axis)
+    return out
+
+
+def reduce(image: np.ndarray) -> np.ndarray:
+    """One Burt-Adelson reduction: 5-tap binomial blur, then every second row and column.
+
+    Parameters
+    ----------
+    image
+        ndarray (H, W) or (H, W, C), any real dtype.
+
+    Returns
+    -------
+    float64 ndarray (ceil(H / 2), ceil(W / 2)[, C]); output pixel (i, j) is the blur
+    centred on input pixel (2i, 2j). Borders are reflect-101.
+    """
+    a = np.asarray(image, dtype=np.float64)
+    return _reduce_axis(_reduce_axis(a, 0), 1)
+
+
+def expand(image: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """One Burt-Adelson expansion to ``shape = (H, W)`` (``H`` is 2h or 2h - 1 for h rows).
+
+    Upsample by 2 (samples at even pixels, zeros between) and blur with ``4 w``.
+
+    Returns
+    -------
+    float64 ndarray (H, W[, C]).
+    """
+    a = np.asarray(image, dtype=np.float64)
+    height, width = shape
+    return _expand_axis(_expand_axis(a, 0, height), 1, width)
+
+
+def pyramid_shapes(shape: tuple[int, int], levels: int) -> list[tuple[int, int]]:
+    """(H, W) of pyramid levels 0..levels: each side halves, rounding up."""
+    height, width = shape
+    shapes = [(height, width)]
+    for _ in range(levels):
+        height, width = (height + 1) // 2, (width + 1) // 2
+        shapes.append((height, width))
+    return shapes
+
+
+def max_levels(shape: tuple[int, int]) -> int:
+    """The most detail levels an image of ``shape = (H, W)`` has.
+
+    Every blended level ``l < levels`` must be at least 2 pixels on each side (a 1-pixel
+    level has no reflect-101 border and nothing to expand into); the residual
+    ``G_levels`` may be 1 pixel. That is ``ceil(log2(min(H, W)))``: 9 for 512, 6 for 37.
+    """
+    side = min(shape)
+    levels = 0
+    while side >= 2:
+        levels += 1
+        side = (side + 1) // 2
+    return levels
+
+
+def gaussian_pyramid(image: np.ndarray, levels: int) -> list[np.ndarray]:
+    """``[G_0, ..., G_levels]``, ``G_0 = image`` (float64), ``G_{l+1} = reduce(G_l)``."""
+    pyramid = [np.asarray(image, dtype=np.float64)]
+    for _ in range(levels):
+        pyramid.append(reduce(pyramid[-1]))
+    return pyramid
+
+
+def laplacian_pyramid(image: np.ndarray, levels: int) -> list[np.ndarray]:
+    """``[L_0, ..., L_{levels-1}, G_levels]`` with ``L_l = G_l - expand(G_{l+1})``."""
+    gauss = gaussian_pyramid(image, levels)
+    bands = [gauss[l] - expand(gauss[l + 1], gauss[l].shape[:2]) for l in range(levels)]
+    return [*bands, gauss[levels]]
+
+
+def collapse(pyramid: Sequence[np.ndarray]) -> np.ndarray:
+    """Invert :func:`laplacian_pyramid`: ``G_l = L_l + expand(G_{l+1})`` from the top down."""
+    image = np.asarray(pyramid[-1], dtype=np.float64)
+    for band in reversed(pyramid[:-1]):
+        image = band + expand(image, band.shape[:2])
+    return image
+
+
+def rgb_to_ycbcr(rgb: np.ndarray) -> np.ndarray:
+    """Full-range BT.601 Y, Cb, Cr of float RGB (..., 3) (no offsets: Cb = Cr = 0 is grey).
+
+    ``Y = 0.299 R + 0.587 G + 0.114 B``, ``Cb = (B - Y) / 1.772``, ``Cr = (R - Y) / 1.402``.
+    """
+    rgb = np.asarray(rgb, dtype=np.float64)
+    y = rgb @ LUMA_WEIGHTS
+    cb = (rgb[..., 2] - y) / (2.0 * (1.0 - LUMA_WEIGHTS[2]))
+    cr = (rgb[..., 0] - y) / (2.0 * (1.0 - LUMA_WEIGHTS[0]))
+    return np.stack([y, cb, cr], axis=-1)
+
+
+def ycbcr_to_rgb(ycc: np.ndarray) -> np.ndarray:
+    """The inverse of :func:`rgb_to_ycbcr`."""
+    ycc = np.asarray(ycc, dtype=np.float64)
+    y, cb, cr = ycc[..., 0], ycc[..., 1], ycc[..., 2]
+    r = y + 2.0 * (1.0 - LUMA_WEIGHTS[0]) * cr
+    b = y + 2.0 * (1.0 - LUMA_WEIGHTS[2]) * cb
+    g = (y - LUMA_WEIGHTS[0] * r - LUMA_WEIGHTS[2] * b) / LUMA_WEIGHTS[1]
+    return np.stack([r, g, b], axis=-1)
+
+
+def _check_detail_inputs(
+    target: np.ndarray, source: np.ndarray, mask: np.ndarray, levels: int, mode: str
+) -> None:
+    if target.ndim != 3 or target.shape[2] != 3 or source.shape != target.shape:
+        raise ValueError(
+            f"target and source must both be (H, W, 3), got {target.shape} and {source.shape}"
+        )
+    if mask.shape != target.shape[:2]:
+        raise ValueError(f"mask must have shape {target.shape[:2]}, got {mask.shape}")
+    if not 1 <= levels <= max_levels(target.shape[:2]):
+        raise ValueError(
+            f"levels must be 1..{max_levels(target.shape[:2])} for a "
+            f"{target.shape[1]}x{target.shape[0]} image, got {levels}"
+        )
+    if mode not in DETAIL_MODES:
+        raise ValueError(f"mode must be one of {DETAIL_MODES}, got {mode!r}")
+
+
+def transfer_detail(
+    target: np.ndarray,
+    source: np.ndarray,
+    mask: np.ndarray,
+    *,
+    levels: int = 1,
+    mode: str = "rgb",
+    strength: float = 1.0,
+) -> np.ndarray:
+    """Blend the finest ``levels`` Laplacian bands of ``source`` into ``target`` inside ``mask``.
+
+    Level by level for ``l < levels``:
+    ``L'_l = L_l(target) + strength * m_l * (L_l(source) - L_l(target))``, with ``m_l`` the
+    mask's Gaussian pyramid; the coarser levels stay the target's; then collapse.
+    ``levels=1`` is the paper's step (1.5): the finest level replaced inside the mask.
+
+    Parameters
+    ----------
+    target, source
+        ndarray (H, W, 3) in [0, 255] (uint8 or float), already aligned to each other.
+    mask
+        float ndarray (H, W) in [0, 1]: where detail is taken.
+    levels
+        How many of the finest levels to blend, 1..:func:`max_levels`.
+    mode
+        ``"rgb"``: each channel on its own (the paper); ``"luma"``: only the BT.601 luma
+        (Y of :func:`rgb_to_ycbcr`) is blended and the target's Cb, Cr are kept, so a
+        source of another skin tone adds no colour (E5).
+    strength
+        Weight of the source's detail, >= 0 (1: replace inside the mask).
+
+    Returns
+    -------
+    float64 ndarray (H, W, 3), clipped to [0, 255], not rounded.
+    """
+    target = np.asarray(target, dtype=np.float64)
+    source = np.asarray(source, dtype=np.float64)
+    mask = np.asarray(mask, dtype=np.float64)
+    _check_detail_inputs(target, source, mask, levels, mode)
+    if mode == "luma":
+        target_ycc = rgb_to_ycbcr(target)
+        y = _blend(target_ycc[..., 0], rgb_to_ycbcr(source)[..., 0], mask, levels, strength)
+        result = ycbcr_to_rgb(np.stack([y, target_ycc[..., 1], target_ycc[..., 2]], axis=-1))
+    else:
+        result = _blend(target, source, mask, levels, strength)
+    return np.clip(result, 0.0, 255.0)
+
+
+def _blend(
+    target: np.ndarray, source: np.ndarray, mask: np.ndarray, levels: int, strength: float
+) -> np.ndarray:
+    """The level-by-level blend and collapse of :func:`transfer_detail`, unclipped."""
+    bands_t = laplacian_pyramid(target, levels)
+    bands_s = laplacian_pyramid(source, levels)
+    weights = gaussian_pyramid(mask, levels - 1)  # m_0 .. m_{levels-1}
+    blended = list(bands_t)
+    for l in range(levels):
+        m = weights[l] if target.ndim == 2 else weights[l][..., None]
+        blended[l] = bands_t[l] + strength * m * (bands_s[l] - bands_t[l])
+    return collapse(blended)
