@@ -187,3 +187,20 @@ def load_program(
         lines = [ln.strip() for ln in explained.splitlines() if ln.strip()]
         first = next((ln for ln in lines if "error" in ln.lower()), lines[-1] if lines else "")
         raise ShaderError(f"{fragment}: {first or 'compile or link failed'}") from None
+
+
+def release(ctx: moderngl.Context, *objects: object | None) -> None:
+    """Release GL objects (None is skipped), unbinding a framebuffer that is bound.
+
+    moderngl rebinds "the current framebuffer" when it creates a new one; if that is a
+    released framebuffer the rebind fails with GL_INVALID_OPERATION. So a bound
+    framebuffer is swapped for the default one (the window's screen, or framebuffer 0 of
+    a standalone context) before it is released.
+    """
+    for obj in objects:
+        if obj is None:
+            continue
+        if isinstance(obj, moderngl.Framebuffer) and ctx.fbo is obj:
+            default = ctx.screen if ctx.screen is not None else ctx.detect_framebuffer(0)
+            default.use()
+        obj.release()  # type: ignore[attr-defined]

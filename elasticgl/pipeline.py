@@ -13,7 +13,7 @@ import numpy as np
 
 from .controls import ControlVector, auto_field_step
 from .errors import UserError
-from .gl import max_texture_size
+from .gl import max_texture_size, release
 from .passes import WarpPass
 
 #: Newton steps of the inverse warp by default (METHOD.md E2; measured in tests/test_renderer.py).
@@ -140,16 +140,12 @@ class Pipeline:
         return np.frombuffer(data, dtype=np.float32).reshape(height, width, 4)[..., :3].copy()
 
     def _release_image(self) -> None:
-        for obj in (self.output_fbo, self.output, self.source):
-            if obj is not None:
-                obj.release()
+        release(self.ctx, self.output_fbo, self.output, self.source)
         self.source = self.output = None
         self.output_fbo = None
 
     def _release_positions(self) -> None:
-        for obj in (self._positions_fbo, self._positions):
-            if obj is not None:
-                obj.release()
+        release(self.ctx, self._positions_fbo, self._positions)
         self._positions = None
         self._positions_fbo = None
 

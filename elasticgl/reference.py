@@ -27,8 +27,7 @@ def _terms(points: np.ndarray, c: ControlVector) -> tuple[np.ndarray, ...]:
     r_i = rel @ u  # eq. 1
     r_q = rel @ n  # eq. 2
     sigma_q = c.sigma_q if c.sigma_q is not None else c.sigma
-    with np.errstate(under="ignore"):  # far from P1 the force underflows to 0, as it should
-        g = np.exp(-(r_i**2) / (2 * c.sigma**2)) * np.exp(-(r_q**2) / (2 * sigma_q**2))  # eq. 3
+    g = np.exp(-(r_i**2) / (2 * c.sigma**2)) * np.exp(-(r_q**2) / (2 * sigma_q**2))  # eq. 3
     return g, r_i, r_q, u, n
 
 
@@ -48,9 +47,10 @@ def displacement(points: np.ndarray, controls: Sequence[ControlVector]) -> np.nd
     """
     points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     d = np.zeros_like(points)
-    for c in controls:
-        g, _, _, u, _ = _terms(points, c)
-        d += c.d0 * g[:, None] * u[None, :]  # eq. 4-6: d = d0 |F| (cos theta, sin theta)
+    with np.errstate(under="ignore"):  # far from P1 the force underflows to 0, as it should
+        for c in controls:
+            g, _, _, u, _ = _terms(points, c)
+            d += c.d0 * g[:, None] * u[None, :]  # eq. 4-6: d = d0 |F| (cos theta, sin theta)
     return d
 
 
@@ -61,13 +61,14 @@ def jacobian(points: np.ndarray, controls: Sequence[ControlVector]) -> np.ndarra
     """
     points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     jac = np.zeros((len(points), 2, 2))
-    for c in controls:
-        g, r_i, r_q, u, n = _terms(points, c)
-        sigma_q = c.sigma_q if c.sigma_q is not None else c.sigma
-        grad_g = -g[:, None] * (  # products of underflowed g are exact zeros
-            (r_i / c.sigma**2)[:, None] * u[None, :] + (r_q / sigma_q**2)[:, None] * n[None, :]
-        )
-        jac += c.d0 * u[None, :, None] * grad_g[:, None, :]
+    with np.errstate(under="ignore"):  # underflow far from P1 is an exact 0 force
+        for c in controls:
+            g, r_i, r_q, u, n = _terms(points, c)
+            sigma_q = c.sigma_q if c.sigma_q is not None else c.sigma
+            grad_g = -g[:, None] * (
+                (r_i / c.sigma**2)[:, None] * u[None, :] + (r_q / sigma_q**2)[:, None] * n[None, :]
+            )
+            jac += c.d0 * u[None, :, None] * grad_g[:, None, :]
     return jac
 
 

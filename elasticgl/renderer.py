@@ -104,12 +104,15 @@ class Renderer:
     def _check_open(self) -> None:
         if self._closed:
             raise RuntimeError("this Renderer is closed")
+        # Several renderers may live in one process: make ours the current context.
+        self.ctx.__enter__()
 
     def close(self) -> None:
         """Release every GL object and the context. Safe to call twice."""
         if self._closed:
             return
         self._closed = True
+        self.ctx.__enter__()
         self.pipeline.release()
         self.ctx.release()
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import moderngl
 
-from ..gl import load_program
+from ..gl import load_program, release
 
 
 class CopyPass:
@@ -24,5 +24,4 @@ class CopyPass:
 
     def release(self) -> None:
         """Release the program and vertex array."""
-        self.vao.release()
-        self.program.release()
+        release(self.ctx, self.vao, self.program)

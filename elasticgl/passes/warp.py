@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import moderngl
 
 from ..controls import STD140_BYTES_PER_CONTROL, ControlVector, pack_std140
-from ..gl import load_program, uniform_block_capacity
+from ..gl import load_program, release, uniform_block_capacity
 
 _BINDING = 0
 
@@ -187,11 +187,7 @@ class WarpPass:
         )
 
     def _release_field(self) -> None:
-        if self._field_fbo is not None:
-            self._field_fbo.release()
-        if self._field_textures is not None:
-            for tex in self._field_textures:
-                tex.release()
+        release(self.ctx, self._field_fbo, *(self._field_textures or ()))
         self._field_fbo = None
         self._field_textures = None
         self.grid = None
@@ -200,10 +196,6 @@ class WarpPass:
     def release(self) -> None:
         """Release every GL object this pass made."""
         self._release_field()
-        for vao in self._vaos.values():
-            vao.release()
-        for program in self._programs.values():
-            program.release()
+        release(self.ctx, *self._vaos.values(), *self._programs.values(), self.ubo)
         self._vaos.clear()
         self._programs.clear()
-        self.ubo.release()

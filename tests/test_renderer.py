@@ -1,0 +1,307 @@
+"""The GPU warp against the NumPy reference, pixel by pixel (real EGL, llvmpipe in CI).
+
+Tolerances, measured on llvmpipe (Mesa 22.3) and reasoned:
+- field nodes: the field pass evaluates eq. 3-6 in float32, so nodes match the float64
+  reference to ~1e-5 px; we allow 1e-3 px.
+- "the field the shader uses" is the bilinear interpolation of those nodes; its error
+  against eq. 3-6 is bounded by FIELD_TOLERANCE = 0.05 px by construction
+  (controls.auto_field_step), and the issue allows 0.1 px: we assert 0.1 px.
+- the inverse residual |y + d(y) - x| for that field: Newton (3 steps) reaches < 0.012 px
+  on random fold-free scenes with d0 up to sigma; the issue allows 0.05 px: we assert that.
+- the exact path (field_step="exact") has no interpolation: positions within 0.01 px of
+  the float64 reference (measured 8e-4).
+- colours: the output samples the neutral image at y; a position error e moves a colour
+  by at most e * |grad I|. On smooth test images (|grad I| < 8 levels/px) and e < 0.15 px
+  that is < 1.2 levels, plus 0.5 for 8-bit rounding and texture-filter weight precision:
+  we assert max |gpu - reference| <= 2 levels.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import pytest
+
+from elasticgl import reference
+from elasticgl.controls import ControlVector, find_folds
+from elasticgl.imageio import read_image
+from elasticgl.resources import data_dir
+from elasticgl.scene import load_scene
+
+pytestmark = pytest.mark.gl
+
+
+def smooth_image(rng: np.random.Generator, shape: tuple[int, int], channels: int = 3) -> np.ndarray:
+    """A band-limited random image: |grad| stays well under 8 levels per pixel."""
+    height, width = shape
+    ys, xs = np.mgrid[0:height, 0:width]
+    out = np.zeros((height, width, channels))
+    for ch in range(channels):
+        acc = np.full((height, width), 128.0)
+        for _ in range(4):
+            fx, fy = rng.uniform(-0.04, 0.04, 2)
+            acc += rng.uniform(10, 25) * np.sin(2 * np.pi * (fx * xs + fy * ys) + rng.uniform(0, 6))
+        out[..., ch] = acc
+    return np.clip(np.round(out), 0, 255).astype(np.uint8)
+
+
+def random_scene(
+    rng: np.random.Generator, count: int, shape: tuple[int, int]
+) -> list[ControlVector]:
+    """Random fold-free vectors with d0 up to sigma (the paper's lips have d0 = sigma)."""
+    height, width = shape
+    while True:
+        controls = []
+        for _ in range(count):
+            sigma = rng.uniform(6, 20)
+            controls.append(
+                ControlVector(
+                    rng.uniform(0, width),
+                    rng.uniform(0, height),
+                    sigma,
+                    rng.uniform(0.1, 1.0) * sigma,
+                    angle=rng.uniform(0, 360),
+                    sigma_q=sigma * rng.uniform(0.6, 1.4),
+                )
+            )
+        if not find_folds(controls, shape, margin=8).folds:
+            return controls
+
+
+def field_the_shader_uses(gl, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Read the GPU's field grid back and interpolate it bilinearly at ``points``."""
+    grid, t0, _ = gl.pipeline.warp_pass.read_field()
+    nodes = np.frombuffer(t0, dtype=np.float32).reshape(grid.rows, grid.columns, 4)
+    # node (i, j) at origin + (i, j) * step; as an "image" its pixel centre i + 0.5 maps there
+    texel = (points - grid.origin) / grid.step + 0.5
+    return reference.bilinear_sample(nodes[..., :2].astype(np.float64), texel), nodes
+
+
+def test_renderer_string_is_real(gl):
+    name = gl.gl_renderer
+    assert name and "unknown" not in name.lower()
+    expected = os.environ.get("ELASTICGL_EXPECT_RENDERER")
+    if expected:  # CI sets this so a silently different adapter fails the run
+        assert expected.lower() in name.lower(), name
+    assert gl.capacity == int(gl.ctx.info["GL_MAX_UNIFORM_BLOCK_SIZE"]) // 32
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_field_and_inverse_residual_meet_the_bounds(gl, seed):
+    rng = np.random.default_rng(seed)
+    shape = (72, 96)
+    controls = random_scene(rng, 5, shape)
+    positions = gl.inverse_map(shape, controls)  # defaults: auto field step, 3 Newton steps
+    y = positions[..., :2].astype(np.float64).reshape(-1, 2)
+    x = reference.pixel_centres(shape).reshape(-1, 2)
+
+    d_shader, nodes = field_the_shader_uses(gl, y)
+    grid = gl.pipeline.warp_pass.grid
+    node_points = np.stack(
+        np.meshgrid(
+            grid.origin + np.arange(grid.columns) * grid.step,
+            grid.origin + np.arange(grid.rows) * grid.step,
+        ),
+        axis=-1,
+    ).reshape(-1, 2)
+    np.testing.assert_allclose(
+        nodes[..., :2].reshape(-1, 2), reference.displacement(node_points, controls), atol=1e-3
+    )
+    field_error = np.linalg.norm(d_shader - reference.displacement(y, controls), axis=1)
+    residual = np.linalg.norm(y + d_shader - x, axis=1)
+    assert field_error.max() < 0.1, field_error.max()
+    assert residual.max() < 0.05, residual.max()
+    assert positions[..., 2].max() < 0.05  # the shader's own residual agrees
+
+
+def test_exact_path_matches_reference_inverse(gl, rng):
+    shape = (48, 64)
+    controls = random_scene(rng, 4, shape)
+    positions = gl.inverse_map(shape, controls, field_step="exact", iterations=4)
+    expected = reference.inverse_map(shape, controls)
+    np.testing.assert_allclose(positions[..., :2], expected, atol=0.01)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_warp_matches_reference_on_random_scenes(gl, seed):
+    rng = np.random.default_rng(100 + seed)
+    shape = (64, 80)
+    image = smooth_image(rng, shape)
+    controls = random_scene(rng, 6, shape)
+    gpu = gl.warp(image, controls).astype(np.float64)
+    ref = reference.warp(image, controls)
+    assert gpu.shape == image.shape
+    assert np.abs(gpu - ref).max() <= 2.0
+
+
+def test_rgba_input_keeps_alpha_and_shape(gl, rng):
+    image = smooth_image(rng, (40, 50), channels=4)
+    controls = [ControlVector(25, 20, 8, 5, angle=30)]
+    out = gl.warp(image, controls)
+    assert out.shape == (40, 50, 4) and out.dtype == np.uint8
+    assert np.abs(out.astype(float) - reference.warp(image, controls)).max() <= 2.0
+
+
+def test_sample_face_matches_reference(gl):
+    image = read_image(data_dir() / "hopper.jpg")
+    scene = load_scene(data_dir() / "hopper_smile.toml")
+    gpu = gl.warp(image, scene.controls).astype(np.float64)
+    ref = reference.warp(image, scene.controls)
+    diff = np.abs(gpu - ref)
+    # A photo has sharp edges (|grad I| up to ~100 levels/px), so a 0.05 px position error
+    # can move a few edge pixels by several levels; the bulk must agree to rounding.
+    assert np.percentile(diff, 99.9) <= 2.0
+    assert diff.max() <= 24.0
+    assert diff.mean() < 0.1
+    assert np.abs(gpu - image).max() > 20  # and the scene visibly changes the face
+
+
+@pytest.mark.parametrize("channels", [3, 4])
+def test_identity_is_exact(gl, rng, channels):
+    image = rng.integers(0, 256, (33, 47, channels), dtype=np.uint8)
+    np.testing.assert_array_equal(gl.warp(image, []), image)
+    zero = [ControlVector(10, 10, 5, 0.0, angle=30), ControlVector(30, 20, 9, 0.0, toward=(0, 0))]
+    np.testing.assert_array_equal(gl.warp(image, zero), image)
+    np.testing.assert_array_equal(gl.warp(image, zero, field_step="exact"), image)
+
+
+def test_far_pixels_unchanged(gl, rng):
+    image = rng.integers(0, 256, (96, 128, 3), dtype=np.uint8)  # noise: any shift would show
+    c = ControlVector(40, 40, 6, 5, angle=20)
+    out = gl.warp(image, [c])
+    centres = reference.pixel_centres((96, 128))
+    far = np.hypot(centres[..., 0] - c.x, centres[..., 1] - c.y) > 5 * c.sigma
+    np.testing.assert_array_equal(out[far], image[far])
+    assert (out[~far] != image[~far]).any()
+
+
+def test_superposition_of_fields_on_gpu(gl):
+    a = ControlVector(30, 30, 10, 6, angle=0)
+    b = ControlVector(40, 36, 14, 7, angle=120, sigma_q=8)
+    gl.inverse_map((64, 64), [a, b], field_step=2.0)
+    grid, t0, _ = gl.pipeline.warp_pass.read_field()
+    nodes = np.frombuffer(t0, dtype=np.float32).reshape(grid.rows, grid.columns, 4)[..., :2]
+    pts = np.stack(
+        np.meshgrid(
+            grid.origin + np.arange(grid.columns) * grid.step,
+            grid.origin + np.arange(grid.rows) * grid.step,
+        ),
+        axis=-1,
+    ).reshape(-1, 2)
+    summed = reference.displacement(pts, [a]) + reference.displacement(pts, [b])
+    np.testing.assert_allclose(nodes.reshape(-1, 2), summed, atol=1e-3)
+
+
+def checkerboard(size: int, square: int) -> np.ndarray:
+    ys, xs = np.mgrid[0:size, 0:size]
+    board = ((xs // square + ys // square) % 2 * 255).astype(np.uint8)
+    return np.repeat(board[..., None], 3, axis=2)
+
+
+def test_figure3_displaced_area_grows_with_sigma(gl):
+    # The paper's Figure 3: the same vectors warp a checkerboard with sigma 30 and 50.
+    board = checkerboard(200, 20)
+    areas = []
+    for sigma in (30.0, 50.0):
+        controls = [
+            ControlVector(100, 100, sigma, 30, angle=0),
+            ControlVector(100, 60, sigma, 20, angle=90),
+        ]
+        assert not find_folds(controls, (200, 200)).folds
+        out = gl.warp(board, controls)
+        np.testing.assert_allclose(out, reference.warp(board, controls), atol=255)  # shapes
+        changed = np.any(out != board, axis=2).mean()
+        areas.append(changed)
+    assert areas[1] > areas[0] * 1.5
+
+
+def test_anisotropic_sigma_q_on_gpu(gl, rng):
+    shape = (64, 64)
+    image = smooth_image(rng, shape)
+    narrow = [ControlVector(32, 32, 14, 8, angle=0, sigma_q=5)]
+    wide = [ControlVector(32, 32, 14, 8, angle=0)]
+    out_narrow = gl.warp(image, narrow)
+    out_wide = gl.warp(image, wide)
+    assert np.abs(out_narrow.astype(float) - reference.warp(image, narrow)).max() <= 2.0
+    # across the direction (rows far from y = 32) the narrow force moves less
+    rows = slice(44, 52)
+    assert (
+        np.abs(out_narrow[rows].astype(int) - image[rows]).sum()
+        < np.abs(out_wide[rows].astype(int) - image[rows]).sum()
+    )
+
+
+def test_vectors_only_uploaded_when_changed(gl, rng):
+    image = smooth_image(rng, (32, 32))
+    controls = [ControlVector(16, 16, 6, 3, angle=0)]
+    gl.warp(image, controls)
+    before = gl.pipeline.warp_pass.uploads
+    gl.warp(image, controls)
+    assert gl.pipeline.warp_pass.uploads == before
+    gl.warp(image, [controls[0].replace(d0=4.0)])
+    assert gl.pipeline.warp_pass.uploads == before + 1
+
+
+def test_too_many_vectors_is_a_clear_error(gl):
+    controls = [ControlVector(1, 1, 1, 0, angle=0)] * (gl.capacity + 1)
+    with pytest.raises(ValueError, match=f"{gl.capacity} max"):
+        gl.warp(np.zeros((8, 8, 3), np.uint8), controls)
+
+
+def test_bad_image_arrays(gl):
+    with pytest.raises(ValueError, match="uint8"):
+        gl.warp(np.zeros((8, 8, 3), np.float32), [])
+    with pytest.raises(ValueError, match="shape"):
+        gl.warp(np.zeros((8, 8), np.uint8), [])
+
+
+def test_image_larger_than_max_texture_size_is_a_user_error(gl):
+    from elasticgl.errors import UserError
+
+    limit = int(gl.ctx.info["GL_MAX_TEXTURE_SIZE"])
+    big = np.lib.stride_tricks.as_strided(np.zeros(3, np.uint8), (1, limit + 1, 3), (0, 0, 1))
+    with pytest.raises(UserError, match="GL_MAX_TEXTURE_SIZE"):
+        gl.pipeline.check_image(big)
+
+
+def test_close_releases_every_gl_object(monkeypatch):
+    import moderngl
+
+    from elasticgl.renderer import Renderer
+
+    made: list[object] = []
+    for name in ("texture", "buffer", "framebuffer", "program", "vertex_array"):
+        original = getattr(moderngl.Context, name)
+
+        def recording(self, *args, _original=original, **kwargs):
+            obj = _original(self, *args, **kwargs)
+            made.append(obj)
+            return obj
+
+        monkeypatch.setattr(moderngl.Context, name, recording)
+    r = Renderer()
+    image = np.zeros((20, 30, 3), np.uint8)
+    r.warp(image, [ControlVector(10, 10, 4, 2, angle=0)])
+    r.warp(
+        np.zeros((25, 30, 4), np.uint8), [ControlVector(10, 10, 4, 2, angle=0)], field_step="exact"
+    )
+    r.inverse_map((20, 30), [ControlVector(10, 10, 4, 2, angle=0)])
+    assert len(made) >= 8
+    r.close()
+    alive = [obj for obj in made if type(obj.mglo).__name__ != "InvalidObject"]
+    assert not alive, alive
+    r.close()  # twice is fine
+    with pytest.raises(RuntimeError, match="closed"):
+        r.warp(image, [])
+
+
+def test_default_newton_steps_converge_for_d0_equal_sigma(gl):
+    # The paper's lip vectors have d0 = sigma; plain fixed-point would contract by only
+    # (d0/sigma) e^-1/2 = 0.61 per step, Newton reaches the bound in the default 3 steps.
+    controls = [ControlVector(40, 40, 10, 10, angle=a) for a in (0,)]
+    positions = gl.inverse_map((80, 80), controls)
+    assert positions[..., 2].max() < 0.05
+    contraction = 10 / 10 * math.exp(-0.5)
+    assert contraction**3 > 0.2  # three fixed-point steps would leave > 20 % of the error
