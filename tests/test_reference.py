@@ -62,13 +62,13 @@ def test_jacobian_matches_finite_differences(rng):
     numeric = np.stack(
         [
             (
-                reference.displacement(pts + [eps, 0], controls)
-                - reference.displacement(pts - [eps, 0], controls)
+                reference.displacement(pts + np.array([eps, 0]), controls)
+                - reference.displacement(pts - np.array([eps, 0]), controls)
             )
             / (2 * eps),
             (
-                reference.displacement(pts + [0, eps], controls)
-                - reference.displacement(pts - [0, eps], controls)
+                reference.displacement(pts + np.array([0, eps]), controls)
+                - reference.displacement(pts - np.array([0, eps]), controls)
             )
             / (2 * eps),
         ],
