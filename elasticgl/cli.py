@@ -140,7 +140,7 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
 
 def _cmd_render(args: argparse.Namespace) -> int:
     from .controls import find_folds
-    from .imageio import check_not_input, read_image, write_image
+    from .imageio import check_not_input, check_output, read_image, write_image
     from .scene import load_scene
 
     image_path: Path = args.image or data_dir() / SAMPLE_IMAGE
@@ -148,8 +148,10 @@ def _cmd_render(args: argparse.Namespace) -> int:
     if scene_path is None and args.image is None:
         scene_path = data_dir() / SAMPLE_SCENE
     overlay_path = Path(args.overlay) if isinstance(args.overlay, str) else None
+    check_output(args.output)
     check_not_input(args.output, image_path, scene_path)
     if overlay_path is not None:
+        check_output(overlay_path)
         check_not_input(overlay_path, image_path, scene_path)
     image = read_image(image_path)
     scene = load_scene(scene_path) if scene_path is not None else None

@@ -5,7 +5,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -124,13 +124,31 @@ def check_not_input(output: str | os.PathLike[str], *inputs: str | os.PathLike[s
             raise UserError(f"{out}: refusing to overwrite the input {src}; choose another -o")
 
 
+def check_output(path: str | os.PathLike[str], allowed: Sequence[str] | None = None) -> None:
+    """Fail early, before any work, if ``path`` cannot be written.
+
+    Checks the extension against ``allowed`` (default: :data:`WRITE_FORMATS`) and that the
+    folder exists and is writable.
+    """
+    path = Path(path)
+    extensions = sorted(WRITE_FORMATS) if allowed is None else list(allowed)
+    if path.suffix.lower() not in extensions:
+        shown = path.suffix or "(none)"
+        raise UserError(
+            f"{path}: unknown output extension '{shown}' (allowed: {', '.join(extensions)})"
+        )
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise UserError(f"{path}: folder {folder} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise UserError(f"{path}: folder {folder} is not writable")
+
+
 def write_image(path: str | os.PathLike[str], image: np.ndarray, *, quality: int = 95) -> None:
     """Write ``image`` (uint8 (H, W, 3|4)) to a PNG or JPEG file, atomically."""
     path = Path(path)
-    fmt = WRITE_FORMATS.get(path.suffix.lower())
-    if fmt is None:
-        allowed = ", ".join(sorted(WRITE_FORMATS))
-        raise UserError(f"{path}: unknown output extension '{path.suffix}' (allowed: {allowed})")
+    check_output(path)
+    fmt = WRITE_FORMATS[path.suffix.lower()]
     array = to_uint8(image)
     img = Image.fromarray(array)
     if fmt == "JPEG" and img.mode == "RGBA":

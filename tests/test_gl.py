@@ -1,0 +1,78 @@
+"""The shader loader: every shader compiles under every supported set of defines."""
+
+from __future__ import annotations
+
+import itertools
+
+import pytest
+
+from elasticgl.gl import ShaderError, load_program, preprocess, release
+from elasticgl.resources import shader_dir
+
+pytestmark = pytest.mark.gl
+
+
+@pytest.mark.parametrize(("from_texture", "positions"), list(itertools.product([0, 1], [0, 1])))
+def test_warp_shader_compiles_under_every_define_set(gl, from_texture, positions):
+    program = load_program(
+        gl.ctx,
+        "fullscreen.vert",
+        "warp.frag",
+        {
+            "MAX_CONTROLS": gl.capacity,
+            "FIELD_FROM_TEXTURE": from_texture,
+            "OUTPUT_POSITIONS": positions,
+        },
+    )
+    assert "Controls" in program
+    release(gl.ctx, program)
+
+
+@pytest.mark.parametrize("capacity", [1, 64])
+def test_field_shader_compiles(gl, capacity):
+    release(
+        gl.ctx, load_program(gl.ctx, "fullscreen.vert", "field.frag", {"MAX_CONTROLS": capacity})
+    )
+
+
+def test_every_fragment_shader_file_starts_with_version_and_cites_method():
+    for path in sorted(shader_dir().glob("*")):
+        text = path.read_text()
+        if path.suffix in (".frag", ".vert"):
+            assert text.startswith("#version 330 core\n"), path.name
+        if path.suffix in (".frag", ".glsl") and path.name not in ("copy.frag",):
+            assert "METHOD.md" in text or "eq." in text, f"{path.name} cites no equation"
+
+
+def test_unknown_define_is_rejected(gl):
+    with pytest.raises(ShaderError, match="unknown define 'MAX_CONTROL'"):
+        load_program(gl.ctx, "fullscreen.vert", "field.frag", {"MAX_CONTROL": 4})
+
+
+def test_includes_and_line_directives(tmp_path):
+    (tmp_path / "lib.glsl").write_text("float twice(float x) { return 2.0 * x; }\n")
+    (tmp_path / "main.frag").write_text('#version 330 core\n#include "lib.glsl"\nout vec4 c;\n')
+    source = preprocess("main.frag", directory=tmp_path)
+    assert source.files == ("main.frag", "lib.glsl")
+    assert "#line 1 1" in source.text and "#line 3 0" in source.text
+    assert "twice" in source.text
+    assert source.explain("0:12(3): error: x") == "main.frag:12:3: error: x"
+
+
+def test_missing_include_and_cycle(tmp_path):
+    (tmp_path / "a.frag").write_text('#version 330 core\n#include "b.glsl"\n')
+    with pytest.raises(ShaderError, match=r"b.glsl: cannot read"):
+        preprocess("a.frag", directory=tmp_path)
+    (tmp_path / "b.glsl").write_text('#include "a.frag"\n')
+    with pytest.raises(ShaderError, match="include cycle"):
+        preprocess("a.frag", directory=tmp_path)
+
+
+def test_compile_error_names_file_and_line(gl, tmp_path):
+    for name in ("fullscreen.vert",):
+        (tmp_path / name).write_text((shader_dir() / name).read_text())
+    (tmp_path / "bad.frag").write_text(
+        "#version 330 core\nout vec4 c;\nvoid main() {\n  c = vec4(undefined_thing);\n}\n"
+    )
+    with pytest.raises(ShaderError, match=r"bad.frag.*bad.frag:4"):
+        load_program(gl.ctx, "fullscreen.vert", "bad.frag", directory=tmp_path)
