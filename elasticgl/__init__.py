@@ -9,10 +9,22 @@ from __future__ import annotations
 
 from .controls import ControlVector, FoldReport, find_folds
 from .errors import UserError
+from .presets import PlacedExpression, Preset, combine, list_presets, load_preset
 
 __version__ = "0.1.0"
 
-__all__ = ["ControlVector", "FoldReport", "Renderer", "UserError", "find_folds"]
+__all__ = [
+    "ControlVector",
+    "FoldReport",
+    "PlacedExpression",
+    "Preset",
+    "Renderer",
+    "UserError",
+    "combine",
+    "find_folds",
+    "list_presets",
+    "load_preset",
+]
 
 
 def __getattr__(name: str) -> object:

@@ -1,0 +1,1030 @@
+"""Landmark-anchored expression presets (METHOD.md E3, E6).
+
+A preset defines an expression once, relative to the 68-point landmarks, in the canonical
+face frame of :mod:`elasticgl.face_frame` (lengths in interocular distances, IOD; x to the
+image's right, y down; the subject's right eye at (-0.5, 0)). :meth:`Preset.place` maps it
+onto a face: each vector's point is its anchor on *that face's* landmarks plus an offset,
+and offsets, directions, sigmas and d0 go through the similarity
+:func:`elasticgl.face_frame.canonical_to_image` fitted to the face.
+
+The file format (TOML, UTF-8)::
+
+    version = 1
+    name = "happy"                       # the preset's name (bundled: the file's stem)
+    description = "one line"
+
+    [[vector]]
+    anchor = 48                          # a landmark index 0-67, or
+    # anchor = [48, 60]                  #   a list of indices (their mean), or
+    # anchor = { 48 = 0.7, 60 = 0.3 }    #   a weighted mix (weights normalised to sum 1)
+    offset = [-0.02, 0.0]                # IOD, canonical frame, added to the anchor
+    angle = 150.0                        # degrees CCW on screen in the canonical frame, or
+    # toward = 36                        #   another anchor (same forms as 'anchor'),
+    # toward_offset = [0.0, -0.1]        #   plus an offset in IOD
+    sigma = 0.18                         # IOD, > 0, along the direction
+    # sigma_q = 0.12                     # IOD, > 0, across it (METHOD.md E1)
+    d0 = 0.12                            # IOD, >= 0: the displacement at the point
+    mirror = true                        # also place the left-right twin
+    # label = "mouth corner"             # optional, for people and editors
+
+    [detail]                             # optional: the Laplacian-pyramid detail pass
+    photo = "astronaut"                  # a bundled face name, or a path relative to the file;
+                                         # optional: without it only --detail PHOTO gives one
+    # landmarks = "photo.landmarks.json" # its landmarks (relative); default: bundled/detected
+    levels = 2                           # finest pyramid levels transferred
+    mode = "luma"                        # "luma" or "rgb"
+    strength = 0.8                       # >= 0
+    # feather = 0.15                     # IOD: the regions' soft edge
+
+    [[detail.region]]
+    points = [19, 24, { anchor = 24, offset = [0.0, -0.35] },
+              { anchor = 19, offset = [0.0, -0.35] }]   # polygon: anchors (+ offsets)
+    # mirror = true                      # also the left-right twin polygon
+
+``mirror = true`` makes the twin by flipping the canonical frame left-right: every landmark
+index goes through :data:`elasticgl.landmarks.MIRROR_INDEX`, offsets' x change sign and an
+angle ``a`` becomes ``180 - a``.
+
+Detail regions are placed on the landmarks *after* the global warp (each landmark moved
+by ``T(y) = y + d(y)``), so a region follows the skin it covers, and the detail photo is
+aligned to those warped landmarks by a similarity over the stable points (eyes, nose,
+brows, upper jaw).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .controls import ControlVector
+from .errors import UserError
+from .face_frame import FIT_WEIGHTS, Similarity, canonical_to_image
+from .landmarks import MIRROR_INDEX, N_LANDMARKS, bundled_faces
+from .resources import preset_dir
+from .toml_io import check_keys, get_number, load_toml
+
+#: The preset file format version this module reads and writes.
+PRESET_VERSION = 1
+TOP_KEYS = ("version", "name", "description", "vector", "detail")
+VECTOR_KEYS = (
+    "anchor",
+    "offset",
+    "angle",
+    "toward",
+    "toward_offset",
+    "sigma",
+    "sigma_q",
+    "d0",
+    "mirror",
+    "label",
+)
+DETAIL_KEYS = ("photo", "landmarks", "levels", "mode", "strength", "feather", "region")
+REGION_KEYS = ("points", "mirror", "label")
+POINT_KEYS = ("anchor", "offset")
+#: Detail modes a preset may name (those of :func:`elasticgl.reference.transfer_detail`).
+DETAIL_MODES = ("rgb", "luma")
+#: Defaults of the ``[detail]`` table.
+DEFAULT_LEVELS = 2
+DEFAULT_MODE = "luma"
+DEFAULT_STRENGTH = 1.0
+#: Default soft edge of detail regions, in IOD (12 px on a face with an 80 px IOD, the
+#: pixel default of :data:`elasticgl.detail.DEFAULT_FEATHER`).
+DEFAULT_FEATHER = 0.15
+
+#: Landmarks whose pairs align a detail photo to the target: those the canonical fit uses
+#: (eyes, nose, brows, upper jaw), which expressions move little.
+ALIGN_INDICES: tuple[int, ...] = tuple(int(i) for i in np.nonzero(FIT_WEIGHTS > 0)[0])
+
+
+# --------------------------------------------------------------------------- anchors
+
+
+@dataclass(frozen=True)
+class Anchor:
+    """A point defined by the landmarks: a weighted mean of some of them.
+
+    ``weights`` holds ``(index, weight)`` pairs with the weights summing to 1.
+    """
+
+    weights: tuple[tuple[int, float], ...]
+
+    @classmethod
+    def of(cls, index: int) -> Anchor:
+        """The anchor at one landmark."""
+        return cls(((int(index), 1.0),))
+
+    def position(self, points: np.ndarray) -> np.ndarray:
+        """The anchor on ``points`` ((68, 2) or (68, 2) of any units); returns (2,) float64."""
+        pts = np.asarray(points, dtype=np.float64)
+        out = np.zeros(2)
+        for index, weight in self.weights:
+            out += weight * pts[index]
+        return out
+
+    def mirrored(self) -> Anchor:
+        """The anchor on the left-right twin landmarks."""
+        return Anchor(tuple((MIRROR_INDEX[i], w) for i, w in self.weights))
+
+    @property
+    def indices(self) -> tuple[int, ...]:
+        """The landmark indices it uses."""
+        return tuple(i for i, _ in self.weights)
+
+    def to_toml(self) -> Any:
+        """The shortest TOML form: an index, a list of indices (equal weights) or a mix."""
+        if len(self.weights) == 1:
+            return self.weights[0][0]
+        first = self.weights[0][1]
+        indices = [i for i, _ in self.weights]
+        if len(set(indices)) == len(indices) and all(
+            math.isclose(w, first, rel_tol=1e-12) for _, w in self.weights
+        ):
+            return indices
+        return {str(i): w for i, w in self.weights}
+
+
+def _index(value: Any, *, where: str, key: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise UserError(f"{where}: '{key}' landmark index must be an integer 0-67, got {value!r}")
+    if not 0 <= value < N_LANDMARKS:
+        raise UserError(
+            f"{where}: '{key}' landmark index {value} is out of range (0-{N_LANDMARKS - 1})"
+        )
+    return value
+
+
+def parse_anchor(value: Any, *, where: str, key: str = "anchor") -> Anchor:
+    """An anchor from its TOML form: an index, a list of indices, or ``{index = weight}``."""
+    if isinstance(value, list):
+        if not value:
+            raise UserError(f"{where}: '{key}' must list at least one landmark index")
+        indices = [_index(v, where=where, key=key) for v in value]
+        return Anchor(tuple((i, 1.0 / len(indices)) for i in indices))
+    if isinstance(value, dict):
+        if not value:
+            raise UserError(f"{where}: '{key}' must give at least one landmark = weight")
+        pairs: list[tuple[int, float]] = []
+        for text, weight in value.items():
+            try:
+                index = int(text)
+            except ValueError:
+                raise UserError(
+                    f"{where}: '{key}' keys must be landmark indices 0-67, got {text!r}"
+                ) from None
+            _index(index, where=where, key=key)
+            if isinstance(weight, bool) or not isinstance(weight, (int, float)):
+                raise UserError(
+                    f"{where}: '{key}' weight of landmark {index} must be a number, got {weight!r}"
+                )
+            if not math.isfinite(weight):
+                raise UserError(f"{where}: '{key}' weight of landmark {index} must be finite")
+            pairs.append((index, float(weight)))
+        total = sum(w for _, w in pairs)
+        if not total > 0:
+            raise UserError(f"{where}: '{key}' weights must sum to more than 0, got {total:g}")
+        return Anchor(tuple((i, w / total) for i, w in pairs))
+    return Anchor.of(_index(value, where=where, key=key))
+
+
+def _offset(table: Mapping[str, Any], key: str, *, where: str) -> tuple[float, float]:
+    if key not in table:
+        return (0.0, 0.0)
+    value = table[key]
+    if (
+        not isinstance(value, list)
+        or len(value) != 2
+        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+    ):
+        raise UserError(f"{where}: '{key}' must be [dx, dy] in IOD units, got {value!r}")
+    dx, dy = float(value[0]), float(value[1])
+    if not (math.isfinite(dx) and math.isfinite(dy)):
+        raise UserError(f"{where}: '{key}' must be finite, got {value!r}")
+    return (dx, dy)
+
+
+def _wrap_degrees(angle: float) -> float:
+    """An angle in (-180, 180]."""
+    wrapped = math.remainder(angle, 360.0)
+    return 180.0 if wrapped == -180.0 else wrapped + 0.0
+
+
+# --------------------------------------------------------------------------- vectors
+
+
+@dataclass(frozen=True)
+class PresetVector:
+    """One control vector of a preset, in the canonical frame (lengths in IOD).
+
+    Exactly one of ``angle`` (degrees, counter-clockwise on screen in the canonical frame)
+    and ``toward`` (an anchor; the direction points from this vector's point to it plus
+    ``toward_offset``) gives the direction.
+    """
+
+    anchor: Anchor
+    sigma: float
+    d0: float
+    offset: tuple[float, float] = (0.0, 0.0)
+    angle: float | None = None
+    toward: Anchor | None = None
+    toward_offset: tuple[float, float] = (0.0, 0.0)
+    sigma_q: float | None = None
+    mirror: bool = False
+    label: str | None = None
+
+    def __post_init__(self) -> None:
+        if (self.angle is None) == (self.toward is None):
+            raise ValueError("give exactly one of angle and toward")
+        if not (self.sigma > 0 and math.isfinite(self.sigma)):
+            raise ValueError(f"sigma must be > 0 IOD, got {self.sigma!r}")
+        if self.sigma_q is not None and not (self.sigma_q > 0 and math.isfinite(self.sigma_q)):
+            raise ValueError(f"sigma_q must be > 0 IOD, got {self.sigma_q!r}")
+        if not (self.d0 >= 0 and math.isfinite(self.d0)):
+            raise ValueError(f"d0 must be >= 0 IOD, got {self.d0!r}")
+
+    def mirrored(self) -> PresetVector:
+        """The left-right twin: indices through MIRROR_INDEX, x -> -x, angle -> 180 - angle."""
+        return replace(
+            self,
+            anchor=self.anchor.mirrored(),
+            offset=(-self.offset[0], self.offset[1]),
+            angle=None if self.angle is None else _wrap_degrees(180.0 - self.angle),
+            toward=None if self.toward is None else self.toward.mirrored(),
+            toward_offset=(-self.toward_offset[0], self.toward_offset[1]),
+            mirror=False,
+        )
+
+    def expanded(self) -> tuple[PresetVector, ...]:
+        """This vector (``mirror`` cleared) and, when ``mirror`` is set, its twin."""
+        if not self.mirror:
+            return (self,)
+        return (replace(self, mirror=False), self.mirrored())
+
+    def place(
+        self, points: np.ndarray, frame: Similarity, *, intensity: float = 1.0
+    ) -> ControlVector:
+        """This vector (not its twin) in pixels on a face with landmarks ``points``.
+
+        ``frame`` is the face's :func:`~elasticgl.face_frame.canonical_to_image`;
+        ``intensity`` scales ``d0``.
+        """
+        p1 = self.anchor.position(points) + frame.apply_vectors(np.array(self.offset))
+        if self.angle is not None:
+            angle = _wrap_degrees(self.angle - math.degrees(frame.angle))
+        else:
+            assert self.toward is not None
+            p2 = self.toward.position(points) + frame.apply_vectors(np.array(self.toward_offset))
+            dx, dy = p2 - p1
+            if math.hypot(dx, dy) <= 1e-9 * max(1.0, frame.s):
+                raise UserError(
+                    f"vector {self.label or self.anchor.to_toml()!r}: its 'toward' point "
+                    "coincides with its anchor on this face, so it has no direction"
+                )
+            angle = math.degrees(math.atan2(-dy, dx))
+        return ControlVector(
+            float(p1[0]),
+            float(p1[1]),
+            self.sigma * frame.s,
+            self.d0 * frame.s * intensity,
+            angle=angle,
+            sigma_q=None if self.sigma_q is None else self.sigma_q * frame.s,
+        )
+
+    def to_table(self) -> dict[str, Any]:
+        """The ``[[vector]]`` table (round-trips through :func:`parse_vector`)."""
+        table: dict[str, Any] = {"anchor": self.anchor.to_toml()}
+        if self.label:
+            table["label"] = self.label
+        if self.offset != (0.0, 0.0):
+            table["offset"] = list(self.offset)
+        if self.angle is not None:
+            table["angle"] = self.angle
+        else:
+            assert self.toward is not None
+            table["toward"] = self.toward.to_toml()
+            if self.toward_offset != (0.0, 0.0):
+                table["toward_offset"] = list(self.toward_offset)
+        table["sigma"] = self.sigma
+        if self.sigma_q is not None:
+            table["sigma_q"] = self.sigma_q
+        table["d0"] = self.d0
+        if self.mirror:
+            table["mirror"] = True
+        return table
+
+
+def _bool(table: Mapping[str, Any], key: str, *, where: str) -> bool:
+    value = table.get(key, False)
+    if not isinstance(value, bool):
+        raise UserError(f"{where}: '{key}' must be true or false, got {value!r}")
+    return value
+
+
+def _label(table: Mapping[str, Any], *, where: str) -> str | None:
+    value = table.get("label")
+    if value is not None and (not isinstance(value, str) or "\n" in value):
+        raise UserError(f"{where}: 'label' must be a one-line string, got {value!r}")
+    return value
+
+
+def parse_vector(table: Any, *, where: str) -> PresetVector:
+    """One ``[[vector]]`` table to a :class:`PresetVector`; errors name ``where``."""
+    if not isinstance(table, dict):
+        raise UserError(f"{where}: must be a table, got {table!r}")
+    check_keys(table, VECTOR_KEYS, where=where)
+    if "anchor" not in table:
+        raise UserError(f"{where}: missing key 'anchor' (a landmark index 0-67 or a mix)")
+    anchor = parse_anchor(table["anchor"], where=where)
+    offset = _offset(table, "offset", where=where)
+    sigma = get_number(table, "sigma", where=where, exclusive_minimum=0.0)
+    d0 = get_number(table, "d0", where=where, minimum=0.0)
+    sigma_q = (
+        get_number(table, "sigma_q", where=where, exclusive_minimum=0.0)
+        if "sigma_q" in table
+        else None
+    )
+    has_toward, has_angle = "toward" in table, "angle" in table
+    if has_toward == has_angle:
+        raise UserError(f"{where}: give exactly one of 'angle' (degrees) and 'toward' (an anchor)")
+    if "toward_offset" in table and not has_toward:
+        raise UserError(f"{where}: 'toward_offset' needs 'toward'")
+    angle = get_number(table, "angle", where=where) if has_angle else None
+    toward = parse_anchor(table["toward"], where=where, key="toward") if has_toward else None
+    vector = PresetVector(
+        anchor=anchor,
+        sigma=sigma,
+        d0=d0,
+        offset=offset,
+        angle=angle,
+        toward=toward,
+        toward_offset=_offset(table, "toward_offset", where=where),
+        sigma_q=sigma_q,
+        mirror=_bool(table, "mirror", where=where),
+        label=_label(table, where=where),
+    )
+    if toward is not None:
+        from .face_frame import CANONICAL_SHAPE
+
+        for v in vector.expanded():
+            assert v.toward is not None
+            gap = (v.toward.position(CANONICAL_SHAPE) + np.array(v.toward_offset)) - (
+                v.anchor.position(CANONICAL_SHAPE) + np.array(v.offset)
+            )
+            if math.hypot(*gap) < 1e-6:
+                raise UserError(
+                    f"{where}: 'toward' (+ 'toward_offset') is the vector's own point; "
+                    "it must give a direction"
+                )
+    return vector
+
+
+# --------------------------------------------------------------------------- detail
+
+
+@dataclass(frozen=True)
+class RegionPoint:
+    """A polygon vertex of a detail region: an anchor plus an offset in IOD."""
+
+    anchor: Anchor
+    offset: tuple[float, float] = (0.0, 0.0)
+
+    def mirrored(self) -> RegionPoint:
+        return RegionPoint(self.anchor.mirrored(), (-self.offset[0], self.offset[1]))
+
+    def place(self, points: np.ndarray, frame: Similarity) -> tuple[float, float]:
+        p = self.anchor.position(points) + frame.apply_vectors(np.array(self.offset))
+        return (float(p[0]), float(p[1]))
+
+    def to_toml(self) -> Any:
+        if self.offset == (0.0, 0.0):
+            return self.anchor.to_toml()
+        return {"anchor": self.anchor.to_toml(), "offset": list(self.offset)}
+
+
+@dataclass(frozen=True)
+class PresetRegion:
+    """A detail region: a polygon of landmark-anchored points (and maybe its twin)."""
+
+    points: tuple[RegionPoint, ...]
+    mirror: bool = False
+    label: str | None = None
+
+    def expanded(self) -> tuple[PresetRegion, ...]:
+        if not self.mirror:
+            return (self,)
+        twin = PresetRegion(tuple(p.mirrored() for p in self.points), False, self.label)
+        return (replace(self, mirror=False), twin)
+
+    def to_table(self) -> dict[str, Any]:
+        table: dict[str, Any] = {}
+        if self.label:
+            table["label"] = self.label
+        table["points"] = [p.to_toml() for p in self.points]
+        if self.mirror:
+            table["mirror"] = True
+        return table
+
+
+def _parse_region(table: Any, *, where: str) -> PresetRegion:
+    if not isinstance(table, dict):
+        raise UserError(f"{where}: must be a table, got {table!r}")
+    check_keys(table, REGION_KEYS, where=where)
+    raw = table.get("points")
+    if not isinstance(raw, list) or len(raw) < 3:
+        raise UserError(f"{where}: 'points' must list at least 3 polygon points, got {raw!r}")
+    points = []
+    for k, item in enumerate(raw):
+        at = f"{where} point #{k + 1}"
+        if isinstance(item, dict) and "anchor" in item:
+            check_keys(item, POINT_KEYS, where=at)
+            anchor = parse_anchor(item["anchor"], where=at)
+            points.append(RegionPoint(anchor, _offset(item, "offset", where=at)))
+        else:
+            points.append(RegionPoint(parse_anchor(item, where=at, key="points")))
+    mirror = _bool(table, "mirror", where=where)
+    return PresetRegion(tuple(points), mirror, _label(table, where=where))
+
+
+@dataclass(frozen=True)
+class PresetDetail:
+    """A preset's ``[detail]`` table.
+
+    ``photo`` is as written in the file (a bundled face name or a path); ``photo_path``
+    and ``landmarks_path`` are resolved (None: no photo, or landmarks bundled/detected).
+    """
+
+    regions: tuple[PresetRegion, ...]
+    photo: str | None = None
+    photo_path: Path | None = None
+    landmarks: str | None = None
+    landmarks_path: Path | None = None
+    levels: int = DEFAULT_LEVELS
+    mode: str = DEFAULT_MODE
+    strength: float = DEFAULT_STRENGTH
+    feather: float = DEFAULT_FEATHER
+
+    def to_table(self) -> dict[str, Any]:
+        table: dict[str, Any] = {}
+        if self.photo is not None:
+            table["photo"] = self.photo
+        if self.landmarks is not None:
+            table["landmarks"] = self.landmarks
+        table["levels"] = self.levels
+        table["mode"] = self.mode
+        table["strength"] = self.strength
+        table["feather"] = self.feather
+        table["region"] = [r.to_table() for r in self.regions]
+        return table
+
+
+def _resolve_photo(value: str, base: Path, *, where: str) -> tuple[Path, Path | None]:
+    """(image path, bundled landmark path or None) for a ``photo`` value."""
+    faces = bundled_faces()
+    if value in faces:
+        image, points = faces[value]
+        return image, points
+    path = base / value
+    if not path.is_file():
+        raise UserError(
+            f"{where}: 'photo' {value!r} is neither a bundled face ({', '.join(faces)}) "
+            f"nor a file ({path})"
+        )
+    return path, None
+
+
+def _parse_detail(table: Any, *, where: str, base: Path) -> PresetDetail:
+    if not isinstance(table, dict):
+        raise UserError(f"{where}: must be a table ([detail])")
+    check_keys(table, DETAIL_KEYS, where=where)
+    photo = table.get("photo")
+    photo_path = landmarks_path = None
+    if photo is not None:
+        if not isinstance(photo, str) or not photo:
+            raise UserError(f"{where}: 'photo' must be a bundled face name or a path")
+        photo_path, landmarks_path = _resolve_photo(photo, base, where=where)
+    landmarks = table.get("landmarks")
+    if landmarks is not None:
+        if not isinstance(landmarks, str) or not landmarks:
+            raise UserError(f"{where}: 'landmarks' must be a path to a landmark file")
+        if photo is None:
+            raise UserError(f"{where}: 'landmarks' needs 'photo'")
+        landmarks_path = base / landmarks
+        if not landmarks_path.is_file():
+            raise UserError(f"{where}: 'landmarks' file {landmarks_path} does not exist")
+    levels = table.get("levels", DEFAULT_LEVELS)
+    if isinstance(levels, bool) or not isinstance(levels, int) or not 1 <= levels <= 8:
+        raise UserError(f"{where}: 'levels' must be an integer 1-8, got {levels!r}")
+    mode = table.get("mode", DEFAULT_MODE)
+    if mode not in DETAIL_MODES:
+        raise UserError(f"{where}: 'mode' must be one of {', '.join(DETAIL_MODES)}, got {mode!r}")
+    strength = get_number(table, "strength", where=where, default=DEFAULT_STRENGTH, minimum=0.0)
+    feather = get_number(
+        table, "feather", where=where, default=DEFAULT_FEATHER, exclusive_minimum=0.0
+    )
+    raw = table.get("region", [])
+    if not isinstance(raw, list) or not raw:
+        raise UserError(f"{where}: give at least one [[detail.region]] polygon")
+    regions = tuple(_parse_region(r, where=f"{where} region #{k + 1}") for k, r in enumerate(raw))
+    return PresetDetail(
+        regions=regions,
+        photo=photo,
+        photo_path=photo_path,
+        landmarks=landmarks,
+        landmarks_path=landmarks_path,
+        levels=levels,
+        mode=mode,
+        strength=strength,
+        feather=feather,
+    )
+
+
+# --------------------------------------------------------------------------- placed
+
+
+@dataclass(frozen=True)
+class PlacedExpression:
+    """A preset placed on one face: pixel-space vectors and the aligned detail spec.
+
+    Attributes
+    ----------
+    controls : the control vectors in pixels (twins included)
+    detail : an :class:`elasticgl.detail.DetailSpec`, or None (no detail)
+    frame : the face's canonical-to-image similarity (``frame.s`` is about its IOD, px)
+    notes : one-line remarks on what was skipped and why (the CLI prints them)
+    name : the preset's name (combined expressions join the names with '+')
+    """
+
+    controls: tuple[ControlVector, ...]
+    detail: Any = None
+    frame: Similarity = field(default_factory=Similarity.identity)
+    notes: tuple[str, ...] = ()
+    name: str = ""
+
+    def scaled(self, intensity: float) -> PlacedExpression:
+        """A copy with every d0 and the detail strength multiplied by ``intensity`` (E6)."""
+        s = _intensity(intensity)
+        detail = self.detail
+        if detail is not None:
+            detail = detail.with_strength(detail.strength * s)
+        return replace(self, controls=tuple(c.scaled(s) for c in self.controls), detail=detail)
+
+
+def _intensity(value: float) -> float:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise UserError(f"intensity must be a number, got {value!r}") from None
+    if not (math.isfinite(number) and number >= 0):
+        raise UserError(f"intensity must be a finite number >= 0, got {value!r}")
+    return number
+
+
+def combine(
+    placed_list: Sequence[PlacedExpression], weights: Sequence[float] | None = None
+) -> PlacedExpression:
+    """The weighted union of placed expressions (METHOD.md E6: displacement is a sum).
+
+    Every vector of ``placed_list[k]`` is kept with its ``d0`` times ``weights[k]``
+    (default: all 1). The detail pass takes one photo, so the detail of the combination
+    is that of the component with the largest ``weight * strength``, its strength
+    multiplied by its weight (a note says when others were dropped). All components must
+    be placed on the same face.
+    """
+    placed_list = list(placed_list)
+    if weights is None:
+        weights = [1.0] * len(placed_list)
+    weights = [_intensity(w) for w in weights]
+    if len(weights) != len(placed_list):
+        raise ValueError(f"{len(placed_list)} expressions but {len(weights)} weights")
+    if not placed_list:
+        return PlacedExpression(())
+    controls: list[ControlVector] = []
+    notes: list[str] = []
+    best: tuple[float, int] | None = None
+    with_detail = 0
+    for k, (p, w) in enumerate(zip(placed_list, weights, strict=True)):
+        controls.extend(c.scaled(w) for c in p.controls)
+        notes.extend(n for n in p.notes if n not in notes)
+        if p.detail is not None:
+            with_detail += 1
+            score = w * p.detail.strength
+            if best is None or score > best[0]:
+                best = (score, k)
+    detail = None
+    if best is not None and best[0] > 0:
+        k = best[1]
+        src = placed_list[k].detail
+        detail = src.with_strength(src.strength * weights[k])
+        if with_detail > 1:
+            notes.append(
+                f"detail from {placed_list[k].name or 'one expression'} only: the detail "
+                "pass takes one photo"
+            )
+    return PlacedExpression(
+        tuple(controls),
+        detail,
+        placed_list[0].frame,
+        tuple(notes),
+        "+".join(p.name for p in placed_list if p.name),
+    )
+
+
+# --------------------------------------------------------------------------- presets
+
+
+def _same_path(a: str | os.PathLike[str] | None, b: str | os.PathLike[str] | None) -> bool:
+    if a is None or b is None:
+        return False
+    try:
+        return Path(a).resolve() == Path(b).resolve()
+    except OSError:
+        return False
+
+
+def warped_landmarks(points: np.ndarray, controls: Sequence[ControlVector]) -> np.ndarray:
+    """Where the global warp takes each landmark: ``T(y) = y + d(y)`` (forward, METHOD 2)."""
+    from .reference import displacement
+
+    pts = np.asarray(points, dtype=np.float64)
+    if not controls:
+        return pts.copy()
+    return pts + displacement(pts, controls)
+
+
+@dataclass(frozen=True)
+class Preset:
+    """An expression in the canonical face frame (see the module docstring for the file).
+
+    Attributes
+    ----------
+    name, description : identify it (the description is one line)
+    vectors : the vectors as written (``mirror`` not yet expanded)
+    detail : the ``[detail]`` table, or None
+    path : the file it was read from, or None
+    """
+
+    name: str
+    description: str
+    vectors: tuple[PresetVector, ...] = ()
+    detail: PresetDetail | None = None
+    path: Path | None = None
+
+    @property
+    def expanded_vectors(self) -> tuple[PresetVector, ...]:
+        """Every vector with the mirrored twins made explicit, in placement order."""
+        return tuple(v for vector in self.vectors for v in vector.expanded())
+
+    def place(
+        self,
+        landmarks: np.ndarray,
+        *,
+        intensity: float = 1.0,
+        detail_photo: str | os.PathLike[str] | None = None,
+        detail_landmarks: np.ndarray | str | os.PathLike[str] | None = None,
+        image_path: str | os.PathLike[str] | None = None,
+        use_detail: bool = True,
+    ) -> PlacedExpression:
+        """Place the preset on a face.
+
+        Parameters
+        ----------
+        landmarks
+            (68, 2) landmarks of the target face, pixels.
+        intensity
+            Scales every ``d0`` and the detail strength (METHOD.md E6); 0 is the identity.
+        detail_photo
+            A detail source photo replacing the preset's own ``photo`` (the CLI's
+            ``--detail``); its landmarks are ``detail_landmarks`` (an array or a file),
+            else bundled (a bundled face) or detected.
+        image_path
+            The target image's file, if known: when the detail photo is that same file
+            (or has the same landmarks) the detail is skipped, with a note.
+        use_detail
+            False: no detail at all (the CLI's ``--no-detail``).
+
+        Returns
+        -------
+        PlacedExpression
+        """
+        s = _intensity(intensity)
+        pts = np.asarray(landmarks, dtype=np.float64)
+        if pts.shape != (N_LANDMARKS, 2) or not np.all(np.isfinite(pts)):
+            raise ValueError(f"landmarks must be a finite ({N_LANDMARKS}, 2) array")
+        frame = canonical_to_image(pts)
+        controls = tuple(v.place(pts, frame, intensity=s) for v in self.expanded_vectors)
+        notes: list[str] = []
+        detail = None
+        if use_detail:
+            detail = self._place_detail(
+                pts, frame, controls, s, detail_photo, detail_landmarks, image_path, notes
+            )
+        return PlacedExpression(controls, detail, frame, tuple(notes), self.name)
+
+    def _place_detail(
+        self,
+        pts: np.ndarray,
+        frame: Similarity,
+        controls: tuple[ControlVector, ...],
+        intensity: float,
+        detail_photo: str | os.PathLike[str] | None,
+        detail_landmarks: np.ndarray | str | os.PathLike[str] | None,
+        image_path: str | os.PathLike[str] | None,
+        notes: list[str],
+    ) -> Any:
+        spec = self.detail
+        if spec is None:
+            if detail_photo is not None:
+                notes.append(f"preset {self.name!r} has no [detail] regions: detail photo ignored")
+            return None
+        from .imageio import read_image
+        from .landmarks import landmarks_for_image, load_landmarks
+
+        if detail_photo is not None:
+            photo: Path = Path(detail_photo)
+            given = detail_landmarks
+        elif spec.photo_path is not None:
+            photo = spec.photo_path
+            given = detail_landmarks if detail_landmarks is not None else spec.landmarks_path
+        else:
+            return None  # this preset takes detail only from a photo the user gives
+        if _same_path(photo, image_path):
+            notes.append(
+                f"detail skipped: the detail photo {photo.name} is the image itself "
+                "(its own expression detail is already there)"
+            )
+            return None
+        image = read_image(photo)
+        if given is None:
+            source_pts = landmarks_for_image(photo, image)
+        elif isinstance(given, (str, os.PathLike)):
+            source_pts = load_landmarks(given)
+        else:
+            source_pts = np.asarray(given, dtype=np.float64)
+        if source_pts.shape == pts.shape and np.allclose(
+            source_pts, pts, atol=1e-6 * max(1.0, frame.s)
+        ):
+            notes.append(
+                f"detail skipped: the detail photo {photo.name} has this face's landmarks, "
+                "so it is the image itself"
+            )
+            return None
+        moved = warped_landmarks(pts, controls)
+        polygons = [
+            [p.place(moved, frame) for p in region.points]
+            for r in spec.regions
+            for region in r.expanded()
+        ]
+        return _make_detail_spec(
+            image=image,
+            source_points=source_pts[list(ALIGN_INDICES)],
+            target_points=moved[list(ALIGN_INDICES)],
+            polygons=polygons,
+            feather=spec.feather * frame.s,
+            levels=spec.levels,
+            mode=spec.mode,
+            strength=spec.strength * intensity,
+            origin=f"{self.path or self.name}: [detail]",
+        )
+
+    @classmethod
+    def from_pixel_controls(
+        cls,
+        controls: Sequence[ControlVector],
+        landmarks: np.ndarray,
+        *,
+        name: str,
+        description: str,
+        detail: PresetDetail | None = None,
+    ) -> Preset:
+        """A preset from pixel-space vectors on a face (the inverse of :meth:`place`).
+
+        Each vector is anchored to its nearest landmark; its offset, sigma, sigma_q and d0
+        are converted to IOD and its angle to the canonical frame by the inverse of the
+        face's :func:`~elasticgl.face_frame.canonical_to_image`. Placing the result on the
+        same landmarks gives the same vectors back (to rounding). No ``mirror`` pairs are
+        made: every vector is written out.
+        """
+        pts = np.asarray(landmarks, dtype=np.float64)
+        if pts.shape != (N_LANDMARKS, 2) or not np.all(np.isfinite(pts)):
+            raise ValueError(f"landmarks must be a finite ({N_LANDMARKS}, 2) array")
+        _check_text(name, "name")
+        _check_text(description, "description")
+        frame = canonical_to_image(pts)
+        inverse = frame.inverse()
+        vectors = []
+        for c in controls:
+            p = np.array([c.x, c.y])
+            k = int(np.argmin(np.hypot(*(pts - p).T)))
+            ox, oy = inverse.apply_vectors(p - pts[k])
+            sigma_q = None if c.sigma_q == c.sigma else float(c.sigma_q) / frame.s  # type: ignore[arg-type]
+            vectors.append(
+                PresetVector(
+                    anchor=Anchor.of(k),
+                    sigma=c.sigma / frame.s,
+                    d0=c.d0 / frame.s,
+                    offset=(float(ox), float(oy)),
+                    angle=_wrap_degrees(c.theta + math.degrees(frame.angle)),
+                    sigma_q=sigma_q,
+                )
+            )
+        return cls(name=name, description=description, vectors=tuple(vectors), detail=detail)
+
+    def to_table(self) -> dict[str, Any]:
+        """The whole preset as a TOML-ready dict (see :func:`save_preset`)."""
+        data: dict[str, Any] = {
+            "version": PRESET_VERSION,
+            "name": self.name,
+            "description": self.description,
+        }
+        if self.vectors:
+            data["vector"] = [v.to_table() for v in self.vectors]
+        if self.detail is not None:
+            data["detail"] = self.detail.to_table()
+        return data
+
+
+def _make_detail_spec(
+    *,
+    image: np.ndarray,
+    source_points: np.ndarray,
+    target_points: np.ndarray,
+    polygons: list[list[tuple[float, float]]],
+    feather: float,
+    levels: int,
+    mode: str,
+    strength: float,
+    origin: str,
+) -> Any:
+    """The :class:`elasticgl.detail.DetailSpec` for placed regions and alignment pairs."""
+    from .detail import DetailSpec, Region
+
+    regions = []
+    for k, polygon in enumerate(polygons):
+        try:
+            regions.append(Region(np.array(polygon), feather))
+        except ValueError as exc:
+            raise UserError(f"{origin} region #{k + 1} on this face: {exc}") from None
+    return DetailSpec(
+        image,
+        source_points,
+        target_points,
+        tuple(regions),
+        levels=levels,
+        mode=mode,
+        strength=strength,
+        origin=origin,
+    )
+
+
+def _check_text(value: Any, key: str, *, where: str | None = None) -> str:
+    prefix = f"{where}: " if where else ""
+    if not isinstance(value, str) or not value.strip():
+        raise UserError(f"{prefix}'{key}' must be a non-empty string, got {value!r}")
+    if "\n" in value or "\r" in value:
+        raise UserError(f"{prefix}'{key}' must be one line")
+    return value
+
+
+# --------------------------------------------------------------------------- files
+
+
+def parse_preset(data: Mapping[str, Any], *, path: Path) -> Preset:
+    """A :class:`Preset` from parsed TOML ``data``; errors name ``path``."""
+    where = str(path)
+    check_keys(data, TOP_KEYS, where=where)
+    version = data.get("version")
+    if version is None:
+        raise UserError(f"{path}: missing key 'version' (this reader knows version = 1)")
+    if isinstance(version, bool) or version != PRESET_VERSION:
+        raise UserError(f"{path}: 'version' must be {PRESET_VERSION}, got {version!r}")
+    if "name" not in data:
+        raise UserError(f"{path}: missing key 'name'")
+    if "description" not in data:
+        raise UserError(f"{path}: missing key 'description' (one line)")
+    name = _check_text(data["name"], "name", where=where)
+    description = _check_text(data["description"], "description", where=where)
+    raw = data.get("vector", [])
+    if not isinstance(raw, list):
+        raise UserError(f"{path}: 'vector' must be an array of tables ([[vector]])")
+    vectors = tuple(
+        parse_vector(table, where=f"{path}: vector #{k + 1}") for k, table in enumerate(raw)
+    )
+    detail = None
+    if "detail" in data:
+        detail = _parse_detail(data["detail"], where=f"{path}: [detail]", base=path.parent)
+    return Preset(name, description, vectors, detail, path)
+
+
+def bundled_preset_names() -> list[str]:
+    """The names of the bundled presets, sorted."""
+    return sorted(p.stem for p in preset_dir().glob("*.toml"))
+
+
+def load_preset(name_or_path: str | os.PathLike[str]) -> Preset:
+    """Read a preset: a bundled name (``"happy"``) or a TOML file path.
+
+    A value that names an existing file, ends in ``.toml`` or contains a path separator
+    is a path; anything else a bundled name.
+
+    Raises
+    ------
+    UserError
+        Unknown bundled name (the message lists them), missing file, TOML syntax error
+        (with its line), unknown key, landmark index out of range, invalid value; one
+        line naming the file.
+    """
+    text = os.fspath(name_or_path)
+    is_path = (
+        not isinstance(name_or_path, str)
+        or text.endswith(".toml")
+        or os.sep in text
+        or "/" in text
+        or Path(text).is_file()
+    )
+    if is_path:
+        path = Path(text)
+    else:
+        path = preset_dir() / f"{text}.toml"
+        if not path.is_file():
+            raise UserError(
+                f"unknown preset {text!r} (bundled: {', '.join(bundled_preset_names())}; "
+                "or give a .toml file)"
+            )
+    data = load_toml(path, what="preset file")
+    return parse_preset(data, path=path)
+
+
+def list_presets() -> list[Preset]:
+    """The bundled presets, sorted by name."""
+    return [load_preset(preset_dir() / f"{name}.toml") for name in bundled_preset_names()]
+
+
+def _toml_value(value: Any) -> str:
+    """A TOML value on one line: scalars, arrays and inline tables (keys in order)."""
+    from .toml_io import _scalar
+
+    if isinstance(value, Mapping):
+        items = ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items())
+        return "{ " + items + " }" if items else "{}"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return _scalar(value)
+
+
+def _toml_key(key: str) -> str:
+    if key and all(ch.isalnum() or ch in "_-" for ch in key) and key.isascii():
+        return key
+    return _toml_value(str(key))
+
+
+def dumps_preset(preset: Preset, *, base: Path | None = None) -> str:
+    """The preset as TOML text (what :func:`save_preset` writes).
+
+    ``base`` is the folder the file will live in: a detail photo or landmark path is
+    written relative to it (a bundled face name stays a name).
+    """
+    data = preset.to_table()
+    lines = ["# elasticgl expression preset: vectors in IOD units, in the canonical face frame"]
+    for key in ("version", "name", "description"):
+        lines.append(f"{key} = {_toml_value(data[key])}")
+    for table in data.get("vector", []):
+        lines.append("")
+        lines.append("[[vector]]")
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in table.items())
+    detail = preset.detail
+    if detail is not None:
+        table = dict(data["detail"])
+        regions = table.pop("region")
+        if base is not None:
+            if detail.photo is not None and detail.photo not in bundled_faces():
+                assert detail.photo_path is not None
+                table["photo"] = Path(os.path.relpath(detail.photo_path, base)).as_posix()
+            if detail.landmarks_path is not None and detail.landmarks is not None:
+                rel = os.path.relpath(detail.landmarks_path, base)
+                table["landmarks"] = Path(rel).as_posix()
+        lines.append("")
+        lines.append("[detail]")
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in table.items())
+        for region in regions:
+            lines.append("")
+            lines.append("[[detail.region]]")
+            lines.extend(f"{k} = {_toml_value(v)}" for k, v in region.items())
+    return "\n".join(lines) + "\n"
+
+
+def save_preset(path: str | os.PathLike[str], preset: Preset) -> None:
+    """Write ``preset`` as a TOML preset file, atomically (numbers round-trip exactly).
+
+    A detail photo or landmark path is rewritten relative to the new file's folder.
+    """
+    from .imageio import atomic_output
+
+    path = Path(path)
+    text = dumps_preset(preset, base=path.resolve().parent)
+    with atomic_output(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
