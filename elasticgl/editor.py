@@ -1,0 +1,404 @@
+"""The preview window's editing model: vectors, selection, drags, undo, hit testing.
+
+Pure Python (no GL, no glfw) so it is tested without a window. Every coordinate here is in
+image pixels (origin top-left, y down, METHOD.md section 2) except in :class:`Letterbox`,
+which maps between the image and the window's framebuffer pixels.
+
+Gestures follow the paper's Figure 1: a control vector is a red control point ``P1`` and a
+green direction point. Dragging the red point moves the vector, dragging the green point
+turns it (only the direction counts, METHOD.md 1.1); scrolling over a vector scales its
+sigma (and sigma_q with it), Shift+scroll changes d0. Each gesture is one undo step: the
+changes of one drag, of consecutive scroll notches on one vector or of one slider drag are
+merged (:meth:`Editor.end_gesture` closes a gesture).
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from .controls import ControlVector
+
+#: sigma is multiplied by this per scroll notch (up enlarges).
+SIGMA_STEP = 1.1
+#: d0 changes by this many pixels per Shift+scroll notch.
+D0_STEP = 0.5
+#: smallest sigma a scroll can reach, pixels.
+MIN_SIGMA = 0.5
+#: a new vector's sigma and d0 when there are none to copy from (pixels), and its angle.
+DEFAULT_SIGMA = 15.0
+DEFAULT_D0 = 5.0
+DEFAULT_ANGLE = 90.0
+#: undo steps kept.
+HISTORY = 500
+
+POINT = "point"
+TIP = "tip"
+RING = "ring"
+
+
+@dataclass(frozen=True)
+class Hit:
+    """What a position hits: vector ``index``, its ``part`` (``point``, ``tip`` or ``ring``:
+    inside the 1-sigma ellipse) and the distance in image pixels (normalised for ``ring``)."""
+
+    index: int
+    part: str
+    distance: float
+
+
+@dataclass(frozen=True)
+class Letterbox:
+    """Where an image of ``image_size`` is drawn in a canvas: fit, aspect kept, centred.
+
+    All fields are framebuffer pixels with the origin at the top-left of the window;
+    ``x, y, width, height`` is the drawn rectangle (integers, so the GL viewport is exact).
+    """
+
+    image_size: tuple[int, int]
+    x: int
+    y: int
+    width: int
+    height: int
+
+    @classmethod
+    def fit(
+        cls, image_size: tuple[int, int], canvas: tuple[float, float, float, float]
+    ) -> Letterbox:
+        """Fit ``image_size = (W, H)`` into ``canvas = (x, y, w, h)`` (framebuffer pixels)."""
+        iw, ih = image_size
+        cx, cy, cw, ch = canvas
+        scale = min(cw / iw, ch / ih) if cw > 0 and ch > 0 else 0.0
+        width = max(1, round(iw * scale))
+        height = max(1, round(ih * scale))
+        x = round(cx + (cw - width) / 2)
+        y = round(cy + (ch - height) / 2)
+        return cls((iw, ih), x, y, width, height)
+
+    @property
+    def scale(self) -> tuple[float, float]:
+        """Framebuffer pixels per image pixel, horizontally and vertically."""
+        return (self.width / self.image_size[0], self.height / self.image_size[1])
+
+    def to_image(self, fx: float, fy: float) -> tuple[float, float]:
+        """Framebuffer pixel position (top-left origin) -> image pixels."""
+        sx, sy = self.scale
+        return ((fx - self.x) / sx, (fy - self.y) / sy)
+
+    def to_framebuffer(self, x: float, y: float) -> tuple[float, float]:
+        """Image pixels -> framebuffer pixel position (top-left origin)."""
+        sx, sy = self.scale
+        return (self.x + x * sx, self.y + y * sy)
+
+    def contains(self, fx: float, fy: float) -> bool:
+        """Whether a framebuffer position lies on the drawn image."""
+        return self.x <= fx < self.x + self.width and self.y <= fy < self.y + self.height
+
+    def gl_viewport(self, framebuffer_height: int) -> tuple[int, int, int, int]:
+        """The rectangle as a GL viewport (origin bottom-left)."""
+        return (self.x, framebuffer_height - self.y - self.height, self.width, self.height)
+
+
+def handle_position(c: ControlVector, min_length: float = 0.0) -> tuple[float, float]:
+    """The green direction point drawn for ``c``: ``P1 + max(d0, min_length) * u``.
+
+    ``min_length`` (image pixels) keeps the handle grabbable for small ``d0``.
+    """
+    ux, uy = c.direction
+    length = max(c.d0, min_length)
+    if length <= 0:
+        length = c.sigma
+    return (c.x + length * ux, c.y + length * uy)
+
+
+def _ring_distance(c: ControlVector, x: float, y: float) -> float:
+    """Distance of (x, y) from ``P1`` in units of the 1-sigma ellipse (1 on the ellipse)."""
+    ux, uy = c.direction
+    rx, ry = x - c.x, y - c.y
+    ri = rx * ux + ry * uy
+    rq = -rx * uy + ry * ux
+    sq = c.sigma_q if c.sigma_q is not None else c.sigma
+    return math.hypot(ri / c.sigma, rq / sq)
+
+
+def hit_test(
+    controls: Sequence[ControlVector],
+    x: float,
+    y: float,
+    *,
+    tolerance: float,
+    min_length: float = 0.0,
+    prefer: int | None = None,
+) -> Hit | None:
+    """The vector part at image position (x, y), or None.
+
+    A red or green point within ``tolerance`` image pixels wins (the nearest; on a tie the
+    vector ``prefer``, then the red point); otherwise the vector whose 1-sigma ellipse
+    contains the position most centrally is hit as ``ring``.
+    """
+    best: tuple[float, int, int, Hit] | None = None
+    for k, c in enumerate(controls):
+        for rank, (part, (px, py)) in enumerate(
+            ((POINT, (c.x, c.y)), (TIP, handle_position(c, min_length)))
+        ):
+            d = math.hypot(x - px, y - py)
+            if d <= tolerance:
+                key = (d, 0 if k == prefer else 1, rank, Hit(k, part, d))
+                if best is None or key[:3] < best[:3]:
+                    best = key
+    if best is not None:
+        return best[3]
+    ring: Hit | None = None
+    for k, c in enumerate(controls):
+        d = _ring_distance(c, x, y)
+        if d <= 1.0 and (ring is None or d < ring.distance):
+            ring = Hit(k, RING, d)
+    return ring
+
+
+def _moved(c: ControlVector, dx: float, dy: float) -> ControlVector:
+    changes: dict[str, object] = {"x": c.x + dx, "y": c.y + dy}
+    if c.toward is not None:
+        changes["toward"] = (c.toward[0] + dx, c.toward[1] + dy)
+    return c.replace(**changes)
+
+
+def angle_towards(c: ControlVector, x: float, y: float) -> float | None:
+    """The angle in [0, 360) degrees (CCW on screen from +x) from ``P1`` to (x, y); None at
+    ``P1``."""
+    dx, dy = x - c.x, y - c.y
+    if dx == 0 and dy == 0:
+        return None
+    return math.degrees(math.atan2(-dy, dx)) % 360.0
+
+
+@dataclass
+class _Drag:
+    index: int
+    part: str
+    start: tuple[float, float]  # cursor at the press, image pixels
+    grab: tuple[float, float]  # the grabbed point minus the cursor at the press
+    original: ControlVector
+    gesture: int
+
+
+class Editor:
+    """The vectors being edited, the selection, the current drag and the undo history.
+
+    ``controls`` are the vectors at full intensity in image pixels; ``revision`` grows by
+    one on every change, so a view can tell when to re-upload them.
+    """
+
+    def __init__(self, controls: Sequence[ControlVector] = (), *, history: int = HISTORY) -> None:
+        self.controls: tuple[ControlVector, ...] = tuple(controls)
+        self.selected: int | None = None
+        self.revision = 0
+        self._undo: list[tuple[tuple[ControlVector, ...], int | None]] = []
+        self._redo: list[tuple[tuple[ControlVector, ...], int | None]] = []
+        self._history = history
+        self._gesture_key: object = None
+        self._gestures = 0
+        self.drag: _Drag | None = None
+
+    # -- history ----------------------------------------------------------------------------
+    def _commit(self, controls: Sequence[ControlVector], *, key: object = None) -> None:
+        """Make ``controls`` current; one undo step unless ``key`` continues the gesture."""
+        controls = tuple(controls)
+        if controls == self.controls:
+            return
+        if key is None or key != self._gesture_key:
+            self._undo.append((self.controls, self.selected))
+            del self._undo[: -self._history]
+        self._gesture_key = key
+        self._redo.clear()
+        self.controls = controls
+        if self.selected is not None and self.selected >= len(controls):
+            self.selected = None
+        self.revision += 1
+
+    def end_gesture(self) -> None:
+        """Close the current gesture: the next change is a new undo step."""
+        self._gesture_key = None
+
+    @property
+    def can_undo(self) -> bool:
+        """Whether :meth:`undo` has something to undo."""
+        return bool(self._undo)
+
+    @property
+    def can_redo(self) -> bool:
+        """Whether :meth:`redo` has something to redo."""
+        return bool(self._redo)
+
+    def undo(self) -> bool:
+        """Go back one step; False if there is none."""
+        self.cancel_drag()
+        if not self._undo:
+            return False
+        self._redo.append((self.controls, self.selected))
+        self.controls, self.selected = self._undo.pop()
+        self._gesture_key = None
+        self.revision += 1
+        return True
+
+    def redo(self) -> bool:
+        """Redo the last undone step; False if there is none."""
+        self.cancel_drag()
+        if not self._redo:
+            return False
+        self._undo.append((self.controls, self.selected))
+        self.controls, self.selected = self._redo.pop()
+        self._gesture_key = None
+        self.revision += 1
+        return True
+
+    # -- whole-set changes ------------------------------------------------------------------
+    def replace_all(self, controls: Sequence[ControlVector], *, record: bool = True) -> None:
+        """Replace every vector (a reload from disk); an undo step when ``record``."""
+        self.cancel_drag()
+        self.end_gesture()
+        if record:
+            self._commit(controls)
+        else:
+            self.controls = tuple(controls)
+            self._undo.clear()
+            self._redo.clear()
+            self.revision += 1
+        self.end_gesture()
+        if self.selected is not None and self.selected >= len(self.controls):
+            self.selected = None
+
+    def update(self, index: int, **changes: object) -> None:
+        """Change fields of vector ``index`` (``x``, ``y``, ``sigma``, ``sigma_q``, ``d0``,
+        ``angle``); a slider drag of one field is one undo step.
+
+        Raises ValueError for invalid values (the vector is left as it was).
+        """
+        new = self.controls[index].replace(**changes)
+        controls = list(self.controls)
+        controls[index] = new
+        self._commit(controls, key=("edit", index, tuple(sorted(changes))))
+
+    def add(self, x: float, y: float) -> int:
+        """Add a vector at (x, y) like the selected one (or the median of all); select it."""
+        if self.controls:
+            like = (
+                self.controls[self.selected]
+                if self.selected is not None
+                else ControlVector(
+                    x,
+                    y,
+                    statistics.median(c.sigma for c in self.controls),
+                    statistics.median(c.d0 for c in self.controls),
+                    angle=DEFAULT_ANGLE,
+                )
+            )
+            sigma, d0 = like.sigma, like.d0
+            sigma_q = like.sigma_q
+        else:
+            sigma, d0, sigma_q = DEFAULT_SIGMA, DEFAULT_D0, None
+        self.end_gesture()
+        self._commit(
+            (*self.controls, ControlVector(x, y, sigma, d0, angle=DEFAULT_ANGLE, sigma_q=sigma_q))
+        )
+        self.end_gesture()
+        self.selected = len(self.controls) - 1
+        return self.selected
+
+    def delete(self, index: int | None = None) -> bool:
+        """Remove vector ``index`` (default: the selected one); False if there is none."""
+        index = self.selected if index is None else index
+        if index is None or not 0 <= index < len(self.controls):
+            return False
+        self.cancel_drag()
+        self.end_gesture()
+        self._commit(self.controls[:index] + self.controls[index + 1 :])
+        self.end_gesture()
+        self.selected = None
+        return True
+
+    # -- pointer gestures -------------------------------------------------------------------
+    def press(self, x: float, y: float, *, tolerance: float, min_length: float = 0.0) -> Hit | None:
+        """A button press at image position (x, y): select what it hits, start a drag on a
+        red or green point. A press on nothing clears the selection."""
+        self.cancel_drag()
+        hit = hit_test(
+            self.controls, x, y, tolerance=tolerance, min_length=min_length, prefer=self.selected
+        )
+        self.end_gesture()
+        if hit is None:
+            self.selected = None
+            return None
+        self.selected = hit.index
+        c = self.controls[hit.index]
+        if hit.part in (POINT, TIP):
+            px, py = (c.x, c.y) if hit.part == POINT else handle_position(c, min_length)
+            self._gestures += 1
+            self.drag = _Drag(hit.index, hit.part, (x, y), (px - x, py - y), c, self._gestures)
+        return hit
+
+    def move(self, x: float, y: float) -> bool:
+        """The cursor moved to (x, y) during a drag; True if a vector changed."""
+        drag = self.drag
+        if drag is None:
+            return False
+        c = drag.original
+        if drag.part == POINT:
+            new = _moved(c, x - drag.start[0], y - drag.start[1])
+        else:
+            angle = angle_towards(c, x + drag.grab[0], y + drag.grab[1])
+            if angle is None:
+                return False
+            new = c.replace(angle=angle)
+        controls = list(self.controls)
+        controls[drag.index] = new
+        before = self.revision
+        self._commit(controls, key=("drag", drag.gesture))
+        return self.revision != before
+
+    def release(self) -> None:
+        """The button was released: the drag (if any) ends as one undo step."""
+        self.drag = None
+        self.end_gesture()
+
+    def cancel_drag(self) -> None:
+        """Forget a drag in progress (its changes stay; undo reverts them)."""
+        if self.drag is not None:
+            self.drag = None
+            self.end_gesture()
+
+    def scroll(
+        self,
+        x: float,
+        y: float,
+        notches: float,
+        *,
+        d0: bool = False,
+        tolerance: float,
+        min_length: float = 0.0,
+    ) -> Hit | None:
+        """Scroll over image position (x, y): ``notches`` > 0 enlarges sigma (times
+        :data:`SIGMA_STEP` per notch; sigma_q keeps its ratio) or, with ``d0``, adds
+        :data:`D0_STEP` pixels per notch to d0 (never below 0). Returns the vector hit."""
+        hit = hit_test(
+            self.controls, x, y, tolerance=tolerance, min_length=min_length, prefer=self.selected
+        )
+        if hit is None or notches == 0:
+            return hit
+        c = self.controls[hit.index]
+        if d0:
+            new = c.replace(d0=max(0.0, c.d0 + D0_STEP * notches))
+            key: object = ("d0", hit.index)
+        else:
+            factor = SIGMA_STEP**notches
+            sigma = max(MIN_SIGMA, c.sigma * factor)
+            sq = c.sigma_q if c.sigma_q is not None else c.sigma
+            new = c.replace(sigma=sigma, sigma_q=sq * sigma / c.sigma)
+            key = ("sigma", hit.index)
+        controls = list(self.controls)
+        controls[hit.index] = new
+        self._commit(controls, key=key)
+        self.selected = hit.index
+        return hit
