@@ -70,6 +70,13 @@ def random_scene(
             return controls
 
 
+def grid_nodes(grid) -> np.ndarray:
+    """Positions (N, 2) of the field grid's nodes, row by row."""
+    xs = grid.origin + np.arange(grid.columns) * grid.step
+    ys = grid.origin + np.arange(grid.rows) * grid.step
+    return np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
+
+
 def field_the_shader_uses(gl, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Read the GPU's field grid back and interpolate it bilinearly at ``points``."""
     grid, t0, _ = gl.pipeline.warp_pass.read_field()
@@ -98,14 +105,7 @@ def test_field_and_inverse_residual_meet_the_bounds(gl, seed):
     x = reference.pixel_centres(shape).reshape(-1, 2)
 
     d_shader, nodes = field_the_shader_uses(gl, y)
-    grid = gl.pipeline.warp_pass.grid
-    node_points = np.stack(
-        np.meshgrid(
-            grid.origin + np.arange(grid.columns) * grid.step,
-            grid.origin + np.arange(grid.rows) * grid.step,
-        ),
-        axis=-1,
-    ).reshape(-1, 2)
+    node_points = grid_nodes(gl.pipeline.warp_pass.grid)
     np.testing.assert_allclose(
         nodes[..., :2].reshape(-1, 2), reference.displacement(node_points, controls), atol=1e-3
     )
@@ -183,13 +183,7 @@ def test_superposition_of_fields_on_gpu(gl):
     gl.inverse_map((64, 64), [a, b], field_step=2.0)
     grid, t0, _ = gl.pipeline.warp_pass.read_field()
     nodes = np.frombuffer(t0, dtype=np.float32).reshape(grid.rows, grid.columns, 4)[..., :2]
-    pts = np.stack(
-        np.meshgrid(
-            grid.origin + np.arange(grid.columns) * grid.step,
-            grid.origin + np.arange(grid.rows) * grid.step,
-        ),
-        axis=-1,
-    ).reshape(-1, 2)
+    pts = grid_nodes(grid)
     summed = reference.displacement(pts, [a]) + reference.displacement(pts, [b])
     np.testing.assert_allclose(nodes.reshape(-1, 2), summed, atol=1e-3)
 
