@@ -299,3 +299,16 @@ def test_default_newton_steps_converge_for_d0_equal_sigma(gl):
     assert positions[..., 2].max() < 0.05
     contraction = 10 / 10 * math.exp(-0.5)
     assert contraction**3 > 0.2  # three fixed-point steps would leave > 20 % of the error
+
+
+def test_missing_egl_is_a_clear_runtime_error(monkeypatch):
+    import moderngl
+
+    from elasticgl.renderer import Renderer
+
+    def fail(**kwargs):
+        raise Exception("libEGL.so.1: cannot open shared object file")
+
+    monkeypatch.setattr(moderngl, "create_standalone_context", fail)
+    with pytest.raises(RuntimeError, match=r"libEGL\.so\.1.*apt-get install libegl1"):
+        Renderer()
