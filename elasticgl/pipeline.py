@@ -1,5 +1,8 @@
 """The pipeline: composes the passes over one image. It never creates a context.
 
+Passes: the warp (METHOD.md 1.3, E2), then, when a detail source is set, the
+Laplacian-pyramid detail transfer (1.5, E5) on the warped frame, all on the GPU.
+
 The same pipeline serves the headless :class:`elasticgl.Renderer`, the preview window
 and video export; each hands it the context it owns.
 """
@@ -14,7 +17,8 @@ import numpy as np
 from .controls import ControlVector, auto_field_step
 from .errors import UserError
 from .gl import max_texture_size, release
-from .passes import WarpPass
+from .passes import DetailPass, WarpPass
+from .reference import DETAIL_MODES
 
 #: Newton steps of the inverse warp by default (METHOD.md E2; measured in tests/test_renderer.py).
 DEFAULT_NEWTON_STEPS = 3
@@ -34,6 +38,39 @@ def resolve_field_step(field_step: FieldStep, controls: Sequence[ControlVector])
     return step
 
 
+#: Shared libraries tried, in order, for ``glFlush`` (moderngl does not expose it).
+_GL_LIBRARIES = (
+    "libOpenGL.so.0",
+    "libGL.so.1",
+    "libGL.so",
+    "opengl32",
+    "/System/Library/Frameworks/OpenGL.framework/OpenGL",
+)
+_gl_flush_fn: list = []  # [the function, or None], once looked up
+
+
+def _gl_flush() -> None:
+    """Call ``glFlush`` of the GL library (GLVND dispatches it to the current context).
+
+    A no-op where no library has it.
+    """
+    if not _gl_flush_fn:
+        import ctypes
+
+        found = None
+        for name in _GL_LIBRARIES:
+            try:
+                fn = ctypes.CDLL(name).glFlush
+            except (OSError, AttributeError):
+                continue
+            fn.restype, fn.argtypes = None, []
+            found = fn
+            break
+        _gl_flush_fn.append(found)
+    if _gl_flush_fn[0] is not None:
+        _gl_flush_fn[0]()
+
+
 class Pipeline:
     """Owns the image texture, the output target and the passes, in a context it is given."""
 
@@ -47,6 +84,13 @@ class Pipeline:
         self._positions_fbo: moderngl.Framebuffer | None = None
         self.components = 4
         self.image_uploads = 0
+        self.detail_pass: DetailPass | None = None  # made on the first set_detail()
+        self.detail_mode = "rgb"
+        self.detail_first_level = 0
+        self._detail_strength = 1.0
+        self._warped: moderngl.Texture | None = None  # the warp's output when detail follows
+        self._warped_fbo: moderngl.Framebuffer | None = None
+        self.detail_uploads = 0
 
     @property
     def size(self) -> tuple[int, int]:
@@ -97,18 +141,114 @@ class Pipeline:
         """Set the control vectors (uploaded only when they change)."""
         self.warp_pass.set_controls(controls)
 
+    @property
+    def has_detail(self) -> bool:
+        """Whether a detail source is set (see :meth:`set_detail`)."""
+        return self.detail_pass is not None and self.detail_pass.has_source
+
+    @property
+    def detail_strength(self) -> float:
+        """The detail weight; set it per frame (E6) without rebuilding the cached pyramids."""
+        return self._detail_strength
+
+    @detail_strength.setter
+    def detail_strength(self, strength: float) -> None:
+        strength = float(strength)
+        if not (strength >= 0.0 and strength != float("inf")):
+            raise ValueError(f"detail strength must be finite and >= 0, got {strength!r}")
+        self._detail_strength = strength
+
+    def set_detail(
+        self,
+        source: np.ndarray | None,
+        mask: np.ndarray | None,
+        *,
+        levels: int = 1,
+        mode: str = "rgb",
+        strength: float = 1.0,
+        first_level: int = 0,
+    ) -> None:
+        """Set (or with ``None, None`` clear) the detail the second pass blends in.
+
+        Parameters
+        ----------
+        source
+            uint8 ndarray (H, W, 3), already aligned to the image (:mod:`elasticgl.detail`).
+        mask
+            float ndarray (H, W) in [0, 1].
+        levels, mode, strength, first_level
+            As :func:`elasticgl.reference.transfer_detail`.
+
+        The source's Laplacian and the mask's Gaussian pyramids are built on the GPU here,
+        once, and reused by every :meth:`render` until the next ``set_detail``.
+        """
+        if source is None and mask is None:
+            if self.detail_pass is not None:
+                self.detail_pass.clear()
+            return
+        if source is None or mask is None:
+            raise ValueError("give both a detail source and a mask, or neither (to clear)")
+        if mode not in DETAIL_MODES:
+            raise ValueError(f"mode must be one of {DETAIL_MODES}, got {mode!r}")
+        if isinstance(first_level, bool) or not 0 <= int(first_level) < int(levels):
+            raise ValueError(f"first_level must be 0..levels - 1, got {first_level!r}")
+        self.detail_strength = strength
+        if self.detail_pass is None:
+            self.detail_pass = DetailPass(self.ctx)
+        self.detail_pass.set_source(source, mask, levels=levels)
+        self.detail_mode = mode
+        self.detail_first_level = int(first_level)
+        self.detail_uploads += 1
+
+    def _ensure_warped(
+        self, size: tuple[int, int]
+    ) -> tuple[moderngl.Texture, moderngl.Framebuffer]:
+        if self._warped is None or self._warped.size != size:
+            self._release_warped()
+            self._warped = self.ctx.texture(size, 4)
+            self._warped.repeat_x = self._warped.repeat_y = False
+            self._warped_fbo = self.ctx.framebuffer(color_attachments=[self._warped])
+        assert self._warped_fbo is not None
+        return self._warped, self._warped_fbo
+
     def render(
-        self, *, iterations: int | None = None, field_step: FieldStep = "auto"
+        self,
+        *,
+        iterations: int | None = None,
+        field_step: FieldStep = "auto",
+        warp: bool = True,
+        detail: bool = True,
     ) -> moderngl.Texture:
-        """Run the passes into the output texture and return it (no readback)."""
+        """Run the passes into the output texture and return it (no readback).
+
+        ``warp=False`` skips the warp (the image goes to the detail pass as it is; needs a
+        detail source); ``detail=False`` skips the detail pass even when one is set.
+        """
         if self.source is None or self.output_fbo is None or self.output is None:
             raise RuntimeError("no image: call set_image() first")
-        self.warp_pass.render(
-            self.source,
-            self.output_fbo,
-            newton_steps=DEFAULT_NEWTON_STEPS if iterations is None else int(iterations),
-            field_step=resolve_field_step(field_step, self.warp_pass.controls),
-        )
+        use_detail = detail and self.has_detail
+        if not warp and not use_detail:
+            raise ValueError("render(warp=False) needs a detail source: call set_detail()")
+        image = self.source
+        if warp:
+            target = self.output_fbo
+            if use_detail:
+                image, target = self._ensure_warped(self.source.size)
+            self.warp_pass.render(
+                self.source,
+                target,
+                newton_steps=DEFAULT_NEWTON_STEPS if iterations is None else int(iterations),
+                field_step=resolve_field_step(field_step, self.warp_pass.controls),
+            )
+        if use_detail:
+            assert self.detail_pass is not None
+            self.detail_pass.render(
+                image,
+                self.output_fbo,
+                strength=self._detail_strength,
+                mode=self.detail_mode,
+                first_level=self.detail_first_level,
+            )
         return self.output
 
     def read(self) -> np.ndarray:
@@ -118,6 +258,16 @@ class Pipeline:
         width, height = self.size
         data = self.output_fbo.read(components=self.components, alignment=1)
         return np.frombuffer(data, dtype=np.uint8).reshape(height, width, self.components).copy()
+
+    def flush(self) -> None:
+        """Start the commands issued so far without waiting for them (``glFlush``).
+
+        The caller can then do CPU work (encode the previous frame) while the GPU renders;
+        :meth:`read` waits for the result as before. On llvmpipe nothing is rasterised
+        until a flush or a readback, so this is what lets rendering overlap encoding
+        (measured in ``bench/animate.py``). A no-op where no ``glFlush`` is found.
+        """
+        _gl_flush()
 
     def render_positions(
         self, *, iterations: int | None = None, field_step: FieldStep = "auto"
@@ -144,6 +294,11 @@ class Pipeline:
         self.source = self.output = None
         self.output_fbo = None
 
+    def _release_warped(self) -> None:
+        release(self.ctx, self._warped_fbo, self._warped)
+        self._warped = None
+        self._warped_fbo = None
+
     def _release_positions(self) -> None:
         release(self.ctx, self._positions_fbo, self._positions)
         self._positions = None
@@ -152,5 +307,9 @@ class Pipeline:
     def release(self) -> None:
         """Release every GL object the pipeline and its passes made."""
         self._release_positions()
+        self._release_warped()
         self._release_image()
         self.warp_pass.release()
+        if self.detail_pass is not None:
+            self.detail_pass.release()
+            self.detail_pass = None

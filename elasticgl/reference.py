@@ -174,8 +174,13 @@ def first_order_warp(image: np.ndarray, controls: Sequence[ControlVector]) -> np
 #     expand(G)  = 4 w * up(G),         up() puts G at the even pixels, zeros elsewhere
 #     G_0 = image,  G_{l+1} = reduce(G_l)                 (Gaussian pyramid)
 #     L_l = G_l - expand(G_{l+1}),  l < N;   L_N = G_N    (Laplacian pyramid)
-#     L'_l = L_l(T) + strength * m_l * (L_l(S) - L_l(T)),  l < levels     (the blend)
-#     L'_l = L_l(T),  l >= levels;   result = collapse(L'),  m = G(mask)
+#     L'_l = L_l(T) + strength * m_l * (L_l(S) - L_l(T)),  first_level <= l < levels
+#     L'_l = L_l(T) otherwise;   result = collapse(L'),  m = G(mask)
+#
+# first_level = 0 is the paper's scheme (levels = 1: the finest level replaced). A higher
+# first_level keeps the target's own finest bands (E5's "more than the finest level"): a
+# source face smaller than the target's is magnified by the alignment, so its finest bands
+# hold nothing, and blending them would only wipe out the target's own skin texture.
 #
 # Border rule, the same in the shaders: reflect-101 (``dcb|abcd|cba``, OpenCV's
 # BORDER_REFLECT_101), applied at the resolution the kernel runs at. For ``expand`` that is
@@ -331,7 +336,12 @@ def ycbcr_to_rgb(ycc: np.ndarray) -> np.ndarray:
 
 
 def _check_detail_inputs(
-    target: np.ndarray, source: np.ndarray, mask: np.ndarray, levels: int, mode: str
+    target: np.ndarray,
+    source: np.ndarray,
+    mask: np.ndarray,
+    levels: int,
+    mode: str,
+    first_level: int,
 ) -> None:
     if target.ndim != 3 or target.shape[2] != 3 or source.shape != target.shape:
         raise ValueError(
@@ -344,6 +354,8 @@ def _check_detail_inputs(
             f"levels must be 1..{max_levels(target.shape[:2])} for a "
             f"{target.shape[1]}x{target.shape[0]} image, got {levels}"
         )
+    if not 0 <= first_level < levels:
+        raise ValueError(f"first_level must be 0..{levels - 1} (below levels), got {first_level}")
     if mode not in DETAIL_MODES:
         raise ValueError(f"mode must be one of {DETAIL_MODES}, got {mode!r}")
 
@@ -356,10 +368,11 @@ def transfer_detail(
     levels: int = 1,
     mode: str = "rgb",
     strength: float = 1.0,
+    first_level: int = 0,
 ) -> np.ndarray:
     """Blend the finest ``levels`` Laplacian bands of ``source`` into ``target`` inside ``mask``.
 
-    Level by level for ``l < levels``:
+    Level by level for ``first_level <= l < levels``:
     ``L'_l = L_l(target) + strength * m_l * (L_l(source) - L_l(target))``, with ``m_l`` the
     mask's Gaussian pyramid; the coarser levels stay the target's; then collapse.
     ``levels=1`` is the paper's step (1.5): the finest level replaced inside the mask.
@@ -378,6 +391,9 @@ def transfer_detail(
         source of another skin tone adds no colour (E5).
     strength
         Weight of the source's detail, >= 0 (1: replace inside the mask).
+    first_level
+        The finest level blended, ``0 <= first_level < levels`` (0, the default, is the
+        paper's); the bands below it stay the target's.
 
     Returns
     -------
@@ -386,25 +402,32 @@ def transfer_detail(
     target = np.asarray(target, dtype=np.float64)
     source = np.asarray(source, dtype=np.float64)
     mask = np.asarray(mask, dtype=np.float64)
-    _check_detail_inputs(target, source, mask, levels, mode)
+    _check_detail_inputs(target, source, mask, levels, mode, first_level)
+    blend_levels = range(first_level, levels)
     if mode == "luma":
         target_ycc = rgb_to_ycbcr(target)
-        y = _blend(target_ycc[..., 0], rgb_to_ycbcr(source)[..., 0], mask, levels, strength)
+        source_y = rgb_to_ycbcr(source)[..., 0]
+        y = _blend(target_ycc[..., 0], source_y, mask, levels, blend_levels, strength)
         result = ycbcr_to_rgb(np.stack([y, target_ycc[..., 1], target_ycc[..., 2]], axis=-1))
     else:
-        result = _blend(target, source, mask, levels, strength)
+        result = _blend(target, source, mask, levels, blend_levels, strength)
     return np.clip(result, 0.0, 255.0)
 
 
 def _blend(
-    target: np.ndarray, source: np.ndarray, mask: np.ndarray, levels: int, strength: float
+    target: np.ndarray,
+    source: np.ndarray,
+    mask: np.ndarray,
+    levels: int,
+    blend_levels: range,
+    strength: float,
 ) -> np.ndarray:
     """The level-by-level blend and collapse of :func:`transfer_detail`, unclipped."""
     bands_t = laplacian_pyramid(target, levels)
     bands_s = laplacian_pyramid(source, levels)
     weights = gaussian_pyramid(mask, levels - 1)  # m_0 .. m_{levels-1}
     blended = list(bands_t)
-    for l in range(levels):
+    for l in blend_levels:
         m = weights[l] if target.ndim == 2 else weights[l][..., None]
         blended[l] = bands_t[l] + strength * m * (bands_s[l] - bands_t[l])
     return collapse(blended)

@@ -1,9 +1,14 @@
-"""The headless renderer: one EGL context, one pipeline, NumPy in and out."""
+"""The headless renderer: one EGL context, one pipeline, NumPy in and out.
+
+:meth:`Renderer.warp` is the warp alone; :meth:`Renderer.transfer_detail` the detail pass
+alone; :meth:`Renderer.render` both, the paper's two stages (METHOD.md 1.4, 1.5).
+"""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from types import TracebackType
+from typing import TYPE_CHECKING
 
 import moderngl
 import numpy as np
@@ -11,6 +16,9 @@ import numpy as np
 from .controls import ControlVector
 from .gl import create_context, renderer_string
 from .pipeline import FieldStep, Pipeline
+
+if TYPE_CHECKING:
+    from .detail import DetailSpec
 
 
 class Renderer:
@@ -37,6 +45,8 @@ class Renderer:
             self.ctx.release()
             raise
         self._closed = False
+        # the DetailSpec and image shape whose aligned source and mask the pipeline holds
+        self._detail_key: tuple[DetailSpec, tuple[int, int]] | None = None
 
     @property
     def gl_renderer(self) -> str:
@@ -77,6 +87,108 @@ class Renderer:
         """
         self._check_open()
         self.pipeline.set_image(image)
+        self.pipeline.set_controls(controls)
+        self.pipeline.render(iterations=iterations, field_step=field_step, detail=False)
+        return self.pipeline.read()
+
+    def transfer_detail(
+        self,
+        target: np.ndarray,
+        source: np.ndarray,
+        mask: np.ndarray,
+        *,
+        levels: int = 1,
+        mode: str = "rgb",
+        strength: float = 1.0,
+        first_level: int = 0,
+    ) -> np.ndarray:
+        """The detail pass alone: :func:`elasticgl.reference.transfer_detail` on the GPU.
+
+        Parameters
+        ----------
+        target, source
+            uint8 ndarrays (H, W, 3), already aligned to each other.
+        mask
+            float ndarray (H, W) in [0, 1]: where the source's detail is taken.
+        levels, mode, strength, first_level
+            Pyramid levels ``first_level <= l < levels`` to blend (``levels=1`` = the
+            paper's step), ``"rgb"`` or ``"luma"``, and the weight (>= 0).
+
+        Returns
+        -------
+        uint8 ndarray (H, W, 3).
+        """
+        self._check_open()
+        if not isinstance(target, np.ndarray) or target.ndim != 3 or target.shape[2] != 3:
+            raise ValueError(f"target must be a uint8 ndarray (H, W, 3), got {target!r:.60}")
+        self.pipeline.set_image(target)
+        self._detail_key = None  # the pipeline's detail is now this one
+        self.pipeline.set_detail(
+            source, mask, levels=levels, mode=mode, strength=strength, first_level=first_level
+        )
+        self.pipeline.render(warp=False)
+        return self.pipeline.read()
+
+    def render(
+        self,
+        image: np.ndarray,
+        controls: Sequence[ControlVector],
+        *,
+        detail: DetailSpec | None = None,
+        intensity: float = 1.0,
+        iterations: int | None = None,
+        field_step: FieldStep = "auto",
+    ) -> np.ndarray:
+        """Warp ``image`` and blend ``detail`` into the warped frame, in one go on the GPU.
+
+        Parameters
+        ----------
+        image
+            uint8 ndarray (H, W, 3) or (H, W, 4) (alpha is kept from the warp).
+        controls
+            Control vectors in pixels.
+        detail
+            The detail source, its alignment and regions (:class:`elasticgl.detail.DetailSpec`);
+            None renders the warp alone (as :meth:`warp`).
+        intensity
+            Expression intensity s >= 0 (E6): scales every ``d0`` and the detail strength.
+        iterations, field_step
+            As :meth:`warp`.
+
+        The aligned source and the mask are prepared once per (``detail`` object, image
+        size) and their pyramids kept on the GPU, so rendering frames of one animation
+        only warps and blends.
+
+        Raises
+        ------
+        UserError
+            The detail source cannot be read, or ``levels`` is more than the image allows.
+        """
+        self._check_open()
+        intensity = float(intensity)
+        if not (intensity >= 0.0 and intensity != float("inf")):
+            raise ValueError(f"intensity must be finite and >= 0, got {intensity!r}")
+        if intensity != 1.0:
+            controls = [c.scaled(intensity) for c in controls]
+        if detail is None:
+            return self.warp(image, controls, iterations=iterations, field_step=field_step)
+        self.pipeline.set_image(image)
+        shape = (int(image.shape[0]), int(image.shape[1]))
+        key = self._detail_key
+        if key is None or key[0] is not detail or key[1] != shape:
+            self._detail_key = None
+            aligned, mask = detail.prepare(shape)
+            self.pipeline.set_detail(
+                aligned,
+                mask,
+                levels=detail.levels,
+                mode=detail.mode,
+                first_level=detail.first_level,
+            )
+            self._detail_key = (detail, shape)
+        self.pipeline.detail_mode = detail.mode
+        self.pipeline.detail_first_level = detail.first_level
+        self.pipeline.detail_strength = detail.strength * intensity
         self.pipeline.set_controls(controls)
         self.pipeline.render(iterations=iterations, field_step=field_step)
         return self.pipeline.read()

@@ -141,3 +141,18 @@ def test_transfer_detail_rejects_bad_arguments(rng):
         ref.transfer_detail(target, source, mask, mode="lab")
     with pytest.raises(ValueError, match="mask"):
         ref.transfer_detail(target, source, mask[:-1])
+
+
+def test_first_level_keeps_the_targets_finest_bands(rng):
+    target, source, mask = _pair(rng)
+    out = ref.transfer_detail(target, source, mask, levels=3, first_level=1, strength=0.6)
+    bands_t, bands_s = ref.laplacian_pyramid(target, 3), ref.laplacian_pyramid(source, 3)
+    weights = ref.gaussian_pyramid(mask, 2)
+    blended = list(bands_t)
+    for l in (1, 2):
+        blended[l] = bands_t[l] + 0.6 * weights[l][..., None] * (bands_s[l] - bands_t[l])
+    np.testing.assert_allclose(out, ref.collapse(blended), atol=1e-10)
+    full = ref.transfer_detail(target, source, mask, levels=3, strength=0.6)
+    assert np.abs(out - full).max() > 1.0  # level 0 made a difference
+    with pytest.raises(ValueError, match="first_level"):
+        ref.transfer_detail(target, source, mask, levels=2, first_level=2)

@@ -1,0 +1,265 @@
+"""The detail pass: Laplacian-pyramid detail transfer on the GPU (METHOD.md 1.5, E5).
+
+Per frame, from the warped image ``T`` (a texture the pass never reads back):
+
+1. ``G_{l+1}(T) = reduce(G_l(T))`` for ``l < levels`` (``pyramid_reduce.frag``);
+2. from the coarsest blended level down, ``D_l = strength * m_l * (L_l(S) - L_l(T)) +
+   expand(D_{l+1})`` with ``L_l(T) = G_l(T) - expand(G_{l+1}(T))`` (``detail_blend.frag``),
+   and at ``l = 0`` the output ``T + D_0``.
+
+That is the reference's blend-then-collapse (:func:`elasticgl.reference.transfer_detail`)
+rearranged by linearity: the target's own bands collapse back to ``T``, so only the change
+``D`` is carried down, and ``strength = 0`` or an empty mask gives ``T`` exactly.
+
+The source's Laplacian bands ``L_l(S)`` and the mask's Gaussian levels ``m_l`` do not change
+between frames of an animation; :meth:`DetailPass.set_source` builds them once, on the GPU
+(``pyramid_reduce.frag``, ``pyramid_expand.frag``), and keeps them.
+
+Intermediate levels are float render targets: RGBA16F by default (``dtype="f2"``), RGBA32F
+with ``dtype="f4"``. Borders are reflect-101 in the shaders and in the reference.
+"""
+
+from __future__ import annotations
+
+import moderngl
+import numpy as np
+
+from ..gl import load_program, release
+from ..reference import DETAIL_MODES, max_levels, pyramid_shapes
+
+#: Float formats the pass can keep its levels in (moderngl dtype names).
+LEVEL_DTYPES = {"f2": np.float16, "f4": np.float32}
+
+
+def _set(program: moderngl.Program, name: str, value: object) -> None:
+    """Set a uniform if the compiler kept it."""
+    member = program.get(name, None)
+    if member is not None:
+        member.value = value  # type: ignore[union-attr]
+
+
+class DetailPass:
+    """Owns the pyramid programs, the cached source/mask pyramids and the per-frame levels.
+
+    Parameters
+    ----------
+    ctx
+        The context to create objects in (not owned).
+    dtype
+        Float format of the pyramid levels: ``"f2"`` (RGBA16F, default) or ``"f4"``
+        (RGBA32F). See ``tests/test_detail_pass.py`` for the error of each.
+    """
+
+    def __init__(self, ctx: moderngl.Context, *, dtype: str = "f2") -> None:
+        if dtype not in LEVEL_DTYPES:
+            raise ValueError(f"dtype must be one of {tuple(LEVEL_DTYPES)}, got {dtype!r}")
+        self.ctx = ctx
+        self.dtype = dtype
+        self._programs: dict[str, moderngl.Program] = {}
+        self._vaos: dict[str, moderngl.VertexArray] = {}
+        self._add("reduce", "pyramid_reduce.frag", {})
+        self._add("band", "pyramid_expand.frag", {})
+        for coarser in (0, 1):
+            for final in (0, 1):
+                defines = {"HAS_COARSER": coarser, "FINAL": final}
+                self._add(f"blend{coarser}{final}", "detail_blend.frag", defines)
+        self.levels = 0
+        self.size: tuple[int, int] | None = None  # (width, height) of level 0
+        self._source_bands: list[moderngl.Texture] = []  # L_0(S) .. L_{levels-1}(S)
+        self._mask_levels: list[moderngl.Texture] = []  # m_0 .. m_{levels-1}
+        self._target_levels: list[tuple[moderngl.Texture, moderngl.Framebuffer]] = []  # G_1..
+        self._detail_levels: list[tuple[moderngl.Texture, moderngl.Framebuffer]] = []  # D_1..
+        self.builds = 0  # how many times the source/mask pyramids were built (for tests)
+
+    def _add(self, key: str, fragment: str, defines: dict[str, int | float | str]) -> None:
+        program = load_program(self.ctx, "fullscreen.vert", fragment, defines)
+        self._programs[key] = program
+        self._vaos[key] = self.ctx.vertex_array(program, [])
+
+    def _texture(self, size: tuple[int, int], components: int) -> moderngl.Texture:
+        tex = self.ctx.texture(size, components, dtype=self.dtype)
+        tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        tex.repeat_x = tex.repeat_y = False
+        return tex
+
+    def _target(self, size: tuple[int, int]) -> tuple[moderngl.Texture, moderngl.Framebuffer]:
+        tex = self._texture(size, 4)
+        return tex, self.ctx.framebuffer(color_attachments=[tex])
+
+    def _draw(self, key: str, target: moderngl.Framebuffer, **samplers: moderngl.Texture) -> None:
+        vao = self._vaos[key]
+        target.use()
+        for unit, (name, texture) in enumerate(samplers.items()):
+            texture.use(location=unit)
+            _set(vao.program, name, unit)
+        vao.render(moderngl.TRIANGLES, vertices=3)
+
+    @property
+    def has_source(self) -> bool:
+        """Whether :meth:`set_source` has built pyramids to blend with."""
+        return self.levels > 0
+
+    def set_source(self, source: np.ndarray, mask: np.ndarray, *, levels: int) -> None:
+        """Upload the aligned source and the mask and build their pyramids on the GPU.
+
+        Parameters
+        ----------
+        source
+            uint8 ndarray (H, W, 3) or (H, W, 4) (alpha ignored), aligned to the target.
+        mask
+            float ndarray (H, W) in [0, 1].
+        levels
+            How many of the finest levels to blend, 1..``reference.max_levels((H, W))``.
+        """
+        if not isinstance(source, np.ndarray) or source.dtype != np.uint8:
+            raise ValueError(
+                f"source must be a uint8 ndarray, got {getattr(source, 'dtype', source)}"
+            )
+        if source.ndim != 3 or source.shape[2] not in (3, 4):
+            raise ValueError(f"source must have shape (H, W, 3), got {source.shape}")
+        height, width = source.shape[:2]
+        mask = np.asarray(mask)
+        if mask.shape != (height, width) or not np.issubdtype(mask.dtype, np.floating):
+            raise ValueError(
+                f"mask must be a float ndarray of shape {(height, width)}, got "
+                f"{mask.dtype} {mask.shape}"
+            )
+        if not (np.all(np.isfinite(mask)) and mask.min() >= 0.0 and mask.max() <= 1.0):
+            raise ValueError("mask values must be finite and in [0, 1]")
+        limit = max_levels((height, width))
+        if isinstance(levels, bool) or not isinstance(levels, (int, np.integer)):
+            raise ValueError(f"levels must be an integer, got {levels!r}")
+        if not 1 <= levels <= limit:
+            raise ValueError(
+                f"levels must be 1..{limit} for a {width}x{height} image, got {levels}"
+            )
+        self._release_cache()
+        shapes = pyramid_shapes((height, width), levels)
+        sizes = [(w, h) for h, w in shapes]
+        rgb = np.ascontiguousarray(source[..., :3])
+        g0 = self.ctx.texture((width, height), 3, rgb, alignment=1)
+        gauss = [g0]
+        scratch: list[moderngl.Framebuffer] = []
+        self._target_levels = [self._target(size) for size in sizes[1:]]
+        self._detail_levels = [self._target(size) for size in sizes[1:levels]]
+        try:
+            for size in sizes[1:]:  # G_1(S) .. G_levels(S)
+                tex, fbo = self._target(size)
+                scratch.append(fbo)
+                self._draw("reduce", fbo, fine=gauss[-1])
+                gauss.append(tex)
+            for l in range(levels):  # L_l(S) = G_l(S) - expand(G_{l+1}(S))
+                tex, fbo = self._target(sizes[l])
+                scratch.append(fbo)
+                self._draw("band", fbo, base=gauss[l], coarse=gauss[l + 1])
+                self._source_bands.append(tex)
+            # m_0 is the mask as given, in float32 (exact; no float16 underflow)
+            m0 = self.ctx.texture((width, height), 1, dtype="f4")
+            m0.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            m0.write(np.ascontiguousarray(mask, dtype=np.float32).tobytes())
+            self._mask_levels.append(m0)
+            for size in sizes[1:levels]:  # m_1 .. m_{levels-1}
+                tex = self._texture(size, 1)
+                fbo = self.ctx.framebuffer(color_attachments=[tex])
+                scratch.append(fbo)
+                self._draw("reduce", fbo, fine=self._mask_levels[-1])
+                self._mask_levels.append(tex)
+        finally:
+            release(self.ctx, *scratch, *gauss)
+        self.levels = levels
+        self.size = (width, height)
+        self.builds += 1
+
+    def render(
+        self,
+        image: moderngl.Texture,
+        target: moderngl.Framebuffer,
+        *,
+        strength: float = 1.0,
+        mode: str = "rgb",
+        first_level: int = 0,
+    ) -> None:
+        """Blend the cached source detail into ``image`` and draw the result into ``target``.
+
+        ``image`` (the warped frame, any colour texture of the source's size) is read on
+        the GPU only; ``target`` gets ``T + D_0`` with ``image``'s alpha. Levels below
+        ``first_level`` are drawn with strength 0: they only carry the coarser change down.
+        """
+        if not self.has_source:
+            raise RuntimeError("no detail source: call set_source() first")
+        if image.size != self.size:
+            raise ValueError(
+                f"the detail source is {self.size[0]}x{self.size[1]} but the image is "  # type: ignore[index]
+                f"{image.size[0]}x{image.size[1]}; align it to the image first"
+            )
+        if mode not in DETAIL_MODES:
+            raise ValueError(f"mode must be one of {DETAIL_MODES}, got {mode!r}")
+        if not 0 <= first_level < self.levels:
+            raise ValueError(f"first_level must be 0..{self.levels - 1}, got {first_level}")
+        gauss = [image] + [tex for tex, _ in self._target_levels]
+        for l in range(self.levels):  # G_{l+1}(T) = reduce(G_l(T))
+            self._draw("reduce", self._target_levels[l][1], fine=gauss[l])
+        for l in reversed(range(self.levels)):
+            coarser = int(l < self.levels - 1)
+            final = int(l == 0)
+            samplers = {
+                "target_level": gauss[l],
+                "target_coarser": gauss[l + 1],
+                "source_band": self._source_bands[l],
+                "mask_level": self._mask_levels[l],
+            }
+            if coarser:
+                samplers["detail_coarser"] = self._detail_levels[l][0]
+            out = target if final else self._detail_levels[l - 1][1]
+            program = self._programs[f"blend{coarser}{final}"]
+            _set(program, "strength", float(strength) if l >= first_level else 0.0)
+            _set(program, "luma", int(mode == "luma"))
+            self._draw(f"blend{coarser}{final}", out, **samplers)
+
+    def read_level(self, kind: str, level: int) -> np.ndarray:
+        """A cached or last-frame pyramid level as float32 (h, w, C), for tests.
+
+        ``kind``: ``"source_band"`` (``L_l(S)``, l < levels), ``"mask"`` (``m_l``, l < levels,
+        C = 1), ``"target"`` (``G_l(T)``, 1 <= l <= levels) or ``"detail"`` (``D_l``,
+        1 <= l < levels). Values are in [0, 1] units (the image's 255 is 1).
+        """
+        tables = {
+            "source_band": (self._source_bands, 0),
+            "mask": (self._mask_levels, 0),
+            "target": ([tex for tex, _ in self._target_levels], 1),
+            "detail": ([tex for tex, _ in self._detail_levels], 1),
+        }
+        if kind not in tables:
+            raise ValueError(f"kind must be one of {tuple(tables)}, got {kind!r}")
+        textures, first = tables[kind]
+        if not first <= level < first + len(textures):
+            raise ValueError(f"{kind} level {level} is not kept (levels = {self.levels})")
+        tex = textures[level - first]
+        data = np.frombuffer(tex.read(), dtype=LEVEL_DTYPES[tex.dtype])
+        width, height = tex.size
+        return data.reshape(height, width, tex.components).astype(np.float32)
+
+    def _release_cache(self) -> None:
+        release(self.ctx, *self._source_bands, *self._mask_levels)
+        for tex, fbo in (*self._target_levels, *self._detail_levels):
+            release(self.ctx, fbo, tex)
+        self._source_bands = []
+        self._mask_levels = []
+        self._target_levels = []
+        self._detail_levels = []
+        self.levels = 0
+        self.size = None
+
+    def clear(self) -> None:
+        """Drop the cached source and mask pyramids (the programs stay)."""
+        self._release_cache()
+
+    def release(self) -> None:
+        """Release every GL object this pass made."""
+        self._release_cache()
+        for vao in self._vaos.values():
+            vao.release()
+        for program in self._programs.values():
+            program.release()
+        self._vaos.clear()
+        self._programs.clear()
