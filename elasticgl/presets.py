@@ -23,7 +23,11 @@ The file format (TOML, UTF-8)::
     # toward_offset = [0.0, -0.1]        #   plus an offset in IOD
     sigma = 0.18                         # IOD, > 0, along the direction
     # sigma_q = 0.12                     # IOD, > 0, across it (METHOD.md E1)
-    d0 = 0.12                            # IOD, >= 0: the displacement at the point
+    d0 = 0.12                            # IOD, >= 0: the displacement at the point, or
+    # goal = [51, 57]                    #   an anchor (+ goal_offset) to reach: d0 becomes
+    # goal_offset = [0.0, 0.08]          #   reach * (how far the goal lies along the
+    # reach = 1.0                        #   direction, >= 0), at most max_d0 (IOD); with
+    # max_d0 = 0.3                       #   no angle/toward the direction is toward the goal
     mirror = true                        # also place the left-right twin
     # label = "mouth corner"             # optional, for people and editors
 
@@ -31,7 +35,8 @@ The file format (TOML, UTF-8)::
     photo = "astronaut"                  # a bundled face name, or a path relative to the file;
                                          # optional: without it only --detail PHOTO gives one
     # landmarks = "photo.landmarks.json" # its landmarks (relative); default: bundled/detected
-    levels = 2                           # finest pyramid levels transferred
+    levels = 2                           # pyramid bands first_level..levels-1 are blended,
+    # first_level = 0                    #   counted at the detail photo's own scale (below)
     mode = "luma"                        # "luma" or "rgb"
     strength = 0.8                       # >= 0
     # feather = 0.15                     # IOD: the regions' soft edge
@@ -40,6 +45,17 @@ The file format (TOML, UTF-8)::
     points = [19, 24, { anchor = 24, offset = [0.0, -0.35] },
               { anchor = 19, offset = [0.0, -0.35] }]   # polygon: anchors (+ offsets)
     # mirror = true                      # also the left-right twin polygon
+
+Detail levels are counted at the detail photo's own scale: when the alignment magnifies the
+photo by ``m`` (a small face put on a large one), both ``levels`` and ``first_level`` are
+shifted by ``round(log2(m))`` on the target (first_level clamped at 0), so the same bands of
+skin detail are taken whatever the two faces' sizes, and a magnified photo's empty finest
+bands never wipe out the target's own skin texture.
+
+A ``goal`` makes a vector adapt to the face it is placed on: on a photo that already
+smiles, "mouth corners to 0.1 IOD below the lips' middle" moves the corners further than on
+a neutral photo. ``d0`` is then ``reach * max(0, (goal - point) . u)`` in pixels (capped
+by ``max_d0``), computed on the input landmarks before any warp.
 
 ``mirror = true`` makes the twin by flipping the canonical frame left-right: every landmark
 index goes through :data:`elasticgl.landmarks.MIRROR_INDEX`, offsets' x change sign and an
@@ -81,10 +97,23 @@ VECTOR_KEYS = (
     "sigma",
     "sigma_q",
     "d0",
+    "goal",
+    "goal_offset",
+    "reach",
+    "max_d0",
     "mirror",
     "label",
 )
-DETAIL_KEYS = ("photo", "landmarks", "levels", "mode", "strength", "feather", "region")
+DETAIL_KEYS = (
+    "photo",
+    "landmarks",
+    "levels",
+    "first_level",
+    "mode",
+    "strength",
+    "feather",
+    "region",
+)
 REGION_KEYS = ("points", "mirror", "label")
 POINT_KEYS = ("anchor", "offset")
 #: Detail modes a preset may name (those of :func:`elasticgl.reference.transfer_detail`).
@@ -221,30 +250,43 @@ def _wrap_degrees(angle: float) -> float:
 class PresetVector:
     """One control vector of a preset, in the canonical frame (lengths in IOD).
 
-    Exactly one of ``angle`` (degrees, counter-clockwise on screen in the canonical frame)
+    At most one of ``angle`` (degrees, counter-clockwise on screen in the canonical frame)
     and ``toward`` (an anchor; the direction points from this vector's point to it plus
-    ``toward_offset``) gives the direction.
+    ``toward_offset``) gives the direction; with neither, it points toward ``goal``.
+    Exactly one of ``d0`` and ``goal`` gives the strength (see the module docstring).
     """
 
     anchor: Anchor
     sigma: float
-    d0: float
+    d0: float | None
     offset: tuple[float, float] = (0.0, 0.0)
     angle: float | None = None
     toward: Anchor | None = None
     toward_offset: tuple[float, float] = (0.0, 0.0)
     sigma_q: float | None = None
+    goal: Anchor | None = None
+    goal_offset: tuple[float, float] = (0.0, 0.0)
+    reach: float = 1.0
+    max_d0: float | None = None
     mirror: bool = False
     label: str | None = None
 
     def __post_init__(self) -> None:
-        if (self.angle is None) == (self.toward is None):
-            raise ValueError("give exactly one of angle and toward")
+        if self.angle is not None and self.toward is not None:
+            raise ValueError("give at most one of angle and toward")
+        if (self.d0 is None) == (self.goal is None):
+            raise ValueError("give exactly one of d0 and goal")
+        if self.angle is None and self.toward is None and self.goal is None:
+            raise ValueError("give a direction: angle or toward (or a goal)")
+        if not (self.reach > 0 and math.isfinite(self.reach)):
+            raise ValueError(f"reach must be > 0, got {self.reach!r}")
+        if self.max_d0 is not None and not (self.max_d0 > 0 and math.isfinite(self.max_d0)):
+            raise ValueError(f"max_d0 must be > 0 IOD, got {self.max_d0!r}")
         if not (self.sigma > 0 and math.isfinite(self.sigma)):
             raise ValueError(f"sigma must be > 0 IOD, got {self.sigma!r}")
         if self.sigma_q is not None and not (self.sigma_q > 0 and math.isfinite(self.sigma_q)):
             raise ValueError(f"sigma_q must be > 0 IOD, got {self.sigma_q!r}")
-        if not (self.d0 >= 0 and math.isfinite(self.d0)):
+        if self.d0 is not None and not (self.d0 >= 0 and math.isfinite(self.d0)):
             raise ValueError(f"d0 must be >= 0 IOD, got {self.d0!r}")
 
     def mirrored(self) -> PresetVector:
@@ -256,6 +298,8 @@ class PresetVector:
             angle=None if self.angle is None else _wrap_degrees(180.0 - self.angle),
             toward=None if self.toward is None else self.toward.mirrored(),
             toward_offset=(-self.toward_offset[0], self.toward_offset[1]),
+            goal=None if self.goal is None else self.goal.mirrored(),
+            goal_offset=(-self.goal_offset[0], self.goal_offset[1]),
             mirror=False,
         )
 
@@ -274,23 +318,44 @@ class PresetVector:
         ``intensity`` scales ``d0``.
         """
         p1 = self.anchor.position(points) + frame.apply_vectors(np.array(self.offset))
+        goal = None
+        if self.goal is not None:
+            goal = self.goal.position(points) + frame.apply_vectors(np.array(self.goal_offset))
         if self.angle is not None:
             angle = _wrap_degrees(self.angle - math.degrees(frame.angle))
         else:
-            assert self.toward is not None
-            p2 = self.toward.position(points) + frame.apply_vectors(np.array(self.toward_offset))
+            if self.toward is not None:
+                p2 = self.toward.position(points) + frame.apply_vectors(
+                    np.array(self.toward_offset)
+                )
+                what = "'toward' point"
+            else:
+                assert goal is not None
+                p2, what = goal, "'goal'"
             dx, dy = p2 - p1
             if math.hypot(dx, dy) <= 1e-9 * max(1.0, frame.s):
-                raise UserError(
-                    f"vector {self.label or self.anchor.to_toml()!r}: its 'toward' point "
-                    "coincides with its anchor on this face, so it has no direction"
-                )
+                if self.toward is None:  # the goal is reached already: no motion
+                    dx, dy = 1.0, 0.0
+                else:
+                    raise UserError(
+                        f"vector {self.label or self.anchor.to_toml()!r}: its {what} "
+                        "coincides with its anchor on this face, so it has no direction"
+                    )
             angle = math.degrees(math.atan2(-dy, dx))
+        if goal is None:
+            assert self.d0 is not None
+            d0 = self.d0 * frame.s
+        else:
+            theta = math.radians(angle)
+            along = float((goal - p1) @ np.array([math.cos(theta), -math.sin(theta)]))
+            d0 = self.reach * max(0.0, along)
+            if self.max_d0 is not None:
+                d0 = min(d0, self.max_d0 * frame.s)
         return ControlVector(
             float(p1[0]),
             float(p1[1]),
             self.sigma * frame.s,
-            self.d0 * frame.s * intensity,
+            d0 * intensity,
             angle=angle,
             sigma_q=None if self.sigma_q is None else self.sigma_q * frame.s,
         )
@@ -304,15 +369,23 @@ class PresetVector:
             table["offset"] = list(self.offset)
         if self.angle is not None:
             table["angle"] = self.angle
-        else:
-            assert self.toward is not None
+        elif self.toward is not None:
             table["toward"] = self.toward.to_toml()
             if self.toward_offset != (0.0, 0.0):
                 table["toward_offset"] = list(self.toward_offset)
         table["sigma"] = self.sigma
         if self.sigma_q is not None:
             table["sigma_q"] = self.sigma_q
-        table["d0"] = self.d0
+        if self.goal is None:
+            table["d0"] = self.d0
+        else:
+            table["goal"] = self.goal.to_toml()
+            if self.goal_offset != (0.0, 0.0):
+                table["goal_offset"] = list(self.goal_offset)
+            if self.reach != 1.0:
+                table["reach"] = self.reach
+            if self.max_d0 is not None:
+                table["max_d0"] = self.max_d0
         if self.mirror:
             table["mirror"] = True
         return table
@@ -342,15 +415,30 @@ def parse_vector(table: Any, *, where: str) -> PresetVector:
     anchor = parse_anchor(table["anchor"], where=where)
     offset = _offset(table, "offset", where=where)
     sigma = get_number(table, "sigma", where=where, exclusive_minimum=0.0)
-    d0 = get_number(table, "d0", where=where, minimum=0.0)
+    has_goal = "goal" in table
+    if has_goal == ("d0" in table):
+        raise UserError(f"{where}: give exactly one of 'd0' (IOD) and 'goal' (an anchor to reach)")
+    for key in ("goal_offset", "reach", "max_d0"):
+        if key in table and not has_goal:
+            raise UserError(f"{where}: '{key}' needs 'goal'")
+    d0 = None if has_goal else get_number(table, "d0", where=where, minimum=0.0)
+    goal = parse_anchor(table["goal"], where=where, key="goal") if has_goal else None
+    reach = get_number(table, "reach", where=where, default=1.0, exclusive_minimum=0.0)
+    max_d0 = (
+        get_number(table, "max_d0", where=where, exclusive_minimum=0.0)
+        if "max_d0" in table
+        else None
+    )
     sigma_q = (
         get_number(table, "sigma_q", where=where, exclusive_minimum=0.0)
         if "sigma_q" in table
         else None
     )
     has_toward, has_angle = "toward" in table, "angle" in table
-    if has_toward == has_angle:
-        raise UserError(f"{where}: give exactly one of 'angle' (degrees) and 'toward' (an anchor)")
+    if has_toward and has_angle:
+        raise UserError(f"{where}: give only one of 'angle' (degrees) and 'toward' (an anchor)")
+    if not (has_toward or has_angle or has_goal):
+        raise UserError(f"{where}: give a direction: 'angle' (degrees) or 'toward' (an anchor)")
     if "toward_offset" in table and not has_toward:
         raise UserError(f"{where}: 'toward_offset' needs 'toward'")
     angle = get_number(table, "angle", where=where) if has_angle else None
@@ -364,6 +452,10 @@ def parse_vector(table: Any, *, where: str) -> PresetVector:
         toward=toward,
         toward_offset=_offset(table, "toward_offset", where=where),
         sigma_q=sigma_q,
+        goal=goal,
+        goal_offset=_offset(table, "goal_offset", where=where),
+        reach=reach,
+        max_d0=max_d0,
         mirror=_bool(table, "mirror", where=where),
         label=_label(table, where=where),
     )
@@ -464,6 +556,7 @@ class PresetDetail:
     landmarks: str | None = None
     landmarks_path: Path | None = None
     levels: int = DEFAULT_LEVELS
+    first_level: int = 0
     mode: str = DEFAULT_MODE
     strength: float = DEFAULT_STRENGTH
     feather: float = DEFAULT_FEATHER
@@ -475,6 +568,8 @@ class PresetDetail:
         if self.landmarks is not None:
             table["landmarks"] = self.landmarks
         table["levels"] = self.levels
+        if self.first_level:
+            table["first_level"] = self.first_level
         table["mode"] = self.mode
         table["strength"] = self.strength
         table["feather"] = self.feather
@@ -519,6 +614,16 @@ def _parse_detail(table: Any, *, where: str, base: Path) -> PresetDetail:
     levels = table.get("levels", DEFAULT_LEVELS)
     if isinstance(levels, bool) or not isinstance(levels, int) or not 1 <= levels <= 8:
         raise UserError(f"{where}: 'levels' must be an integer 1-8, got {levels!r}")
+    first_level = table.get("first_level", 0)
+    if (
+        isinstance(first_level, bool)
+        or not isinstance(first_level, int)
+        or not 0 <= first_level < levels
+    ):
+        raise UserError(
+            f"{where}: 'first_level' must be an integer 0-{levels - 1} (below 'levels'), "
+            f"got {first_level!r}"
+        )
     mode = table.get("mode", DEFAULT_MODE)
     if mode not in DETAIL_MODES:
         raise UserError(f"{where}: 'mode' must be one of {', '.join(DETAIL_MODES)}, got {mode!r}")
@@ -537,6 +642,7 @@ def _parse_detail(table: Any, *, where: str, base: Path) -> PresetDetail:
         landmarks=landmarks,
         landmarks_path=landmarks_path,
         levels=levels,
+        first_level=first_level,
         mode=mode,
         strength=strength,
         feather=feather,
@@ -786,6 +892,7 @@ class Preset:
             polygons=polygons,
             feather=spec.feather * frame.s,
             levels=spec.levels,
+            first_level=spec.first_level,
             mode=spec.mode,
             strength=spec.strength * intensity,
             origin=f"{self.path or self.name}: [detail]",
@@ -856,12 +963,23 @@ def _make_detail_spec(
     polygons: list[list[tuple[float, float]]],
     feather: float,
     levels: int,
+    first_level: int,
     mode: str,
     strength: float,
     origin: str,
 ) -> Any:
-    """The :class:`elasticgl.detail.DetailSpec` for placed regions and alignment pairs."""
+    """The :class:`elasticgl.detail.DetailSpec` for placed regions and alignment pairs.
+
+    ``levels`` and ``first_level`` are at the source's scale; they are shifted here by
+    ``round(log2(m))``, ``m`` the alignment's magnification (see the module docstring).
+    """
     from .detail import DetailSpec, Region
+    from .face_frame import fit_similarity
+
+    magnification = fit_similarity(source_points, target_points).s
+    shift = round(math.log2(magnification)) if magnification > 0 else 0
+    first_level, levels = max(0, first_level + shift), max(1, levels + shift)
+    first_level = min(first_level, levels - 1)
 
     regions = []
     for k, polygon in enumerate(polygons):
@@ -877,6 +995,7 @@ def _make_detail_spec(
         levels=levels,
         mode=mode,
         strength=strength,
+        first_level=first_level,
         origin=origin,
     )
 
