@@ -1,0 +1,802 @@
+"""Fitting control vectors from an example pair (METHOD.md 1.4 made a solve, E4).
+
+Given the 68 landmarks of a neutral face and of the same face with an expression,
+:func:`fit` finds control vectors whose warp moves the neutral landmarks onto the
+expressive ones, and writes them as a landmark-anchored preset (:mod:`elasticgl.presets`),
+so the expression transfers to any other face.
+
+The method, step by step (``docs/fit.md`` has the same in prose):
+
+1. **Head motion.** A similarity ``S`` from the expressive landmarks onto the neutral ones
+   is fitted on :data:`STABLE_WEIGHTS` (eye corners, nose bridge, the jaw beside the ears:
+   points expressions barely move). The targets are ``S(expressive) - neutral``: a turned,
+   moved or zoomed head is not "expression". Any similarity applied to the expressive
+   landmarks therefore gives exactly the same fit.
+2. **Canonical frame.** Everything is expressed in the neutral face's canonical frame,
+   ``F = canonical_to_image(neutral)``: positions ``q_i = F^-1(neutral_i)``, motions
+   ``m_i = F^-1(target_i - neutral_i)`` (vectors), lengths in IOD.
+3. **Atoms.** A candidate vector ("atom") sits on a landmark with an isotropic sigma from
+   :data:`SIGMA_SET` (or the one sigma given). Its displacement at landmark ``i`` is
+   ``g_k(q_i) w_k`` with ``g_k = exp(-|q_i - q_k|^2 / (2 sigma_k^2))`` and
+   ``w_k = d0_k u_k``: linear in the 2-vector ``w_k``. A *mirrored atom* ties a landmark's
+   vector to its left-right twin's (``MIRROR_INDEX``) the way a preset's ``mirror = true``
+   does (twin direction ``(-w_x, w_y)``), so its x columns are ``g_k - g_k'`` and its y
+   columns ``g_k + g_k'``. The x and y components decouple into two linear problems that
+   share the atom choice.
+4. **Ridge least squares.** For a chosen set of atoms, ``w`` minimises
+   ``sum_i |m_i - sum_k g_k(q_i) w_k|^2 + lambda sum_k c_k |w_k|^2`` in closed form (the
+   normal equations plus ``lambda c_k`` on the diagonal; ``c_k`` is 2 for a mirrored atom,
+   which places two vectors). Both terms are in IOD^2 and the columns are O(1), so
+   ``lambda`` reads as "landmarks' worth": ``lambda = 0.01`` costs a vector of strength
+   ``w`` as much as missing a hundredth of a landmark by ``w``.
+5. **Selection.** Atoms are added greedily (order-recursive matching pursuit: each step
+   adds the atom whose ridge refit lowers the residual most per placed vector; a mirrored
+   atom wins over a single one while its gain per vector is at least
+   :data:`MIRROR_PREFERENCE` of the single's), until the requested number of vectors is
+   placed or the residual is below :data:`RESIDUAL_FLOOR`. ``lambda`` (from
+   :data:`LAMBDA_GRID`) and, when not given, the number of vectors are chosen by
+   leave-landmarks-out cross-validation: the landmarks are split into :data:`CV_FOLDS`
+   interleaved folds, each fold's motions are predicted from a fit to the others, and the
+   held-out RMS picks ``lambda``; the count is the smallest whose held-out RMS is within
+   :data:`CV_TOLERANCE` of the best, up to :data:`MAX_AUTO_VECTORS`.
+6. **Fold-free.** The Jacobian determinant of ``T(y) = y + d(y)`` is checked analytically
+   on a canonical grid around the face; while it falls below :data:`MIN_JACOBIAN_DET` the
+   ridge weight of the atoms that dominate the worst point is multiplied by 4 and the
+   coefficients re-solved; if that does not reach the bound in :data:`MAX_SHRINK_ROUNDS`
+   rounds, all strengths are scaled down by bisection.
+7. **Preset.** Each atom becomes a ``[[vector]]`` anchored at its landmark (no offset),
+   with ``angle`` in the canonical frame, ``sigma`` and ``d0 = |w|`` in IOD and
+   ``mirror = true`` for mirrored atoms.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .controls import ControlVector
+from .errors import UserError
+from .face_frame import CANONICAL_SHAPE, Similarity, canonical_to_image, fit_similarity
+from .face_frame import interocular_distance as _iod
+from .landmarks import GROUPS, MIRROR_INDEX, N_LANDMARKS
+from .presets import Anchor, Preset, PresetVector
+
+#: Radii of the candidate vectors, in IOD (geometric, x1.5): from the lids' and lips' own
+#: scale (0.08 IOD, about 6 px on an 80 px IOD) to whole-cheek and jaw motion (0.4 IOD).
+SIGMA_SET: tuple[float, ...] = (0.08, 0.12, 0.18, 0.27, 0.405)
+#: Ridge weights tried by cross-validation (dimensionless, see the module docstring).
+LAMBDA_GRID: tuple[float, ...] = (1e-3, 1e-2, 1e-1)
+#: Number of interleaved landmark folds (landmark i is in fold i mod CV_FOLDS).
+CV_FOLDS = 6
+#: The automatic vector count is the smallest whose held-out RMS is at most
+#: ``(1 + CV_TOLERANCE) * best`` (a parsimony rule).
+CV_TOLERANCE = 0.05
+#: Most placed vectors the automatic count chooses (the paper used 12 to 27 per face).
+MAX_AUTO_VECTORS = 30
+#: Most vectors ``vectors=N`` may ask for.
+MAX_VECTORS = 128
+#: Selection stops when the RMS landmark residual is below this (IOD): 0.05% of the IOD.
+RESIDUAL_FLOOR = 5e-4
+#: A mirrored atom is preferred while its gain per placed vector is >= this fraction of
+#: the best single atom's.
+MIRROR_PREFERENCE = 0.85
+#: The fitted warp keeps ``det(I + grad d) >= MIN_JACOBIAN_DET`` everywhere near the face
+#: (0 is a fold; the paper's own lip vectors, d0 = sigma, reach 0.39).
+MIN_JACOBIAN_DET = 0.2
+#: Passes of single-atom exchanges after the greedy selection of the final fit.
+SWAP_PASSES = 3
+#: Rounds of raising the ridge weight of the vectors that fold before uniform shrinking.
+MAX_SHRINK_ROUNDS = 16
+
+
+def _stable_weights() -> np.ndarray:
+    w = np.zeros(N_LANDMARKS)
+    w[[36, 39, 42, 45]] = 1.0  # eye corners (the lids move, the corners hardly)
+    w[[27, 28, 29, 30]] = 1.0  # nose bridge and tip
+    w[[0, 1, 15, 16]] = 0.5  # the jaw line beside the ears
+    return w
+
+
+#: Weights of the landmarks in the head-motion similarity (step 1): eye corners and nose
+#: bridge at 1, the upper jaw near the ears at 0.5; brows, lids, nose base, mouth and the
+#: lower jaw, which expressions move, at 0.
+STABLE_WEIGHTS: np.ndarray = _stable_weights()
+STABLE_WEIGHTS.setflags(write=False)
+
+_GROUP_OF = {i: name for name, idx in GROUPS.items() for i in idx}
+
+
+# --------------------------------------------------------------------------- result
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """What :func:`fit` found.
+
+    Attributes
+    ----------
+    preset : the fitted :class:`~elasticgl.presets.Preset` (canonical frame, IOD units)
+    controls : the preset placed on the neutral face (pixels), what the report renders
+    neutral : (68, 2) neutral landmarks, pixels
+    target : (68, 2) expressive landmarks mapped onto the neutral face by ``head_motion``
+    fitted : (68, 2) where the fitted warp takes the neutral landmarks, ``y + d(y)``
+    head_motion : the similarity from the expressive landmarks onto the neutral ones
+    iod_px : the neutral face's interocular distance in pixels (eye centres)
+    lam : the ridge weight used
+    sigmas : the sigma set searched (IOD)
+    cv_rms : leave-landmarks-out RMS of the chosen setting, in IOD (NaN if not run)
+    min_det : smallest Jacobian determinant of the fitted warp on the check grid
+    shrink : notes on what the fold check changed (empty: nothing)
+    seconds : the time :func:`fit` took
+    """
+
+    preset: Preset
+    controls: tuple[ControlVector, ...]
+    neutral: np.ndarray
+    target: np.ndarray
+    fitted: np.ndarray
+    head_motion: Similarity
+    iod_px: float
+    lam: float
+    sigmas: tuple[float, ...]
+    cv_rms: float
+    min_det: float
+    shrink: tuple[str, ...]
+    seconds: float
+
+    @property
+    def residuals(self) -> np.ndarray:
+        """(68, 2) target minus fitted landmark positions, pixels."""
+        return self.target - self.fitted
+
+    @property
+    def rms_before_px(self) -> float:
+        """RMS landmark distance with no warp (target vs neutral), pixels."""
+        return _rms(self.target - self.neutral)
+
+    @property
+    def rms_after_px(self) -> float:
+        """RMS landmark distance after the fitted warp (target vs fitted), pixels."""
+        return _rms(self.residuals)
+
+    @property
+    def rms_before_pct(self) -> float:
+        """:attr:`rms_before_px` in percent of the IOD."""
+        return 100.0 * self.rms_before_px / self.iod_px
+
+    @property
+    def rms_after_pct(self) -> float:
+        """:attr:`rms_after_px` in percent of the IOD."""
+        return 100.0 * self.rms_after_px / self.iod_px
+
+    @property
+    def vector_count(self) -> int:
+        """Placed control vectors (mirrored twins counted)."""
+        return len(self.controls)
+
+    def summary(self) -> list[str]:
+        """A few human-readable lines: residuals, vectors, choices."""
+        mirrored = sum(1 for v in self.preset.vectors if v.mirror)
+        lines = [
+            f"residual RMS before (no warp): {self.rms_before_px:.2f} px "
+            f"({self.rms_before_pct:.2f}% IOD)",
+            f"residual RMS after the fit:    {self.rms_after_px:.2f} px "
+            f"({self.rms_after_pct:.2f}% IOD)",
+            f"{self.vector_count} vectors ({len(self.preset.vectors)} in the preset, "
+            f"{mirrored} mirrored); lambda {self.lam:g}; "
+            f"held-out RMS {100 * self.cv_rms:.2f}% IOD; min det {self.min_det:.2f}",
+        ]
+        lines += [f"fold check: {note}" for note in self.shrink]
+        return lines
+
+
+def _rms(vectors: np.ndarray) -> float:
+    v = np.asarray(vectors, dtype=np.float64).reshape(-1, 2)
+    return float(np.sqrt(np.mean(np.sum(v * v, axis=1)))) if len(v) else 0.0
+
+
+# --------------------------------------------------------------------------- inputs
+
+
+def _check_points(value: Any, what: str) -> np.ndarray:
+    try:
+        pts = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise UserError(f"{what}: must be {N_LANDMARKS} (x, y) points, not {value!r:.60}") from None
+    if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) != N_LANDMARKS:
+        raise UserError(
+            f"{what}: {N_LANDMARKS} (x, y) points are needed (the iBUG 68-point layout), "
+            f"got an array of shape {pts.shape}"
+        )
+    bad = np.nonzero(~np.all(np.isfinite(pts), axis=1))[0]
+    if bad.size:
+        i = int(bad[0])
+        raise UserError(f"{what}: landmark {i} has a non-finite value {tuple(pts[i])!r}")
+    return pts
+
+
+def _check_sigma(sigma: Any) -> tuple[float, ...]:
+    if sigma is None or (isinstance(sigma, str) and sigma == "auto"):
+        return SIGMA_SET
+    values = [sigma] if isinstance(sigma, (int, float, str)) else list(sigma)
+    out = []
+    for value in values:
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            raise UserError(f"sigma must be 'auto' or a number in IOD, got {value!r}") from None
+        if isinstance(value, bool) or not (math.isfinite(number) and 0 < number <= 4):
+            raise UserError(
+                f"sigma must be 'auto' or a number in IOD in (0, 4] (0.1-0.3 is typical), "
+                f"got {value!r}"
+            )
+        out.append(number)
+    if not out:
+        raise UserError("sigma must be 'auto', a number or a list of numbers (IOD)")
+    return tuple(sorted(set(out)))
+
+
+def _check_vectors(vectors: Any) -> int | None:
+    if vectors is None:
+        return None
+    if isinstance(vectors, bool) or not isinstance(vectors, (int, np.integer)):
+        raise UserError(f"vectors must be a whole number 0-{MAX_VECTORS}, got {vectors!r}")
+    if not 0 <= int(vectors) <= MAX_VECTORS:
+        raise UserError(f"vectors must be between 0 and {MAX_VECTORS}, got {vectors}")
+    return int(vectors)
+
+
+# --------------------------------------------------------------------------- atoms
+
+
+@dataclass(frozen=True)
+class _Atoms:
+    """The candidate vectors: a landmark, its twin (-1: none) and a sigma (IOD)."""
+
+    site: np.ndarray
+    twin: np.ndarray
+    sigma: np.ndarray
+    cost: np.ndarray  # placed vectors: 1, or 2 for a mirrored atom (also the ridge weight)
+    bias: np.ndarray  # selection bonus: 1, or 1 / MIRROR_PREFERENCE for a mirrored atom
+    conflicts: np.ndarray  # (C, C) bool: atoms that share a landmark and a sigma
+
+    @classmethod
+    def make(cls, sigmas: Sequence[float]) -> _Atoms:
+        site, twin, sig = [], [], []
+        # the twin pairs, named by the member on the image's left (canonical x < 0)
+        pairs = sorted(
+            {
+                (i, MIRROR_INDEX[i]) if CANONICAL_SHAPE[i, 0] < 0 else (MIRROR_INDEX[i], i)
+                for i in range(N_LANDMARKS)
+                if MIRROR_INDEX[i] != i
+            }
+        )
+        for s in sigmas:
+            for i in range(N_LANDMARKS):
+                site.append(i)
+                twin.append(-1)
+                sig.append(s)
+            for i, j in pairs:
+                site.append(i)
+                twin.append(j)
+                sig.append(s)
+        site_a, twin_a, sig_a = np.array(site), np.array(twin), np.array(sig, dtype=np.float64)
+        paired = twin_a >= 0
+        cost = np.where(paired, 2.0, 1.0)
+        bias = np.where(paired, 1.0 / MIRROR_PREFERENCE, 1.0)
+        uses = np.zeros((len(site_a), N_LANDMARKS), dtype=bool)
+        uses[np.arange(len(site_a)), site_a] = True
+        uses[np.nonzero(paired)[0], twin_a[paired]] = True
+        same_sigma = sig_a[:, None] == sig_a[None, :]
+        conflicts = same_sigma & ((uses.astype(np.int32) @ uses.T.astype(np.int32)) > 0)
+        return cls(site_a, twin_a, sig_a, cost, bias, conflicts)
+
+    def __len__(self) -> int:
+        return len(self.site)
+
+    def columns(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The design matrices ``(gx, gy)`` of shape (68, C) at canonical positions ``q``."""
+        d2 = np.sum((q[:, None, :] - q[None, :, :]) ** 2, axis=-1)  # (68 points, 68 sites)
+        with np.errstate(under="ignore"):
+            g_site = np.exp(-d2[:, self.site] / (2.0 * self.sigma**2))
+            twin = np.where(self.twin >= 0, self.twin, 0)
+            g_twin = np.exp(-d2[:, twin] / (2.0 * self.sigma**2)) * (self.twin >= 0)
+        return g_site - g_twin, g_site + g_twin
+
+
+# --------------------------------------------------------------------------- the solver
+
+
+@dataclass
+class _Path:
+    """One greedy run: atoms in order, placed-vector count and residuals after each step."""
+
+    chosen: list[int]
+    spent: list[float]  # placed vectors after step k (index 0: before any step)
+    held_sse: list[float]  # held-out squared error after step k (index 0: no warp)
+
+
+class _Pursuit:
+    """Least squares on a growing set of atoms, from Gram matrices (ridge included).
+
+    ``kx = gx^T gx`` and ``ax = gx^T mx`` (likewise y) over the training landmarks,
+    ``tt = |m|^2``. The ridge problem is least squares on the design augmented with
+    ``sqrt(lambda c_k)`` rows, whose Gram matrix is ``K + lambda diag(c)``. Per component
+    the pursuit keeps the inner products ``B`` of an orthonormal basis of the chosen columns
+    with every column (Gram-Schmidt on inner products only), so the gain of each candidate
+    (its projected squared correlation with the residual over its projected squared norm:
+    the order-recursive matching pursuit criterion) costs O(C) per basis vector.
+    """
+
+    def __init__(
+        self,
+        kx: np.ndarray,
+        ky: np.ndarray,
+        ax: np.ndarray,
+        ay: np.ndarray,
+        tt: float,
+        atoms: _Atoms,
+        lam: float,
+        capacity: int,
+    ) -> None:
+        self.atoms = atoms
+        self.pen = lam * atoms.cost
+        self.kmat = (kx, ky)
+        self.a0 = (np.asarray(ax, dtype=np.float64), np.asarray(ay, dtype=np.float64))
+        self.diag = (np.diag(kx) + self.pen, np.diag(ky) + self.pen)
+        self.tt = float(tt)
+        n = len(atoms)
+        self.basis = (np.zeros((capacity, n)), np.zeros((capacity, n)))
+        self.z = (np.zeros(capacity), np.zeros(capacity))
+        self.held: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.reset()
+
+    def hold_out(
+        self, gx_h: np.ndarray, gy_h: np.ndarray, mx_h: np.ndarray, my_h: np.ndarray
+    ) -> None:
+        """Track the prediction at held-out landmarks with design rows ``gx_h``, ``gy_h``.
+
+        The basis vectors ``q_k = A_S R^-1 e_k`` extend to the held-out rows by the same
+        recursion as on the training rows, so the prediction ``sum_k z_k q_k`` costs
+        O(held x k) per step and no coefficients are solved.
+        """
+        self.held = (gx_h, gy_h, mx_h, my_h)
+        self.reset(self.chosen)
+
+    def reset(self, chosen: Sequence[int] = ()) -> None:
+        """Start again from no atoms, then add ``chosen`` in order."""
+        n = len(self.atoms)
+        self.chosen: list[int] = []
+        self.proj2 = [np.zeros(n), np.zeros(n)]
+        self.corr = [self.a0[0].copy(), self.a0[1].copy()]
+        self.alive = np.ones(n, dtype=bool)
+        self.spent = 0.0
+        self.objective = self.tt  # the ridge objective: data SSE + lambda sum c |w|^2
+        if self.held is not None:
+            cap = self.basis[0].shape[0]
+            self.qh = [np.zeros((len(self.held[2]), cap)), np.zeros((len(self.held[3]), cap))]
+            self.pred = [np.zeros(len(self.held[2])), np.zeros(len(self.held[3]))]
+        for c in chosen:
+            self.add(c)
+
+    def gains(self) -> np.ndarray:
+        """How much adding each atom would lower the ridge objective (0: chosen/useless)."""
+        gain = np.zeros(len(self.atoms))
+        for d in range(2):
+            rest = self.diag[d] - self.proj2[d]
+            good = rest > 1e-12 * self.diag[d]
+            gain += np.where(good, self.corr[d] ** 2 / np.where(good, rest, 1.0), 0.0)
+        return gain
+
+    def add(self, c: int) -> None:
+        """Add atom ``c`` to the chosen set."""
+        k = len(self.chosen)
+        for d in range(2):
+            norm = math.sqrt(max(self.diag[d][c] - self.proj2[d][c], 1e-300))
+            row = self.kmat[d][c].copy()
+            row[c] += self.pen[c]
+            if k:
+                row -= self.basis[d][:k, c] @ self.basis[d][:k]
+            row /= norm
+            self.basis[d][k] = row
+            self.z[d][k] = self.corr[d][c] / norm
+            self.corr[d] -= row * self.z[d][k]
+            self.proj2[d] += row * row
+            self.objective -= self.z[d][k] ** 2
+            if self.held is not None:
+                qh = self.held[d][:, c] - self.qh[d][:, :k] @ self.basis[d][:k, c]
+                self.qh[d][:, k] = qh / norm
+                self.pred[d] += self.z[d][k] * self.qh[d][:, k]
+        self.chosen.append(c)
+        self.alive &= ~self.atoms.conflicts[c]
+        self.spent += float(self.atoms.cost[c])
+
+    def coefficients(self) -> np.ndarray:
+        """(k, 2) ridge coefficients ``w`` of the chosen atoms."""
+        k = len(self.chosen)
+        out = np.zeros((k, 2))
+        for d in range(2):
+            out[:, d] = _coefficients(self.basis[d][:k, self.chosen], self.z[d][:k])
+        return out
+
+    def held_sse(self) -> float:
+        """The squared error at the held-out landmarks (see :meth:`hold_out`)."""
+        assert self.held is not None
+        ex = self.held[2] - self.pred[0]
+        ey = self.held[3] - self.pred[1]
+        return float(ex @ ex + ey @ ey)
+
+    def best(self, budget: float) -> tuple[int, float]:
+        """The atom the greedy step takes (gain per placed vector, mirror bias) and its gain."""
+        ok = self.alive & (self.atoms.cost <= budget - self.spent + 1e-9)
+        if not ok.any():
+            return -1, 0.0
+        gain = self.gains()
+        score = np.where(ok, gain / self.atoms.cost * self.atoms.bias, -1.0)
+        c = int(np.argmax(score))
+        if not gain[c] > 1e-14 * max(self.tt, 1e-300):
+            return -1, 0.0
+        return c, float(gain[c])
+
+
+def _ormp(
+    kx: np.ndarray,
+    ky: np.ndarray,
+    ax: np.ndarray,
+    ay: np.ndarray,
+    tt: float,
+    atoms: _Atoms,
+    lam: float,
+    budget: float,
+    *,
+    held: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
+    swaps: int = 0,
+) -> _Path:
+    """Greedy forward selection up to ``budget`` placed vectors or :data:`RESIDUAL_FLOOR`.
+
+    ``held = (gx_h, gy_h, mx_h, my_h)`` records the held-out squared error after each step.
+    ``swaps`` > 0 then runs that many passes of single-atom exchanges (:func:`_swap`).
+    """
+    steps = int(min(budget, len(atoms)))
+    pursuit = _Pursuit(kx, ky, ax, ay, tt, atoms, lam, max(steps, 1))
+    path = _Path([], [0.0], [])
+    if held is not None:
+        pursuit.hold_out(*held)
+        path.held_sse.append(pursuit.held_sse())
+    # the ridge objective bounds the landmark residual from above: stopping on it is safe
+    floor_sse = RESIDUAL_FLOOR**2 * N_LANDMARKS
+    for _ in range(steps):
+        if pursuit.objective <= floor_sse:
+            break
+        c, _gain = pursuit.best(budget)
+        if c < 0:
+            break
+        pursuit.add(c)
+        path.chosen.append(c)
+        path.spent.append(pursuit.spent)
+        if held is not None:
+            path.held_sse.append(pursuit.held_sse())
+    if swaps and path.chosen:
+        path.chosen = _swap(pursuit, path.chosen, budget, swaps)
+    return path
+
+
+def _swap(pursuit: _Pursuit, chosen: list[int], budget: float, passes: int) -> list[int]:
+    """Exchange single atoms while that lowers the ridge objective (a local search).
+
+    Greedy selection from a coherent dictionary (neighbouring landmarks, nested sigmas)
+    often takes a wide atom first and patches it later; trying, for each chosen atom, the
+    best replacement given all the others recovers sparse solutions the forward pass
+    misses. Each pass rebuilds the basis without one atom and takes the greedy choice.
+    """
+    pursuit.reset(chosen)
+    current = pursuit.objective
+    for _ in range(passes):
+        improved = False
+        for pos in range(len(chosen)):
+            rest = chosen[:pos] + chosen[pos + 1 :]
+            pursuit.reset(rest)
+            c, _gain = pursuit.best(budget)
+            if c < 0 or c == chosen[pos]:
+                continue
+            pursuit.add(c)
+            if pursuit.objective < current * (1.0 - 1e-9):
+                chosen = [*rest[:pos], c, *rest[pos:]]
+                current = pursuit.objective
+                improved = True
+        if not improved:
+            break
+    pursuit.reset(chosen)
+    return chosen
+
+
+def _coefficients(r: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Solve the upper-triangular ``r w = z`` (the chosen columns are ``Q r``)."""
+    return np.linalg.solve(r, z) if len(z) else np.zeros(0)
+
+
+def _ridge(
+    gx: np.ndarray,
+    gy: np.ndarray,
+    mx: np.ndarray,
+    my: np.ndarray,
+    chosen: Sequence[int],
+    penalty: np.ndarray,
+) -> np.ndarray:
+    """The ridge coefficients ``(K, 2)`` of the chosen atoms, with per-atom ``penalty``."""
+    out = np.zeros((len(chosen), 2))
+    if not chosen:
+        return out
+    for d, (g, m) in enumerate(((gx, mx), (gy, my))):
+        a = g[:, chosen]
+        out[:, d] = np.linalg.solve(a.T @ a + np.diag(penalty), a.T @ m)
+    return out
+
+
+def _cv_curves(
+    gx: np.ndarray,
+    gy: np.ndarray,
+    mx: np.ndarray,
+    my: np.ndarray,
+    atoms: _Atoms,
+    lams: Sequence[float],
+    budget: int,
+) -> np.ndarray:
+    """Held-out RMS (IOD) for each lambda and each placed-vector count 0..budget."""
+    out = np.zeros((len(lams), budget + 1))
+    index = np.arange(N_LANDMARKS)
+    kx_all, ky_all = gx.T @ gx, gy.T @ gy
+    for f in range(CV_FOLDS):
+        train, test = index % CV_FOLDS != f, index % CV_FOLDS == f
+        gxt, gyt = gx[train], gy[train]
+        # the training Gram is the full one less the held-out rows' (they are few)
+        kx = kx_all - gx[test].T @ gx[test]
+        ky = ky_all - gy[test].T @ gy[test]
+        ax, ay = gxt.T @ mx[train], gyt.T @ my[train]
+        tt = float(mx[train] @ mx[train] + my[train] @ my[train])
+        held = (gx[test], gy[test], mx[test], my[test])
+        for j, lam in enumerate(lams):
+            path = _ormp(kx, ky, ax, ay, tt, atoms, lam, budget, held=held)
+            spent = np.array(path.spent)
+            sse = np.array(path.held_sse)
+            # the error with at most n placed vectors: the last step that fits in n
+            last = np.searchsorted(spent, np.arange(budget + 1), side="right") - 1
+            out[j] += sse[last]
+    return np.sqrt(out / N_LANDMARKS)
+
+
+# --------------------------------------------------------------------------- folds
+
+
+def _canonical_controls(
+    atoms: _Atoms, chosen: Sequence[int], w: np.ndarray, q: np.ndarray
+) -> tuple[list[ControlVector], list[int]]:
+    """Control vectors in the canonical frame (IOD) and the atom each came from."""
+    controls, owner = [], []
+    for k, (c, (wx, wy)) in enumerate(zip(chosen, w, strict=True)):
+        d0 = math.hypot(wx, wy)
+        if d0 <= 0:
+            continue
+        s = float(atoms.sigma[c])
+        i = int(atoms.site[c])
+        controls.append(ControlVector(q[i, 0], q[i, 1], s, d0, toward=(q[i, 0] + wx, q[i, 1] + wy)))
+        owner.append(k)
+        j = int(atoms.twin[c])
+        if j >= 0:
+            controls.append(
+                ControlVector(q[j, 0], q[j, 1], s, d0, toward=(q[j, 0] - wx, q[j, 1] + wy))
+            )
+            owner.append(k)
+    return controls, owner
+
+
+def _check_grid(q: np.ndarray, sigmas: Sequence[float]) -> np.ndarray:
+    """Points around the face, in the canonical frame, spaced 0.4 of the smallest sigma."""
+    lo = q.min(axis=0) - 2.0 * max(sigmas)
+    hi = q.max(axis=0) + 2.0 * max(sigmas)
+    step = min(sigmas) / 2.5
+    xs = np.arange(lo[0], hi[0] + step, step)
+    ys = np.arange(lo[1], hi[1] + step, step)
+    return np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
+
+
+def _min_det(controls: Sequence[ControlVector], grid: np.ndarray) -> tuple[float, np.ndarray]:
+    from .reference import jacobian
+
+    if not controls:
+        return 1.0, grid[0]
+    jac = jacobian(grid, controls)
+    det = (1 + jac[:, 0, 0]) * (1 + jac[:, 1, 1]) - jac[:, 0, 1] * jac[:, 1, 0]
+    k = int(np.argmin(det))
+    return float(det[k]), grid[k]
+
+
+def _make_fold_free(
+    atoms: _Atoms,
+    chosen: list[int],
+    gx: np.ndarray,
+    gy: np.ndarray,
+    mx: np.ndarray,
+    my: np.ndarray,
+    q: np.ndarray,
+    lam: float,
+) -> tuple[np.ndarray, float, list[str]]:
+    """Ridge coefficients for ``chosen`` that keep the warp's determinant >= the bound."""
+    from .reference import jacobian
+
+    penalty = lam * atoms.cost[chosen]
+    w = _ridge(gx, gy, mx, my, chosen, penalty)
+    if not chosen:
+        return w, 1.0, []
+    grid = _check_grid(q, atoms.sigma[chosen].tolist())
+    notes: list[str] = []
+    controls, owner = _canonical_controls(atoms, chosen, w, q)
+    det, where = _min_det(controls, grid)
+    raised: set[int] = set()
+    rounds = 0
+    while det < MIN_JACOBIAN_DET and rounds < MAX_SHRINK_ROUNDS:
+        rounds += 1
+        strength = np.zeros(len(chosen))
+        for c, k in zip(controls, owner, strict=True):
+            strength[k] += np.linalg.norm(jacobian(where[None], [c])[0], ord=2)
+        culprits = np.nonzero(strength >= 0.25 * strength.max())[0]
+        raised.update(int(k) for k in culprits)
+        penalty[culprits] = np.maximum(penalty[culprits], 1e-3) * 4.0
+        w = _ridge(gx, gy, mx, my, chosen, penalty)
+        controls, owner = _canonical_controls(atoms, chosen, w, q)
+        det, where = _min_det(controls, grid)
+    if raised:
+        notes.append(
+            f"raised the ridge weight of {len(raised)} vector(s) in {rounds} round(s) "
+            f"to keep det(I + grad d) >= {MIN_JACOBIAN_DET}"
+        )
+    if det < MIN_JACOBIAN_DET:
+        lo, hi = 0.0, 1.0
+        for _ in range(30):
+            mid = 0.5 * (lo + hi)
+            trial, _own = _canonical_controls(atoms, chosen, w * mid, q)
+            if _min_det(trial, grid)[0] >= MIN_JACOBIAN_DET:
+                lo = mid
+            else:
+                hi = mid
+        w = w * lo
+        controls, _own = _canonical_controls(atoms, chosen, w, q)
+        det, _where = _min_det(controls, grid)
+        notes.append(f"scaled every strength by {lo:.3f} to keep det >= {MIN_JACOBIAN_DET}")
+    return w, det, notes
+
+
+# --------------------------------------------------------------------------- fit
+
+
+def align_expressive(neutral: np.ndarray, expressive: np.ndarray) -> Similarity:
+    """The head-motion similarity from ``expressive`` onto ``neutral`` (step 1).
+
+    Fitted on :data:`STABLE_WEIGHTS`; both are (68, 2) landmark arrays in pixels.
+    """
+    return fit_similarity(expressive, neutral, weights=STABLE_WEIGHTS)
+
+
+def fit(
+    neutral_landmarks: np.ndarray,
+    expressive_landmarks: np.ndarray,
+    *,
+    vectors: int | None = None,
+    sigma: float | str | Sequence[float] | None = None,
+    name: str = "fitted",
+    description: str | None = None,
+) -> FitResult:
+    """Fit control vectors that warp a neutral face's landmarks onto an expressive one's.
+
+    Parameters
+    ----------
+    neutral_landmarks, expressive_landmarks
+        (68, 2) landmarks of the same face, neutral and with the expression, in the pixels
+        of their photos (the photos may differ in head pose, position and zoom).
+    vectors
+        How many control vectors to place at most (mirrored twins count as two); None
+        (default) chooses the count by cross-validation, up to :data:`MAX_AUTO_VECTORS`.
+    sigma
+        None or ``"auto"``: each vector's sigma from :data:`SIGMA_SET`; a number: that
+        sigma for every vector; a list: the set to choose from. In IOD units.
+    name, description
+        The preset's name and one-line description.
+
+    Returns
+    -------
+    FitResult
+        The preset, its placement on the neutral face and the residuals before and after.
+
+    Raises
+    ------
+    UserError
+        Landmarks that are not 68 finite points, a bad ``vectors`` or ``sigma``.
+    """
+    start = time.perf_counter()
+    neutral = _check_points(neutral_landmarks, "neutral landmarks")
+    expressive = _check_points(expressive_landmarks, "expressive landmarks")
+    budget_given = _check_vectors(vectors)
+    sigmas = _check_sigma(sigma)
+    iod_px = _iod(neutral)
+    if not iod_px > 0:
+        raise UserError("neutral landmarks: the two eyes coincide (interocular distance 0)")
+
+    head = align_expressive(neutral, expressive)
+    target = head.apply(expressive)
+    frame = canonical_to_image(neutral)
+    to_canonical = frame.inverse()
+    q = to_canonical.apply(neutral)
+    motion = to_canonical.apply_vectors(target - neutral)
+    mx, my = motion[:, 0].copy(), motion[:, 1].copy()
+
+    atoms = _Atoms.make(sigmas)
+    gx, gy = atoms.columns(q)
+    budget = MAX_AUTO_VECTORS if budget_given is None else budget_given
+    moving = _rms(motion) > RESIDUAL_FLOOR and budget > 0
+    lam, cv_rms = LAMBDA_GRID[len(LAMBDA_GRID) // 2], float("nan")
+    if moving:
+        curves = _cv_curves(gx, gy, mx, my, atoms, LAMBDA_GRID, budget)
+        if budget_given is None:
+            j = int(np.argmin(curves.min(axis=1)))
+            best = float(curves[j].min())
+            budget = int(np.nonzero(curves[j] <= (1.0 + CV_TOLERANCE) * best)[0][0])
+        else:
+            j = int(np.argmin(curves[:, budget]))
+        lam, cv_rms = LAMBDA_GRID[j], float(curves[j, budget])
+
+    chosen: list[int] = []
+    if moving and budget > 0:
+        tt = float(mx @ mx + my @ my)
+        path = _ormp(
+            gx.T @ gx, gy.T @ gy, gx.T @ mx, gy.T @ my, tt, atoms, lam, budget, swaps=SWAP_PASSES
+        )
+        chosen = path.chosen
+    w, min_det, notes = _make_fold_free(atoms, chosen, gx, gy, mx, my, q, lam)
+
+    pvectors = []
+    for c, (wx, wy) in zip(chosen, w, strict=True):
+        d0 = math.hypot(wx, wy)
+        if d0 <= 1e-12:
+            continue
+        i = int(atoms.site[c])
+        pair = atoms.twin[c] >= 0
+        label = f"{_GROUP_OF[i]} {i}" + (f" + {int(atoms.twin[c])}" if pair else "")
+        pvectors.append(
+            PresetVector(
+                anchor=Anchor.of(i),
+                sigma=float(atoms.sigma[c]),
+                d0=float(d0),
+                angle=float(math.degrees(math.atan2(-wy, wx))),
+                mirror=bool(pair),
+                label=label,
+            )
+        )
+    if description is None:
+        description = f"fitted from an example pair by elasticgl fit ({len(pvectors)} vectors)"
+    preset = Preset(name=name, description=description, vectors=tuple(pvectors))
+    placed = preset.place(neutral, use_detail=False)
+    fitted = neutral.copy()
+    if placed.controls:
+        from .reference import displacement
+
+        fitted = neutral + displacement(neutral, placed.controls)
+    return FitResult(
+        preset=preset,
+        controls=tuple(placed.controls),
+        neutral=neutral,
+        target=target,
+        fitted=fitted,
+        head_motion=head,
+        iod_px=iod_px,
+        lam=lam,
+        sigmas=sigmas,
+        cv_rms=cv_rms,
+        min_det=min_det,
+        shrink=tuple(notes),
+        seconds=time.perf_counter() - start,
+    )
