@@ -304,6 +304,17 @@ class Pipeline:
         self._positions = None
         self._positions_fbo = None
 
+    def reload_shaders(self) -> None:
+        """Recompile the passes' programs from the shader files (the preview's hot reload).
+
+        Each pass swaps in its new programs only when all of them compile; on a
+        :class:`elasticgl.gl.ShaderError` the programs in use are kept.
+        """
+        self.warp_pass.reload_shaders()
+        reload_detail = getattr(self.detail_pass, "reload_shaders", None)
+        if reload_detail is not None:
+            reload_detail()
+
     def release(self) -> None:
         """Release every GL object the pipeline and its passes made."""
         self._release_positions()

@@ -75,15 +75,40 @@ class WarpPass:
     def _program(self, kind: str, from_texture: bool, positions: bool) -> moderngl.VertexArray:
         key = (kind, from_texture, positions)
         if key not in self._vaos:
-            defines: dict[str, int | float | str] = {"MAX_CONTROLS": self.capacity}
-            if kind == "warp":
-                defines["FIELD_FROM_TEXTURE"] = int(from_texture)
-                defines["OUTPUT_POSITIONS"] = int(positions)
-            program = load_program(self.ctx, "fullscreen.vert", f"{kind}.frag", defines)
-            program["Controls"].binding = _BINDING  # type: ignore[union-attr]
-            self._programs[key] = program
-            self._vaos[key] = self.ctx.vertex_array(program, [])
+            self._programs[key], self._vaos[key] = self._compile(key)
         return self._vaos[key]
+
+    def _compile(
+        self, key: tuple[str, bool, bool]
+    ) -> tuple[moderngl.Program, moderngl.VertexArray]:
+        kind, from_texture, positions = key
+        defines: dict[str, int | float | str] = {"MAX_CONTROLS": self.capacity}
+        if kind == "warp":
+            defines["FIELD_FROM_TEXTURE"] = int(from_texture)
+            defines["OUTPUT_POSITIONS"] = int(positions)
+        program = load_program(self.ctx, "fullscreen.vert", f"{kind}.frag", defines)
+        program["Controls"].binding = _BINDING  # type: ignore[union-attr]
+        return program, self.ctx.vertex_array(program, [])
+
+    def reload_shaders(self) -> None:
+        """Recompile every program from the shader files; swap them in only if all compile.
+
+        Raises
+        ------
+        ShaderError
+            A shader failed; the programs in use are kept, so rendering goes on.
+        """
+        fresh: dict[tuple[str, bool, bool], tuple[moderngl.Program, moderngl.VertexArray]] = {}
+        try:
+            for key in self._programs:
+                fresh[key] = self._compile(key)
+        except BaseException:
+            release(self.ctx, *(obj for pair in fresh.values() for obj in reversed(pair)))
+            raise
+        release(self.ctx, *self._vaos.values(), *self._programs.values())
+        self._programs = {key: pair[0] for key, pair in fresh.items()}
+        self._vaos = {key: pair[1] for key, pair in fresh.items()}
+        self._grid_controls = None  # evaluate the field again with the new program
 
     def set_controls(self, controls: Sequence[ControlVector]) -> None:
         """Upload the vectors to the uniform buffer if they changed."""

@@ -1,0 +1,459 @@
+"""The preview window with the real glfw (under ``xvfb-run -a`` in CI), driven by its event
+handlers with synthetic events.
+
+These tests skip only when no display is available AND ``ELASTICGL_REQUIRE_WINDOW`` is
+unset; CI sets it, so there a missing display or imgui-bundle fails instead.
+
+Colour tolerance: the window renders through the same pipeline as the headless renderer,
+so it is held to tests/test_renderer.py's bound for smooth images: max |gpu - reference|
+<= 2 levels (a <= 0.15 px position error on |grad I| < 8 levels/px, plus rounding).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from elasticgl import reference
+from elasticgl.controls import ControlVector
+from elasticgl.imageio import read_image, write_image
+from elasticgl.scene import load_scene, save_scene
+
+W, H = 160, 120  # the test image; the canvas below shows it at 2x
+
+
+def _problem() -> str | None:
+    if sys.platform.startswith("linux") and not (
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    ):
+        return "no DISPLAY or WAYLAND_DISPLAY (run under xvfb-run -a)"
+    try:
+        from elasticgl.window import display_problem
+    except ImportError as exc:  # imgui-bundle or glfw missing
+        return f"cannot import the window: {exc}"
+    return display_problem()
+
+
+@pytest.fixture(scope="module")
+def display() -> None:
+    problem = _problem()
+    if problem is not None:
+        if os.environ.get("ELASTICGL_REQUIRE_WINDOW"):
+            pytest.fail(f"ELASTICGL_REQUIRE_WINDOW is set but no window can open: {problem}")
+        pytest.skip(problem)
+
+
+def smooth_image(seed: int = 3) -> np.ndarray:
+    """A band-limited image: |grad| well under 8 levels per pixel."""
+    rng = np.random.default_rng(seed)
+    ys, xs = np.mgrid[0:H, 0:W]
+    out = np.zeros((H, W, 3))
+    for ch in range(3):
+        acc = np.full((H, W), 128.0)
+        for _ in range(4):
+            fx, fy = rng.uniform(-0.04, 0.04, 2)
+            acc += rng.uniform(10, 25) * np.sin(2 * np.pi * (fx * xs + fy * ys) + rng.uniform(0, 6))
+        out[..., ch] = acc
+    return np.clip(np.round(out), 0, 255).astype(np.uint8)
+
+
+CONTROLS = (
+    ControlVector(60.0, 50.0, 12.0, 6.0, angle=30.0),
+    ControlVector(110.0, 70.0, 10.0, 5.0, angle=200.0, sigma_q=7.0),
+)
+
+
+@pytest.fixture
+def files(tmp_path: Path) -> tuple[Path, Path]:
+    image_path = tmp_path / "face.png"
+    write_image(image_path, smooth_image())
+    scene_path = tmp_path / "face.toml"
+    save_scene(scene_path, CONTROLS, image="face.png")
+    return image_path, scene_path
+
+
+def open_window(image_path: Path, **options):
+    from elasticgl.window import PANEL_WIDTH, Window
+
+    options.setdefault("scene", image_path.with_suffix(".toml"))
+    window = Window(
+        read_image(image_path),
+        image_path=image_path,
+        size=(PANEL_WIDTH + 2 * W, 2 * H),
+        visible=False,
+        vsync=False,
+        output_dir=image_path.parent,
+        **options,
+    )
+    window.frame()
+    return window
+
+
+def assert_matches_reference(window, controls) -> None:
+    assert window.ctx.error == "GL_NO_ERROR"
+    got = window.pipeline.read().astype(np.float64)
+    expected = reference.warp(window.image, controls)
+    assert np.abs(got - expected).max() <= 2.0
+
+
+def drag(window, start: tuple[float, float], by: tuple[float, float], steps: int = 4) -> None:
+    """Press at ``start`` (window units), move by ``by`` in ``steps``, release; one frame."""
+    import glfw
+
+    x, y = start
+    window.on_cursor_pos(x, y)
+    window.on_mouse_button(glfw.MOUSE_BUTTON_LEFT, glfw.PRESS, 0)
+    for k in range(1, steps + 1):
+        window.on_cursor_pos(x + by[0] * k / steps, y + by[1] * k / steps)
+    window.on_mouse_button(glfw.MOUSE_BUTTON_LEFT, glfw.RELEASE, 0)
+    window.frame()
+
+
+def key(window, name: str, mods: int = 0) -> None:
+    import glfw
+
+    code = getattr(glfw, f"KEY_{name}")
+    window.on_key(code, 0, glfw.PRESS, mods)
+    window.on_key(code, 0, glfw.RELEASE, mods)
+
+
+@pytest.mark.window
+def test_drag_moves_the_point_by_the_dragged_amount_and_the_frame_follows(display, files):
+    image_path, _ = files
+    with open_window(image_path) as window:
+        box = window.letterbox
+        assert (box.width, box.height) == (2 * W, 2 * H)  # the canvas fits the image at 2x
+        assert window.editor.controls == CONTROLS
+        assert_matches_reference(window, CONTROLS)
+        before = window.pipeline.read()
+
+        c = CONTROLS[0]
+        start = window.image_to_window(c.x, c.y)
+        drag(window, start, (14.0, -9.0))
+        ratio = window.pixel_ratio[0] / box.scale[0]  # image pixels per window unit
+        moved = window.editor.controls[0]
+        assert moved.x == pytest.approx(c.x + 14.0 * ratio)
+        assert moved.y == pytest.approx(c.y - 9.0 * ratio)
+        assert (moved.sigma, moved.d0, moved.theta) == (c.sigma, c.d0, c.theta)
+        assert window.editor.controls[1] == CONTROLS[1]
+        after = window.pipeline.read()
+        assert np.abs(after.astype(int) - before).max() > 10
+        assert_matches_reference(window, window.editor.controls)
+
+        # the green point turns the vector: drag it to straight above the red point
+        tip = window.image_to_window(*_handle(window, moved))
+        above = window.image_to_window(moved.x, moved.y - 20)
+        drag(window, tip, (above[0] - tip[0], above[1] - tip[1]))
+        turned = window.editor.controls[0]
+        assert turned.theta == pytest.approx(90.0, abs=1e-6)
+        assert (turned.x, turned.y, turned.d0) == (moved.x, moved.y, moved.d0)
+        assert_matches_reference(window, window.editor.controls)
+
+
+def _handle(window, c):
+    from elasticgl.editor import handle_position
+    from elasticgl.window import MIN_HANDLE
+
+    return handle_position(c, MIN_HANDLE * window.pixel_ratio[0] / window.letterbox.scale[0])
+
+
+@pytest.mark.window
+def test_intensity_changes_the_frame(display, files):
+    image_path, _ = files
+    with open_window(image_path) as window:
+        full = window.pipeline.read()
+        window.set_intensity(0.5)
+        window.frame()
+        half = window.pipeline.read()
+        assert np.abs(half.astype(int) - full).max() > 5
+        assert_matches_reference(window, [c.scaled(0.5) for c in CONTROLS])
+        window.set_intensity(0.0)
+        window.frame()
+        assert np.abs(window.pipeline.read().astype(int) - window.image).max() <= 1
+
+
+@pytest.mark.window
+def test_shortcuts_undo_redo_delete_add_scroll_help(display, files):
+    import glfw
+
+    image_path, _ = files
+    with open_window(image_path) as window:
+        ed = window.editor
+        c = CONTROLS[1]
+        drag(window, window.image_to_window(c.x, c.y), (10, 10))
+        assert ed.controls[1] != c and ed.selected == 1
+        key(window, "Z", glfw.MOD_CONTROL)
+        assert ed.controls == CONTROLS
+        key(window, "Z", glfw.MOD_CONTROL | glfw.MOD_SHIFT)
+        assert ed.controls[1] != c
+        key(window, "Z", glfw.MOD_CONTROL)
+        key(window, "DELETE")
+        assert len(ed.controls) == 1 and ed.controls[0] == CONTROLS[0]
+        key(window, "Z", glfw.MOD_CONTROL)
+        assert ed.controls == CONTROLS
+
+        # scroll over the first vector: sigma; with Shift held: d0
+        window.on_cursor_pos(*window.image_to_window(CONTROLS[0].x + 3, CONTROLS[0].y + 3))
+        window.on_scroll(0, 2)
+        assert ed.controls[0].sigma == pytest.approx(CONTROLS[0].sigma * 1.1**2)
+        window.on_key(glfw.KEY_LEFT_SHIFT, 0, glfw.PRESS, 0)
+        window.on_scroll(0, 1)
+        window.on_key(glfw.KEY_LEFT_SHIFT, 0, glfw.RELEASE, glfw.MOD_SHIFT)
+        assert ed.controls[0].d0 == pytest.approx(CONTROLS[0].d0 + 0.5)
+        window.on_scroll(0, 1)  # Shift released: sigma again
+        assert ed.controls[0].d0 == pytest.approx(CONTROLS[0].d0 + 0.5)
+
+        # double-click on empty canvas adds a vector there
+        spot = window.image_to_window(20.0, 100.0)
+        window.on_cursor_pos(*spot)
+        for _ in range(2):
+            window.on_mouse_button(glfw.MOUSE_BUTTON_LEFT, glfw.PRESS, 0)
+            window.on_mouse_button(glfw.MOUSE_BUTTON_LEFT, glfw.RELEASE, 0)
+        assert len(ed.controls) == 3
+        assert (ed.controls[2].x, ed.controls[2].y) == pytest.approx((20.0, 100.0))
+        window.frame()
+        assert_matches_reference(window, ed.controls)
+
+        # clicks on the panel do not reach the canvas
+        window.on_cursor_pos(window.window_size[0] - 10, 100)
+        for _ in range(2):
+            window.on_mouse_button(glfw.MOUSE_BUTTON_LEFT, glfw.PRESS, 0)
+            window.on_mouse_button(glfw.MOUSE_BUTTON_LEFT, glfw.RELEASE, 0)
+        assert len(ed.controls) == 3
+
+        key(window, "H")
+        assert window.show_help
+        window.frame()
+        key(window, "F1")
+        assert not window.show_help
+        key(window, "O")
+        key(window, "B")
+        assert not window.overlay and window.show_before
+        window.frame()
+        assert window.current_frame().tolist() == window.image.tolist()
+
+
+@pytest.mark.window
+def test_ctrl_s_writes_a_scene_that_renders_identically(display, files, tmp_path):
+    import glfw
+
+    image_path, scene_path = files
+    with open_window(image_path) as window:
+        c = CONTROLS[0]
+        drag(window, window.image_to_window(c.x, c.y), (-12.0, 6.0))
+        window.set_intensity(0.8)
+        window.frame()
+        shown = window.pipeline.read()
+        edited = tuple(x.scaled(0.8) for x in window.editor.controls)
+        key(window, "S", glfw.MOD_CONTROL)
+        assert load_scene(scene_path).controls == edited  # numbers round-trip exactly
+        assert window.intensity == 1.0 and window.editor.controls == edited  # baked
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["face.png", "face.toml"]
+        window.poll_files()  # our own write is not taken for an outside edit
+        assert not [m for m in window.messages if "reloaded" in m[1]]
+
+    out = tmp_path / "out.png"
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "elasticgl",
+            "render",
+            str(image_path),
+            "--controls",
+            str(scene_path),
+            "-o",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert run.returncode == 0, run.stderr
+    headless = read_image(out)
+    # the same pipeline on the same Mesa (GLX here, EGL there): the same pixels
+    assert np.abs(headless.astype(int) - shown).max() <= 1
+
+
+@pytest.mark.window
+def test_preset_saves_landmark_relative_and_never_over_the_bundled_file(display, tmp_path):
+    import glfw
+
+    from elasticgl.landmarks import sample_landmarks
+    from elasticgl.presets import load_preset
+    from elasticgl.resources import data_dir, preset_dir
+    from elasticgl.window import Window
+
+    bundled = (preset_dir() / "happy.toml").read_bytes()
+    image_path = data_dir() / "hopper.jpg"
+    with Window(
+        read_image(image_path),
+        image_path=image_path,
+        preset="happy",
+        size=(700, 400),
+        visible=False,
+        vsync=False,
+        output_dir=tmp_path,
+    ) as window:
+        window.detail_enabled = False  # the detail pass is tested elsewhere; keep this fast
+        window.frame()
+        assert window.document.kind == "preset" and len(window.editor.controls) > 4
+        c = window.editor.controls[0]
+        drag(window, window.image_to_window(c.x, c.y), (3.0, -4.0))
+        assert window.editor.controls[0] != c
+        key(window, "S", glfw.MOD_CONTROL)
+        saved = tmp_path / "happy.toml"
+        assert saved.is_file() and window.document.path == saved
+        assert (preset_dir() / "happy.toml").read_bytes() == bundled
+        placed = load_preset(saved).place(sample_landmarks("hopper"), use_detail=False)
+        for got, want in zip(placed.controls, window.editor.controls, strict=True):
+            assert (got.x, got.y, got.sigma, got.d0) == pytest.approx(
+                (want.x, want.y, want.sigma, want.d0), abs=1e-6
+            )
+            assert got.theta % 360 == pytest.approx(want.theta % 360, abs=1e-6)
+
+
+@pytest.mark.window
+def test_broken_shader_and_bad_scene_edits_show_errors_and_the_window_keeps_running(
+    display, files, tmp_path, monkeypatch
+):
+    import elasticgl.gl
+    from elasticgl.resources import shader_dir
+
+    shaders = tmp_path / "shaders"
+    shutil.copytree(shader_dir(), shaders)
+    monkeypatch.setattr(elasticgl.gl, "shader_dir", lambda: shaders)
+    image_path, scene_path = files
+    with open_window(image_path) as window:
+        assert window.shader_folder == shaders
+        good = (shaders / "warp.frag").read_text()
+        lines = good.splitlines()
+        lines.insert(3, "this is not GLSL;")
+        _write_later(shaders / "warp.frag", "\n".join(lines) + "\n")
+        window.poll_files()
+        assert window.shader_error is not None
+        assert "warp.frag:" in window.shader_error and "\n" not in window.shader_error
+        c = CONTROLS[0]
+        drag(window, window.image_to_window(c.x, c.y), (8.0, 8.0))  # still renders
+        window.frame()
+        assert_matches_reference(window, window.editor.controls)  # the last good program
+        _write_later(shaders / "warp.frag", good)
+        window.poll_files()
+        assert window.shader_error is None
+        window.frame()
+        assert_matches_reference(window, window.editor.controls)
+
+        # a scene edited on disk into nonsense: the error is shown, the vectors stay
+        controls = window.editor.controls
+        _write_later(scene_path, "[[control]]\nx = 'left'\n")
+        window.poll_files()
+        level, text = window.messages[-1]
+        assert level == "error" and "face.toml" in text and "control #1" in text
+        assert window.editor.controls == controls
+        window.frame()
+        # a good edit is reloaded live
+        moved = (CONTROLS[0].replace(x=30.0), CONTROLS[1])
+        save_scene(scene_path, moved)
+        _bump(scene_path)
+        window.poll_files()
+        assert window.editor.controls == moved
+        window.frame()
+        assert_matches_reference(window, moved)
+
+
+def _bump(path: Path) -> None:
+    st = path.stat()
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns + 2_000_000_000))
+
+
+def _write_later(path: Path, text: str) -> None:
+    """Write ``text`` with an mtime surely newer than the last one (coarse file systems)."""
+    path.write_text(text)
+    _bump(path)
+
+
+@pytest.mark.window
+def test_png_and_recording(display, files, tmp_path, monkeypatch):
+    import elasticgl.video
+
+    image_path, _ = files
+    with open_window(image_path) as window:
+        key(window, "P")
+        png = tmp_path / "face-preview-001.png"
+        assert read_image(png).tolist() == window.pipeline.read().tolist()
+        key(window, "R")
+        assert window.recording
+        for _ in range(3):
+            window.frame()
+        key(window, "R")
+        assert not window.recording
+        mp4 = tmp_path / "face-preview-001.mp4"
+        assert mp4.is_file() and mp4.stat().st_size > 0
+
+        def no_pyav(*args, **kwargs):
+            raise elasticgl.errors.UserError("MP4 needs PyAV: pip install 'elasticgl[video]'")
+
+        import elasticgl.errors
+
+        monkeypatch.setattr(elasticgl.video, "open_video", no_pyav)
+        key(window, "R")
+        assert not window.recording
+        assert window.messages[-1] == ("error", "MP4 needs PyAV: pip install 'elasticgl[video]'")
+        window.frame()
+
+
+@pytest.mark.window
+def test_close_releases_every_gl_object(display, files, monkeypatch):
+    import moderngl
+
+    made: list[object] = []
+    for name in ("texture", "buffer", "framebuffer", "program", "vertex_array"):
+        original = getattr(moderngl.Context, name)
+
+        def recording(self, *args, _original=original, **kwargs):
+            obj = _original(self, *args, **kwargs)
+            made.append(obj)
+            return obj
+
+        monkeypatch.setattr(moderngl.Context, name, recording)
+    image_path, _ = files
+    window = open_window(image_path)
+    c = CONTROLS[0]
+    drag(window, window.image_to_window(c.x, c.y), (5.0, 5.0))
+    window.set_intensity(1.5)
+    window.show_help = True
+    window.frame()
+    assert window.reload_shaders()
+    window.frame()
+    window.screenshot()
+    assert len(made) >= 12
+    window.close()
+    alive = [obj for obj in made if type(obj.mglo).__name__ != "InvalidObject"]
+    assert not alive, alive
+    window.close()  # twice is fine
+    with pytest.raises(RuntimeError, match="closed"):
+        window.frame()
+
+
+def test_preview_without_a_display_is_a_one_line_error(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    run = subprocess.run(
+        [sys.executable, "-m", "elasticgl", "preview"],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+        timeout=60,
+    )
+    assert run.returncode == 2
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1, run.stderr
+    assert lines[0].startswith("elasticgl: error: elasticgl preview needs a display")
+    assert "elasticgl render" in lines[0] and "elasticgl animate" in lines[0]
+    assert run.stdout == ""
