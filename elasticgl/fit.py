@@ -90,6 +90,8 @@ MIRROR_PREFERENCE = 0.85
 MIN_JACOBIAN_DET = 0.2
 #: Passes of single-atom exchanges after the greedy selection of the final fit.
 SWAP_PASSES = 3
+#: Greedy runs of the final fit, each forced to start from one of the best first atoms.
+STARTS = 8
 #: Rounds of raising the ridge weight of the vectors that fold before uniform shrinking.
 MAX_SHRINK_ROUNDS = 16
 
@@ -424,6 +426,13 @@ class _Pursuit:
             out[:, d] = _coefficients(self.basis[d][:k, self.chosen], self.z[d][:k])
         return out
 
+    def data_sse(self) -> float:
+        """The squared landmark residual of the current fit (the ridge term left out)."""
+        if not self.chosen:
+            return self.tt
+        w = self.coefficients()
+        return float(self.objective - np.sum(self.pen[self.chosen] * np.sum(w * w, axis=1)))
+
     def held_sse(self) -> float:
         """The squared error at the held-out landmarks (see :meth:`hold_out`)."""
         assert self.held is not None
@@ -455,12 +464,10 @@ def _ormp(
     budget: float,
     *,
     held: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
-    swaps: int = 0,
 ) -> _Path:
     """Greedy forward selection up to ``budget`` placed vectors or :data:`RESIDUAL_FLOOR`.
 
     ``held = (gx_h, gy_h, mx_h, my_h)`` records the held-out squared error after each step.
-    ``swaps`` > 0 then runs that many passes of single-atom exchanges (:func:`_swap`).
     """
     steps = int(min(budget, len(atoms)))
     pursuit = _Pursuit(kx, ky, ax, ay, tt, atoms, lam, max(steps, 1))
@@ -481,9 +488,70 @@ def _ormp(
         path.spent.append(pursuit.spent)
         if held is not None:
             path.held_sse.append(pursuit.held_sse())
-    if swaps and path.chosen:
-        path.chosen = _swap(pursuit, path.chosen, budget, swaps)
     return path
+
+
+def _forward(pursuit: _Pursuit, budget: float, floor: float) -> list[int]:
+    """Add greedy choices to the pursuit's atoms until the budget or the floor is reached."""
+    while pursuit.data_sse() > floor:
+        c, _gain = pursuit.best(budget)
+        if c < 0:
+            break
+        pursuit.add(c)
+    return list(pursuit.chosen)
+
+
+def _search(
+    kx: np.ndarray,
+    ky: np.ndarray,
+    ax: np.ndarray,
+    ay: np.ndarray,
+    tt: float,
+    atoms: _Atoms,
+    lam: float,
+    budget: int,
+) -> list[int]:
+    """The final selection: greedy from :data:`STARTS` first atoms, swaps, then pruning.
+
+    Each start forces one of the best-scoring first atoms, continues greedily, then runs
+    :data:`SWAP_PASSES` passes of :func:`_swap`, then drops atoms while the residual stays
+    under :data:`RESIDUAL_FLOOR`. Of the starts, the one that reaches the floor with the
+    fewest vectors wins, else the lowest ridge objective.
+    """
+    floor = RESIDUAL_FLOOR**2 * N_LANDMARKS
+    pursuit = _Pursuit(kx, ky, ax, ay, tt, atoms, lam, max(int(min(budget, len(atoms))), 1))
+    if tt <= floor or budget <= 0:
+        return []
+    ok = atoms.cost <= budget
+    score = np.where(ok, pursuit.gains() / atoms.cost * atoms.bias, -1.0)
+    firsts = [int(c) for c in np.argsort(-score)[:STARTS] if score[c] > 0]
+    best: tuple[tuple[bool, float, float], list[int]] | None = None
+    for first in firsts:
+        pursuit.reset([first])
+        chosen = _forward(pursuit, budget, floor)
+        chosen = _swap(pursuit, chosen, budget, SWAP_PASSES)
+        chosen = _prune(pursuit, chosen, floor)
+        pursuit.reset(chosen)
+        reached = pursuit.data_sse() <= floor
+        key = (not reached, pursuit.spent if reached else 0.0, pursuit.objective)
+        if best is None or key < best[0]:
+            best = (key, chosen)
+    return [] if best is None else best[1]
+
+
+def _prune(pursuit: _Pursuit, chosen: list[int], floor: float) -> list[int]:
+    """Drop atoms, least useful first, while the landmark residual stays <= ``floor``."""
+    while chosen:
+        trials = []
+        for pos in range(len(chosen)):
+            rest = chosen[:pos] + chosen[pos + 1 :]
+            pursuit.reset(rest)
+            trials.append((pursuit.data_sse(), rest))
+        sse, rest = min(trials, key=lambda t: t[0])
+        if sse > floor:
+            break
+        chosen = rest
+    return chosen
 
 
 def _swap(pursuit: _Pursuit, chosen: list[int], budget: float, passes: int) -> list[int]:
@@ -752,10 +820,7 @@ def fit(
     chosen: list[int] = []
     if moving and budget > 0:
         tt = float(mx @ mx + my @ my)
-        path = _ormp(
-            gx.T @ gx, gy.T @ gy, gx.T @ mx, gy.T @ my, tt, atoms, lam, budget, swaps=SWAP_PASSES
-        )
-        chosen = path.chosen
+        chosen = _search(gx.T @ gx, gy.T @ gy, gx.T @ mx, gy.T @ my, tt, atoms, lam, budget)
     w, min_det, notes = _make_fold_free(atoms, chosen, gx, gy, mx, my, q, lam)
 
     pvectors = []
