@@ -82,10 +82,11 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
         "render",
         help="warp a face photo by control vectors and write a still image",
         description=(
-            "Warp IMAGE by the control vectors of a scene file (pixels) and write OUT. "
-            "With no IMAGE and no --controls, renders the bundled sample portrait with its "
-            "example smile scene. OUT is written to a temporary file and renamed when "
-            "complete; an input is never overwritten."
+            "Warp IMAGE by the control vectors of a scene file (pixels) or of an expression "
+            "preset placed on the face's landmarks, and write OUT. With no IMAGE: the bundled "
+            "sample portrait (and, with neither --controls nor --preset, its example smile "
+            "scene). OUT is written to a temporary file and renamed when complete; an input "
+            "is never overwritten."
         ),
     )
     p.add_argument("image", nargs="?", type=Path, help="input photo (PNG, JPEG, WebP, TIFF)")
@@ -94,6 +95,41 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
         type=Path,
         metavar="SCENE.toml",
         help="scene file with [[control]] vectors in pixels",
+    )
+    p.add_argument(
+        "--preset",
+        metavar="NAME|FILE",
+        help="an expression preset: a bundled name (see 'elasticgl presets') or a .toml "
+        "file, placed on the face's 68 landmarks (not with --controls)",
+    )
+    p.add_argument(
+        "--intensity",
+        type=_nonnegative_float,
+        default=1.0,
+        metavar="S",
+        help="expression intensity: scales every d0 and the detail strength (default 1; "
+        "0 gives the input unchanged)",
+    )
+    p.add_argument(
+        "--landmarks",
+        type=Path,
+        metavar="FILE",
+        help="with --preset: the face's 68 landmarks (JSON or CK+ text); default: bundled "
+        "for the sample faces, else detected (needs the elasticgl[landmarks] extra)",
+    )
+    p.add_argument(
+        "--face",
+        type=int,
+        default=0,
+        metavar="N",
+        help="with --preset: which detected face, by detection score (default 0, the best)",
+    )
+    p.add_argument(
+        "--detail",
+        type=Path,
+        metavar="PHOTO",
+        help="with --preset: an expressive photo to take the preset's detail regions from "
+        "(its landmarks bundled or detected) instead of the preset's own",
     )
     p.add_argument(
         "-o",
@@ -129,14 +165,14 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--no-detail",
         action="store_true",
-        help="skip the scene's [detail] section (the Laplacian-pyramid pass)",
+        help="skip the scene's or preset's detail (the Laplacian-pyramid pass)",
     )
     p.add_argument(
         "--detail-strength",
         type=_nonnegative_float,
         default=None,
         metavar="S",
-        help="override the detail strength of the scene (0 = none, 1 = full)",
+        help="override the detail strength of the scene or preset (0 = none, 1 = full)",
     )
     p.set_defaults(func=_cmd_render)
 
@@ -147,30 +183,46 @@ def _cmd_render(args: argparse.Namespace) -> int:
     from .scene import load_scene
 
     image_path: Path = args.image or data_dir() / SAMPLE_IMAGE
+    if args.preset is not None and args.controls is not None:
+        raise UserError("give --controls SCENE or --preset NAME|FILE, not both")
+    if args.preset is None:
+        for flag in ("landmarks", "detail"):
+            if getattr(args, flag) is not None:
+                raise UserError(f"--{flag} needs --preset")
+        if args.face != 0:
+            raise UserError("--face needs --preset")
     scene_path: Path | None = args.controls
-    if scene_path is None and args.image is None:
+    if scene_path is None and args.image is None and args.preset is None:
         scene_path = data_dir() / SAMPLE_SCENE
+    inputs = (image_path, scene_path, args.landmarks, args.detail)
     overlay_path = Path(args.overlay) if isinstance(args.overlay, str) else None
     check_output(args.output)
-    check_not_input(args.output, image_path, scene_path)
+    check_not_input(args.output, *inputs)
     if overlay_path is not None:
         check_output(overlay_path)
-        check_not_input(overlay_path, image_path, scene_path)
+        check_not_input(overlay_path, *inputs)
     image = read_image(image_path)
-    scene = load_scene(scene_path) if scene_path is not None else None
-    controls = scene.controls if scene is not None else ()
-    if scene is None:
-        _warn("no --controls given: the output equals the input")
+    detail = None
+    if args.preset is not None:
+        controls, detail, origin = _place_preset(args, image_path, image)
+    else:
+        scene = load_scene(scene_path) if scene_path is not None else None
+        controls = scene.controls if scene is not None else ()
+        origin = str(scene_path)
+        if scene is None:
+            _warn("no --controls or --preset given: the output equals the input")
+        elif not args.no_detail:
+            detail = scene.detail()
+        if args.intensity != 1.0:
+            controls = tuple(c.scaled(args.intensity) for c in controls)
+            if detail is not None:
+                detail = detail.with_strength(detail.strength * args.intensity)
+    if detail is not None and args.detail_strength is not None:
+        detail = detail.with_strength(args.detail_strength)
 
     report = find_folds(controls, image.shape[:2], step=2.0)
     if report.folds:
-        _warn(f"{scene_path}: {report.describe(controls)}")
-
-    detail = None
-    if scene is not None and not args.no_detail:
-        detail = scene.detail()
-        if detail is not None and args.detail_strength is not None:
-            detail = detail.with_strength(args.detail_strength)
+        _warn(f"{origin}: {report.describe(controls)}")
 
     with open_renderer() as renderer:
         try:
@@ -196,6 +248,88 @@ def _cmd_render(args: argparse.Namespace) -> int:
     write_image(args.output, result)
     if overlay_path is not None:
         write_image(overlay_path, draw_controls(image, controls))
+    return 0
+
+
+def _place_preset(args: argparse.Namespace, image_path: Path, image):  # type: ignore[no-untyped-def]
+    """(controls, detail spec or None, preset file) of ``--preset`` on the image's face."""
+    from .landmarks import landmarks_for_image
+    from .presets import load_preset
+
+    preset = load_preset(args.preset)
+    points = landmarks_for_image(image_path, image, landmarks=args.landmarks, face=args.face)
+    placed = preset.place(
+        points,
+        intensity=args.intensity,
+        detail_photo=args.detail,
+        image_path=image_path,
+        use_detail=not args.no_detail,
+    )
+    for note in placed.notes:
+        _warn(f"{preset.name}: {note}")
+    return placed.controls, placed.detail, str(preset.path or preset.name)
+
+
+# --------------------------------------------------------------------------- presets
+
+
+def _add_presets(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "presets",
+        help="list the bundled expression presets",
+        description="List the bundled expression presets (name and description) that "
+        "'elasticgl render --preset NAME' takes.",
+    )
+    p.set_defaults(func=_cmd_presets)
+
+
+def _cmd_presets(args: argparse.Namespace) -> int:
+    from .presets import list_presets
+
+    presets = list_presets()
+    width = max((len(p.name) for p in presets), default=0)
+    for preset in presets:
+        print(f"{preset.name:<{width}}  {preset.description}")
+    return 0
+
+
+# --------------------------------------------------------------------------- landmarks
+
+
+def _add_landmarks(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "landmarks",
+        help="write (and draw) the 68 facial landmarks of a photo",
+        description="Write the 68 landmarks (iBUG / Multi-PIE layout, pixels) that elasticgl "
+        "uses for IMAGE as JSON: from --landmarks FILE, the bundled file of a sample face, or "
+        "detection (needs pip install 'elasticgl[landmarks]'; its model's training data, "
+        "iBUG 300-W, forbids commercial use).",
+    )
+    p.add_argument("image", type=Path, help="input photo (PNG, JPEG, WebP, TIFF)")
+    p.add_argument(
+        "-o", "--output", type=Path, required=True, metavar="POINTS.json", help="output JSON"
+    )
+    p.add_argument(
+        "--overlay", type=Path, metavar="OUT.png", help="also draw the points on the image"
+    )
+    p.add_argument(
+        "--face", type=int, default=0, metavar="N", help="which detected face (default 0)"
+    )
+    p.add_argument(
+        "--landmarks",
+        type=Path,
+        metavar="FILE",
+        help="read the points from this file (JSON or CK+ text) instead of detecting them",
+    )
+    p.set_defaults(func=_cmd_landmarks)
+
+
+def _cmd_landmarks(args: argparse.Namespace) -> int:
+    from .landmarks import landmarks_command
+
+    landmarks_command(
+        args.image, args.output, overlay=args.overlay, face=args.face, landmarks=args.landmarks
+    )
     return 0
 
 
@@ -287,6 +421,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"elasticgl {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     _add_render(sub)
+    _add_presets(sub)
+    _add_landmarks(sub)
     _add_preview(sub)
     return parser
 
