@@ -1494,20 +1494,25 @@ def open_preview(
     scene: str | os.PathLike[str] | None = None,
     **options: Any,
 ) -> Window:
-    """Open the window for ``elasticgl preview`` (see the CLI for the defaults)."""
+    """Open the window for ``elasticgl preview``.
+
+    With neither ``preset`` nor ``scene`` the happy preset is placed on the face (the
+    bundled sample when ``image_path`` is None); if the face has no landmarks (no bundled
+    file, no detector installed) the window opens with no vectors and says why.
+    """
     from .imageio import read_image
 
     path = Path(image_path) if image_path is not None else data_dir() / "hopper.jpg"
-    if image_path is None and preset is None and scene is None:
-        preset = "happy"
+    default = preset is None and scene is None
     image = read_image(path)
-    window: Window | None = None
+    if not default:
+        return Window(image, image_path=path, preset=preset, scene=scene, **options)
     try:
-        window = Window(image, image_path=path, preset=preset, scene=scene, **options)
+        return Window(image, image_path=path, preset="happy", **options)
     except UserError as exc:
-        if image_path is None or preset != "happy" or "landmarks" not in str(exc):
+        if "landmarks" not in str(exc):
             raise
-    if window is None:  # no landmarks for the happy preset on this face: start empty
-        window = Window(image, image_path=path, **options)
-        window.message("no landmarks for this face, so no preset: double-click to add vectors")
+        reason = str(exc)
+    window = Window(image, image_path=path, **options)
+    window.message(f"no preset: {reason}; double-click to add vectors", "warning")
     return window

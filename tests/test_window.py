@@ -457,3 +457,20 @@ def test_preview_without_a_display_is_a_one_line_error(tmp_path):
     assert lines[0].startswith("elasticgl: error: elasticgl preview needs a display")
     assert "elasticgl render" in lines[0] and "elasticgl animate" in lines[0]
     assert run.stdout == ""
+
+
+@pytest.mark.window
+def test_open_preview_defaults(display, files, tmp_path):
+    from elasticgl.window import open_preview
+
+    with open_preview(visible=False, vsync=False, size=(700, 400), output_dir=tmp_path) as w:
+        assert w.document.kind == "preset" and w.document.preset.name == "happy"
+        assert w.image_path.name == "hopper.jpg" and len(w.editor.controls) > 4
+        assert w.document.save_path == tmp_path / "happy.toml"
+        w.detail_enabled = False
+        w.frame()
+    image_path, _ = files  # a face-less image: no landmarks, so no preset
+    with open_preview(image_path, visible=False, vsync=False, size=(700, 400)) as w:
+        assert w.editor.controls == () and w.document.kind == "image"
+        assert w.messages[-1][0] == "warning" and "landmarks" in w.messages[-1][1]
+        w.frame()

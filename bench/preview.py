@@ -1,0 +1,139 @@
+"""Benchmark of the preview window: median frame time while idle, dragging and playing.
+
+    python bench/preview.py [--size 512] [--frames 60] [--scene]
+
+Drives :class:`elasticgl.window.Window` (real glfw, vsync off) with synthetic events, the way
+a user would: a canvas of SIZE x SIZE window units beside the panel, showing the bundled
+portrait cropped to SIZE x SIZE with the happy preset (``--scene``: the bundled smile scene,
+which has no detail section). Without a display it re-runs itself under ``xvfb-run -a``.
+
+Scenarios, each after a warm-up, median over ``--frames`` frames of the wall time of one
+``Window.frame()`` (events, panel, overlay, the pipeline when something changed, present,
+swap):
+  - idle      nothing changes: no pipeline work, only the panel and present
+  - drag      a mouth-corner vector dragged every frame: warp re-rendered every frame
+              (the detail pass waits until the drag ends: "draft while moving")
+  - play      the neutral -> expression animation: warp every frame (draft)
+  - play+detail  the same with the detail pass every frame (draft off)
+The target on the 2-core llvmpipe machine is >= 15 fps for drag and play.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import time
+
+
+def _reexec_under_xvfb() -> None:
+    if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
+        return
+    if os.environ.get("_ELASTICGL_BENCH_XVFB") or shutil.which("xvfb-run") is None:
+        sys.exit("bench/preview.py needs a display: run it under xvfb-run -a")
+    env = dict(os.environ, _ELASTICGL_BENCH_XVFB="1")
+    cmd = ["xvfb-run", "-a", "-s", "-screen 0 1920x1080x24", sys.executable, *sys.argv]
+    sys.exit(subprocess.call(cmd, env=env))
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--size", type=int, default=512, help="canvas and image side (px)")
+    parser.add_argument("--frames", type=int, default=60, help="frames per scenario")
+    parser.add_argument("--scene", action="store_true", help="the bundled smile scene")
+    args = parser.parse_args()
+    _reexec_under_xvfb()
+
+    import glfw
+
+    from elasticgl.gl import renderer_string
+    from elasticgl.imageio import read_image
+    from elasticgl.landmarks import sample_landmarks
+    from elasticgl.resources import data_dir
+    from elasticgl.window import PANEL_WIDTH, Window
+
+    side = args.size
+    image = read_image(data_dir() / "hopper.jpg")  # 512x600
+    landmarks = sample_landmarks("hopper")
+    if side <= min(image.shape[:2]):
+        top = (image.shape[0] - side) // 2 - 20  # keep the whole face
+        left = (image.shape[1] - side) // 2
+        image = image[top : top + side, left : left + side].copy()
+        landmarks = landmarks - (left, top)
+    options = {"scene": data_dir() / "hopper_smile.toml"} if args.scene else {"preset": "happy"}
+    window = Window(
+        image,
+        landmarks=landmarks,
+        size=(side + PANEL_WIDTH, side),
+        visible=True,
+        vsync=False,
+        **options,
+    )
+    try:
+        print(f"GL: {renderer_string(window.ctx)}")
+        h, w = image.shape[:2]
+        print(
+            f"image {w}x{h}, {len(window.editor.controls)} vectors "
+            f"({'scene' if args.scene else 'happy preset'}), detail "
+            f"{'yes' if window.detail is not None else 'no'}; window "
+            f"{window.window_size[0]}x{window.window_size[1]}, letterbox "
+            f"{window.letterbox.width}x{window.letterbox.height}"
+        )
+
+        def measure(step) -> list[float]:  # type: ignore[no-untyped-def]
+            for k in range(8):
+                step(k)
+                window.frame()
+            times = []
+            for k in range(args.frames):
+                step(k)
+                t0 = time.perf_counter()
+                window.frame()
+                times.append(1000.0 * (time.perf_counter() - t0))
+            return times
+
+        results = {}
+        results["idle"] = measure(lambda k: None)
+
+        c = window.editor.controls[0]
+        x0, y0 = window.image_to_window(c.x, c.y)
+        window.on_cursor_pos(x0, y0)
+        window.on_mouse_button(glfw.MOUSE_BUTTON_LEFT, glfw.PRESS, 0)
+        assert window.editor.drag is not None, "the bench could not grab a vector"
+        results["drag"] = measure(
+            lambda k: window.on_cursor_pos(x0 + 6 * math.sin(k / 3), y0 + 4 * math.cos(k / 3))
+        )
+        window.on_mouse_button(glfw.MOUSE_BUTTON_LEFT, glfw.RELEASE, 0)
+        window.frame()
+
+        def ramp(k: int) -> None:  # a new weight every frame, on the way up (0 .. 2 s)
+            window.play_time = 0.05 + (k % 48) * 0.04
+
+        window.play()
+        results["play"] = measure(ramp)
+        if window.detail is not None:
+            window.draft_while_moving = False
+            results["play+detail"] = measure(ramp)
+        window.play(False)
+        window.frame()
+        renders = window.renders
+        for _ in range(5):
+            window.frame()
+        assert window.renders == renders, "a frame with no change must not render"
+
+        print(f"{'scenario':>12} {'median ms':>10} {'fps':>6} {'p90 ms':>8}")
+        for name, times in results.items():
+            med = statistics.median(times)
+            p90 = sorted(times)[int(0.9 * (len(times) - 1))]
+            print(f"{name:>12} {med:10.1f} {1000.0 / med:6.1f} {p90:8.1f}")
+    finally:
+        window.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
