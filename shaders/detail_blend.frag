@@ -33,11 +33,14 @@ void main() {
     ivec2 i = ivec2(gl_FragCoord.xy);
     ivec2 n = textureSize(target_level, 0);
     vec4 t = texelFetch(target_level, i, 0);
-    vec3 band_t = t.rgb - expand_at(target_coarser, i, n).rgb;
-    vec3 band_s = texelFetch(source_band, i, 0).rgb;
     float m = texelFetch(mask_level, i, 0).r;
-    vec3 d = (strength * m) * (band_s - band_t);
-    if (luma != 0) d = vec3(dot(d, LUMA_WEIGHTS));
+    vec3 d = vec3(0.0);
+    if (m != 0.0) {  // outside the mask the blend adds exactly 0: skip its 7+ fetches
+        vec3 band_t = t.rgb - expand_at(target_coarser, i, n).rgb;
+        vec3 band_s = texelFetch(source_band, i, 0).rgb;
+        d = (strength * m) * (band_s - band_t);
+        if (luma != 0) d = vec3(dot(d, LUMA_WEIGHTS));
+    }
 #if HAS_COARSER
     d += expand_at(detail_coarser, i, n).rgb;
 #endif

@@ -25,6 +25,7 @@ from elasticgl import reference as ref
 from elasticgl.controls import ControlVector
 from elasticgl.imageio import read_image
 from elasticgl.passes import DetailPass
+from elasticgl.passes.detail import working_boxes
 from elasticgl.pipeline import Pipeline
 from elasticgl.resources import data_dir
 from elasticgl.scene import load_scene
@@ -107,6 +108,39 @@ def test_end_to_end_matches_the_reference(gl, rng, shape, levels, mode, first):
     assert err.max() <= OUTPUT_TOL and err.mean() < 0.3, (err.max(), err.mean())
 
 
+@pytest.mark.parametrize("levels", [1, 2, 4])
+def test_small_masks_blend_inside_their_box_only(gl, rng, levels):
+    """The pass computes only near the mask; the result is the full computation's."""
+    target, source, _ = _images(rng, (96, 128))
+    mask = np.zeros((96, 128), np.float32)
+    mask[8:20, 100:118] = rng.uniform(0.2, 1.0, (12, 18))  # near the top and right edges
+    got = gl.transfer_detail(target, source, mask, levels=levels, mode="luma")
+    want = ref.transfer_detail(target, source, mask, levels=levels, mode="luma")
+    err = np.abs(got - want)
+    assert err.max() <= OUTPUT_TOL and err.mean() < 0.3, (err.max(), err.mean())
+    x, y, w, h = working_boxes(mask, levels)[0][0]
+    assert w * h < 96 * 128  # the box is smaller than the frame
+    outside = np.ones((96, 128), bool)
+    outside[y : y + h, x : x + w] = False
+    np.testing.assert_array_equal(got[outside], target[outside])
+
+
+@pytest.mark.parametrize("levels", [1, 3, 5])
+def test_working_box_holds_the_whole_support_of_the_change(levels):
+    # one pixel of mask: the reference's change spreads as far as the pyramid carries it
+    mask = np.zeros((150, 160))
+    mask[70, 81] = 1.0
+    target = np.full((150, 160, 3), 128.0)
+    source = np.full((150, 160, 3), 128.0)
+    source[::2, ::3] = 228.0  # detail at every level, no clipping
+    change = ref.transfer_detail(target, source, mask, levels=levels) - target
+    x, y, w, h = working_boxes(mask.astype(np.float32), levels)[0][0]
+    assert np.abs(change).max() > 1.0
+    support_rows, support_cols = np.nonzero(np.abs(change).max(axis=2) > 1e-12)
+    assert y <= support_rows.min() and support_rows.max() < y + h
+    assert x <= support_cols.min() and support_cols.max() < x + w
+
+
 def test_float32_levels_round_like_the_reference(gl, rng):
     target, source, mask = _images(rng, (37, 53))
     want = np.round(ref.transfer_detail(target, source, mask, levels=3, strength=0.8))
@@ -149,9 +183,13 @@ def test_levels_one_changes_only_the_finest_band_inside_the_mask(gl, rng):
     band = ref.laplacian_pyramid(source, 1)[0] - ref.laplacian_pyramid(target, 1)[0]
     change = out.astype(np.float64) - target
     np.testing.assert_allclose(change, mask[..., None] * band, atol=OUTPUT_TOL)
-    # the levels of the GPU's own pyramid below level 0 were never touched
-    gl_target_g1 = gl.pipeline.detail_pass.read_level("target", 1)[..., :3]
-    np.testing.assert_allclose(gl_target_g1, ref.reduce(target / 255.0), atol=LEVEL_TOL)
+    # the GPU's own G_1(T), where it is computed, is the reference's
+    dp = gl.pipeline.detail_pass
+    inside = dp.target_box(1)
+    gl_target_g1 = dp.read_level("target", 1)[..., :3]
+    np.testing.assert_allclose(
+        gl_target_g1[inside], ref.reduce(target / 255.0)[inside], atol=LEVEL_TOL
+    )
 
 
 def test_luma_mode_leaves_chroma_unchanged(gl, rng):
@@ -264,3 +302,13 @@ def test_pipeline_release_releases_the_detail_pass(gl, rng):
     assert pipeline.detail_pass is None
     for obj in (*textures, *programs):
         assert type(obj.mglo).__name__ == "InvalidObject"
+
+
+def test_reload_shaders_keeps_the_result(gl, rng):
+    target, source, mask = _images(rng, (20, 24))
+    before = gl.transfer_detail(target, source, mask, levels=2)
+    old = dict(gl.pipeline.detail_pass._programs)
+    gl.pipeline.reload_shaders()
+    assert all(gl.pipeline.detail_pass._programs[k] is not old[k] for k in old)
+    gl.pipeline.render(warp=False)
+    np.testing.assert_array_equal(gl.pipeline.read(), before)

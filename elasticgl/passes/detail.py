@@ -11,6 +11,12 @@ That is the reference's blend-then-collapse (:func:`elasticgl.reference.transfer
 rearranged by linearity: the target's own bands collapse back to ``T``, so only the change
 ``D`` is carried down, and ``strength = 0`` or an empty mask gives ``T`` exactly.
 
+``D`` is exactly zero away from the mask: each reduce or expand widens a support by 2
+pixels of its level, so ``D_0`` vanishes beyond ``2^(levels + 2) + 2`` pixels of the
+mask's nonzero pixels. The pass therefore copies ``T`` to the output and runs the blends
+(and the reductions of ``T`` they read) only inside that box, scissored level by level
+(:func:`working_boxes`); outside it the output is ``T``, as the full computation gives.
+
 The source's Laplacian bands ``L_l(S)`` and the mask's Gaussian levels ``m_l`` do not change
 between frames of an animation; :meth:`DetailPass.set_source` builds them once, on the GPU
 (``pyramid_reduce.frag``, ``pyramid_expand.frag``), and keeps them.
@@ -26,9 +32,48 @@ import numpy as np
 
 from ..gl import load_program, release
 from ..reference import DETAIL_MODES, max_levels, pyramid_shapes
+from .copy import CopyPass
 
 #: Float formats the pass can keep its levels in (moderngl dtype names).
 LEVEL_DTYPES = {"f2": np.float16, "f4": np.float32}
+
+
+Box = tuple[int, int, int, int]  # (x, y, width, height) in pixels of one level
+
+
+def working_boxes(mask: np.ndarray, levels: int) -> tuple[list[Box | None], list[Box | None]]:
+    """Where the pass must compute: ``(blend[l] for l <= levels, reduce[l] for l <= levels)``.
+
+    ``blend[l]`` covers the support of ``D_l`` (``l < levels``; ``blend[levels]`` is its
+    half-size, for the margins); ``reduce[l]`` is where ``G_l(T)`` must be valid: it holds
+    ``blend[l]`` and the expand footprint of ``blend[l - 1]``, and for the reduction from
+    ``l`` to ``l + 1`` the 5-tap footprint of ``reduce[l + 1]``, so its margin doubles
+    (plus 4) from each level to the next finer one. All None for an empty mask.
+    """
+    height, width = mask.shape
+    rows = np.flatnonzero(np.any(mask > 0, axis=1))
+    cols = np.flatnonzero(np.any(mask > 0, axis=0))
+    shapes = pyramid_shapes((height, width), levels)
+    if len(rows) == 0:
+        return [None] * (levels + 1), [None] * (levels + 1)
+    margin = 2 ** (levels + 2) + 2
+    x0, x1 = int(cols[0]) - margin, int(cols[-1]) + 1 + margin
+    y0, y1 = int(rows[0]) - margin, int(rows[-1]) + 1 + margin
+
+    def box(l: int, grow: int) -> Box:
+        h, w = shapes[l]
+        scale = 2**l
+        bx0 = max(x0 // scale - 1 - grow, 0)
+        by0 = max(y0 // scale - 1 - grow, 0)
+        bx1 = min(-(-x1 // scale) + 1 + grow, w)
+        by1 = min(-(-y1 // scale) + 1 + grow, h)
+        return (bx0, by0, bx1 - bx0, by1 - by0)
+
+    grow = [0] * (levels + 1)
+    grow[levels] = 2
+    for l in reversed(range(levels)):
+        grow[l] = 2 * grow[l + 1] + 4
+    return [box(l, 0) for l in range(levels + 1)], [box(l, grow[l]) for l in range(levels + 1)]
 
 
 def _set(program: moderngl.Program, name: str, value: object) -> None:
@@ -57,6 +102,7 @@ class DetailPass:
         self.dtype = dtype
         self._programs: dict[str, moderngl.Program] = {}
         self._vaos: dict[str, moderngl.VertexArray] = {}
+        self._sources: dict[str, tuple[str, dict[str, int | float | str]]] = {}
         self._add("reduce", "pyramid_reduce.frag", {})
         self._add("band", "pyramid_expand.frag", {})
         for coarser in (0, 1):
@@ -69,12 +115,41 @@ class DetailPass:
         self._mask_levels: list[moderngl.Texture] = []  # m_0 .. m_{levels-1}
         self._target_levels: list[tuple[moderngl.Texture, moderngl.Framebuffer]] = []  # G_1..
         self._detail_levels: list[tuple[moderngl.Texture, moderngl.Framebuffer]] = []  # D_1..
+        self._blend_boxes: list[Box | None] = []
+        self._reduce_boxes: list[Box | None] = []
+        self._copy = CopyPass(ctx)
         self.builds = 0  # how many times the source/mask pyramids were built (for tests)
 
     def _add(self, key: str, fragment: str, defines: dict[str, int | float | str]) -> None:
+        self._sources[key] = (fragment, defines)
+        self._programs[key], self._vaos[key] = self._compile(key)
+
+    def _compile(self, key: str) -> tuple[moderngl.Program, moderngl.VertexArray]:
+        fragment, defines = self._sources[key]
         program = load_program(self.ctx, "fullscreen.vert", fragment, defines)
-        self._programs[key] = program
-        self._vaos[key] = self.ctx.vertex_array(program, [])
+        return program, self.ctx.vertex_array(program, [])
+
+    def reload_shaders(self) -> None:
+        """Recompile every program from the shader files; swap them in only if all compile.
+
+        The cached source and mask pyramids stay as the old programs built them; call
+        :meth:`set_source` again to rebuild them with the new ones.
+
+        Raises
+        ------
+        ShaderError
+            A shader failed; the programs in use are kept, so rendering goes on.
+        """
+        fresh: dict[str, tuple[moderngl.Program, moderngl.VertexArray]] = {}
+        try:
+            for key in self._sources:
+                fresh[key] = self._compile(key)
+        except BaseException:
+            release(self.ctx, *(obj for pair in fresh.values() for obj in reversed(pair)))
+            raise
+        release(self.ctx, *self._vaos.values(), *self._programs.values())
+        self._programs = {key: pair[0] for key, pair in fresh.items()}
+        self._vaos = {key: pair[1] for key, pair in fresh.items()}
 
     def _texture(self, size: tuple[int, int], components: int) -> moderngl.Texture:
         tex = self.ctx.texture(size, components, dtype=self.dtype)
@@ -86,13 +161,25 @@ class DetailPass:
         tex = self._texture(size, 4)
         return tex, self.ctx.framebuffer(color_attachments=[tex])
 
-    def _draw(self, key: str, target: moderngl.Framebuffer, **samplers: moderngl.Texture) -> None:
+    def _draw(
+        self,
+        key: str,
+        target: moderngl.Framebuffer,
+        box: Box | None = None,
+        **samplers: moderngl.Texture,
+    ) -> None:
         vao = self._vaos[key]
         target.use()
         for unit, (name, texture) in enumerate(samplers.items()):
             texture.use(location=unit)
             _set(vao.program, name, unit)
-        vao.render(moderngl.TRIANGLES, vertices=3)
+        if box is not None:
+            self.ctx.scissor = box
+        try:
+            vao.render(moderngl.TRIANGLES, vertices=3)
+        finally:
+            if box is not None:
+                self.ctx.scissor = None
 
     @property
     def has_source(self) -> bool:
@@ -142,6 +229,9 @@ class DetailPass:
         scratch: list[moderngl.Framebuffer] = []
         self._target_levels = [self._target(size) for size in sizes[1:]]
         self._detail_levels = [self._target(size) for size in sizes[1:levels]]
+        for _, fbo in self._detail_levels:
+            fbo.clear()  # D_l is only drawn inside its box; it is 0 everywhere else
+        self._blend_boxes, self._reduce_boxes = working_boxes(mask, levels)
         try:
             for size in sizes[1:]:  # G_1(S) .. G_levels(S)
                 tex, fbo = self._target(size)
@@ -197,8 +287,13 @@ class DetailPass:
         if not 0 <= first_level < self.levels:
             raise ValueError(f"first_level must be 0..{self.levels - 1}, got {first_level}")
         gauss = [image] + [tex for tex, _ in self._target_levels]
+        self._copy.render(image, target)  # T; the blend below overwrites its box
+        if self._blend_boxes[0] is None:
+            return  # an empty mask: T exactly
         for l in range(self.levels):  # G_{l+1}(T) = reduce(G_l(T))
-            self._draw("reduce", self._target_levels[l][1], fine=gauss[l])
+            self._draw(
+                "reduce", self._target_levels[l][1], self._reduce_boxes[l + 1], fine=gauss[l]
+            )
         for l in reversed(range(self.levels)):
             coarser = int(l < self.levels - 1)
             final = int(l == 0)
@@ -214,14 +309,15 @@ class DetailPass:
             program = self._programs[f"blend{coarser}{final}"]
             _set(program, "strength", float(strength) if l >= first_level else 0.0)
             _set(program, "luma", int(mode == "luma"))
-            self._draw(f"blend{coarser}{final}", out, **samplers)
+            self._draw(f"blend{coarser}{final}", out, self._blend_boxes[l], **samplers)
 
     def read_level(self, kind: str, level: int) -> np.ndarray:
         """A cached or last-frame pyramid level as float32 (h, w, C), for tests.
 
         ``kind``: ``"source_band"`` (``L_l(S)``, l < levels), ``"mask"`` (``m_l``, l < levels,
-        C = 1), ``"target"`` (``G_l(T)``, 1 <= l <= levels) or ``"detail"`` (``D_l``,
-        1 <= l < levels). Values are in [0, 1] units (the image's 255 is 1).
+        C = 1), ``"target"`` (``G_l(T)``, 1 <= l <= levels; computed only inside
+        :meth:`target_box`) or ``"detail"`` (``D_l``, 1 <= l < levels). Values are in
+        [0, 1] units (the image's 255 is 1).
         """
         tables = {
             "source_band": (self._source_bands, 0),
@@ -239,6 +335,14 @@ class DetailPass:
         width, height = tex.size
         return data.reshape(height, width, tex.components).astype(np.float32)
 
+    def target_box(self, level: int) -> tuple[slice, slice] | None:
+        """(rows, columns) of level ``level`` where ``G_l(T)`` is computed; None if nowhere."""
+        box = self._reduce_boxes[level]
+        if box is None:
+            return None
+        x, y, w, h = box
+        return slice(y, y + h), slice(x, x + w)
+
     def _release_cache(self) -> None:
         release(self.ctx, *self._source_bands, *self._mask_levels)
         for tex, fbo in (*self._target_levels, *self._detail_levels):
@@ -247,6 +351,8 @@ class DetailPass:
         self._mask_levels = []
         self._target_levels = []
         self._detail_levels = []
+        self._blend_boxes = []
+        self._reduce_boxes = []
         self.levels = 0
         self.size = None
 
@@ -257,6 +363,7 @@ class DetailPass:
     def release(self) -> None:
         """Release every GL object this pass made."""
         self._release_cache()
+        self._copy.release()
         for vao in self._vaos.values():
             vao.release()
         for program in self._programs.values():
