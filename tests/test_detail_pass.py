@@ -23,6 +23,7 @@ import pytest
 
 from elasticgl import reference as ref
 from elasticgl.controls import ControlVector
+from elasticgl.gl import load_program, release
 from elasticgl.imageio import read_image
 from elasticgl.passes import DetailPass
 from elasticgl.passes.detail import working_boxes
@@ -45,6 +46,18 @@ def _images(rng: np.random.Generator, shape: tuple[int, int], lo: int = 0, hi: i
 
 def test_renderer_is_a_real_gl_context(gl):
     assert gl.gl_renderer  # e.g. "llvmpipe (LLVM 15.0.6, 256 bits) / 4.5 (Core Profile) ..."
+
+
+@pytest.mark.parametrize(("coarser", "final"), [(0, 0), (0, 1), (1, 0), (1, 1)])
+def test_detail_shaders_compile_under_every_define_set(gl, coarser, final):
+    defines = {"HAS_COARSER": coarser, "FINAL": final}
+    programs = [
+        load_program(gl.ctx, "fullscreen.vert", "detail_blend.frag", defines),
+        load_program(gl.ctx, "fullscreen.vert", "pyramid_reduce.frag"),
+        load_program(gl.ctx, "fullscreen.vert", "pyramid_expand.frag"),
+    ]
+    assert ("detail_coarser" in programs[0]) == bool(coarser)
+    release(gl.ctx, *programs)
 
 
 def test_levels_match_the_reference(gl, rng):
@@ -152,8 +165,6 @@ def test_float32_levels_round_like_the_reference(gl, rng):
         fbo = gl.ctx.framebuffer(color_attachments=[out])
         dp.render(image, fbo, strength=0.8)
         got = np.frombuffer(fbo.read(components=3, alignment=1), np.uint8).reshape(37, 53, 3)
-        from elasticgl.gl import release
-
         release(gl.ctx, fbo, out, image)
     finally:
         dp.release()
