@@ -217,6 +217,8 @@ def parse_anchor(value: Any, *, where: str, key: str = "anchor") -> Anchor:
         total = sum(w for _, w in pairs)
         if not total > 0:
             raise UserError(f"{where}: '{key}' weights must sum to more than 0, got {total:g}")
+        if abs(total - 1.0) <= 1e-12:  # already normalised: keep the weights as written
+            return Anchor(tuple(pairs))
         return Anchor(tuple((i, w / total) for i, w in pairs))
     return Anchor.of(_index(value, where=where, key=key))
 
