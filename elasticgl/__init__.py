@@ -9,12 +9,14 @@ from __future__ import annotations
 
 from .controls import ControlVector, FoldReport, find_folds
 from .errors import UserError
+from .fit import FitResult, fit  # eager: a lazy attribute would be shadowed by the module
 from .presets import PlacedExpression, Preset, combine, list_presets, load_preset
 
 __version__ = "0.1.0"
 
 __all__ = [
     "ControlVector",
+    "FitResult",
     "FoldReport",
     "PlacedExpression",
     "Preset",
@@ -22,6 +24,7 @@ __all__ = [
     "UserError",
     "combine",
     "find_folds",
+    "fit",
     "list_presets",
     "load_preset",
 ]

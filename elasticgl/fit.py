@@ -90,6 +90,12 @@ MIRROR_PREFERENCE = 0.85
 MIN_JACOBIAN_DET = 0.2
 #: Passes of single-atom exchanges after the greedy selection of the final fit.
 SWAP_PASSES = 3
+#: Two single vectors at twin landmarks become one mirrored vector when their strengths
+#: mirror within this fraction (relative) ...
+MIRROR_TOLERANCE = 0.25
+#: ... and the landmark RMS after tying them is at most MIRROR_COST times the RMS before
+#: (plus :data:`RESIDUAL_FLOOR`).
+MIRROR_COST = 1.1
 #: Greedy runs of the final fit, each forced to start from one of the best first atoms.
 STARTS = 8
 #: Rounds of raising the ridge weight of the vectors that fold before uniform shrinking.
@@ -301,6 +307,11 @@ class _Atoms:
     def __len__(self) -> int:
         return len(self.site)
 
+    def pair_atom(self, site: int, sigma: float) -> int:
+        """The index of the mirrored atom at ``site`` (canonical x < 0) with ``sigma``."""
+        hits = np.nonzero((self.site == site) & (self.twin >= 0) & (self.sigma == sigma))[0]
+        return int(hits[0])
+
     def columns(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The design matrices ``(gx, gy)`` of shape (68, C) at canonical positions ``q``."""
         d2 = np.sum((q[:, None, :] - q[None, :, :]) ** 2, axis=-1)  # (68 points, 68 sites)
@@ -332,7 +343,8 @@ class _Pursuit:
     the pursuit keeps the inner products ``B`` of an orthonormal basis of the chosen columns
     with every column (Gram-Schmidt on inner products only), so the gain of each candidate
     (its projected squared correlation with the residual over its projected squared norm:
-    the order-recursive matching pursuit criterion) costs O(C) per basis vector.
+    the order-recursive matching pursuit criterion) costs O(C) per basis vector. Arrays
+    carry the x and y components on their first axis.
     """
 
     def __init__(
@@ -348,15 +360,16 @@ class _Pursuit:
     ) -> None:
         self.atoms = atoms
         self.pen = lam * atoms.cost
-        self.kmat = (kx, ky)
-        self.a0 = (np.asarray(ax, dtype=np.float64), np.asarray(ay, dtype=np.float64))
-        self.diag = (np.diag(kx) + self.pen, np.diag(ky) + self.pen)
+        self.kmat = np.stack([kx, ky])
+        self.a0 = np.stack([ax, ay]).astype(np.float64)
+        self.diag = np.stack([np.diag(kx), np.diag(ky)]) + self.pen
         self.tt = float(tt)
         n = len(atoms)
-        self.basis = (np.zeros((capacity, n)), np.zeros((capacity, n)))
-        self.z = (np.zeros(capacity), np.zeros(capacity))
-        self.held: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
-        self.reset()
+        self.basis = np.zeros((2, capacity, n))
+        self.z = np.zeros((2, capacity))
+        self.held: tuple[np.ndarray, np.ndarray] | None = None
+        self.chosen: list[int] = []
+        self.truncate(0)
 
     def hold_out(
         self, gx_h: np.ndarray, gy_h: np.ndarray, mx_h: np.ndarray, my_h: np.ndarray
@@ -367,53 +380,62 @@ class _Pursuit:
         recursion as on the training rows, so the prediction ``sum_k z_k q_k`` costs
         O(held x k) per step and no coefficients are solved.
         """
-        self.held = (gx_h, gy_h, mx_h, my_h)
-        self.reset(self.chosen)
+        self.held = (np.stack([gx_h, gy_h]), np.stack([mx_h, my_h]))
+        self.qh = np.zeros((2, gx_h.shape[0], self.basis.shape[1]))
+        chosen = self.chosen
+        self.truncate(0)
+        self.reset(chosen)
+
+    def truncate(self, k: int) -> None:
+        """Keep only the first ``k`` chosen atoms (their basis is unchanged)."""
+        basis, z = self.basis[:, :k], self.z[:, :k]
+        self.chosen = self.chosen[:k]
+        self.proj2 = np.einsum("dkn,dkn->dn", basis, basis)
+        self.corr = self.a0 - np.einsum("dkn,dk->dn", basis, z)
+        self.objective = self.tt - float(np.sum(z * z))  # data SSE + lambda sum c |w|^2
+        self.alive = ~np.any(self.atoms.conflicts[self.chosen], axis=0)
+        self.spent = float(np.sum(self.atoms.cost[self.chosen]))
+        if self.held is not None:
+            self.pred = np.einsum("dhk,dk->dh", self.qh[:, :, :k], z)
 
     def reset(self, chosen: Sequence[int] = ()) -> None:
-        """Start again from no atoms, then add ``chosen`` in order."""
-        n = len(self.atoms)
-        self.chosen: list[int] = []
-        self.proj2 = [np.zeros(n), np.zeros(n)]
-        self.corr = [self.a0[0].copy(), self.a0[1].copy()]
-        self.alive = np.ones(n, dtype=bool)
-        self.spent = 0.0
-        self.objective = self.tt  # the ridge objective: data SSE + lambda sum c |w|^2
-        if self.held is not None:
-            cap = self.basis[0].shape[0]
-            self.qh = [np.zeros((len(self.held[2]), cap)), np.zeros((len(self.held[3]), cap))]
-            self.pred = [np.zeros(len(self.held[2])), np.zeros(len(self.held[3]))]
-        for c in chosen:
+        """Make ``chosen`` (in order) the chosen atoms, reusing the common prefix."""
+        chosen = list(chosen)
+        k = 0
+        while k < min(len(chosen), len(self.chosen)) and chosen[k] == self.chosen[k]:
+            k += 1
+        if k < len(self.chosen):
+            self.truncate(k)
+        for c in chosen[k:]:
             self.add(c)
 
     def gains(self) -> np.ndarray:
         """How much adding each atom would lower the ridge objective (0: chosen/useless)."""
-        gain = np.zeros(len(self.atoms))
-        for d in range(2):
-            rest = self.diag[d] - self.proj2[d]
-            good = rest > 1e-12 * self.diag[d]
-            gain += np.where(good, self.corr[d] ** 2 / np.where(good, rest, 1.0), 0.0)
-        return gain
+        rest = self.diag - self.proj2
+        good = rest > 1e-12 * self.diag
+        return np.sum(np.where(good, self.corr**2 / np.where(good, rest, 1.0), 0.0), axis=0)
 
     def add(self, c: int) -> None:
         """Add atom ``c`` to the chosen set."""
         k = len(self.chosen)
-        for d in range(2):
-            norm = math.sqrt(max(self.diag[d][c] - self.proj2[d][c], 1e-300))
-            row = self.kmat[d][c].copy()
-            row[c] += self.pen[c]
+        norm = np.sqrt(np.maximum(self.diag[:, c] - self.proj2[:, c], 1e-300))
+        row = self.kmat[:, c].copy()
+        row[:, c] += self.pen[c]
+        if k:
+            row -= np.einsum("dk,dkn->dn", self.basis[:, :k, c], self.basis[:, :k])
+        row /= norm[:, None]
+        self.basis[:, k] = row
+        zk = self.corr[:, c] / norm
+        self.z[:, k] = zk
+        self.corr -= row * zk[:, None]
+        self.proj2 += row * row
+        self.objective -= float(zk @ zk)
+        if self.held is not None:
+            g_h = self.held[0][:, :, c]
             if k:
-                row -= self.basis[d][:k, c] @ self.basis[d][:k]
-            row /= norm
-            self.basis[d][k] = row
-            self.z[d][k] = self.corr[d][c] / norm
-            self.corr[d] -= row * self.z[d][k]
-            self.proj2[d] += row * row
-            self.objective -= self.z[d][k] ** 2
-            if self.held is not None:
-                qh = self.held[d][:, c] - self.qh[d][:, :k] @ self.basis[d][:k, c]
-                self.qh[d][:, k] = qh / norm
-                self.pred[d] += self.z[d][k] * self.qh[d][:, k]
+                g_h = g_h - np.einsum("dhk,dk->dh", self.qh[:, :, :k], self.basis[:, :k, c])
+            self.qh[:, :, k] = g_h / norm[:, None]
+            self.pred += zk[:, None] * self.qh[:, :, k]
         self.chosen.append(c)
         self.alive &= ~self.atoms.conflicts[c]
         self.spent += float(self.atoms.cost[c])
@@ -423,7 +445,7 @@ class _Pursuit:
         k = len(self.chosen)
         out = np.zeros((k, 2))
         for d in range(2):
-            out[:, d] = _coefficients(self.basis[d][:k, self.chosen], self.z[d][:k])
+            out[:, d] = _coefficients(self.basis[d, :k][:, self.chosen], self.z[d, :k])
         return out
 
     def data_sse(self) -> float:
@@ -436,9 +458,8 @@ class _Pursuit:
     def held_sse(self) -> float:
         """The squared error at the held-out landmarks (see :meth:`hold_out`)."""
         assert self.held is not None
-        ex = self.held[2] - self.pred[0]
-        ey = self.held[3] - self.pred[1]
-        return float(ex @ ex + ey @ ey)
+        e = self.held[1] - self.pred
+        return float(np.sum(e * e))
 
     def best(self, budget: float) -> tuple[int, float]:
         """The atom the greedy step takes (gain per placed vector, mirror bias) and its gain."""
@@ -536,14 +557,62 @@ def _search(
         key = (not reached, pursuit.spent if reached else 0.0, pursuit.objective)
         if best is None or key < best[0]:
             best = (key, chosen)
-    return [] if best is None else best[1]
+    if best is None:
+        return []
+    chosen = _merge_mirrors(pursuit, best[1])
+    # a canonical order (by landmark, then sigma) so that equal sets give equal presets
+    return sorted(chosen, key=lambda c: (atoms.site[c], atoms.sigma[c], atoms.twin[c]))
+
+
+def _merge_mirrors(pursuit: _Pursuit, chosen: list[int]) -> list[int]:
+    """Tie single vectors at twin landmarks into mirrored ones where they mirror already.
+
+    Two chosen single atoms with the same sigma at landmarks ``i`` and ``MIRROR_INDEX[i]``
+    whose coefficients mirror each other within :data:`MIRROR_TOLERANCE`
+    (``|w_i - (-w_j.x, w_j.y)| <= tol * max(|w_i|, |w_j|)``) are replaced by the mirrored
+    atom when the refit's landmark RMS stays within :data:`MIRROR_COST`.
+    """
+    atoms = pursuit.atoms
+    if not chosen:
+        return chosen
+    pursuit.reset(chosen)
+    base = math.sqrt(max(pursuit.data_sse(), 0.0) / N_LANDMARKS)
+    w = {c: wk for c, wk in zip(chosen, pursuit.coefficients(), strict=True)}
+    candidates = []
+    for a in chosen:
+        for b in chosen:
+            i, j = int(atoms.site[a]), int(atoms.site[b])
+            if not (
+                atoms.twin[a] < 0
+                and atoms.twin[b] < 0
+                and MIRROR_INDEX[i] == j
+                and CANONICAL_SHAPE[i, 0] < 0
+                and atoms.sigma[a] == atoms.sigma[b]
+            ):
+                continue
+            wa, wb = w[a], w[b] * np.array([-1.0, 1.0])
+            size = max(float(np.hypot(*wa)), float(np.hypot(*wb)), 1e-300)
+            mismatch = float(np.hypot(*(wa - wb))) / size
+            if mismatch <= MIRROR_TOLERANCE:
+                pair = atoms.pair_atom(i, float(atoms.sigma[a]))
+                candidates.append((mismatch, a, b, pair))
+    for _mismatch, a, b, pair in sorted(candidates):
+        if a not in chosen or b not in chosen:
+            continue
+        trial = [c for c in chosen if c not in (a, b)] + [pair]
+        pursuit.reset(trial)
+        rms = math.sqrt(max(pursuit.data_sse(), 0.0) / N_LANDMARKS)
+        if rms <= MIRROR_COST * base + RESIDUAL_FLOOR:
+            chosen = trial
+    pursuit.reset(chosen)
+    return chosen
 
 
 def _prune(pursuit: _Pursuit, chosen: list[int], floor: float) -> list[int]:
     """Drop atoms, least useful first, while the landmark residual stays <= ``floor``."""
     while chosen:
         trials = []
-        for pos in range(len(chosen)):
+        for pos in reversed(range(len(chosen))):
             rest = chosen[:pos] + chosen[pos + 1 :]
             pursuit.reset(rest)
             trials.append((pursuit.data_sse(), rest))
@@ -560,13 +629,13 @@ def _swap(pursuit: _Pursuit, chosen: list[int], budget: float, passes: int) -> l
     Greedy selection from a coherent dictionary (neighbouring landmarks, nested sigmas)
     often takes a wide atom first and patches it later; trying, for each chosen atom, the
     best replacement given all the others recovers sparse solutions the forward pass
-    misses. Each pass rebuilds the basis without one atom and takes the greedy choice.
+    misses. Each pass drops one atom at a time (from the last) and takes the greedy choice.
     """
     pursuit.reset(chosen)
     current = pursuit.objective
     for _ in range(passes):
         improved = False
-        for pos in range(len(chosen)):
+        for pos in reversed(range(len(chosen))):  # from the end: the prefix is reused
             rest = chosen[:pos] + chosen[pos + 1 :]
             pursuit.reset(rest)
             c, _gain = pursuit.best(budget)
@@ -865,3 +934,214 @@ def fit(
         shrink=tuple(notes),
         seconds=time.perf_counter() - start,
     )
+
+
+# --------------------------------------------------------------------------- report
+
+#: Colours of the report's marks.
+_NEUTRAL_COLOUR = (255, 255, 255)
+_TARGET_COLOUR = (255, 60, 90)
+_FIT_COLOUR = (40, 220, 255)
+
+
+def _font(size: int) -> Any:
+    from PIL import ImageFont
+
+    try:
+        return ImageFont.load_default(size=size)
+    except TypeError:  # Pillow < 10.1: the bitmap font only
+        return ImageFont.load_default()
+
+
+def _warp_affine(image: np.ndarray, sim: Similarity, size: tuple[int, int]) -> np.ndarray:
+    """``image`` resampled so that its point ``p`` lands at ``sim(p)``; ``size = (W, H)``."""
+    from PIL import Image
+
+    inv = sim.inverse().matrix  # output -> input, the form Pillow's AFFINE takes
+    img = Image.fromarray(np.ascontiguousarray(image[..., :3]))
+    out = img.transform(
+        size,
+        Image.Transform.AFFINE,
+        tuple(float(v) for v in inv.reshape(-1)),
+        resample=Image.Resampling.BILINEAR,
+    )
+    return np.asarray(out, dtype=np.uint8).copy()
+
+
+def _crop_box(result: FitResult, shape: tuple[int, int]) -> tuple[int, int, int, int]:
+    pts = np.vstack([result.neutral, result.target, result.fitted])
+    margin = 0.35 * result.iod_px
+    height, width = shape
+    x0 = max(0, math.floor(pts[:, 0].min() - margin))
+    y0 = max(0, math.floor(pts[:, 1].min() - margin))
+    x1 = min(width, math.ceil(pts[:, 0].max() + margin))
+    y1 = min(height, math.ceil(pts[:, 1].max() + margin))
+    return x0, y0, max(x1, x0 + 1), max(y1, y0 + 1)
+
+
+def draw_report(
+    result: FitResult,
+    neutral_image: np.ndarray,
+    expressive_image: np.ndarray,
+    warped: np.ndarray,
+    *,
+    title: str = "elasticgl fit",
+    panel_height: int = 520,
+    exaggerate: float | None = None,
+) -> np.ndarray:
+    """The fit report: residuals and choices as text over four panels of the face.
+
+    1. The neutral photo with the neutral landmarks (white), the expressive landmarks
+       mapped onto it by the head motion (red) and the fitted motion (cyan arrows from
+       each neutral landmark); motions are drawn ``exaggerate`` times their length
+       (default: so the largest is about 0.3 IOD, at least x1).
+    2. The fitted control vectors on the neutral photo (:func:`elasticgl.overlay.draw_controls`).
+    3. The neutral photo warped by the fitted preset (``warped``, rendered by the caller
+       with :class:`elasticgl.Renderer`).
+    4. The expressive photo, aligned to the neutral one by the head motion.
+
+    Parameters
+    ----------
+    result : the fit
+    neutral_image, warped : uint8 (H, W, 3|4), the neutral photo and its warp
+    expressive_image : uint8 (H', W', 3|4), the expressive photo (any size)
+    title : the first line of text
+    panel_height : height of each panel in pixels
+
+    Returns
+    -------
+    uint8 (H_report, W_report, 3) RGB array.
+    """
+    from PIL import Image, ImageDraw
+
+    shape = neutral_image.shape[:2]
+    size = (shape[1], shape[0])
+    aligned = _warp_affine(expressive_image, result.head_motion, size)
+    x0, y0, x1, y1 = _crop_box(result, shape)
+    scale = panel_height / (y1 - y0)
+    panel_w = max(1, round((x1 - x0) * scale))
+
+    def panel(image: np.ndarray) -> Image.Image:
+        crop = Image.fromarray(np.ascontiguousarray(image[y0:y1, x0:x1, :3]))
+        return crop.resize((panel_w, panel_height), Image.Resampling.LANCZOS)
+
+    def at(p: np.ndarray) -> tuple[float, float]:
+        # elasticgl puts pixel centres at +0.5, Pillow at integers
+        return ((p[0] - x0) * scale - 0.5, (p[1] - y0) * scale - 0.5)
+
+    target_motion = result.target - result.neutral
+    fitted_motion = result.fitted - result.neutral
+    longest = float(np.max(np.hypot(*target_motion.T))) if len(target_motion) else 0.0
+    if exaggerate is None:
+        exaggerate = max(1.0, round(0.3 * result.iod_px / longest)) if longest > 0 else 1.0
+
+    marks = panel(neutral_image)
+    marks = Image.blend(marks, Image.new("RGB", marks.size, (0, 0, 0)), 0.35)
+    draw = ImageDraw.Draw(marks, "RGBA")
+    dot = max(2.0, panel_height / 220.0)
+    line = max(1, round(panel_height / 260.0))
+    for n, t, f in zip(result.neutral, target_motion, fitted_motion, strict=True):
+        start = at(n)
+        tip = at(n + exaggerate * f)
+        goal = at(n + exaggerate * t)
+        draw.line([start, tip], fill=(*_FIT_COLOUR, 255), width=line + 1)
+        _arrow_head(draw, start, tip, size=3.5 * dot, fill=(*_FIT_COLOUR, 255))
+        draw.ellipse(
+            [goal[0] - dot, goal[1] - dot, goal[0] + dot, goal[1] + dot],
+            fill=(*_TARGET_COLOUR, 255),
+        )
+        draw.ellipse(
+            [start[0] - dot, start[1] - dot, start[0] + dot, start[1] + dot],
+            fill=(*_NEUTRAL_COLOUR, 255),
+            outline=(0, 0, 0, 255),
+        )
+
+    from .overlay import draw_controls
+
+    zoom = max(1, math.ceil(scale))
+    drawn = draw_controls(neutral_image, result.controls, scale=zoom)
+    vectors = Image.fromarray(drawn[y0 * zoom : y1 * zoom, x0 * zoom : x1 * zoom])
+    vectors = vectors.resize((panel_w, panel_height), Image.Resampling.LANCZOS)
+
+    font_size = max(12, round(panel_height / 30))
+    small = _font(font_size)
+    big = _font(round(font_size * 1.3))
+    gap = max(6, font_size // 2)
+    line_h = round(font_size * 1.45)
+    head = result.head_motion
+    mirrored = sum(1 for v in result.preset.vectors if v.mirror)
+    white, grey, yellow = (255, 255, 255), (215, 215, 215), (255, 235, 150)
+    lines = [
+        (
+            f"landmark residual RMS:  before (no warp) {result.rms_before_px:.2f} px "
+            f"= {result.rms_before_pct:.2f}% IOD;  after the fit {result.rms_after_px:.2f} px "
+            f"= {result.rms_after_pct:.2f}% IOD",
+            yellow,
+        ),
+        (
+            f"{result.vector_count} control vectors ({len(result.preset.vectors)} in the preset, "
+            f"{mirrored} mirrored); lambda {result.lam:g}; "
+            f"held-out RMS {100 * result.cv_rms:.2f}% IOD",
+            grey,
+        ),
+        (
+            f"fold check: min Jacobian det {result.min_det:.2f} (folds at <= 0);  "
+            f"IOD {result.iod_px:.1f} px",
+            grey,
+        ),
+        (
+            f"head motion removed: scale {head.s:.3f}, "
+            f"rotation {math.degrees(head.angle):.2f} deg, "
+            f"shift ({head.t[0]:.1f}, {head.t[1]:.1f}) px",
+            grey,
+        ),
+    ]
+    grid = [
+        (
+            marks,
+            [
+                (f"motion x{exaggerate:g}:  ", white),
+                ("neutral  ", _NEUTRAL_COLOUR),
+                ("expressive (aligned)  ", _TARGET_COLOUR),
+                ("fitted", _FIT_COLOUR),
+            ],
+        ),
+        (vectors, [("fitted vectors: point, direction (d0), sigma circle", white)]),
+        (panel(warped), [("neutral warped by the fit", white)]),
+        (panel(aligned), [("expressive photo (head motion removed)", white)]),
+    ]
+    text_h = gap + round(line_h * 1.3) + len(lines) * line_h + gap
+    cell_h = panel_height + line_h + gap
+    width = 2 * panel_w + 3 * gap
+    height = text_h + 2 * cell_h
+    canvas = Image.new("RGB", (width, height), (24, 24, 28))
+    draw = ImageDraw.Draw(canvas)
+    draw.text((gap, gap), title, fill=white, font=big)
+    y = gap + round(line_h * 1.3)
+    for text, colour in lines:
+        draw.text((gap, y), text, fill=colour, font=small)
+        y += line_h
+    for k, (image, caption) in enumerate(grid):
+        px = gap + (k % 2) * (panel_w + gap)
+        py = text_h + (k // 2) * cell_h
+        canvas.paste(image, (px, py))
+        x = px
+        for text, colour in caption:
+            draw.text((x, py + panel_height + gap // 3), text, fill=colour, font=small)
+            x += round(draw.textlength(text, font=small))
+    return np.asarray(canvas, dtype=np.uint8).copy()
+
+
+def _arrow_head(
+    draw: Any, start: tuple[float, float], tip: tuple[float, float], *, size: float, fill: Any
+) -> None:
+    dx, dy = tip[0] - start[0], tip[1] - start[1]
+    length = math.hypot(dx, dy)
+    if length < 1.5:
+        return
+    ux, uy = dx / length, dy / length
+    size = min(size, 0.6 * length)
+    back = (tip[0] - size * ux, tip[1] - size * uy)
+    left = (back[0] - 0.5 * size * uy, back[1] + 0.5 * size * ux)
+    right = (back[0] + 0.5 * size * uy, back[1] - 0.5 * size * ux)
+    draw.polygon([tip, left, right], fill=fill)
