@@ -16,6 +16,8 @@ pixels of its level, so ``D_0`` vanishes beyond ``2^(levels + 2) + 2`` pixels of
 mask's nonzero pixels. The pass therefore copies ``T`` to the output and runs the blends
 (and the reductions of ``T`` they read) only inside that box, scissored level by level
 (:func:`working_boxes`); outside it the output is ``T``, as the full computation gives.
+The copy is a framebuffer blit, so ``image`` must be a colour texture that can be a
+framebuffer attachment (any RGB(A) 8-bit or float texture).
 
 The source's Laplacian bands ``L_l(S)`` and the mask's Gaussian levels ``m_l`` do not change
 between frames of an animation; :meth:`DetailPass.set_source` builds them once, on the GPU
@@ -32,7 +34,6 @@ import numpy as np
 
 from ..gl import load_program, release
 from ..reference import DETAIL_MODES, max_levels, pyramid_shapes
-from .copy import CopyPass
 
 #: Float formats the pass can keep its levels in (moderngl dtype names).
 LEVEL_DTYPES = {"f2": np.float16, "f4": np.float32}
@@ -117,7 +118,10 @@ class DetailPass:
         self._detail_levels: list[tuple[moderngl.Texture, moderngl.Framebuffer]] = []  # D_1..
         self._blend_boxes: list[Box | None] = []
         self._reduce_boxes: list[Box | None] = []
-        self._copy = CopyPass(ctx)
+        # T goes to the output by a framebuffer blit (45x faster than a copy pass on
+        # llvmpipe); the framebuffer around the image texture is kept for the next frame
+        self._image: moderngl.Texture | None = None
+        self._image_fbo: moderngl.Framebuffer | None = None
         self.builds = 0  # how many times the source/mask pyramids were built (for tests)
 
     def _add(self, key: str, fragment: str, defines: dict[str, int | float | str]) -> None:
@@ -287,7 +291,8 @@ class DetailPass:
         if not 0 <= first_level < self.levels:
             raise ValueError(f"first_level must be 0..{self.levels - 1}, got {first_level}")
         gauss = [image] + [tex for tex, _ in self._target_levels]
-        self._copy.render(image, target)  # T; the blend below overwrites its box
+        self.ctx.copy_framebuffer(target, self._framebuffer_of(image))  # T, exactly
+
         if self._blend_boxes[0] is None:
             return  # an empty mask: T exactly
         for l in range(self.levels):  # G_{l+1}(T) = reduce(G_l(T))
@@ -335,6 +340,13 @@ class DetailPass:
         width, height = tex.size
         return data.reshape(height, width, tex.components).astype(np.float32)
 
+    def _framebuffer_of(self, image: moderngl.Texture) -> moderngl.Framebuffer:
+        if image is not self._image or self._image_fbo is None:
+            release(self.ctx, self._image_fbo)
+            self._image_fbo = self.ctx.framebuffer(color_attachments=[image])
+            self._image = image
+        return self._image_fbo
+
     def target_box(self, level: int) -> tuple[slice, slice] | None:
         """(rows, columns) of level ``level`` where ``G_l(T)`` is computed; None if nowhere."""
         box = self._reduce_boxes[level]
@@ -363,7 +375,8 @@ class DetailPass:
     def release(self) -> None:
         """Release every GL object this pass made."""
         self._release_cache()
-        self._copy.release()
+        release(self.ctx, self._image_fbo)
+        self._image = self._image_fbo = None
         for vao in self._vaos.values():
             vao.release()
         for program in self._programs.values():
