@@ -152,6 +152,26 @@ def collect_garbage(ctx: moderngl.Context) -> int:
 # --------------------------------------------------------------------------- GL passes
 
 
+class _GlfwLoader:
+    """moderngl's context loader for the window's own context: GL functions come from glfw
+    (so the context may be EGL or GLX or anything glfw made) and entering makes it current."""
+
+    def __init__(self, window: Any) -> None:
+        self.window = window
+
+    def load_opengl_function(self, name: str) -> int:
+        return int(glfw.get_proc_address(name) or 0)
+
+    def __enter__(self) -> None:
+        glfw.make_context_current(self.window)
+
+    def __exit__(self, *exc: object) -> None:
+        pass
+
+    def release(self) -> None:
+        """The window owns the context: glfw destroys it with the window."""
+
+
 class PresentPass:
     """Draws a texture into the current framebuffer's viewport, flipped (shaders/present.frag)."""
 
@@ -460,7 +480,9 @@ class Window:
         try:
             glfw.make_context_current(self._win)
             glfw.swap_interval(1 if vsync else 0)
-            self.ctx = moderngl.create_context(require=_gl.GL_VERSION)
+            self.ctx = moderngl.create_context(
+                require=_gl.GL_VERSION, context=_GlfwLoader(self._win)
+            )
             self.ctx.gc_mode = "context_gc"
             self._imgui = imgui.create_context()
             io = imgui.get_io()
@@ -501,6 +523,7 @@ class Window:
         self._record_start = 0.0
         self._record_size: tuple[int, int] | None = None
         self._capture: np.ndarray | None = None
+        self._grab: tuple[moderngl.Texture, moderngl.Framebuffer] | None = None
         self._want_capture = False
         self.letterbox = Letterbox.fit(self.pipeline.size, (0, 0, *self.framebuffer_size))
         for note in self.notes:
@@ -516,7 +539,15 @@ class Window:
         glfw.window_hint(glfw.VISIBLE, bool(visible))
         glfw.window_hint(glfw.SCALE_TO_MONITOR, True)
         glfw.window_hint(glfw.COCOA_RETINA_FRAMEBUFFER, True)
-        win = glfw.create_window(int(size[0]), int(size[1]), title, None, None)
+        win = None
+        if sys.platform.startswith("linux"):
+            # EGL, as the headless renderer uses: a GLX context made after an EGL one in the
+            # same process fails with BadAccess in X_GLXMakeCurrent (Mesa 22.3)
+            glfw.window_hint(glfw.CONTEXT_CREATION_API, glfw.EGL_CONTEXT_API)
+            win = glfw.create_window(int(size[0]), int(size[1]), title, None, None)
+            glfw.window_hint(glfw.CONTEXT_CREATION_API, glfw.NATIVE_CONTEXT_API)
+        if not win:
+            win = glfw.create_window(int(size[0]), int(size[1]), title, None, None)
         if not win:
             reason = _glfw_errors[-1] if _glfw_errors else "unknown error"
             raise UserError(NO_DISPLAY_HELP.format(reason=f"no OpenGL 3.3 window: {reason}"))
@@ -910,6 +941,9 @@ class Window:
             )
             save_preset(target, saved)
             self.document = Document("preset", target, target, preset=saved)
+            # the detail regions sit on the landmarks as the vectors move them: place them
+            # again for the saved vectors, so the window shows what 'render --preset' gives
+            _controls, self.detail, _notes = self._place(saved)
             self.message(f"saved preset {saved.name!r} (landmark-relative) to {target}")
         else:
             from .scene import save_scene
@@ -1022,9 +1056,23 @@ class Window:
             self.error(f"recording failed: {exc}")
 
     def _read_screen(self) -> np.ndarray:
-        fw, fh = self.framebuffer_size
-        data = self.ctx.screen.read(viewport=(0, 0, fw, fh), components=3, alignment=1)
+        """The back buffer as uint8 (H, W, 3), top row first. Blitted into a framebuffer of
+        ours first: moderngl's read of the default framebuffer raises GL_INVALID_OPERATION."""
+        size = self.framebuffer_size
+        if self._grab is None or self._grab[0].size != size:
+            self._release_grab()
+            texture = self.ctx.texture(size, 4)
+            self._grab = (texture, self.ctx.framebuffer(color_attachments=[texture]))
+        self.ctx.copy_framebuffer(self._grab[1], self.ctx.screen)
+        data = self._grab[1].read(components=3, alignment=1)
+        self.ctx.screen.use()
+        fw, fh = size
         return np.frombuffer(data, np.uint8).reshape(fh, fw, 3)[::-1].copy()
+
+    def _release_grab(self) -> None:
+        if self._grab is not None:
+            release(self.ctx, self._grab[1], self._grab[0])
+            self._grab = None
 
     def capture_window(self) -> np.ndarray:
         """Render one frame and return what the window shows, uint8 (H, W, 3) (reads back)."""
@@ -1422,6 +1470,8 @@ class Window:
         ctx = getattr(self, "ctx", None)
         if getattr(self, "_imgui", None) is not None:
             imgui.set_current_context(self._imgui)
+        if ctx is not None and getattr(self, "_grab", None) is not None:
+            self._release_grab()
         for name in ("gui", "present", "pipeline"):
             part = getattr(self, name, None)
             if part is not None:
