@@ -484,6 +484,8 @@ def _add_fit(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from .controls import find_folds
     from .fit import draw_report, fit
     from .imageio import check_not_input, check_output, read_image, write_image
@@ -521,7 +523,8 @@ def _cmd_fit(args: argparse.Namespace) -> int:
             description=f"{preset.description}: {result.vector_count} vectors, landmark "
             f"residual {result.rms_after_pct:.2f}% IOD (no warp: {result.rms_before_pct:.2f}%)",
         )
-    report = find_folds(result.controls, neutral_image.shape[:2], step=2.0)
+    with np.errstate(under="ignore"):  # far from every vector the terms are exactly 0
+        report = find_folds(result.controls, neutral_image.shape[:2], step=2.0)
     if report.folds:  # the fit checks a canonical grid; this is the photo's own grid
         _warn(f"{args.output}: {report.describe(result.controls)}")
     save_preset(args.output, preset)

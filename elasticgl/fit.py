@@ -139,7 +139,7 @@ class FitResult:
     sigmas : the sigma set searched (IOD)
     cv_rms : leave-landmarks-out RMS of the chosen setting, in IOD (NaN if not run)
     min_det : smallest Jacobian determinant of the fitted warp on the check grid
-    shrink : notes on what the fold check changed (empty: nothing)
+    notes : one-line remarks: what the fold check changed, an empty automatic fit
     seconds : the time :func:`fit` took
     """
 
@@ -154,7 +154,7 @@ class FitResult:
     sigmas: tuple[float, ...]
     cv_rms: float
     min_det: float
-    shrink: tuple[str, ...]
+    notes: tuple[str, ...]
     seconds: float
 
     @property
@@ -199,7 +199,7 @@ class FitResult:
             f"{mirrored} mirrored); lambda {self.lam:g}; "
             f"held-out RMS {100 * self.cv_rms:.2f}% IOD; min det {self.min_det:.2f}",
         ]
-        lines += [f"fold check: {note}" for note in self.shrink]
+        lines += [f"note: {note}" for note in self.notes]
         return lines
 
 
@@ -789,8 +789,8 @@ def _make_fold_free(
         det, where = _min_det(controls, grid)
     if raised:
         notes.append(
-            f"raised the ridge weight of {len(raised)} vector(s) in {rounds} round(s) "
-            f"to keep det(I + grad d) >= {MIN_JACOBIAN_DET}"
+            f"fold check: raised the ridge weight of {len(raised)} vector(s) in {rounds} "
+            f"round(s) to keep det(I + grad d) >= {MIN_JACOBIAN_DET}"
         )
     if det < MIN_JACOBIAN_DET:
         lo, hi = 0.0, 1.0
@@ -804,7 +804,9 @@ def _make_fold_free(
         w = w * lo
         controls, _own = _canonical_controls(atoms, chosen, w, q)
         det, _where = _min_det(controls, grid)
-        notes.append(f"scaled every strength by {lo:.3f} to keep det >= {MIN_JACOBIAN_DET}")
+        notes.append(
+            f"fold check: scaled every strength by {lo:.3f} to keep det >= {MIN_JACOBIAN_DET}"
+        )
     return w, det, notes
 
 
@@ -863,77 +865,85 @@ def fit(
     if not iod_px > 0:
         raise UserError("neutral landmarks: the two eyes coincide (interocular distance 0)")
 
-    head = align_expressive(neutral, expressive)
-    target = head.apply(expressive)
-    frame = canonical_to_image(neutral)
-    to_canonical = frame.inverse()
-    q = to_canonical.apply(neutral)
-    motion = to_canonical.apply_vectors(target - neutral)
-    mx, my = motion[:, 0].copy(), motion[:, 1].copy()
+    # Gaussians far from their centre underflow to 0, which is their exact value here.
+    with np.errstate(under="ignore"):
+        head = align_expressive(neutral, expressive)
+        target = head.apply(expressive)
+        frame = canonical_to_image(neutral)
+        to_canonical = frame.inverse()
+        q = to_canonical.apply(neutral)
+        motion = to_canonical.apply_vectors(target - neutral)
+        mx, my = motion[:, 0].copy(), motion[:, 1].copy()
 
-    atoms = _Atoms.make(sigmas)
-    gx, gy = atoms.columns(q)
-    budget = MAX_AUTO_VECTORS if budget_given is None else budget_given
-    moving = _rms(motion) > RESIDUAL_FLOOR and budget > 0
-    lam, cv_rms = LAMBDA_GRID[len(LAMBDA_GRID) // 2], float("nan")
-    if moving:
-        curves = _cv_curves(gx, gy, mx, my, atoms, LAMBDA_GRID, budget)
-        if budget_given is None:
-            j = int(np.argmin(curves.min(axis=1)))
-            best = float(curves[j].min())
-            budget = int(np.nonzero(curves[j] <= (1.0 + CV_TOLERANCE) * best)[0][0])
-        else:
-            j = int(np.argmin(curves[:, budget]))
-        lam, cv_rms = LAMBDA_GRID[j], float(curves[j, budget])
+        atoms = _Atoms.make(sigmas)
+        gx, gy = atoms.columns(q)
+        budget = MAX_AUTO_VECTORS if budget_given is None else budget_given
+        moving = _rms(motion) > RESIDUAL_FLOOR and budget > 0
+        lam, cv_rms = LAMBDA_GRID[len(LAMBDA_GRID) // 2], float("nan")
+        if moving:
+            curves = _cv_curves(gx, gy, mx, my, atoms, LAMBDA_GRID, budget)
+            if budget_given is None:
+                j = int(np.argmin(curves.min(axis=1)))
+                best = float(curves[j].min())
+                budget = int(np.nonzero(curves[j] <= (1.0 + CV_TOLERANCE) * best)[0][0])
+            else:
+                j = int(np.argmin(curves[:, budget]))
+            lam, cv_rms = LAMBDA_GRID[j], float(curves[j, budget])
 
-    chosen: list[int] = []
-    if moving and budget > 0:
-        tt = float(mx @ mx + my @ my)
-        chosen = _search(gx.T @ gx, gy.T @ gy, gx.T @ mx, gy.T @ my, tt, atoms, lam, budget)
-    w, min_det, notes = _make_fold_free(atoms, chosen, gx, gy, mx, my, q, lam)
-
-    pvectors = []
-    for c, (wx, wy) in zip(chosen, w, strict=True):
-        d0 = math.hypot(wx, wy)
-        if d0 <= 1e-12:
-            continue
-        i = int(atoms.site[c])
-        pair = atoms.twin[c] >= 0
-        label = f"{_GROUP_OF[i]} {i}" + (f" + {int(atoms.twin[c])}" if pair else "")
-        pvectors.append(
-            PresetVector(
-                anchor=Anchor.of(i),
-                sigma=float(atoms.sigma[c]),
-                d0=float(d0),
-                angle=float(math.degrees(math.atan2(-wy, wx))),
-                mirror=bool(pair),
-                label=label,
+        chosen: list[int] = []
+        if moving and budget > 0:
+            tt = float(mx @ mx + my @ my)
+            chosen = _search(gx.T @ gx, gy.T @ gy, gx.T @ mx, gy.T @ my, tt, atoms, lam, budget)
+        w, min_det, notes = _make_fold_free(atoms, chosen, gx, gy, mx, my, q, lam)
+        if moving and budget_given is None and budget == 0:
+            notes.insert(
+                0,
+                "cross-validation found no vector count that predicts held-out landmarks "
+                "better than no warp (the motion is not smooth); give vectors=N to fit anyway",
             )
-        )
-    if description is None:
-        description = f"fitted from an example pair by elasticgl fit ({len(pvectors)} vectors)"
-    preset = Preset(name=name, description=description, vectors=tuple(pvectors))
-    placed = preset.place(neutral, use_detail=False)
-    fitted = neutral.copy()
-    if placed.controls:
-        from .reference import displacement
 
-        fitted = neutral + displacement(neutral, placed.controls)
-    return FitResult(
-        preset=preset,
-        controls=tuple(placed.controls),
-        neutral=neutral,
-        target=target,
-        fitted=fitted,
-        head_motion=head,
-        iod_px=iod_px,
-        lam=lam,
-        sigmas=sigmas,
-        cv_rms=cv_rms,
-        min_det=min_det,
-        shrink=tuple(notes),
-        seconds=time.perf_counter() - start,
-    )
+        pvectors = []
+        for c, (wx, wy) in zip(chosen, w, strict=True):
+            d0 = math.hypot(wx, wy)
+            if d0 <= 1e-12:
+                continue
+            i = int(atoms.site[c])
+            pair = atoms.twin[c] >= 0
+            label = f"{_GROUP_OF[i]} {i}" + (f" + {int(atoms.twin[c])}" if pair else "")
+            pvectors.append(
+                PresetVector(
+                    anchor=Anchor.of(i),
+                    sigma=float(atoms.sigma[c]),
+                    d0=float(d0),
+                    angle=float(math.degrees(math.atan2(-wy, wx))),
+                    mirror=bool(pair),
+                    label=label,
+                )
+            )
+        if description is None:
+            description = f"fitted from an example pair by elasticgl fit ({len(pvectors)} vectors)"
+        preset = Preset(name=name, description=description, vectors=tuple(pvectors))
+        placed = preset.place(neutral, use_detail=False)
+        fitted = neutral.copy()
+        if placed.controls:
+            from .reference import displacement
+
+            fitted = neutral + displacement(neutral, placed.controls)
+        return FitResult(
+            preset=preset,
+            controls=tuple(placed.controls),
+            neutral=neutral,
+            target=target,
+            fitted=fitted,
+            head_motion=head,
+            iod_px=iod_px,
+            lam=lam,
+            sigmas=sigmas,
+            cv_rms=cv_rms,
+            min_det=min_det,
+            notes=tuple(notes),
+            seconds=time.perf_counter() - start,
+        )
 
 
 # --------------------------------------------------------------------------- report
