@@ -1138,7 +1138,12 @@ class Window:
                 self._changed_at = now
             if now - self._changed_at < 0.3:
                 return
-            report = find_folds(controls, self.image.shape[:2], step=4.0)
+            try:
+                with np.errstate(under="ignore"):
+                    report = find_folds(controls, self.image.shape[:2], step=4.0)
+            except (FloatingPointError, ValueError):  # a check, never a reason to stop
+                self._fold_key = controls
+                return
             self.fold_warning = report.describe(controls) if report.folds else None
             self._fold_key = controls
 

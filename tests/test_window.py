@@ -552,3 +552,25 @@ def test_window_and_headless_renderer_share_a_process(display, files):
             box = window.letterbox
             inside = shot[box.y + 5 : box.y + box.height - 5, box.x + 5 : box.x + box.width - 5]
             assert inside.std() > 5  # the face is drawn, not the clear colour
+
+
+@pytest.mark.window
+def test_a_folding_edit_is_reported_once_the_vectors_rest(display, files):
+    now = [0.0]
+    image_path, _ = files
+    with open_window(image_path, clock=lambda: now[0]) as window:
+        for _ in range(3):
+            now[0] += 0.5
+            window.frame()
+        assert window.fold_warning is None
+        window.editor.update(0, d0=3 * CONTROLS[0].sigma)  # d0 > 1.65 sigma folds (E2)
+        window.frame()
+        assert window.fold_warning is None  # not while the edit may go on
+        now[0] += 0.5
+        window.frame()
+        assert window.fold_warning is not None and "#0" in window.fold_warning
+        window.editor.undo()
+        for _ in range(2):
+            now[0] += 0.5
+            window.frame()
+        assert window.fold_warning is None
