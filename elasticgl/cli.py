@@ -363,6 +363,13 @@ def _add_preview(sub: argparse._SubParsersAction) -> None:
         help="a scene file with [[control]] vectors in pixels",
     )
     p.add_argument(
+        "--landmarks",
+        type=Path,
+        metavar="FILE",
+        help="with a preset: the face's 68 landmarks (JSON or CK+ text); default: bundled "
+        "for the sample faces, else detected (needs the elasticgl[landmarks] extra)",
+    )
+    p.add_argument(
         "--size",
         type=_window_size,
         default=(1200, 760),
@@ -396,7 +403,12 @@ def _cmd_preview(args: argparse.Namespace) -> int:
             f"the preview window needs imgui-bundle and glfw ({exc}); "
             "install them with: pip install 'elasticgl[preview]'"
         ) from None
-    window = open_preview(args.image, preset=args.preset, scene=args.controls, size=args.size)
+    options: dict[str, object] = {"size": args.size}
+    if args.landmarks is not None:
+        from .landmarks import load_landmarks
+
+        options["landmarks"] = load_landmarks(args.landmarks)
+    window = open_preview(args.image, preset=args.preset, scene=args.controls, **options)
     window.run()
     return 0
 
