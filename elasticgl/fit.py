@@ -89,15 +89,17 @@ MIRROR_PREFERENCE = 0.85
 #: (0 is a fold; the paper's own lip vectors, d0 = sigma, reach 0.39).
 MIN_JACOBIAN_DET = 0.2
 #: Passes of single-atom exchanges after the greedy selection of the final fit.
-SWAP_PASSES = 3
+SWAP_PASSES = 2
 #: Two single vectors at twin landmarks become one mirrored vector when their strengths
 #: mirror within this fraction (relative) ...
 MIRROR_TOLERANCE = 0.25
 #: ... and the landmark RMS after tying them is at most MIRROR_COST times the RMS before
 #: (plus :data:`RESIDUAL_FLOOR`).
 MIRROR_COST = 1.1
-#: Greedy runs of the final fit, each forced to start from one of the best first atoms.
+#: Greedy runs of the final fit, each forced to start from one of the best first atoms ...
 STARTS = 8
+#: ... of which this many of the best are refined by swaps and pruning.
+REFINED = 2
 #: Rounds of raising the ridge weight of the vectors that fold before uniform shrinking.
 MAX_SHRINK_ROUNDS = 16
 
@@ -534,10 +536,10 @@ def _search(
 ) -> list[int]:
     """The final selection: greedy from :data:`STARTS` first atoms, swaps, then pruning.
 
-    Each start forces one of the best-scoring first atoms, continues greedily, then runs
-    :data:`SWAP_PASSES` passes of :func:`_swap`, then drops atoms while the residual stays
-    under :data:`RESIDUAL_FLOOR`. Of the starts, the one that reaches the floor with the
-    fewest vectors wins, else the lowest ridge objective.
+    Each start forces one of the best-scoring first atoms and continues greedily; the
+    :data:`REFINED` best runs then get :data:`SWAP_PASSES` passes of :func:`_swap` and drop
+    atoms while the residual stays under :data:`RESIDUAL_FLOOR`. The run that reaches the
+    floor with the fewest vectors wins, else the one with the lowest ridge objective.
     """
     floor = RESIDUAL_FLOOR**2 * N_LANDMARKS
     pursuit = _Pursuit(kx, ky, ax, ay, tt, atoms, lam, max(int(min(budget, len(atoms))), 1))
@@ -546,15 +548,18 @@ def _search(
     ok = atoms.cost <= budget
     score = np.where(ok, pursuit.gains() / atoms.cost * atoms.bias, -1.0)
     firsts = [int(c) for c in np.argsort(-score)[:STARTS] if score[c] > 0]
-    best: tuple[tuple[bool, float, float], list[int]] | None = None
+    runs = []
     for first in firsts:
         pursuit.reset([first])
         chosen = _forward(pursuit, budget, floor)
+        runs.append((_rank(pursuit, floor), chosen))
+    runs.sort(key=lambda run: run[0])
+    best: tuple[tuple[bool, float, float], list[int]] | None = None
+    for _key, chosen in runs[:REFINED]:
         chosen = _swap(pursuit, chosen, budget, SWAP_PASSES)
         chosen = _prune(pursuit, chosen, floor)
         pursuit.reset(chosen)
-        reached = pursuit.data_sse() <= floor
-        key = (not reached, pursuit.spent if reached else 0.0, pursuit.objective)
+        key = _rank(pursuit, floor)
         if best is None or key < best[0]:
             best = (key, chosen)
     if best is None:
@@ -606,6 +611,12 @@ def _merge_mirrors(pursuit: _Pursuit, chosen: list[int]) -> list[int]:
             chosen = trial
     pursuit.reset(chosen)
     return chosen
+
+
+def _rank(pursuit: _Pursuit, floor: float) -> tuple[bool, float, float]:
+    """Sort key of a selection: under the floor first, then fewer vectors, then lower objective."""
+    reached = pursuit.data_sse() <= floor
+    return (not reached, pursuit.spent if reached else 0.0, pursuit.objective)
 
 
 def _prune(pursuit: _Pursuit, chosen: list[int], floor: float) -> list[int]:
