@@ -129,6 +129,14 @@ def _signature(path: Path) -> tuple[int, int] | None:
     return (st.st_mtime_ns, st.st_size)
 
 
+def _shown_path(path: Path) -> str:
+    """``path`` relative to the working directory when it is inside it."""
+    try:
+        return os.path.join(".", str(path.resolve().relative_to(Path.cwd().resolve())))
+    except (ValueError, OSError):
+        return str(path)
+
+
 def _one_line(text: str) -> str:
     return " ".join(str(text).split())
 
@@ -1371,7 +1379,7 @@ class Window:
         imgui.same_line()
         if imgui.button("stop recording (R)" if self.recording else "record MP4 (R)"):
             self.toggle_recording()
-        imgui.text_disabled(f"saves to {self.document.save_path}")
+        imgui.text_disabled(f"saves to {_shown_path(self.document.save_path)}")
 
         # status
         imgui.separator_text("status")
