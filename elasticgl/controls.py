@@ -261,7 +261,8 @@ def find_folds(
     for start in range(0, len(grid), 1 << 16):
         chunk = grid[start : start + (1 << 16)]
         jac = reference.jacobian(chunk, controls)
-        det = (1 + jac[:, 0, 0]) * (1 + jac[:, 1, 1]) - jac[:, 0, 1] * jac[:, 1, 0]
+        with np.errstate(under="ignore"):  # products of vanishing terms are exact zeros
+            det = (1 + jac[:, 0, 0]) * (1 + jac[:, 1, 1]) - jac[:, 0, 1] * jac[:, 1, 0]
         k = int(np.argmin(det))
         min_det = min(min_det, float(det[k]))
         bad = np.nonzero(det <= 0)[0]

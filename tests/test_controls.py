@@ -105,3 +105,11 @@ def test_auto_field_step_bound_holds(rng):
         assert np.linalg.norm(interp - exact) <= 0.05 + 1e-12
     assert auto_field_step([]) == 8.0
     assert auto_field_step([ControlVector(0, 0, 1, 5, angle=0)]) == 1.0
+
+
+def test_fold_check_is_quiet_under_strict_numpy_errors():
+    # conftest sets np.seterr(all="raise"); far from a vector its force underflows to 0
+    controls = [ControlVector(5, 5, 1.0, 0.5, angle=0), ControlVector(500, 500, 1.0, 3.0, angle=0)]
+    report = find_folds(controls, (600, 600), step=3.0)
+    assert report.folds
+    assert report.culprits == (1,)
