@@ -109,7 +109,7 @@ def test_auto_field_step_bound_holds(rng):
 
 def test_fold_check_is_quiet_under_strict_numpy_errors():
     # conftest sets np.seterr(all="raise"); far from a vector its force underflows to 0
-    controls = [ControlVector(5, 5, 1.0, 0.5, angle=0), ControlVector(500, 500, 1.0, 3.0, angle=0)]
-    report = find_folds(controls, (600, 600), step=3.0)
+    controls = [ControlVector(5, 5, 1.0, 0.5, angle=0), ControlVector(500, 500, 8.0, 20.0, angle=0)]
+    report = find_folds(controls, (600, 600), step=2.0)
     assert report.folds
     assert report.culprits == (1,)
