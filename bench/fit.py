@@ -16,7 +16,8 @@ residual RMS before (no warp) and after, in pixels and in percent of the IOD.
 
 --blas-threads N sets OMP/OpenBLAS/MKL threads before NumPy is imported: the fit does many
 small products, which thread badly on a busy machine. --write-pair DIR writes the synthetic
-smile pair (hopper_smile.png, hopper_smile.landmarks.json) that docs/fit.md uses.
+smile pair (hopper_smile.png, hopper_smile.landmarks.json, with a head motion added) that
+docs/fit.md uses.
 """
 
 from __future__ import annotations
@@ -35,12 +36,14 @@ def _early_threads(argv: list[str]) -> None:
 
 _early_threads(sys.argv)
 
+import math  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from elasticgl.face_frame import Similarity  # noqa: E402
 from elasticgl.fit import FitResult, fit  # noqa: E402
 from elasticgl.landmarks import sample_landmarks, save_landmarks  # noqa: E402
 from elasticgl.presets import Anchor, Preset, PresetVector  # noqa: E402
@@ -100,22 +103,35 @@ def run(
     return result
 
 
+#: The head motion of the synthetic pair's expressive photo: zoom 4%, turn 3 degrees
+#: (clockwise on screen), shift (-12, 8) px, so that the fit has head motion to remove.
+HEAD_MOTION = Similarity(1.04, math.radians(3.0), (-12.0, 8.0))
+
+
 def write_pair(folder: Path) -> None:
-    """The synthetic smile pair for docs/fit.md: a rendered photo and its landmarks."""
+    """The synthetic smile pair for docs/fit.md: a rendered photo and its landmarks.
+
+    The bundled smile scene warps hopper.jpg (the GPU renderer), then the photo and the
+    moved landmarks get :data:`HEAD_MOTION`, as if the head had moved between the shots.
+    """
     from elasticgl import Renderer
+    from elasticgl.fit import _warp_affine
     from elasticgl.imageio import read_image, write_image
 
     folder.mkdir(parents=True, exist_ok=True)
     _neutral, expressive = smile_pair()
     scene = load_scene(data_dir() / "hopper_smile.toml")
+    neutral_photo = read_image(data_dir() / "hopper.jpg")
     with Renderer() as renderer:
-        photo = renderer.warp(read_image(data_dir() / "hopper.jpg"), scene.controls)
-    write_image(folder / "hopper_smile.png", photo)
+        photo = renderer.warp(neutral_photo, scene.controls)
+    size = (photo.shape[1], photo.shape[0])
+    write_image(folder / "hopper_smile.png", _warp_affine(photo, HEAD_MOTION, size))
     save_landmarks(
         folder / "hopper_smile.landmarks.json",
-        expressive,
+        HEAD_MOTION.apply(expressive),
         image="hopper_smile.png",
-        source="hopper.landmarks.json moved by hopper_smile.toml (synthetic)",
+        source="hopper.landmarks.json moved by hopper_smile.toml, then zoomed 4%, "
+        "turned 3 deg, shifted (-12, 8) px (synthetic)",
     )
     print(f"wrote {folder / 'hopper_smile.png'} and {folder / 'hopper_smile.landmarks.json'}")
 

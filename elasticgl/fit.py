@@ -27,20 +27,28 @@ The method, step by step (``docs/fit.md`` has the same in prose):
    ``sum_i |m_i - sum_k g_k(q_i) w_k|^2 + lambda sum_k c_k |w_k|^2`` in closed form (the
    normal equations plus ``lambda c_k`` on the diagonal; ``c_k`` is 2 for a mirrored atom,
    which places two vectors). Both terms are in IOD^2 and the columns are O(1), so
-   ``lambda`` reads as "landmarks' worth": ``lambda = 0.01`` costs a vector of strength
-   ``w`` as much as missing a hundredth of a landmark by ``w``.
-5. **Selection.** Atoms are added greedily (order-recursive matching pursuit: each step
-   adds the atom whose ridge refit lowers the residual most per placed vector; a mirrored
-   atom wins over a single one while its gain per vector is at least
-   :data:`MIRROR_PREFERENCE` of the single's), until the requested number of vectors is
-   placed or the residual is below :data:`RESIDUAL_FLOOR`. ``lambda`` (from
-   :data:`LAMBDA_GRID`) and, when not given, the number of vectors are chosen by
-   leave-landmarks-out cross-validation: the landmarks are split into :data:`CV_FOLDS`
-   interleaved folds, each fold's motions are predicted from a fit to the others, and the
-   held-out RMS picks ``lambda``; the count is the smallest whose held-out RMS is within
-   :data:`CV_TOLERANCE` of the best, up to :data:`MAX_AUTO_VECTORS`.
+   ``lambda`` reads as "landmarks' worth": with ``lambda = 0.01`` a vector of strength
+   ``w`` costs as much as missing one landmark by ``0.1 |w|``. It is also ``lambda / pi``
+   times the Dirichlet energy of each vector's own field (``integral |grad(g w)|^2 =
+   pi |w|^2`` for any sigma), so it favours neither narrow nor wide vectors.
+5. **Selection.** ``lambda`` (from :data:`LAMBDA_GRID`) and, when not given, the number of
+   vectors are chosen by leave-landmarks-out cross-validation: the landmarks are split into
+   :data:`CV_FOLDS` interleaved folds, and each fold's motions are predicted by a greedy
+   fit to the others (order-recursive matching pursuit: each step adds the atom whose
+   ridge refit lowers the residual most per placed vector; a mirrored atom wins over a
+   single one while its gain per vector is at least :data:`MIRROR_PREFERENCE` of the
+   single's). The held-out RMS picks ``lambda``; the count is the smallest whose held-out
+   RMS is within :data:`CV_TOLERANCE` of the best, up to :data:`MAX_AUTO_VECTORS`. The
+   final fit on all landmarks then searches harder for that count: :data:`STARTS` greedy
+   runs, each forced to begin with another of the best first atoms, stopping at the count
+   or at :data:`RESIDUAL_FLOOR`; the :data:`REFINED` best get :data:`SWAP_PASSES` passes of
+   single-atom exchanges and drop atoms while the residual stays under the floor. Single
+   vectors at twin landmarks whose solutions mirror each other (within
+   :data:`MIRROR_TOLERANCE`, at most :data:`MIRROR_COST` times the residual) are tied
+   into one mirrored vector.
 6. **Fold-free.** The Jacobian determinant of ``T(y) = y + d(y)`` is checked analytically
-   on a canonical grid around the face; while it falls below :data:`MIN_JACOBIAN_DET` the
+   on a canonical grid around the face (the landmarks' box plus two of the widest sigmas,
+   spaced 0.4 of the narrowest); while it falls below :data:`MIN_JACOBIAN_DET` the
    ridge weight of the atoms that dominate the worst point is multiplied by 4 and the
    coefficients re-solved; if that does not reach the bound in :data:`MAX_SHRINK_ROUNDS`
    rounds, all strengths are scaled down by bisection.
@@ -198,11 +206,15 @@ class FitResult:
             f"residual RMS after the fit:    {self.rms_after_px:.2f} px "
             f"({self.rms_after_pct:.2f}% IOD)",
             f"{self.vector_count} vectors ({len(self.preset.vectors)} in the preset, "
-            f"{mirrored} mirrored); lambda {self.lam:g}; "
-            f"held-out RMS {100 * self.cv_rms:.2f}% IOD; min det {self.min_det:.2f}",
+            f"{mirrored} mirrored); lambda {self.lam:g}; held-out RMS {_pct(self.cv_rms)}; "
+            f"min det {self.min_det:.2f}",
         ]
         lines += [f"note: {note}" for note in self.notes]
         return lines
+
+
+def _pct(fraction: float) -> str:
+    return "n/a" if math.isnan(fraction) else f"{100 * fraction:.2f}% IOD"
 
 
 def _rms(vectors: np.ndarray) -> float:
@@ -1102,7 +1114,7 @@ def draw_report(
         (
             f"{result.vector_count} control vectors ({len(result.preset.vectors)} in the preset, "
             f"{mirrored} mirrored); lambda {result.lam:g}; "
-            f"held-out RMS {100 * result.cv_rms:.2f}% IOD",
+            f"held-out RMS {_pct(result.cv_rms)}",
             grey,
         ),
         (
