@@ -86,6 +86,8 @@ CV_FOLDS = 6
 CV_TOLERANCE = 0.05
 #: Most placed vectors the automatic count chooses (the paper used 12 to 27 per face).
 MAX_AUTO_VECTORS = 30
+#: An automatic fit that leaves more than this landmark RMS (% IOD) says so in its notes.
+AUTO_NOTE_PCT = 1.0
 #: Most vectors ``vectors=N`` may ask for.
 MAX_VECTORS = 128
 #: Selection stops when the RMS landmark residual is below this (IOD): 0.05% of the IOD.
@@ -952,6 +954,13 @@ def fit(
             from .reference import displacement
 
             fitted = neutral + displacement(neutral, placed.controls)
+        after = 100 * _rms(target - fitted) / iod_px
+        if moving and budget_given is None and budget > 0 and after > AUTO_NOTE_PCT:
+            notes.append(
+                f"the residual is {after:.2f}% IOD: more vectors did not predict held-out "
+                "landmarks better (a landmark moving without its neighbours looks like "
+                "landmark noise); give vectors=N to fit more"
+            )
         return FitResult(
             preset=preset,
             controls=tuple(placed.controls),
