@@ -233,8 +233,10 @@ class DetailPass:
         scratch: list[moderngl.Framebuffer] = []
         self._target_levels = [self._target(size) for size in sizes[1:]]
         self._detail_levels = [self._target(size) for size in sizes[1:levels]]
-        for _, fbo in self._detail_levels:
-            fbo.clear()  # D_l is only drawn inside its box; it is 0 everywhere else
+        for _, fbo in (*self._target_levels, *self._detail_levels):
+            # G_l(T) and D_l are only drawn inside their boxes; new textures hold whatever
+            # memory they get, so zero them or reads near a box edge see stale values.
+            fbo.clear()
         self._blend_boxes, self._reduce_boxes = working_boxes(mask, levels)
         try:
             for size in sizes[1:]:  # G_1(S) .. G_levels(S)
