@@ -700,6 +700,17 @@ def _ridge(
     return out
 
 
+def _gram(g: np.ndarray) -> np.ndarray:
+    """``g^T g`` without BLAS threads.
+
+    The fit does a few dozen small products, then thousands of small NumPy steps; a
+    multi-threaded BLAS leaves its threads spinning after each product, and on a busy
+    machine they take the cores the steps need (3-4 times slower on 2 cores). A plain
+    einsum is slower per product but keeps the whole fit on one core.
+    """
+    return np.einsum("ij,ik->jk", g, g)
+
+
 def _cv_curves(
     gx: np.ndarray,
     gy: np.ndarray,
@@ -712,13 +723,13 @@ def _cv_curves(
     """Held-out RMS (IOD) for each lambda and each placed-vector count 0..budget."""
     out = np.zeros((len(lams), budget + 1))
     index = np.arange(N_LANDMARKS)
-    kx_all, ky_all = gx.T @ gx, gy.T @ gy
+    kx_all, ky_all = _gram(gx), _gram(gy)
     for f in range(CV_FOLDS):
         train, test = index % CV_FOLDS != f, index % CV_FOLDS == f
         gxt, gyt = gx[train], gy[train]
         # the training Gram is the full one less the held-out rows' (they are few)
-        kx = kx_all - gx[test].T @ gx[test]
-        ky = ky_all - gy[test].T @ gy[test]
+        kx = kx_all - _gram(gx[test])
+        ky = ky_all - _gram(gy[test])
         ax, ay = gxt.T @ mx[train], gyt.T @ my[train]
         tt = float(mx[train] @ mx[train] + my[train] @ my[train])
         held = (gx[test], gy[test], mx[test], my[test])
@@ -918,7 +929,8 @@ def fit(
         chosen: list[int] = []
         if moving and budget > 0:
             tt = float(mx @ mx + my @ my)
-            chosen = _search(gx.T @ gx, gy.T @ gy, gx.T @ mx, gy.T @ my, tt, atoms, lam, budget)
+            kx, ky = _gram(gx), _gram(gy)
+            chosen = _search(kx, ky, gx.T @ mx, gy.T @ my, tt, atoms, lam, budget)
         w, min_det, notes = _make_fold_free(atoms, chosen, gx, gy, mx, my, q, lam)
         if moving and budget_given is None and budget == 0:
             notes.insert(
