@@ -77,10 +77,7 @@ def random_preset(
 
 
 def _folds(controls, shape, *, step: float) -> bool:
-    # find_folds multiplies Jacobian terms that underflow far from the vectors (exactly 0
-    # there); the strict np.seterr of conftest.py would turn that into an error.
-    with np.errstate(under="ignore"):
-        return find_folds(controls, shape, step=step).folds
+    return find_folds(controls, shape, step=step).folds
 
 
 def _face_box(points: np.ndarray) -> tuple[slice, slice]:
@@ -365,7 +362,6 @@ def test_cli_fit_report_and_transfer(gl, tmp_path, capsys, hopper, photo):
     # the preset applies to another face in one more command
     astronaut = data_dir() / "astronaut.png"
     rendered = tmp_path / "astronaut_mine.png"
-    with np.errstate(under="ignore"):  # render's find_folds underflows far from the vectors
-        status, _, err = _run(capsys, "render", astronaut, "--preset", preset_path, "-o", rendered)
+    status, _, err = _run(capsys, "render", astronaut, "--preset", preset_path, "-o", rendered)
     assert status == 0, err
     assert read_image(rendered).shape == read_image(astronaut).shape
