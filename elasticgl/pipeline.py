@@ -38,39 +38,6 @@ def resolve_field_step(field_step: FieldStep, controls: Sequence[ControlVector])
     return step
 
 
-#: Shared libraries tried, in order, for ``glFlush`` (moderngl does not expose it).
-_GL_LIBRARIES = (
-    "libOpenGL.so.0",
-    "libGL.so.1",
-    "libGL.so",
-    "opengl32",
-    "/System/Library/Frameworks/OpenGL.framework/OpenGL",
-)
-_gl_flush_fn: list = []  # [the function, or None], once looked up
-
-
-def _gl_flush() -> None:
-    """Call ``glFlush`` of the GL library (GLVND dispatches it to the current context).
-
-    A no-op where no library has it.
-    """
-    if not _gl_flush_fn:
-        import ctypes
-
-        found = None
-        for name in _GL_LIBRARIES:
-            try:
-                fn = ctypes.CDLL(name).glFlush
-            except (OSError, AttributeError):
-                continue
-            fn.restype, fn.argtypes = None, []
-            found = fn
-            break
-        _gl_flush_fn.append(found)
-    if _gl_flush_fn[0] is not None:
-        _gl_flush_fn[0]()
-
-
 class Pipeline:
     """Owns the image texture, the output target and the passes, in a context it is given."""
 
@@ -258,16 +225,6 @@ class Pipeline:
         width, height = self.size
         data = self.output_fbo.read(components=self.components, alignment=1)
         return np.frombuffer(data, dtype=np.uint8).reshape(height, width, self.components).copy()
-
-    def flush(self) -> None:
-        """Start the commands issued so far without waiting for them (``glFlush``).
-
-        The caller can then do CPU work (encode the previous frame) while the GPU renders;
-        :meth:`read` waits for the result as before. On llvmpipe nothing is rasterised
-        until a flush or a readback, so this is what lets rendering overlap encoding
-        (measured in ``bench/animate.py``). A no-op where no ``glFlush`` is found.
-        """
-        _gl_flush()
 
     def render_positions(
         self, *, iterations: int | None = None, field_step: FieldStep = "auto"

@@ -1,0 +1,466 @@
+"""Expression animation: the frames of a timeline, and a video of them (METHOD.md E6).
+
+    from elasticgl.animate import frames, render_animation
+    from elasticgl.timeline import Timeline
+
+    timeline = Timeline.from_presets(["happy"], duration=2.0, loop="ping-pong")
+    render_animation(image, timeline, "happy.mp4", fps=24, landmarks=points)
+
+    for frame in frames(image, timeline, fps=24, landmarks=points):
+        ...                                   # uint8 (H, W, C), one at a time
+
+Each preset of the timeline is placed once, at intensity 1, on the face's landmarks. For a
+frame at time ``t`` every preset's vectors get ``d0`` times its weight
+``Timeline.weights(t)`` and the frame renders their union: displacement is a sum, so the
+union is the blend (:func:`elasticgl.presets.combine`). The detail pass takes one photo,
+that of the preset with the largest ``weight * strength``, at ``strength * weight``.
+A negative weight (a key with ``intensity < 0``) turns that preset's vectors around.
+
+Streaming: frames are rendered, read back and handed on one at a time; nothing keeps a
+frame after it is yielded, so memory does not grow with the number of frames.
+
+Overlapping the readback with rendering was measured (``bench/animate.py``) and is not
+done: on llvmpipe the readback is 1-2 % of a frame; ``glReadPixels`` into a pixel buffer
+object waits for the render just as a plain readback does; and rendering frame ``i + 1``
+(flushed with ``glFlush``) while frame ``i`` is encoded can hide at most the encode (about
+6 % of a frame for MP4, 15 % for GIF) and measured no reliable gain on a 2-core machine,
+where llvmpipe's threads already use every core.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Generator, Iterable, Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .controls import ControlVector
+from .errors import UserError
+from .pipeline import FieldStep
+from .presets import PlacedExpression, Preset, combine, load_preset
+from .progress import ProgressBar
+from .timeline import NEUTRAL, Timeline
+from .video import VideoWriter, open_video
+
+if TYPE_CHECKING:
+    from .renderer import Renderer
+
+#: Frames per second when neither the caller nor the timeline says.
+DEFAULT_FPS = 24.0
+
+PresetLike = Preset | PlacedExpression
+
+
+# --------------------------------------------------------------------------- placement
+
+
+def place_presets(
+    names: Iterable[str],
+    landmarks: np.ndarray | None,
+    *,
+    presets: Mapping[str, PresetLike] | None = None,
+    detail: bool = True,
+    image_path: str | os.PathLike[str] | None = None,
+) -> dict[str, PlacedExpression]:
+    """Place each named preset once, at intensity 1, on the face.
+
+    Parameters
+    ----------
+    names
+        Preset names (a timeline's :attr:`~elasticgl.timeline.Timeline.presets`);
+        ``"neutral"`` is skipped (it has no vectors).
+    landmarks
+        (68, 2) landmarks of the face, pixels; may be None when every name is given as a
+        :class:`~elasticgl.presets.PlacedExpression` in ``presets``.
+    presets
+        Name -> a :class:`~elasticgl.presets.Preset` (placed here) or an already placed
+        expression (used as it is). Names not in it are loaded with
+        :func:`~elasticgl.presets.load_preset` (a bundled name or a ``.toml`` path).
+    detail
+        False: place without the detail pass (``--no-detail``).
+    image_path
+        The image's file, if known (a preset's detail photo that is the image is skipped).
+
+    Returns
+    -------
+    dict of name -> PlacedExpression, in the order of ``names``.
+
+    Raises
+    ------
+    UserError
+        An unknown preset, or landmarks missing where a preset must be placed.
+    """
+    given = dict(presets or {})
+    out: dict[str, PlacedExpression] = {}
+    for name in names:
+        if name == NEUTRAL or name in out:
+            continue
+        item = given.get(name)
+        if item is None:
+            item = load_preset(name)
+        if isinstance(item, PlacedExpression):
+            out[name] = item if detail else dataclasses.replace(item, detail=None)
+            continue
+        if not isinstance(item, Preset):
+            raise TypeError(f"presets[{name!r}] must be a Preset or a PlacedExpression")
+        if landmarks is None:
+            raise UserError(f"preset {name!r} needs the face's landmarks to be placed")
+        out[name] = item.place(landmarks, intensity=1.0, use_detail=detail, image_path=image_path)
+    return out
+
+
+def _reversed(placed: PlacedExpression) -> PlacedExpression:
+    """The expression with every vector turned around (``d -> -d``), without detail."""
+    controls = tuple(c.replace(angle=(c.theta + 180.0) % 360.0) for c in placed.controls)
+    return PlacedExpression(controls, None, placed.frame, placed.notes, placed.name)
+
+
+class _Union:
+    """Weighted unions of placed expressions, with the reversed ones cached."""
+
+    def __init__(self, placed: Mapping[str, PlacedExpression]) -> None:
+        self.placed = dict(placed)
+        self._reversed: dict[str, PlacedExpression] = {}
+
+    def parts(self, weights: Mapping[str, float]) -> tuple[list[PlacedExpression], list[float]]:
+        items, factors = [], []
+        for name, weight in weights.items():
+            w = float(weight)
+            if name == NEUTRAL or w == 0.0:
+                continue
+            try:
+                p = self.placed[name]
+            except KeyError:
+                raise KeyError(f"preset {name!r} was not placed ({list(self.placed)})") from None
+            if w < 0:
+                if name not in self._reversed:
+                    self._reversed[name] = _reversed(p)
+                p, w = self._reversed[name], -w
+            items.append(p)
+            factors.append(w)
+        return items, factors
+
+    def __call__(
+        self, weights: Mapping[str, float]
+    ) -> tuple[tuple[ControlVector, ...], Any, float]:
+        """(controls, the intensity-1 detail spec or None, its weight) for ``weights``.
+
+        The controls are :func:`~elasticgl.presets.combine`'s; the detail is chosen by its
+        rule (largest ``weight * strength``, the first on a tie) but returned unscaled, so
+        that its cached pyramids are reused from frame to frame.
+        """
+        items, factors = self.parts(weights)
+        controls = combine(items, factors).controls if items else ()
+        best: tuple[float, Any, float] | None = None
+        for p, w in zip(items, factors, strict=True):
+            if p.detail is not None:
+                score = w * p.detail.strength
+                if best is None or score > best[0]:
+                    best = (score, p.detail, w)
+        if best is None or best[0] <= 0:
+            return controls, None, 0.0
+        return controls, best[1], best[2]
+
+
+def expression_at(
+    placed: Mapping[str, PlacedExpression], weights: Mapping[str, float]
+) -> PlacedExpression:
+    """The expression one frame renders: the weighted union of ``placed`` for ``weights``.
+
+    ``weights`` is :meth:`Timeline.weights` at some time; ``neutral`` and zero weights add
+    nothing, a negative weight adds that preset's vectors turned around (no detail). The
+    result can be rendered as a still: ``renderer.render(image, e.controls, detail=e.detail)``
+    gives exactly the frame :func:`frames` yields for those weights.
+    """
+    return combine(*_Union(placed).parts(weights))
+
+
+# --------------------------------------------------------------------------- rendering
+
+
+def _check_image(image: Any) -> np.ndarray:
+    if not isinstance(image, np.ndarray) or image.dtype != np.uint8:
+        raise ValueError(f"image must be a uint8 ndarray, got {getattr(image, 'dtype', image)!r}")
+    if image.ndim != 3 or image.shape[2] not in (3, 4) or 0 in image.shape:
+        raise ValueError(f"image must have shape (H, W, 3) or (H, W, 4), got {image.shape}")
+    return image
+
+
+class FrameRenderer:
+    """Renders one image under changing preset weights: the loop inside :func:`frames`.
+
+    ``submit(weights)`` issues a frame's render (the union of the placed presets at those
+    weights, and the detail pass at its weight); ``read()`` waits for it and reads it back.
+    The image is uploaded once; the detail source of each placed preset is aligned, masked
+    and its pyramids built once. Used by ``bench/animate.py`` to time the stages and try
+    other loops; most code wants :func:`frames`.
+
+    It drives ``renderer.pipeline`` directly, so that the detail strength changes per
+    frame without rebuilding the detail pyramids: each detail spec is set up once by a
+    still :meth:`Renderer.render <elasticgl.renderer.Renderer.render>`, which also keeps
+    the renderer's own cache right. Other renders on the same renderer between frames are
+    fine: the image and the detail source are set again, and a frame overwritten before
+    it was read is rendered again.
+    """
+
+    def __init__(
+        self,
+        renderer: Renderer,
+        image: np.ndarray,
+        placed: Mapping[str, PlacedExpression],
+        *,
+        iterations: int | None = None,
+        field_step: FieldStep = "auto",
+    ) -> None:
+        self.renderer = renderer
+        self.pipeline = renderer.pipeline
+        self.image = _check_image(image)
+        self.iterations = iterations
+        self.field_step = field_step
+        self._union = _Union(placed)
+        self._uploads = -1  # the pipeline's image_uploads when it last took our image
+        self._weights: Mapping[str, float] | None = None  # of the last submit
+        self.frames_submitted = 0
+
+    def _use_image(self) -> None:
+        if self.pipeline.image_uploads != self._uploads:  # first, or another image since
+            self.pipeline.set_image(self.image)
+            self._uploads = self.pipeline.image_uploads
+
+    def _use_detail(self, spec: Any) -> None:
+        key = self.renderer._detail_key
+        if key is not None and key[0] is spec and key[1] == self.image.shape[:2]:
+            return
+        # One still through the renderer sets the pipeline up for this spec (aligned
+        # source, mask, pyramids, mode, levels) and its cache key; the frames then change
+        # only the vectors and the detail strength.
+        self.renderer.render(self.image, (), detail=spec)
+        self._uploads = self.pipeline.image_uploads
+
+    def submit(self, weights: Mapping[str, float]) -> None:
+        """Issue the render of the frame with these preset weights (does not wait)."""
+        controls, spec, w = self._union(weights)
+        self.renderer._check_open()
+        use_detail = spec is not None
+        if use_detail:
+            self._use_detail(spec)
+            self.pipeline.detail_strength = spec.strength * w
+        self._use_image()
+        self.pipeline.set_controls(controls)
+        self.pipeline.render(
+            iterations=self.iterations, field_step=self.field_step, detail=use_detail
+        )
+        self._weights = weights
+        self.frames_submitted += 1
+
+    def read(self) -> np.ndarray:
+        """Wait for the last submitted frame and read it back: uint8 (H, W, C), a new array."""
+        if self._weights is None:
+            raise RuntimeError("nothing submitted yet")
+        self.renderer._check_open()
+        if self.pipeline.image_uploads != self._uploads:
+            # Someone rendered on this renderer since (every render uploads its image
+            # first), so the output holds their frame: render ours again.
+            self.submit(self._weights)
+        return self.pipeline.read()
+
+    def close(self) -> None:
+        """Nothing to release: the renderer stays open, its caches consistent."""
+
+
+def frames(
+    image: np.ndarray,
+    timeline: Timeline,
+    *,
+    fps: float,
+    landmarks: np.ndarray | None = None,
+    presets: Mapping[str, PresetLike] | None = None,
+    renderer: Renderer | None = None,
+    detail: bool = True,
+    iterations: int | None = None,
+    field_step: FieldStep = "auto",
+    image_path: str | os.PathLike[str] | None = None,
+) -> Generator[np.ndarray, None, None]:
+    """The frames of ``timeline`` over ``image``, rendered one at a time.
+
+    Parameters
+    ----------
+    image
+        The neutral face: uint8 ndarray (H, W, 3) or (H, W, 4).
+    timeline
+        Which presets, at what weight, when (:class:`elasticgl.timeline.Timeline`).
+    fps
+        Frames per second: the frames are at ``timeline.frame_times(fps)``.
+    landmarks
+        (68, 2) landmarks of the face, pixels (needed to place presets).
+    presets
+        As :func:`place_presets`: name -> Preset or PlacedExpression; other names are
+        loaded by :func:`~elasticgl.presets.load_preset`.
+    renderer
+        A :class:`~elasticgl.renderer.Renderer` to use; None: one is made for the
+        iteration and closed when it ends (or the generator is closed).
+    detail
+        False: no detail pass.
+    iterations, field_step
+        As :meth:`Renderer.warp <elasticgl.renderer.Renderer.warp>`.
+    image_path
+        The image's file, if known (see :func:`place_presets`).
+
+    Returns
+    -------
+    A generator of ``timeline.frame_count(fps)`` uint8 ndarrays of the image's shape. Each
+    is a new array the generator does not keep; ``close()`` it to stop early (that
+    releases a renderer it made).
+
+    Raises
+    ------
+    UserError
+        At the call, before any rendering: bad ``fps``, an unknown preset, missing
+        landmarks.
+    """
+    _check_image(image)
+    if not isinstance(timeline, Timeline):
+        raise TypeError(f"timeline must be a Timeline, not {type(timeline).__name__}")
+    times = timeline.frame_times(fps)
+    placed = place_presets(
+        timeline.presets, landmarks, presets=presets, detail=detail, image_path=image_path
+    )
+    return _generate(image, timeline, times, placed, renderer, iterations, field_step)
+
+
+def _generate(
+    image: np.ndarray,
+    timeline: Timeline,
+    times: np.ndarray,
+    placed: dict[str, PlacedExpression],
+    renderer: Renderer | None,
+    iterations: int | None,
+    field_step: FieldStep,
+) -> Generator[np.ndarray, None, None]:
+    own = renderer is None
+    if renderer is None:
+        from .renderer import Renderer
+
+        renderer = Renderer()
+    try:
+        source = FrameRenderer(
+            renderer, image, placed, iterations=iterations, field_step=field_step
+        )
+        try:
+            for t in times:
+                source.submit(timeline.weights(t))
+                frame = source.read()
+                yield frame
+                del frame  # keep nothing of a frame once it is handed on
+        finally:
+            source.close()
+    finally:
+        if own:
+            renderer.close()
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def write_frames(
+    writer: VideoWriter,
+    frames_iter: Iterable[np.ndarray],
+    *,
+    total: int | None = None,
+    progress: bool | None = None,
+    label: str | None = None,
+) -> int:
+    """Write every frame of ``frames_iter`` to ``writer``, with a progress bar.
+
+    ``progress``: None draws the bar only on a terminal (stderr), True / False force it.
+    The writer is not closed here. Returns the number of frames written. The iterator is
+    closed at the end (also on an error), which releases a renderer it made.
+    """
+    bar = ProgressBar(total, label=label or writer.path.name, unit="frames", enabled=progress)
+    count = 0
+    try:
+        with bar:
+            for frame in frames_iter:
+                writer.write(frame)
+                del frame
+                count += 1
+                bar.update()
+    finally:
+        close = getattr(frames_iter, "close", None)
+        if close is not None:
+            close()
+    return count
+
+
+def render_animation(
+    image: np.ndarray,
+    timeline: Timeline,
+    output: str | os.PathLike[str],
+    *,
+    fps: float,
+    landmarks: np.ndarray | None = None,
+    presets: Mapping[str, PresetLike] | None = None,
+    renderer: Renderer | None = None,
+    detail: bool = True,
+    loop: bool | None = None,
+    lossless: bool = True,
+    progress: bool | None = None,
+    iterations: int | None = None,
+    field_step: FieldStep = "auto",
+    image_path: str | os.PathLike[str] | None = None,
+) -> int:
+    """Render ``timeline`` over ``image`` into the video file (or folder) ``output``.
+
+    Frames stream from :func:`frames` into :func:`elasticgl.video.open_video` (the path's
+    extension picks the format) one at a time, with a :class:`~elasticgl.progress.ProgressBar`.
+
+    Parameters
+    ----------
+    image, timeline, fps, landmarks, presets, renderer, detail, iterations, field_step,
+    image_path
+        As :func:`frames`.
+    output
+        ``.mp4``, ``.webm``, ``.gif``, ``.webp``, ``.apng`` / ``.png``, or a folder.
+    loop
+        GIF / WebP / APNG: play forever or once; None: forever unless the timeline's loop
+        mode is ``once``.
+    lossless
+        WebP: lossless (default) or lossy quality 90.
+    progress
+        None: a progress bar on stderr when it is a terminal; True / False force it.
+
+    Returns
+    -------
+    int: the number of frames written.
+
+    The output is written to a temporary file beside it and renamed when complete; an
+    error or KeyboardInterrupt removes the temporary and leaves an existing ``output``
+    untouched. Everything (presets, landmarks, fps, the output path, PyAV for ``.mp4``) is
+    checked before the first frame is rendered.
+    """
+    gen = frames(
+        image,
+        timeline,
+        fps=fps,
+        landmarks=landmarks,
+        presets=presets,
+        renderer=renderer,
+        detail=detail,
+        iterations=iterations,
+        field_step=field_step,
+        image_path=image_path,
+    )
+    if loop is None:
+        loop = timeline.loop != "once"
+    try:
+        writer = open_video(output, fps=fps, loop=loop, lossless=lossless)
+    except BaseException:
+        gen.close()
+        raise
+    with writer:
+        return write_frames(
+            writer, gen, total=timeline.frame_count(fps), progress=progress, label=Path(output).name
+        )

@@ -1,0 +1,460 @@
+"""Animation: frames of a timeline, streamed into videos (elasticgl.animate, ``animate`` CLI).
+
+The face is the bundled sample cropped to its face and box-filtered to 96x112, with its
+landmarks mapped the same way, so that every test renders in milliseconds.
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+import tracemalloc
+import weakref
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from elasticgl import animate
+from elasticgl.animate import (
+    FrameRenderer,
+    expression_at,
+    frames,
+    place_presets,
+    render_animation,
+    write_frames,
+)
+from elasticgl.cli import main
+from elasticgl.errors import UserError
+from elasticgl.landmarks import sample_landmarks, save_landmarks
+from elasticgl.resources import data_dir
+from elasticgl.timeline import Key, Timeline
+from elasticgl.video import open_video, read_frames
+
+pytestmark = pytest.mark.gl
+
+#: The crop of the sample (x0, y0, x1, y1) and the size it is scaled to: 0.4x.
+CROP = (150, 110, 390, 390)
+SIZE = (96, 112)
+FPS = 12
+
+#: Mean absolute error (8-bit levels) allowed between a decoded frame and the frame that
+#: was encoded. Measured on this 96x112 face: MP4 (H.264 crf 18, yuv420p) 3.3-3.7 (most of
+#: it the 2x2 chroma subsampling of a small, detailed image), GIF (256 colours) ~3.1.
+TOLERANCE = {"mp4": 5.0, "gif": 4.5}
+
+
+@pytest.fixture(scope="module")
+def face():
+    """(image uint8 (112, 96, 3), landmarks (68, 2)): the sample's face at 0.4x."""
+    with Image.open(data_dir() / "hopper.jpg") as img:
+        small = img.convert("RGB").resize(SIZE, Image.BOX, box=CROP)
+    scale = SIZE[0] / (CROP[2] - CROP[0])
+    points = (sample_landmarks("hopper") - np.array(CROP[:2])) * scale
+    return np.asarray(small, dtype=np.uint8).copy(), points
+
+
+@pytest.fixture
+def face_files(tmp_path, face):
+    """The face and its landmarks as files, for the CLI."""
+    image, points = face
+    Image.fromarray(image).save(tmp_path / "face.png")
+    save_landmarks(tmp_path / "face.landmarks.json", points, image="face.png", source="test")
+    return tmp_path / "face.png", tmp_path / "face.landmarks.json"
+
+
+def mae(a, b) -> float:
+    return float(np.abs(a.astype(np.int16) - b.astype(np.int16)).mean())
+
+
+def leftovers(folder):
+    """Temporary files or folders the writers leave (their names start with '.')."""
+    return sorted(p.name for p in folder.iterdir() if p.name.startswith("."))
+
+
+def happy_once(duration=1.0, ease="smoothstep"):
+    return Timeline.from_presets(["happy"], duration=duration, ease=ease)
+
+
+def still(gl, image, placed, weights):
+    """The still render of the union at ``weights`` (the reference for a frame)."""
+    e = expression_at(placed, weights)
+    return gl.render(image, e.controls, detail=e.detail)
+
+
+# --- frames ----------------------------------------------------------------------------------
+
+
+def test_first_frame_is_neutral_last_is_the_still(gl, face):
+    image, points = face
+    timeline = happy_once()
+    out = list(frames(image, timeline, fps=FPS, landmarks=points, renderer=gl))
+    assert len(out) == timeline.frame_count(FPS) == 12  # 1 s at 12 fps
+    assert all(f.dtype == np.uint8 and f.shape == image.shape for f in out)
+    np.testing.assert_array_equal(out[0], image)
+    placed = place_presets(["happy"], points)
+    assert placed["happy"].detail is not None  # the bundled happy has a detail photo
+    reference = gl.render(image, placed["happy"].controls, detail=placed["happy"].detail)
+    np.testing.assert_array_equal(out[-1], reference)
+
+
+@pytest.mark.parametrize("ease", ["linear", "smoothstep", "ease-in", "ease-out", "ease-in-out"])
+def test_frames_move_monotonically(gl, face, ease):
+    image, points = face
+    out = frames(image, happy_once(ease=ease), fps=FPS, landmarks=points, renderer=gl)
+    distance = [mae(f, image) for f in out]
+    assert distance[0] == 0.0
+    steps = np.diff(distance)
+    assert np.all(steps >= 0), distance  # never back towards the neutral face
+    assert 0 < distance[len(distance) // 2] < distance[-1], distance
+
+
+def test_blend_is_the_weighted_union(face):
+    """E6: each preset's d0 times its weight, all vectors together; detail at its weight."""
+    _, points = face
+    placed = place_presets(["happy", "sad"], points)
+    e = expression_at(placed, {"neutral": 0.0, "happy": 0.25, "sad": 0.75})
+    happy, sad = placed["happy"].controls, placed["sad"].controls
+    assert e.controls == tuple(c.scaled(0.25) for c in happy) + tuple(c.scaled(0.75) for c in sad)
+    assert e.detail.strength == pytest.approx(placed["happy"].detail.strength * 0.25)
+    assert expression_at(placed, {"neutral": 1.0, "happy": 0.0}).controls == ()
+
+
+def test_negative_weight_reverses_the_vectors(gl, face):
+    image, points = face
+    placed = place_presets(["happy"], points)
+    e = expression_at(placed, {"happy": -0.5})
+    assert e.detail is None
+    for c, r in zip(placed["happy"].controls, e.controls, strict=True):
+        assert r.d0 == pytest.approx(0.5 * c.d0)
+        np.testing.assert_allclose(r.direction, -np.array(c.direction), atol=1e-12)
+    timeline = Timeline([Key(1.0, "happy", intensity=-0.5, ease="linear")])
+    last = list(frames(image, timeline, fps=4, landmarks=points, renderer=gl))[-1]
+    np.testing.assert_array_equal(last, gl.warp(image, e.controls))
+
+
+def test_renderer_stays_consistent(gl, face):
+    """After an animation the caller's renderer renders stills as a fresh one does."""
+    image, points = face
+    placed = place_presets(["happy"], points)["happy"]
+    before = gl.render(image, placed.controls, detail=placed.detail)
+    list(frames(image, happy_once(0.5), fps=FPS, presets={"happy": placed}, renderer=gl))
+    after = gl.render(image, placed.controls, detail=placed.detail)
+    np.testing.assert_array_equal(before, after)
+
+
+def test_other_renders_between_frames(gl, face):
+    """The caller may use the renderer between frames (another image, another detail)."""
+    image, points = face
+    timeline = happy_once(0.5)
+    placed = place_presets(["happy"], points)
+    other = place_presets(["happy"], points)["happy"]  # another detail spec object
+    clean = list(frames(image, timeline, fps=FPS, presets=placed, renderer=gl))
+    mixed = []
+    for frame in frames(image, timeline, fps=FPS, presets=placed, renderer=gl):
+        mixed.append(frame)
+        gl.warp(np.zeros((40, 30, 3), np.uint8), ())
+        gl.render(image[::-1].copy(), other.controls, detail=other.detail)
+    for a, b in zip(clean, mixed, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_frame_renderer_renders_again_when_overwritten(gl, face):
+    image, points = face
+    placed = place_presets(["happy"], points)
+    source = FrameRenderer(gl, image, placed)
+    source.submit({"happy": 1.0})
+    gl.warp(np.zeros((40, 30, 3), np.uint8), ())  # overwrites the pipeline's output
+    np.testing.assert_array_equal(source.read(), still(gl, image, placed, {"happy": 1.0}))
+
+
+def test_presets_need_landmarks(face):
+    image, _ = face
+    with pytest.raises(UserError, match="needs the face's landmarks"):
+        frames(image, happy_once(), fps=FPS)
+    with pytest.raises(UserError, match="unknown preset 'nope'"):
+        frames(image, Timeline.from_presets(["nope"], duration=1), fps=FPS, landmarks=face[1])
+    with pytest.raises(UserError, match="fps"):
+        frames(image, happy_once(), fps=0, landmarks=face[1])
+
+
+# --- memory ----------------------------------------------------------------------------------
+
+
+def test_generator_keeps_no_frames(gl, face):
+    image, points = face
+    timeline = happy_once(duration=5.0)  # 60 frames
+    refs = []
+    for frame in frames(image, timeline, fps=FPS, landmarks=points, renderer=gl):
+        refs.append(weakref.ref(frame))
+        del frame
+    gc.collect()
+    assert len(refs) == 60
+    assert sum(r() is not None for r in refs) == 0
+
+
+def test_memory_does_not_grow_with_frames(gl, face, tmp_path):
+    """Traced memory (NumPy's buffers included) stays flat while 150 frames stream to a GIF."""
+    image, points = face
+    frame_bytes = image.nbytes
+    marks = {}
+
+    def sampled(stream):
+        for i, frame in enumerate(stream):
+            yield frame
+            del frame
+            if i == 10:
+                gc.collect()
+                marks["start"] = tracemalloc.get_traced_memory()[0]
+                tracemalloc.reset_peak()
+        gc.collect()
+        marks["end"], marks["peak"] = tracemalloc.get_traced_memory()
+
+    stream = frames(image, happy_once(duration=12.5), fps=FPS, landmarks=points, renderer=gl)
+    tracemalloc.start()
+    try:
+        with open_video(tmp_path / "m.gif", fps=FPS) as writer:
+            assert write_frames(writer, sampled(stream)) == 150
+    finally:
+        tracemalloc.stop()
+    assert marks["end"] - marks["start"] < 4 * frame_bytes, marks
+    assert marks["peak"] - marks["start"] < 32 * frame_bytes, marks  # per-frame temporaries
+
+
+# --- formats ---------------------------------------------------------------------------------
+
+
+def test_mp4_round_trip(gl, face, tmp_path):
+    image, points = face
+    timeline = happy_once()
+    out = tmp_path / "happy.mp4"
+    n = render_animation(image, timeline, out, fps=FPS, landmarks=points, renderer=gl)
+    decoded = read_frames(out)
+    assert n == len(decoded) == round(timeline.duration * FPS)
+    assert all(f.shape == image.shape for f in decoded)
+    placed = place_presets(["happy"], points)["happy"]
+    reference = gl.render(image, placed.controls, detail=placed.detail)
+    assert mae(decoded[0], image) < TOLERANCE["mp4"]
+    assert mae(decoded[-1], reference) < TOLERANCE["mp4"]
+    assert mae(decoded[-1], image) > mae(decoded[-1], reference) + 2.0
+    exact = list(frames(image, timeline, fps=FPS, landmarks=points, renderer=gl))
+    assert max(mae(d, e) for d, e in zip(decoded, exact, strict=True)) < TOLERANCE["mp4"]
+    assert leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("ext", [".gif", ".webp", ".apng", ".png"])
+def test_pillow_formats(gl, face, tmp_path, ext):
+    image, points = face
+    timeline = Timeline.from_presets(["happy"], duration=1.0, loop="ping-pong")
+    exact = list(frames(image, timeline, fps=FPS, landmarks=points, renderer=gl))
+    out = tmp_path / f"a{ext}"
+    n = render_animation(image, timeline, out, fps=FPS, landmarks=points, renderer=gl)
+    decoded = read_frames(out)
+    assert n == len(decoded) == len(exact) == 12
+    for d, e in zip(decoded, exact, strict=True):
+        assert d.shape == e.shape
+        if ext == ".gif":
+            assert mae(d, e) < TOLERANCE["gif"]
+        else:  # lossless WebP and APNG
+            np.testing.assert_array_equal(d, e)
+    with Image.open(out) as img:  # ping-pong loops forever
+        assert img.info.get("loop") == 0
+    assert leftovers(tmp_path) == []
+
+
+def test_folder_frames_equal_stills(gl, face, tmp_path):
+    """Each PNG is exactly the still render of that instant's union (detail included)."""
+    image, points = face
+    timeline = Timeline(
+        [Key(0.5, "happy", ease="ease-out"), Key(1.0, "sad", 0.8, ease="linear")], hold=0.25
+    )
+    n = render_animation(
+        image, timeline, str(tmp_path / "frames") + "/", fps=8, landmarks=points, renderer=gl
+    )
+    files = sorted((tmp_path / "frames").iterdir())
+    assert n == len(files) == timeline.frame_count(8) == 10
+    placed = place_presets(timeline.presets, points)
+    for t, file in zip(timeline.frame_times(8), files, strict=True):
+        with Image.open(file) as img:
+            frame = np.asarray(img.convert("RGB"))
+        np.testing.assert_array_equal(frame, still(gl, image, placed, timeline.weights(t)))
+
+
+# --- nothing lost ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["out.mp4", "out.gif", "frames/"])
+def test_failure_mid_stream_leaves_nothing(gl, face, tmp_path, monkeypatch, name):
+    image, points = face
+    target = tmp_path / name.rstrip("/")
+    if name.endswith("/"):
+        target.mkdir()  # an existing empty folder is replaced only by a complete one
+    else:
+        target.write_bytes(b"the old video")
+    real_read = FrameRenderer.read
+    calls = []
+
+    def failing_read(self):
+        calls.append(1)
+        if len(calls) == 5:
+            raise RuntimeError("injected failure at frame 5")
+        return real_read(self)
+
+    monkeypatch.setattr(FrameRenderer, "read", failing_read)
+    with pytest.raises(RuntimeError, match="injected"):
+        render_animation(
+            image, happy_once(), str(tmp_path / name), fps=FPS, landmarks=points, renderer=gl
+        )
+    assert len(calls) == 5
+    assert leftovers(tmp_path) == []
+    if name.endswith("/"):
+        assert list(target.iterdir()) == []
+    else:
+        assert target.read_bytes() == b"the old video"
+
+
+def _wait_for_frames(folder, proc, size=30_000, timeout=60.0):
+    """Wait until the writer's temporary file holds ``size`` bytes (a few frames)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        temps = [folder / name for name in leftovers(folder)]
+        if any(p.is_file() and p.stat().st_size > size for p in temps):
+            return
+        if proc.poll() is not None:
+            pytest.fail(f"the command ended before writing: {proc.communicate()}")
+        time.sleep(0.02)
+    pytest.fail("no frames were written")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_interrupt_leaves_nothing(face_files, sig):
+    image, points = face_files
+    folder = image.parent
+    out = folder / "out.gif"
+    out.write_bytes(b"the old video")
+    cmd = [sys.executable, "-m", "elasticgl", "animate", str(image), "--landmarks", str(points)]
+    cmd += ["--preset", "happy", "--duration", "60", "--fps", "24", "-o", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        _wait_for_frames(folder, proc)
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "elasticgl: interrupted"
+    assert "Traceback" not in err
+    assert leftovers(folder) == []
+    assert out.read_bytes() == b"the old video"
+
+
+# --- CLI -------------------------------------------------------------------------------------
+
+
+def test_cli_writes_mp4(face_files, capsys):
+    image, points = face_files
+    out = image.parent / "happy.mp4"
+    args = ["animate", str(image), "--landmarks", str(points), "--preset", "happy"]
+    assert main([*args, "--duration", "0.5", "--fps", "10", "-o", str(out)]) == 0
+    decoded = read_frames(out)
+    assert len(decoded) == 5 and decoded[0].shape == (112, 96, 3)
+    assert capsys.readouterr().err == ""  # no bar when stderr is not a terminal
+
+
+def test_cli_sample_and_timeline_file(tmp_path):
+    """No IMAGE: the bundled sample (its landmarks bundled too); a --timeline file."""
+    (tmp_path / "t.toml").write_text(
+        'version = 1\nloop = "ping-pong"\nfps = 4\n\n[[key]]\nt = 0.5\npreset = "happy"\n'
+    )
+    out = tmp_path / "t.webp"
+    assert main(["animate", "--timeline", str(tmp_path / "t.toml"), "-o", str(out)]) == 0
+    decoded = read_frames(out)
+    assert len(decoded) == 4  # ping-pong of 0.5 s: 1 s at the file's 4 fps
+    assert decoded[0].shape == (600, 512, 3)
+
+
+def test_cli_help_says_nothing_is_lost(capsys):
+    with pytest.raises(SystemExit):
+        main(["animate", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "written to a temporary file beside it and renamed when complete" in text
+    assert "an existing OUT is replaced only by a complete new one" in text
+
+
+@pytest.mark.parametrize(
+    ("extra", "output", "message"),
+    [
+        (["--duration", "0"], "o.mp4", "--duration must be a finite number of seconds > 0"),
+        (["--duration", "-1"], "o.gif", "--duration must be"),
+        (["--fps", "0"], "o.gif", "--fps must be a finite number > 0"),
+        (["--fps", "-5"], "o.gif", "--fps must be"),
+        (["--ease", "bouncy"], "o.gif", "unknown ease 'bouncy'"),
+        (["--loop", "twice"], "o.gif", "unknown loop 'twice'"),
+        ([], "o.avi", "unknown output extension '.avi'"),
+        ([], "missing/o.gif", "does not exist"),
+        (["--timeline", "t.toml"], "o.gif", "give --preset or --timeline, not both"),
+    ],
+)
+def test_cli_bad_arguments(face_files, capsys, monkeypatch, extra, output, message):
+    image, points = face_files
+    folder = image.parent
+    monkeypatch.chdir(folder)
+    monkeypatch.setattr(animate, "FrameRenderer", None)  # rendering must not start
+    args = ["animate", str(image), "--landmarks", str(points), "--preset", "happy"]
+    assert main([*args, *extra, "-o", output]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("elasticgl: error: "), err
+    assert message in err
+    assert leftovers(folder) == []
+
+
+def test_cli_unwritable_folder(face_files, capsys, monkeypatch):
+    image, points = face_files
+
+    def refuse(*args, **kwargs):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(tempfile, "mkstemp", refuse)
+    monkeypatch.setattr(animate, "FrameRenderer", None)
+    args = ["animate", str(image), "--landmarks", str(points), "--preset", "happy"]
+    assert main([*args, "-o", str(image.parent / "o.gif")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "cannot write in folder" in err
+
+
+@pytest.mark.parametrize("ext", [".mp4", ".webm"])
+def test_cli_pyav_missing(face_files, capsys, monkeypatch, ext):
+    image, points = face_files
+    monkeypatch.setitem(sys.modules, "av", None)  # `import av` raises ImportError
+    monkeypatch.setattr(animate, "FrameRenderer", None)
+    args = ["animate", str(image), "--landmarks", str(points), "--preset", "happy"]
+    assert main([*args, "-o", str(image.parent / f"o{ext}")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "pip install 'elasticgl[video]'" in err
+    assert leftovers(image.parent) == []
+
+
+def test_cli_refuses_to_overwrite_the_input(face_files, capsys):
+    image, points = face_files
+    gif = image.parent / "face.gif"
+    Image.open(image).save(gif)
+    args = ["animate", str(gif), "--landmarks", str(points), "--preset", "happy", "-o", str(gif)]
+    assert main(args) == 2
+    assert "refusing to overwrite the input" in capsys.readouterr().err
+
+
+def test_output_file_is_complete_or_absent(face_files):
+    """A finished run leaves exactly OUT in the folder, nothing else."""
+    image, points = face_files
+    before = set(os.listdir(image.parent))
+    args = ["animate", str(image), "--landmarks", str(points), "--preset", "happy"]
+    assert (
+        main([*args, "--duration", "0.25", "--fps", "8", "-o", str(image.parent / "o.apng")]) == 0
+    )
+    assert set(os.listdir(image.parent)) - before == {"o.apng"}
