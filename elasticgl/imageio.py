@@ -83,6 +83,18 @@ def read_image(path: str | os.PathLike[str]) -> np.ndarray:
     return array
 
 
+def give_default_mode(path: str | os.PathLike[str]) -> None:
+    """Give a file (or folder) made by ``mkstemp``/``mkdtemp`` the mode ``open()`` would.
+
+    Temporary files are private (0600, folders 0700); once renamed into place they are the
+    user's output and should honour the umask like any file the user writes.
+    """
+    umask = os.umask(0)
+    os.umask(umask)
+    base = 0o777 if Path(path).is_dir() else 0o666
+    os.chmod(path, base & ~umask)
+
+
 @contextlib.contextmanager
 def atomic_output(path: str | os.PathLike[str], *, suffix: str | None = None) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
@@ -104,6 +116,7 @@ def atomic_output(path: str | os.PathLike[str], *, suffix: str | None = None) ->
     )
     os.close(fd)
     tmp = Path(tmp_name)
+    give_default_mode(tmp)
     try:
         yield tmp
         os.replace(tmp, path)

@@ -55,7 +55,7 @@ import numpy as np
 from PIL import Image, ImageSequence
 
 from .errors import UserError
-from .imageio import to_uint8
+from .imageio import give_default_mode, to_uint8
 
 #: File extensions and the format each selects (a folder is selected by the path's form).
 FORMATS = {
@@ -173,6 +173,7 @@ class VideoWriter:
                 f"{self.path}: cannot write in folder {folder} ({exc.strerror or exc})"
             ) from None
         os.close(fd)
+        give_default_mode(name)
         return Path(name)
 
     def _commit(self) -> None:
@@ -669,11 +670,13 @@ class _FolderWriter(VideoWriter):
     def _make_temp(self) -> Path:
         folder = self.path.parent
         try:
-            return Path(tempfile.mkdtemp(prefix=f".{self.path.name}.tmp-", dir=folder))
+            temp = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.tmp-", dir=folder))
         except OSError as exc:
             raise UserError(
                 f"{self.path}: cannot write in folder {folder} ({exc.strerror or exc})"
             ) from None
+        give_default_mode(temp)
+        return temp
 
     def _write(self, frame: np.ndarray) -> None:
         if self.frames_written == 0:

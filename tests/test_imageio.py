@@ -98,3 +98,15 @@ def test_to_uint8():
     np.testing.assert_array_equal(to_uint8(np.array([0.0, 0.5, 1.0, 2.0])), [0, 128, 255, 255])
     np.testing.assert_array_equal(to_uint8(np.array([0, 65535], np.uint16)), [0, 255])
     np.testing.assert_array_equal(to_uint8(np.array([True, False])), [255, 0])
+
+
+def test_outputs_honour_the_umask_not_mkstemp_privacy(tmp_path):
+    import os
+    import stat
+
+    old = os.umask(0o022)
+    try:
+        write_image(tmp_path / "o.png", np.zeros((2, 2, 3), np.uint8))
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "o.png").stat().st_mode) == 0o644

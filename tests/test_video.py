@@ -468,3 +468,21 @@ def test_apng_structure(tmp_path):
     assert struct.unpack(">II", chunks[1][1]) == (3, 0)
     seqs = [struct.unpack(">I", d[:4])[0] for k, d in chunks if k in (b"fcTL", b"fdAT")]
     assert seqs == list(range(len(seqs)))
+
+
+def test_video_and_frame_folders_honour_the_umask(tmp_path):
+    import os
+    import stat
+
+    from elasticgl.video import open_video
+
+    old = os.umask(0o022)
+    try:
+        for name in ("a.gif", "frames"):
+            with open_video(tmp_path / name, fps=5) as writer:
+                writer.write(np.zeros((4, 6, 3), np.uint8))
+                writer.write(np.full((4, 6, 3), 200, np.uint8))
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "a.gif").stat().st_mode) == 0o644
+    assert stat.S_IMODE((tmp_path / "frames").stat().st_mode) == 0o755
