@@ -91,6 +91,29 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("image", nargs="?", type=Path, help="input photo (PNG, JPEG, WebP, TIFF)")
     p.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        required=True,
+        metavar="OUT.png",
+        help="output image (.png, .jpg)",
+    )
+    p.add_argument(
+        "--overlay",
+        nargs="?",
+        const=True,
+        default=None,
+        metavar="PATH",
+        help="draw the controls (red point, green direction, sigma circle): on OUT "
+        "itself, or, given PATH, on the input written to PATH",
+    )
+    _add_expression_options(p)
+    p.set_defaults(func=_cmd_render)
+
+
+def _add_expression_options(p: argparse.ArgumentParser) -> None:
+    """The options that say which expression to render, shared by render and batch."""
+    p.add_argument(
         "--controls",
         type=Path,
         metavar="SCENE.toml",
@@ -132,23 +155,6 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
         "(its landmarks bundled or detected) instead of the preset's own",
     )
     p.add_argument(
-        "-o",
-        "--output",
-        type=Path,
-        required=True,
-        metavar="OUT.png",
-        help="output image (.png, .jpg)",
-    )
-    p.add_argument(
-        "--overlay",
-        nargs="?",
-        const=True,
-        default=None,
-        metavar="PATH",
-        help="draw the controls (red point, green direction, sigma circle): on OUT "
-        "itself, or, given PATH, on the input written to PATH",
-    )
-    p.add_argument(
         "--iterations",
         type=_steps,
         default=None,
@@ -174,26 +180,17 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
         metavar="S",
         help="override the detail strength of the scene or preset (0 = none, 1 = full)",
     )
-    p.set_defaults(func=_cmd_render)
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
-    from .controls import find_folds
     from .imageio import check_not_input, check_output, read_image, write_image
-    from .scene import load_scene
 
     image_path: Path = args.image or data_dir() / SAMPLE_IMAGE
-    if args.preset is not None and args.controls is not None:
-        raise UserError("give --controls SCENE or --preset NAME|FILE, not both")
-    if args.preset is None:
-        for flag in ("landmarks", "detail"):
-            if getattr(args, flag) is not None:
-                raise UserError(f"--{flag} needs --preset")
-        if args.face != 0:
-            raise UserError("--face needs --preset")
+    _check_expression_options(args)
     scene_path: Path | None = args.controls
     if scene_path is None and args.image is None and args.preset is None:
         scene_path = data_dir() / SAMPLE_SCENE
+        args.controls = scene_path
     inputs = (image_path, scene_path, args.landmarks, args.detail)
     overlay_path = Path(args.overlay) if isinstance(args.overlay, str) else None
     check_output(args.output)
@@ -202,13 +199,43 @@ def _cmd_render(args: argparse.Namespace) -> int:
         check_output(overlay_path)
         check_not_input(overlay_path, *inputs)
     image = read_image(image_path)
+    controls, detail = _expression_for(args, image_path, image)
+    with open_renderer() as renderer:
+        result = _render_still(renderer, args, image_path, image, controls, detail)
+
+    from .overlay import draw_controls
+
+    if args.overlay is True:
+        result = draw_controls(result, controls, scale=1)
+    write_image(args.output, result)
+    if overlay_path is not None:
+        write_image(overlay_path, draw_controls(image, controls))
+    return 0
+
+
+def _check_expression_options(args: argparse.Namespace) -> None:
+    if args.preset is not None and args.controls is not None:
+        raise UserError("give --controls SCENE or --preset NAME|FILE, not both")
+    if args.preset is None:
+        for flag in ("landmarks", "detail"):
+            if getattr(args, flag) is not None:
+                raise UserError(f"--{flag} needs --preset")
+        if args.face != 0:
+            raise UserError("--face needs --preset")
+
+
+def _expression_for(args: argparse.Namespace, image_path: Path, image):  # type: ignore[no-untyped-def]
+    """(controls, detail spec or None) that --controls or --preset give for this image."""
+    from .controls import find_folds
+    from .scene import load_scene
+
     detail = None
     if args.preset is not None:
         controls, detail, origin = _place_preset(args, image_path, image)
     else:
-        scene = load_scene(scene_path) if scene_path is not None else None
+        scene = load_scene(args.controls) if args.controls is not None else None
         controls = scene.controls if scene is not None else ()
-        origin = str(scene_path)
+        origin = str(args.controls)
         if scene is None:
             _warn("no --controls or --preset given: the output equals the input")
         elif not args.no_detail:
@@ -219,35 +246,104 @@ def _cmd_render(args: argparse.Namespace) -> int:
                 detail = detail.with_strength(detail.strength * args.intensity)
     if detail is not None and args.detail_strength is not None:
         detail = detail.with_strength(args.detail_strength)
-
     report = find_folds(controls, image.shape[:2], step=2.0)
     if report.folds:
         _warn(f"{origin}: {report.describe(controls)}")
+    return controls, detail
 
-    with open_renderer() as renderer:
-        try:
-            if detail is not None:
-                result = renderer.render(
-                    image,
-                    controls,
-                    detail=detail,
-                    iterations=args.iterations,
-                    field_step=args.field_step,
-                )
-            else:
-                result = renderer.warp(
-                    image, controls, iterations=args.iterations, field_step=args.field_step
-                )
-        except UserError as exc:
-            raise UserError(f"{image_path}: {exc}") from None
 
-    from .overlay import draw_controls
+def _render_still(renderer, args, image_path, image, controls, detail):  # type: ignore[no-untyped-def]
+    """Warp (and detail) one image with the renderer; errors name the image."""
+    try:
+        if detail is not None:
+            return renderer.render(
+                image,
+                controls,
+                detail=detail,
+                iterations=args.iterations,
+                field_step=args.field_step,
+            )
+        return renderer.warp(
+            image, controls, iterations=args.iterations, field_step=args.field_step
+        )
+    except UserError as exc:
+        raise UserError(f"{image_path}: {exc}") from None
 
-    if args.overlay is True:
-        result = draw_controls(result, controls, scale=1)
-    write_image(args.output, result)
-    if overlay_path is not None:
-        write_image(overlay_path, draw_controls(image, controls))
+
+# --------------------------------------------------------------------------- batch
+
+
+def _add_batch(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "batch",
+        help="render one expression on many photos into a folder",
+        description=(
+            "Render the same scene or preset on every IMAGE, with one GPU context, into "
+            "OUTDIR/<name><suffix>.<format>, with a progress bar. Each output is written "
+            "to a temporary file and renamed when complete; inputs are never overwritten. "
+            "A photo that fails (unreadable, no face found, ...) is reported on one line "
+            "and skipped; the exit status is then 2."
+        ),
+    )
+    p.add_argument("images", nargs="+", type=Path, metavar="IMAGE", help="input photos")
+    p.add_argument(
+        "-o", "--output", type=Path, required=True, metavar="OUTDIR", help="output folder"
+    )
+    p.add_argument(
+        "--suffix", default="", help="added to each output's name, e.g. _happy (default none)"
+    )
+    p.add_argument(
+        "--format", choices=("png", "jpg"), default="png", help="output format (default png)"
+    )
+    _add_expression_options(p)
+    p.set_defaults(func=_cmd_batch)
+
+
+def _cmd_batch(args: argparse.Namespace) -> int:
+    from .imageio import check_not_input, check_output, read_image, write_image
+    from .progress import ProgressBar
+
+    _check_expression_options(args)
+    if args.preset is not None and args.landmarks is not None and len(args.images) > 1:
+        raise UserError("--landmarks gives one face's points; with several images leave it out")
+    outdir: Path = args.output
+    if outdir.exists() and not outdir.is_dir():
+        raise UserError(f"{outdir}: not a folder (batch writes one file per image into -o)")
+    if not outdir.exists():
+        if not outdir.parent.is_dir():
+            raise UserError(f"{outdir}: folder {outdir.parent} does not exist")
+        outdir.mkdir()
+    outputs: dict[Path, Path] = {}
+    for image_path in args.images:
+        out = outdir / f"{image_path.stem}{args.suffix}.{args.format}"
+        if out in outputs:
+            raise UserError(
+                f"{image_path} and {outputs[out]} would both be written to {out}; "
+                "rename one or render them separately"
+            )
+        check_output(out)
+        check_not_input(out, image_path, args.controls, args.landmarks, args.detail)
+        outputs[out] = image_path
+    failures = 0
+    with (
+        open_renderer() as renderer,
+        ProgressBar(len(outputs), label="batch", unit="images") as bar,
+    ):
+        for out, image_path in outputs.items():
+            try:
+                image = read_image(image_path)
+                controls, detail = _expression_for(args, image_path, image)
+                write_image(out, _render_still(renderer, args, image_path, image, controls, detail))
+            except UserError as exc:
+                failures += 1
+                print(f"elasticgl: error: {exc}", file=sys.stderr)
+            bar.update()
+    if failures:
+        print(
+            f"elasticgl: {failures} of {len(outputs)} images failed; the others are in {outdir}",
+            file=sys.stderr,
+        )
+        return UserError.exit_status
     return 0
 
 
@@ -749,6 +845,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"elasticgl {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     _add_render(sub)
+    _add_batch(sub)
     _add_presets(sub)
     _add_landmarks(sub)
     _add_preview(sub)

@@ -1,0 +1,86 @@
+"""`elasticgl batch`: one expression on many photos, one GL context, failures skipped."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from elasticgl.cli import main
+from elasticgl.imageio import read_image
+
+pytestmark = pytest.mark.gl
+
+SCENE = "[[control]]\nx = 20\ny = 16\nsigma = 6\nd0 = 4\nangle = 45\n"
+
+
+@pytest.fixture
+def photos(tmp_path, rng):
+    paths = []
+    for name in ("a", "b"):
+        image = rng.integers(0, 256, (32, 40, 3), dtype=np.uint8)
+        Image.fromarray(image).save(tmp_path / f"{name}.png")
+        paths.append(tmp_path / f"{name}.png")
+    (tmp_path / "scene.toml").write_text(SCENE)
+    return tmp_path, paths
+
+
+def test_batch_equals_render_for_each_image(photos):
+    tmp, paths = photos
+    scene = str(tmp / "scene.toml")
+    code = main(
+        ["batch", *map(str, paths), "--controls", scene, "-o", str(tmp / "out"), "--suffix", "_w"]
+    )
+    assert code == 0
+    for path in paths:
+        assert main(["render", str(path), "--controls", scene, "-o", str(tmp / "one.png")]) == 0
+        np.testing.assert_array_equal(
+            read_image(tmp / "out" / f"{path.stem}_w.png"), read_image(tmp / "one.png")
+        )
+
+
+def test_batch_skips_a_bad_image_and_exits_2(photos, capsys):
+    tmp, paths = photos
+    (tmp / "bad.png").write_text("not an image")
+    code = main(
+        [
+            "batch",
+            str(paths[0]),
+            str(tmp / "bad.png"),
+            str(paths[1]),
+            "--controls",
+            str(tmp / "scene.toml"),
+            "-o",
+            str(tmp / "out"),
+        ]
+    )
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "bad.png: not an image" in err and "1 of 3 images failed" in err
+    assert sorted(p.name for p in (tmp / "out").iterdir()) == ["a.png", "b.png"]
+
+
+def test_batch_refuses_colliding_outputs_before_any_work(photos, capsys):
+    tmp, paths = photos
+    (tmp / "sub").mkdir()
+    Image.fromarray(np.zeros((8, 8, 3), np.uint8)).save(tmp / "sub" / "a.png")
+    code = main(
+        [
+            "batch",
+            str(paths[0]),
+            str(tmp / "sub" / "a.png"),
+            "-o",
+            str(tmp / "out"),
+            "--controls",
+            str(tmp / "scene.toml"),
+        ]
+    )
+    assert code == 2
+    assert "would both be written to" in capsys.readouterr().err
+    assert not list((tmp / "out").iterdir())
+
+
+def test_batch_output_must_be_a_folder(photos, capsys):
+    _, paths = photos
+    assert main(["batch", str(paths[0]), "-o", str(paths[1])]) == 2
+    assert "not a folder" in capsys.readouterr().err
