@@ -100,12 +100,15 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--overlay",
-        nargs="?",
-        const=True,
-        default=None,
+        action="store_true",
+        help="draw the controls on OUT (red control point, green direction point, sigma "
+        "circle, as in the paper's Figure 1)",
+    )
+    p.add_argument(
+        "--overlay-to",
+        type=Path,
         metavar="PATH",
-        help="draw the controls (red point, green direction, sigma circle): on OUT "
-        "itself, or, given PATH, on the input written to PATH",
+        help="draw the controls on the input photo and write that to PATH (OUT stays clean)",
     )
     _add_expression_options(p)
     p.set_defaults(func=_cmd_render)
@@ -192,12 +195,14 @@ def _cmd_render(args: argparse.Namespace) -> int:
         scene_path = data_dir() / SAMPLE_SCENE
         args.controls = scene_path
     inputs = (image_path, scene_path, args.landmarks, args.detail)
-    overlay_path = Path(args.overlay) if isinstance(args.overlay, str) else None
+    overlay_path: Path | None = args.overlay_to
     check_output(args.output)
     check_not_input(args.output, *inputs)
     if overlay_path is not None:
         check_output(overlay_path)
         check_not_input(overlay_path, *inputs)
+        if overlay_path.resolve() == Path(args.output).resolve():
+            raise UserError(f"{overlay_path}: --overlay-to and -o name the same file")
     image = read_image(image_path)
     controls, detail = _expression_for(args, image_path, image)
     with open_renderer() as renderer:
@@ -205,7 +210,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
     from .overlay import draw_controls
 
-    if args.overlay is True:
+    if args.overlay:
         result = draw_controls(result, controls, scale=1)
     write_image(args.output, result)
     if overlay_path is not None:

@@ -78,13 +78,33 @@ def test_overlay_on_output_and_to_separate_file(small):
     tmp, image = small
     args = ["render", str(tmp / "in.png"), "--controls", str(tmp / "scene.toml")]
     assert main([*args, "-o", str(tmp / "a.png"), "--overlay"]) == 0
-    assert main([*args, "-o", str(tmp / "b.png"), "--overlay", str(tmp / "ov.png")]) == 0
+    assert main([*args, "-o", str(tmp / "b.png"), "--overlay-to", str(tmp / "ov.png")]) == 0
     a, b, ov = (read_image(tmp / n) for n in ("a.png", "b.png", "ov.png"))
     assert a.shape == b.shape == image.shape
     red = (a[..., 0] > 200) & (a[..., 1] < 60) & (a[..., 2] < 60)
     assert red.any()  # the red control point is drawn on OUT
     assert not ((b[..., 0] > 200) & (b[..., 1] < 60) & (b[..., 2] < 60)).any()
     assert ov.shape[0] >= 4 * image.shape[0]  # small images are upsampled for legibility
+
+
+def test_overlay_never_takes_the_input_photo(small, tmp_path):
+    # "--overlay IMAGE" must not read IMAGE as an overlay path and write over the photo.
+    tmp, _ = small
+    before = (tmp / "in.png").read_bytes()
+    args = ["render", "--overlay", str(tmp / "in.png"), "--controls", str(tmp / "scene.toml")]
+    assert main([*args, "-o", str(tmp / "o.png")]) == 0
+    assert (tmp / "in.png").read_bytes() == before
+    assert read_image(tmp / "o.png").shape == read_image(tmp / "in.png").shape
+    same = [
+        "render",
+        str(tmp / "in.png"),
+        "-o",
+        str(tmp / "x.png"),
+        "--overlay-to",
+        str(tmp / "x.png"),
+    ]
+    assert main(same) == 2
+    assert not (tmp / "x.png").exists()
 
 
 def test_fold_warning_names_the_vector(small):

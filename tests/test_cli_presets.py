@@ -72,7 +72,7 @@ def test_render_preset_file_with_landmarks_and_overlay(face, capsys):
     )
     args = ["render", str(tmp / "face.png"), "--preset", str(preset)]
     args += ["--landmarks", str(tmp / "face.json"), "-o", str(tmp / "out.png")]
-    assert main([*args, "--overlay", str(tmp / "vectors.png")]) == 0
+    assert main([*args, "--overlay-to", str(tmp / "vectors.png")]) == 0
     out = read_image(tmp / "out.png")
     assert out.shape == image.shape and not np.array_equal(out, image)
     assert read_image(tmp / "vectors.png").shape[:2] == (672, 672)  # drawn 3x: >= 512 px
