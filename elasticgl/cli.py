@@ -188,12 +188,18 @@ def _add_expression_options(p: argparse.ArgumentParser) -> None:
 def _cmd_render(args: argparse.Namespace) -> int:
     from .imageio import check_not_input, check_output, read_image, write_image
 
-    image_path: Path = args.image or data_dir() / SAMPLE_IMAGE
+    from .scene import load_scene
+
     _check_expression_options(args)
     scene_path: Path | None = args.controls
     if scene_path is None and args.image is None and args.preset is None:
         scene_path = data_dir() / SAMPLE_SCENE
         args.controls = scene_path
+    image_path: Path = args.image or data_dir() / SAMPLE_IMAGE
+    if args.image is None and scene_path is not None:
+        scene_image = load_scene(scene_path).image  # the photo the scene was made for
+        if scene_image is not None:
+            image_path = scene_image
     inputs = (image_path, scene_path, args.landmarks, args.detail)
     overlay_path: Path | None = args.overlay_to
     check_output(args.output)
@@ -205,6 +211,9 @@ def _cmd_render(args: argparse.Namespace) -> int:
             raise UserError(f"{overlay_path}: --overlay-to and -o name the same file")
     image = read_image(image_path)
     controls, detail = _expression_for(args, image_path, image)
+    for path in (args.output, overlay_path):
+        if path is not None:
+            check_not_input(path, *_detail_inputs(detail))
     with open_renderer() as renderer:
         result = _render_still(renderer, args, image_path, image, controls, detail)
 
@@ -257,8 +266,19 @@ def _expression_for(args: argparse.Namespace, image_path: Path, image):  # type:
     return controls, detail
 
 
+def _detail_inputs(detail) -> tuple[Path, ...]:  # type: ignore[no-untyped-def]
+    """The files a detail spec reads (its source photo), to protect them from -o."""
+    source = getattr(detail, "source", None)
+    return (source,) if isinstance(source, Path) else ()
+
+
 def _render_still(renderer, args, image_path, image, controls, detail):  # type: ignore[no-untyped-def]
     """Warp (and detail) one image with the renderer; errors name the image."""
+    if len(controls) > renderer.capacity:
+        raise UserError(
+            f"{image_path}: {len(controls)} control vectors do not fit this GPU's uniform "
+            f"block ({renderer.capacity} at most, from GL_MAX_UNIFORM_BLOCK_SIZE)"
+        )
     try:
         if detail is not None:
             return renderer.render(
@@ -338,6 +358,7 @@ def _cmd_batch(args: argparse.Namespace) -> int:
             try:
                 image = read_image(image_path)
                 controls, detail = _expression_for(args, image_path, image)
+                check_not_input(out, *_detail_inputs(detail))
                 write_image(out, _render_still(renderer, args, image_path, image, controls, detail))
             except UserError as exc:
                 failures += 1

@@ -107,6 +107,53 @@ def test_overlay_never_takes_the_input_photo(small, tmp_path):
     assert not (tmp / "x.png").exists()
 
 
+def test_detail_source_is_protected_from_output(tmp_path):
+    import shutil
+
+    for name in ("hopper.jpg", "astronaut.png", "hopper_smile_detail.toml"):
+        shutil.copy(data_dir() / name, tmp_path / name)
+    before = (tmp_path / "astronaut.png").read_bytes()
+    code = main(
+        [
+            "render",
+            str(tmp_path / "hopper.jpg"),
+            "--controls",
+            str(tmp_path / "hopper_smile_detail.toml"),
+            "-o",
+            str(tmp_path / "astronaut.png"),
+        ]
+    )
+    assert code == 2
+    assert (tmp_path / "astronaut.png").read_bytes() == before
+
+
+def test_scene_image_key_is_used_without_image_argument(small):
+    tmp, image = small
+    (tmp / "own.toml").write_text('image = "in.png"\n' + SCENE)
+    assert main(["render", "--controls", str(tmp / "own.toml"), "-o", str(tmp / "o.png")]) == 0
+    assert read_image(tmp / "o.png").shape == image.shape  # not the bundled sample
+
+
+def test_too_many_vectors_is_one_line(small, capsys):
+    tmp, _ = small
+    (tmp / "many.toml").write_text(SCENE.replace("d0 = 4", "d0 = 0") * 2049)
+    assert (
+        main(
+            [
+                "render",
+                str(tmp / "in.png"),
+                "--controls",
+                str(tmp / "many.toml"),
+                "-o",
+                str(tmp / "o.png"),
+            ]
+        )
+        == 2
+    )
+    assert "do not fit" in capsys.readouterr().err
+    assert not (tmp / "o.png").exists()
+
+
 def test_fold_warning_names_the_vector(small):
     tmp, _ = small
     (tmp / "fold.toml").write_text(SCENE.replace("d0 = 4", "d0 = 14"))
