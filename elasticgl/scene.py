@@ -122,18 +122,53 @@ def control_to_table(c: ControlVector) -> dict[str, Any]:
     return table
 
 
+#: Keys of a ``[detail]`` table that hold a file path (relative to the scene file).
+DETAIL_PATH_KEYS = ("source",)
+
+
+def rebase_detail_table(
+    table: dict[str, Any], *, base_dir: str | os.PathLike[str], new_dir: str | os.PathLike[str]
+) -> dict[str, Any]:
+    """A copy of a ``[detail]`` table whose relative paths are relative to ``new_dir``.
+
+    ``base_dir`` is the folder the table's relative paths are relative to now (the folder
+    of the scene file it was read from); absolute paths stay as they are.
+    """
+    out = dict(table)
+    for key in DETAIL_PATH_KEYS:
+        value = out.get(key)
+        if isinstance(value, str) and value and not Path(value).is_absolute():
+            target = (Path(base_dir) / value).resolve()
+            try:
+                out[key] = Path(os.path.relpath(target, Path(new_dir).resolve())).as_posix()
+            except ValueError:  # another drive (Windows): no relative path exists
+                out[key] = target.as_posix()
+    return out
+
+
 def save_scene(
     path: str | os.PathLike[str],
     controls: Sequence[ControlVector],
     *,
     image: str | None = None,
     detail_table: dict[str, Any] | None = None,
+    base_dir: str | os.PathLike[str] | None = None,
 ) -> None:
-    """Write a scene file atomically; numbers round-trip exactly."""
+    """Write a scene file atomically; numbers round-trip exactly.
+
+    ``base_dir`` is the folder that ``detail_table``'s relative paths (its ``source``) are
+    relative to, usually the folder of the scene file it came from: they are rewritten
+    relative to the new file's folder (absolute paths stay absolute). None: they are
+    written as given (already relative to ``path``'s folder).
+    """
     data: dict[str, Any] = {"version": SCENE_VERSION}
     if image:
         data["image"] = image
     data["control"] = [control_to_table(c) for c in controls]
     if detail_table:
+        if base_dir is not None:
+            detail_table = rebase_detail_table(
+                detail_table, base_dir=base_dir, new_dir=Path(path).resolve().parent
+            )
         data["detail"] = detail_table
     write_toml(path, data, comments={"": "elasticgl scene: control vectors in pixels"})

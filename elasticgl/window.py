@@ -970,6 +970,9 @@ class Window:
                 controls,
                 image=image,
                 detail_table=scene.detail_table if scene is not None else None,
+                # the table's relative paths (its detail source) are relative to the scene
+                # it came from; a copy written elsewhere (a bundled scene) rebases them
+                base_dir=scene.path.parent if scene is not None and scene.path else None,
             )
             from .scene import load_scene
 

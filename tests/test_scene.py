@@ -91,3 +91,32 @@ def test_error_names_the_control_index(tmp_path):
 def test_missing_file(tmp_path):
     with pytest.raises(UserError, match="no such scene file"):
         load_scene(tmp_path / "nope.toml")
+
+
+def test_save_rebases_the_detail_source_to_the_new_folder(tmp_path):
+    from elasticgl.scene import rebase_detail_table
+
+    bundled = data_dir() / "hopper_smile_detail.toml"
+    scene = load_scene(bundled)
+    assert scene.detail_table is not None and scene.detail_table["source"] == "astronaut.png"
+    out = tmp_path / "sub" / "copy.toml"
+    out.parent.mkdir()
+    save_scene(out, scene.controls, detail_table=scene.detail_table, base_dir=bundled.parent)
+    again = load_scene(out)
+    source = again.detail_table["source"]
+    assert (
+        not source.startswith("/")
+        and (out.parent / source).resolve() == (data_dir() / "astronaut.png").resolve()
+    )
+    assert again.detail() is not None  # the source is found from the new folder
+    # every other key is copied unchanged, and the caller's table is not modified
+    assert {k: v for k, v in again.detail_table.items() if k != "source"} == {
+        k: v for k, v in scene.detail_table.items() if k != "source"
+    }
+    assert scene.detail_table["source"] == "astronaut.png"
+    # absolute paths stay absolute; without base_dir the table is written as given
+    absolute = str((data_dir() / "astronaut.png").resolve())
+    table = rebase_detail_table({"source": absolute}, base_dir=bundled.parent, new_dir=tmp_path)
+    assert table["source"] == absolute
+    save_scene(tmp_path / "as_given.toml", scene.controls, detail_table=scene.detail_table)
+    assert load_scene(tmp_path / "as_given.toml").detail_table["source"] == "astronaut.png"

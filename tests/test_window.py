@@ -281,6 +281,60 @@ def test_ctrl_s_writes_a_scene_that_renders_identically(display, files, tmp_path
     assert np.abs(headless.astype(int) - shown).max() <= 1
 
 
+def _render(cwd: Path, *args: str) -> np.ndarray:
+    """``elasticgl render ARGS -o out.png`` in a fresh process run in ``cwd``; the picture."""
+    out = cwd / "rendered.png"
+    run = subprocess.run(
+        [sys.executable, "-m", "elasticgl", "render", *args, "-o", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=180,
+        cwd=cwd,
+    )
+    assert run.returncode == 0, run.stderr
+    return read_image(out).astype(int)
+
+
+def _open_detail_scene(tmp_path: Path):
+    from elasticgl.resources import data_dir
+    from elasticgl.window import Window
+
+    image_path = data_dir() / "hopper.jpg"
+    window = Window(
+        read_image(image_path),
+        image_path=image_path,
+        scene=data_dir() / "hopper_smile_detail.toml",
+        size=(700, 400),
+        visible=False,
+        vsync=False,
+        output_dir=tmp_path,
+    )
+    window.frame()
+    return window
+
+
+@pytest.mark.window
+def test_ctrl_s_of_the_bundled_detail_scene_keeps_its_detail_source(display, tmp_path):
+    import glfw
+
+    from elasticgl.resources import data_dir
+
+    bundled = data_dir() / "hopper_smile_detail.toml"
+    original = bundled.read_bytes()
+    with _open_detail_scene(tmp_path) as window:
+        assert window.detail is not None and window.document.kind == "scene"
+        shown = window.pipeline.read().astype(int)
+        key(window, "S", glfw.MOD_CONTROL)
+        saved = tmp_path / "hopper_smile_detail.toml"
+        assert window.document.path == saved and bundled.read_bytes() == original
+        assert (saved.parent / load_scene(saved).detail_table["source"]).resolve() == (
+            data_dir() / "astronaut.png"
+        ).resolve()
+        assert window.detail is not None  # the saved copy's detail loads in the window too
+    # the saved copy, rendered headless from its own folder, gives the window's picture
+    assert np.abs(_render(tmp_path, "--controls", str(saved)) - shown).max() <= 1
+
+
 @pytest.mark.window
 def test_preset_saves_landmark_relative_and_never_over_the_bundled_file(display, tmp_path):
     import glfw
