@@ -933,7 +933,9 @@ class Window:
 
     def save(self, path: str | os.PathLike[str] | None = None) -> Path:
         """Write the current vectors atomically (Ctrl+S): a preset in its landmark-relative
-        form, otherwise a scene in pixels (the intensity is then baked into d0)."""
+        form, otherwise a scene in pixels that renders as the window shows it: the intensity
+        is baked into d0, and intensity times the detail slider into ``[detail] strength``;
+        with the detail switched off the scene is written without ``[detail]``."""
         doc = self.document
         target = Path(path) if path is not None else doc.save_path
         if doc.kind == "preset":
@@ -965,11 +967,24 @@ class Window:
                     os.path.relpath(self.image_path.resolve(), target.resolve().parent)
                 ).as_posix()
             scene = doc.scene
+            detail_table = scene.detail_table if scene is not None else None
+            # what the window draws: the detail at strength * slider * intensity, or none
+            # when it is switched off; the saved table says the same, so it renders alike
+            dropped = detail_table is not None and self.detail is not None
+            dropped = dropped and not self.detail_enabled
+            strength_baked = False
+            if dropped:
+                detail_table = None
+            elif detail_table is not None and self.detail is not None:
+                strength = self.detail.strength * self.detail_strength * self.intensity
+                if strength != self.detail.strength:
+                    detail_table = {**detail_table, "strength": strength}
+                    strength_baked = True
             save_scene(
                 target,
                 controls,
                 image=image,
-                detail_table=scene.detail_table if scene is not None else None,
+                detail_table=detail_table,
                 # the table's relative paths (its detail source) are relative to the scene
                 # it came from; a copy written elsewhere (a bundled scene) rebases them
                 base_dir=scene.path.parent if scene is not None and scene.path else None,
@@ -980,10 +995,22 @@ class Window:
             if baked:
                 self.editor.replace_all(controls)
                 self.intensity = 1.0
-            self.document = Document("scene", target, target, scene=load_scene(target))
+            saved_scene = load_scene(target)
+            self.document = Document("scene", target, target, scene=saved_scene)
+            if dropped or strength_baked:
+                # show the saved file: its detail (strength baked in) at slider 1, or none
+                try:
+                    self.detail = saved_scene.detail()
+                except UserError as exc:
+                    self.detail = None
+                    self.error(f"detail off: {exc}")
+                self.detail_strength = 1.0
+                self.detail_enabled = True
             self.message(
                 f"saved scene ({len(controls)} vectors, pixels) to {target}"
                 + (" with the intensity baked into d0" if baked else "")
+                + (f", [detail] strength {strength:.3g}" if strength_baked else "")
+                + (" without the detail (switched off)" if dropped else "")
             )
         self._reset_watch()
         return target

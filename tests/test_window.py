@@ -336,6 +336,37 @@ def test_ctrl_s_of_the_bundled_detail_scene_keeps_its_detail_source(display, tmp
 
 
 @pytest.mark.window
+@pytest.mark.parametrize(
+    ("slider", "intensity", "detail_on"), [(0.3, 0.5, True), (1.0, 0.5, True), (0.3, 1.0, False)]
+)
+def test_a_saved_detail_scene_renders_as_the_window_shows_it(
+    display, tmp_path, slider, intensity, detail_on
+):
+    import glfw
+
+    with _open_detail_scene(tmp_path) as window:
+        full = window.detail.strength
+        window.detail_strength = slider
+        window.set_intensity(intensity)
+        window.detail_enabled = detail_on
+        window.frame()
+        shown = window.pipeline.read().astype(int)
+        key(window, "S", glfw.MOD_CONTROL)
+        saved = tmp_path / "hopper_smile_detail.toml"
+        table = load_scene(saved).detail_table
+        if detail_on:
+            assert table["strength"] == full * slider * intensity
+        else:
+            assert table is None
+        # the window now shows the saved file as it is: intensity and slider at 1
+        assert window.intensity == 1.0 and window.detail_strength == 1.0
+        assert (window.detail is not None) == detail_on
+        window.frame()
+        assert np.abs(window.pipeline.read().astype(int) - shown).max() <= 1
+    assert np.abs(_render(tmp_path, "--controls", str(saved)) - shown).max() <= 1
+
+
+@pytest.mark.window
 def test_preset_saves_landmark_relative_and_never_over_the_bundled_file(display, tmp_path):
     import glfw
 
