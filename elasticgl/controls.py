@@ -299,16 +299,26 @@ def auto_field_step(
     """The coarsest field-grid spacing (pixels) whose bilinear error stays below ``tolerance``.
 
     Tensor-product linear interpolation on a grid of spacing h errs by at most
-    ``h^2 / 8 (max|d_xx| + max|d_yy|)``. For one vector every second derivative of
-    ``d0 g`` is bounded by ``d0 / s^2`` with ``s = min(sigma_i, sigma_q)``, so the error is
-    at most ``h^2 d0 / (4 s^2)`` and ``h = 2 s sqrt(tolerance / d0)``. The smallest h over
-    the vectors is used, clamped to :data:`FIELD_STEP_RANGE`.
+    ``h^2 / 8 (max|d_xx| + max|d_yy|)``. Every second derivative of one vector's
+    ``d0 g`` at distance r from its point is at most
+    ``c(r) = d0 / s^2 (1 + r^2 / s^2) exp(-r^2 / (2 S^2))`` with
+    ``s = min(sigma_i, sigma_q)``, ``S = max(sigma_i, sigma_q)``; ``c(0) = d0 / s^2`` is its
+    peak. Errors of overlapping vectors add, so the curvature bound ``B`` is the sum of the
+    ``c_j`` of all vectors, evaluated at each vector's point (where the sum peaks), and
+    ``h = 2 sqrt(tolerance / max B)``, clamped to :data:`FIELD_STEP_RANGE`. Measured on
+    stacked, random and every bundled preset's vectors in tests/test_renderer.py.
     """
     lo, hi = FIELD_STEP_RANGE
-    step = hi
-    for c in controls:
-        if c.d0 <= 0:
-            continue
-        s = min(c.sigma, c.sigma_q if c.sigma_q is not None else c.sigma)
-        step = min(step, 2.0 * s * math.sqrt(tolerance / c.d0))
-    return float(max(lo, step))
+    active = [c for c in controls if c.d0 > 0]
+    if not active:
+        return float(hi)
+    arrays = as_arrays(active)
+    small = np.minimum(arrays["sigma_i"], arrays["sigma_q"])
+    large = np.maximum(arrays["sigma_i"], arrays["sigma_q"])
+    points = arrays["p"]
+    r2 = ((points[:, None, :] - points[None, :, :]) ** 2).sum(axis=-1)  # [at k, from j]
+    with np.errstate(under="ignore"):
+        envelope = (1.0 + r2 / small[None, :] ** 2) * np.exp(-r2 / (2.0 * large[None, :] ** 2))
+    bound = float((envelope * (arrays["d0"] / small**2)[None, :]).sum(axis=1).max())
+    step = 2.0 * math.sqrt(tolerance / bound)
+    return float(min(hi, max(lo, step)))

@@ -131,9 +131,10 @@ def bilinear_sample(image: np.ndarray, positions: np.ndarray) -> np.ndarray:
     def at(yy: np.ndarray, xx: np.ndarray) -> np.ndarray:
         return image[np.clip(yy, 0, height - 1), np.clip(xx, 0, width - 1)]
 
-    top = at(y0i, x0i) * (1 - wx) + at(y0i, x0i + 1) * wx
-    bottom = at(y0i + 1, x0i) * (1 - wx) + at(y0i + 1, x0i + 1) * wx
-    return top * (1 - wy) + bottom * wy
+    with np.errstate(under="ignore"):  # tiny values times small weights round to 0
+        top = at(y0i, x0i) * (1 - wx) + at(y0i, x0i + 1) * wx
+        bottom = at(y0i + 1, x0i) * (1 - wx) + at(y0i + 1, x0i + 1) * wx
+        return top * (1 - wy) + bottom * wy
 
 
 def warp(

@@ -18,7 +18,6 @@ Tolerances, measured on llvmpipe (Mesa 22.3) and reasoned:
 
 from __future__ import annotations
 
-import math
 import os
 
 import numpy as np
@@ -205,7 +204,11 @@ def test_figure3_displaced_area_grows_with_sigma(gl):
         ]
         assert not find_folds(controls, (200, 200)).folds
         out = gl.warp(board, controls)
-        np.testing.assert_allclose(out, reference.warp(board, controls), atol=255)  # shapes
+        # a hard-edged board: a 0.05 px position error flips edge pixels, so compare the
+        # share of pixels that agree with the reference rather than every pixel
+        diff = np.abs(out.astype(float) - reference.warp(board, controls))
+        assert (diff <= 2.0).mean() > 0.97  # ~1/10 of the board's pixels sit on an edge
+        assert diff.mean() < 1.5
         changed = np.any(out != board, axis=2).mean()
         areas.append(changed)
     assert areas[1] > areas[0] * 1.5
@@ -293,12 +296,54 @@ def test_close_releases_every_gl_object(monkeypatch):
 
 def test_default_newton_steps_converge_for_d0_equal_sigma(gl):
     # The paper's lip vectors have d0 = sigma; plain fixed-point would contract by only
-    # (d0/sigma) e^-1/2 = 0.61 per step, Newton reaches the bound in the default 3 steps.
-    controls = [ControlVector(40, 40, 10, 10, angle=a) for a in (0,)]
-    positions = gl.inverse_map((80, 80), controls)
-    assert positions[..., 2].max() < 0.05
-    contraction = 10 / 10 * math.exp(-0.5)
-    assert contraction**3 > 0.2  # three fixed-point steps would leave > 20 % of the error
+    # (d0/sigma) e^-1/2 = 0.61 per step, Newton reaches the bound in the default 3 steps,
+    # while one step (the first-order guess refined once) does not.
+    controls = [ControlVector(40, 40, 10, 10, angle=0)]
+    assert gl.inverse_map((80, 80), controls)[..., 2].max() < 0.05
+    assert gl.inverse_map((80, 80), controls, iterations=1)[..., 2].max() > 0.05
+    y = reference.pixel_centres((80, 80)).reshape(-1, 2)
+    x = y.copy()
+    for _ in range(3):  # three plain fixed-point steps from y0 = x
+        y = x - reference.displacement(y, controls)
+    fixed_point = np.linalg.norm(y + reference.displacement(y, controls) - x, axis=1).max()
+    assert fixed_point > 0.05  # what Newton avoids
+
+
+def assert_field_bounds(gl, shape: tuple[int, int], controls) -> None:
+    """The issue's bounds for the default path: field error < 0.1 px, residual < 0.05 px."""
+    positions = gl.inverse_map(shape, controls)
+    y = positions[..., :2].astype(np.float64).reshape(-1, 2)
+    x = reference.pixel_centres(shape).reshape(-1, 2)
+    d_shader, _ = field_the_shader_uses(gl, y)
+    with np.errstate(under="ignore"):  # norms of vanishing differences
+        field_error = np.linalg.norm(d_shader - reference.displacement(y, controls), axis=1)
+        residual = np.linalg.norm(y + d_shader - x, axis=1)
+    assert field_error.max() < 0.1, field_error.max()
+    assert residual.max() < 0.05, residual.max()
+
+
+def test_field_bound_holds_for_stacked_vectors(gl):
+    # Interpolation errors add where vectors overlap: ten stacked weak vectors have the
+    # curvature of one strong one and must get the same fine grid.
+    assert_field_bounds(gl, (80, 80), [ControlVector(40, 40, 10, 1.0, angle=0)] * 10)
+    assert_field_bounds(
+        gl,
+        (80, 100),
+        [ControlVector(40, 40, 10, 6, angle=0), ControlVector(52, 40, 10, 6, angle=180)],
+    )
+
+
+@pytest.mark.parametrize("face", ["hopper", "astronaut"])
+def test_field_bound_holds_for_every_bundled_preset(gl, face):
+    from elasticgl.landmarks import load_landmarks
+    from elasticgl.presets import list_presets
+
+    image = read_image(data_dir() / ("hopper.jpg" if face == "hopper" else "astronaut.png"))
+    points = load_landmarks(data_dir() / f"{face}.landmarks.json")
+    for preset in list_presets():
+        controls = preset.place(points).controls
+        if controls:
+            assert_field_bounds(gl, image.shape[:2], controls)
 
 
 def test_missing_egl_is_a_clear_runtime_error(monkeypatch):
