@@ -17,6 +17,9 @@ import numpy as np
 STD140_FLOATS_PER_CONTROL = 8
 #: bytes per control vector in the std140 uniform block.
 STD140_BYTES_PER_CONTROL = 4 * STD140_FLOATS_PER_CONTROL
+#: the sigmas (and largest d0) a vector may have, in pixels: float32 packs 1/(2 sigma^2)
+#: without overflow or underflow far beyond both ends.
+SIGMA_RANGE = (1e-3, 1e6)
 #: influence is cut off beyond this many sigmas (exp(-CUTOFF^2 / 2) ~ 1.5e-8 of d0).
 CUTOFF_SIGMAS = 6.0
 
@@ -67,16 +70,22 @@ class ControlVector:
         set_(self, "y", _finite("y", self.y))
         set_(self, "sigma", _finite("sigma", self.sigma))
         set_(self, "d0", _finite("d0", self.d0))
-        if self.sigma <= 0:
-            raise ValueError(f"sigma must be > 0 pixels, got {self.sigma!r}")
-        if self.d0 < 0:
-            raise ValueError(f"d0 must be >= 0 pixels, got {self.d0!r}")
+        if not SIGMA_RANGE[0] <= self.sigma <= SIGMA_RANGE[1]:
+            raise ValueError(
+                f"sigma must be between {SIGMA_RANGE[0]:g} and {SIGMA_RANGE[1]:g} pixels "
+                f"(> 0), got {self.sigma!r}"
+            )
+        if not 0 <= self.d0 <= SIGMA_RANGE[1]:
+            raise ValueError(f"d0 must be >= 0 (and <= {SIGMA_RANGE[1]:g}) pixels, got {self.d0!r}")
         if self.sigma_q is None:
             set_(self, "sigma_q", self.sigma)
         else:
             set_(self, "sigma_q", _finite("sigma_q", self.sigma_q))
-            if self.sigma_q <= 0:  # type: ignore[operator]
-                raise ValueError(f"sigma_q must be > 0 pixels, got {self.sigma_q!r}")
+            if not SIGMA_RANGE[0] <= self.sigma_q <= SIGMA_RANGE[1]:  # type: ignore[operator]
+                raise ValueError(
+                    f"sigma_q must be between {SIGMA_RANGE[0]:g} and {SIGMA_RANGE[1]:g} "
+                    f"pixels (> 0), got {self.sigma_q!r}"
+                )
         if (self.toward is None) == (self.angle is None):
             raise ValueError(
                 "give exactly one of toward=(x2, y2) and angle (degrees); "
@@ -136,6 +145,8 @@ class ControlVector:
             "angle": self.angle,
             "sigma_q": self.sigma_q,
         }
+        if "sigma" in changes and "sigma_q" not in changes and self.sigma_q == self.sigma:
+            values["sigma_q"] = None  # an isotropic vector stays isotropic
         if "toward" in changes:
             values["angle"] = None
         if "angle" in changes:

@@ -394,10 +394,11 @@ class DetailSpec:
         )
         try:
             with Image.open(source) as img:
-                width, height = img.size
+                img.size  # noqa: B018 - opening checks the file is an image
         except (OSError, UnidentifiedImageError) as exc:
             raise UserError(f"{where}: 'source': cannot read {source} ({exc})") from None
-        spec.check_levels((height, width), what=f"the source {source.name}")
+        # the pyramid is built on the source once aligned to the target, so its levels are
+        # checked against the target's size in prepare(), not against the source's here
         return spec
 
     def with_strength(self, strength: float) -> DetailSpec:

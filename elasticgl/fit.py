@@ -254,9 +254,11 @@ def _check_sigma(sigma: Any) -> tuple[float, ...]:
             number = float(value)
         except (TypeError, ValueError):
             raise UserError(f"sigma must be 'auto' or a number in IOD, got {value!r}") from None
-        if isinstance(value, bool) or not (math.isfinite(number) and 0 < number <= 4):
+        # below 0.03 IOD a vector is smaller than a landmark's spacing, and the fold-check
+        # grid (spacing sigma / 2.5) grows as 1 / sigma^2
+        if isinstance(value, bool) or not (math.isfinite(number) and 0.03 <= number <= 4):
             raise UserError(
-                f"sigma must be 'auto' or a number in IOD in (0, 4] (0.1-0.3 is typical), "
+                f"sigma must be 'auto' or a number in IOD in [0.03, 4] (0.1-0.3 is typical), "
                 f"got {value!r}"
             )
         out.append(number)

@@ -31,6 +31,12 @@ def to_uint8(image: np.ndarray) -> np.ndarray:
     if array.dtype == np.uint16:
         return ((array.astype(np.uint32) * 255 + 32767) // 65535).astype(np.uint8)
     if np.issubdtype(array.dtype, np.floating):
+        if array.size and float(np.nanmax(array)) > 1.0 + 1e-6:
+            raise ValueError(
+                f"float images must be in [0, 1], got values up to {float(np.nanmax(array)):g}; "
+                "for [0, 255] floats (such as elasticgl.reference results) use "
+                "np.round(image).clip(0, 255).astype(np.uint8)"
+            )
         return np.round(np.clip(array, 0.0, 1.0) * 255.0).astype(np.uint8)
     raise TypeError(f"image dtype {array.dtype} is not supported (uint8, uint16, float, bool)")
 
@@ -76,6 +82,8 @@ def read_image(path: str | os.PathLike[str]) -> np.ndarray:
             array = _pil_to_array(img)
     except UnidentifiedImageError:
         raise UserError(f"{path}: not an image Pillow can read (PNG, JPEG, WebP, TIFF)") from None
+    except Image.DecompressionBombError as exc:
+        raise UserError(f"{path}: image too large to decode safely ({exc})") from None
     except (OSError, SyntaxError, ValueError) as exc:
         raise UserError(f"{path}: cannot read image ({exc})") from None
     if array.shape[0] == 0 or array.shape[1] == 0:

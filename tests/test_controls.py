@@ -113,3 +113,16 @@ def test_fold_check_is_quiet_under_strict_numpy_errors():
     report = find_folds(controls, (600, 600), step=2.0)
     assert report.folds
     assert report.culprits == (1,)
+
+
+def test_replacing_sigma_keeps_an_isotropic_vector_isotropic():
+    c = ControlVector(0, 0, 10, 2, angle=0)
+    assert c.replace(sigma=20).sigma_q == 20
+    aniso = ControlVector(0, 0, 10, 2, angle=0, sigma_q=5)
+    assert aniso.replace(sigma=20).sigma_q == 5
+
+
+@pytest.mark.parametrize("sigma", [1e-20, 1e20])
+def test_sigma_outside_what_float32_packs_is_rejected(sigma):
+    with pytest.raises(ValueError, match="sigma must be between"):
+        ControlVector(0, 0, sigma, 0, angle=0)

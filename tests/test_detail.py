@@ -162,6 +162,15 @@ def test_from_table_reads_every_key(scene_file):
     assert defaults.regions[0].feather == DEFAULT_FEATHER
 
 
+def test_levels_are_checked_against_the_target_not_the_source(scene_file):
+    # the pyramid is built on the source once aligned to the target: a small source photo
+    # may carry many levels onto a large face, and a small target limits them
+    spec = DetailSpec.from_table(_table(levels=7), file=scene_file)  # 40x48 source allows 6
+    spec.check_levels((512, 512))
+    with pytest.raises(UserError, match="at most 6"):
+        spec.prepare((40, 48))
+
+
 @pytest.mark.parametrize(
     ("changes", "key", "words"),
     [
@@ -174,7 +183,6 @@ def test_from_table_reads_every_key(scene_file):
         ({"points_target": "eyes"}, "points_target", "[x, y] points"),
         ({"levels": 0}, "levels", ">= 1"),
         ({"levels": 2.5}, "levels", "integer"),
-        ({"levels": 7}, "levels", "at most 6"),  # the 40x48 source allows 6
         ({"first_level": 2}, "first_level", "below 'levels'"),
         ({"mode": "lab"}, "mode", "'rgb', 'luma'"),
         ({"strength": -0.5}, "strength", ">= 0"),

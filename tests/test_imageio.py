@@ -95,7 +95,7 @@ def test_never_overwrite_input(tmp_path):
 
 
 def test_to_uint8():
-    np.testing.assert_array_equal(to_uint8(np.array([0.0, 0.5, 1.0, 2.0])), [0, 128, 255, 255])
+    np.testing.assert_array_equal(to_uint8(np.array([-0.5, 0.0, 0.5, 1.0])), [0, 0, 128, 255])
     np.testing.assert_array_equal(to_uint8(np.array([0, 65535], np.uint16)), [0, 255])
     np.testing.assert_array_equal(to_uint8(np.array([True, False])), [255, 0])
 
@@ -110,3 +110,15 @@ def test_outputs_honour_the_umask_not_mkstemp_privacy(tmp_path):
     finally:
         os.umask(old)
     assert stat.S_IMODE((tmp_path / "o.png").stat().st_mode) == 0o644
+
+
+def test_float_images_outside_unit_range_are_refused():
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        to_uint8(np.array([0.0, 128.0, 255.0]))
+
+
+def test_decompression_bomb_is_a_user_error(tmp_path, monkeypatch):
+    monkeypatch.setattr(Image, "MAX_IMAGE_PIXELS", 10)
+    Image.fromarray(np.zeros((8, 8, 3), np.uint8)).save(tmp_path / "big.png")
+    with pytest.raises(UserError, match="too large"):
+        read_image(tmp_path / "big.png")

@@ -357,3 +357,13 @@ def test_missing_egl_is_a_clear_runtime_error(monkeypatch):
     monkeypatch.setattr(moderngl, "create_standalone_context", fail)
     with pytest.raises(RuntimeError, match=r"libEGL\.so\.1.*apt-get install libegl1"):
         Renderer()
+
+
+def test_field_grid_fits_the_texture_limit(gl, monkeypatch):
+    import elasticgl.passes.warp as warp_module
+
+    monkeypatch.setattr(warp_module, "max_texture_size", lambda ctx: 64)
+    image = np.zeros((8, 60, 3), np.uint8)
+    gl.warp(image, [ControlVector(30, 4, 2, 1, angle=0), ControlVector(10, 4, 20, 30, angle=0)])
+    grid = gl.pipeline.warp_pass.grid
+    assert max(grid.columns, grid.rows) <= 64

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import moderngl
 
 from ..controls import STD140_BYTES_PER_CONTROL, ControlVector, pack_std140
-from ..gl import load_program, release, uniform_block_capacity
+from ..gl import load_program, max_texture_size, release, uniform_block_capacity
 
 _BINDING = 0
 
@@ -129,6 +129,11 @@ class WarpPass:
         reach = sum(c.d0 for c in self.controls)
         margin = step * math.ceil(min(max(reach, 2 * step), 128.0) / step)
         grid = FieldGrid.covering(width, height, step, margin)
+        limit = max_texture_size(self.ctx)
+        if max(grid.columns, grid.rows) > limit:
+            # a wide image at a fine step: coarsen just enough to fit one texture
+            step = (max(width, height) + 2 * margin) / (limit - 2)
+            grid = FieldGrid.covering(width, height, step, margin)
         if self.grid is not None and self._field_textures is not None:
             if (self.grid.columns, self.grid.rows) == (grid.columns, grid.rows):
                 if self.grid == grid and self._grid_controls == self.controls:
