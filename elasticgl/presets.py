@@ -665,6 +665,9 @@ class PlacedExpression:
     frame : the face's canonical-to-image similarity (``frame.s`` is about its IOD, px)
     notes : one-line remarks on what was skipped and why (the CLI prints them)
     name : the preset's name (combined expressions join the names with '+')
+    sources : where each control came from, one ``(vector, twin)`` per control: the index
+        in the preset's ``vectors`` and 0 for the vector itself, 1 for its mirrored twin;
+        empty when not known (combined expressions)
     """
 
     controls: tuple[ControlVector, ...]
@@ -672,6 +675,7 @@ class PlacedExpression:
     frame: Similarity = field(default_factory=Similarity.identity)
     notes: tuple[str, ...] = ()
     name: str = ""
+    sources: tuple[tuple[int, int], ...] = ()
 
     def scaled(self, intensity: float) -> PlacedExpression:
         """A copy with every d0 and the detail strength multiplied by ``intensity`` (E6)."""
@@ -825,13 +829,16 @@ class Preset:
             raise ValueError(f"landmarks must be a finite ({N_LANDMARKS}, 2) array")
         frame = canonical_to_image(pts)
         controls = tuple(v.place(pts, frame, intensity=s) for v in self.expanded_vectors)
+        sources = tuple(
+            (k, twin) for k, vector in enumerate(self.vectors) for twin in range(1 + vector.mirror)
+        )
         notes: list[str] = []
         detail = None
         if use_detail:
             detail = self._place_detail(
                 pts, frame, controls, s, detail_photo, detail_landmarks, image_path, notes
             )
-        return PlacedExpression(controls, detail, frame, tuple(notes), self.name)
+        return PlacedExpression(controls, detail, frame, tuple(notes), self.name, sources)
 
     def _place_detail(
         self,
@@ -943,6 +950,63 @@ class Preset:
             )
         return cls(name=name, description=description, vectors=tuple(vectors), detail=detail)
 
+    def with_pixel_controls(
+        self,
+        controls: Sequence[ControlVector],
+        landmarks: np.ndarray,
+        *,
+        tolerance: float = 1e-6,
+    ) -> Preset:
+        """This preset edited so that it places ``controls`` on the face ``landmarks``.
+
+        ``controls`` are pixel-space vectors at intensity 1 that started as this preset's
+        :meth:`place` on ``landmarks`` and were then edited (moved, turned, resized, added,
+        deleted; the order of the survivors kept). Every control that still equals a placed
+        one (to ``tolerance`` pixels and degrees) keeps its vector's own form: anchor mix,
+        offsets, ``toward``, ``goal``, ``mirror`` and label, so the preset transfers to
+        other faces as before. A mirrored pair whose two twins are both unedited stays one
+        ``mirror = true`` vector; when only one twin is left unedited the pair is split and
+        that twin is written as a plain vector in its own form (the twin's mirrored
+        anchors and offsets). Edited and added controls are re-anchored to their nearest
+        landmark as :meth:`from_pixel_controls` does. Unedited controls give back this
+        preset's vectors exactly; name, description and detail are kept.
+        """
+        pts = np.asarray(landmarks, dtype=np.float64)
+        placed = self.place(pts, use_detail=False)
+        unused = list(range(len(placed.controls)))
+        origin: list[tuple[int, int] | None] = []
+        for c in controls:
+            match = next(
+                (j for j in unused if _same_control(c, placed.controls[j], tolerance)), None
+            )
+            if match is None:
+                origin.append(None)
+            else:
+                unused.remove(match)
+                origin.append(placed.sources[match])
+        edited = [c for c, o in zip(controls, origin, strict=True) if o is None]
+        anchored = iter(
+            Preset.from_pixel_controls(
+                edited, pts, name=self.name, description=self.description
+            ).vectors
+        )
+        kept = {o for o in origin if o is not None}
+        vectors: list[PresetVector] = []
+        for o in origin:
+            if o is None:
+                vectors.append(next(anchored))
+                continue
+            k, twin = o
+            vector = self.vectors[k]
+            if not vector.mirror:
+                vectors.append(vector)
+            elif (k, 0) in kept and (k, 1) in kept:
+                if twin == 0:  # the pair, once, where it was
+                    vectors.append(vector)
+            else:
+                vectors.append(replace(vector, mirror=False) if twin == 0 else vector.mirrored())
+        return replace(self, vectors=tuple(vectors), path=None)
+
     def to_table(self) -> dict[str, Any]:
         """The whole preset as a TOML-ready dict (see :func:`save_preset`)."""
         data: dict[str, Any] = {
@@ -955,6 +1019,22 @@ class Preset:
         if self.detail is not None:
             data["detail"] = self.detail.to_table()
         return data
+
+
+def _same_control(a: ControlVector, b: ControlVector, tolerance: float) -> bool:
+    """Whether two pixel-space vectors agree to ``tolerance`` pixels (and degrees)."""
+    if a == b:
+        return True
+    numbers = [
+        (a.x, b.x),
+        (a.y, b.y),
+        (a.sigma, b.sigma),
+        (a.sigma_q, b.sigma_q),
+        (a.d0, b.d0),
+    ]
+    if any(abs(float(u) - float(v)) > tolerance for u, v in numbers):  # type: ignore[arg-type]
+        return False
+    return abs(math.remainder(a.theta - b.theta, 360.0)) <= tolerance
 
 
 def _make_detail_spec(

@@ -939,17 +939,13 @@ class Window:
         doc = self.document
         target = Path(path) if path is not None else doc.save_path
         if doc.kind == "preset":
-            from .presets import Preset, save_preset
+            from .presets import load_preset, save_preset
 
-            preset = doc.preset
-            saved = Preset.from_pixel_controls(
-                self.editor.controls,
-                self.landmarks(),
-                name=preset.name,
-                description=preset.description,
-                detail=preset.detail,
-            )
-            save_preset(target, saved)
+            # vectors left as placed keep their own form (anchor mix, goal, mirror pair);
+            # only edited or added ones are re-anchored to their nearest landmark
+            edited = doc.preset.with_pixel_controls(self.editor.controls, self.landmarks())
+            save_preset(target, edited)
+            saved = load_preset(target)  # what is on disk (it round-trips exactly)
             self.document = Document("preset", target, target, preset=saved)
             # the detail regions sit on the landmarks as the vectors move them: place them
             # again for the saved vectors, so the window shows what 'render --preset' gives

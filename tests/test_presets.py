@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import re
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -235,6 +236,117 @@ def test_from_pixel_controls_round_trips():
         assert index == int(np.argmin(np.hypot(*(points - [c.x, c.y]).T)))
     with pytest.raises(UserError, match="'name' must be a non-empty string"):
         ps.Preset.from_pixel_controls(controls, points, name="", description="x")
+
+
+def test_place_tells_which_vector_and_twin_each_control_came_from():
+    _, _, points = _face("hopper")
+    preset = ps.load_preset("sad")
+    placed = preset.place(points, use_detail=False)
+    assert len(placed.sources) == len(placed.controls) == len(preset.expanded_vectors)
+    frame = canonical_to_image(points)
+    for c, (k, twin) in zip(placed.controls, placed.sources, strict=True):
+        vector = preset.vectors[k]
+        assert twin in ((0, 1) if vector.mirror else (0,))
+        form = vector.mirrored() if twin else vector
+        assert c == form.place(points, frame)
+    assert placed.scaled(0.5).sources == placed.sources
+
+
+@pytest.mark.parametrize("face", FACES)
+def test_unedited_pixel_controls_give_the_preset_back(face, tmp_path):
+    _, _, points = _face(face)
+    for name in BUNDLED:
+        preset = ps.load_preset(name)
+        controls = preset.place(points, use_detail=False).controls
+        again = preset.with_pixel_controls(controls, points)
+        assert again.vectors == preset.vectors  # mirror flags, goals, weighted anchors
+        assert (again.name, again.description, again.detail) == (
+            preset.name,
+            preset.description,
+            preset.detail,
+        )
+        ps.save_preset(tmp_path / f"{name}.toml", again)
+        assert ps.load_preset(tmp_path / f"{name}.toml").vectors == preset.vectors
+
+
+def _edit_sad() -> tuple[ps.Preset, ps.PlacedExpression, int, int, np.ndarray]:
+    """sad on Hopper, with the control index of a plain vector and of a mirrored twin 0."""
+    _, _, points = _face("hopper")
+    preset = ps.load_preset("sad")
+    placed = preset.place(points, use_detail=False)
+    plain = next(j for j, (k, _) in enumerate(placed.sources) if not preset.vectors[k].mirror)
+    twin = next(j for j, (k, t) in enumerate(placed.sources) if preset.vectors[k].goal and t == 0)
+    assert preset.vectors[placed.sources[twin][0]].mirror
+    return preset, placed, plain, twin, points
+
+
+def _assert_places(preset: ps.Preset, points: np.ndarray, controls) -> None:
+    got = preset.place(points, use_detail=False).controls
+    assert len(got) == len(controls)
+    for a, b in zip(got, controls, strict=True):
+        assert (a.x, a.y, a.sigma, a.sigma_q, a.d0) == pytest.approx(
+            (b.x, b.y, b.sigma, b.sigma_q, b.d0), abs=1e-9
+        )
+        assert a.direction == pytest.approx(b.direction, abs=1e-12)
+
+
+def test_an_edited_vector_changes_only_that_vector():
+    preset, placed, plain, _, points = _edit_sad()
+    controls = list(placed.controls)
+    controls[plain] = controls[plain].replace(x=controls[plain].x + 3.0, d0=9.0)
+    edited = preset.with_pixel_controls(controls, points)
+    k = placed.sources[plain][0]
+    assert len(edited.vectors) == len(preset.vectors)
+    for j, (a, b) in enumerate(zip(edited.vectors, preset.vectors, strict=True)):
+        assert (a == b) == (j != k)
+    assert (
+        edited.vectors[k]
+        == ps.Preset.from_pixel_controls(
+            [controls[plain]], points, name="x", description="x"
+        ).vectors[0]
+    )
+    _assert_places(edited, points, controls)
+    # a deleted control drops its vector, an added one is appended, re-anchored
+    new = ControlVector(250.0, 300.0, 12.0, 4.0, angle=45.0)
+    fewer = preset.with_pixel_controls([*controls[:plain], *controls[plain + 1 :], new], points)
+    assert fewer.vectors[:k] == preset.vectors[:k]
+    assert fewer.vectors[k:-1] == preset.vectors[k + 1 :]
+    _assert_places(fewer, points, [*controls[:plain], *controls[plain + 1 :], new])
+
+
+def test_editing_one_twin_splits_its_mirror_pair():
+    preset, placed, _, twin, points = _edit_sad()
+    k = placed.sources[twin][0]
+    vector = preset.vectors[k]
+    for edit in (twin, twin + 1):  # the vector itself, then its mirrored twin
+        controls = list(placed.controls)
+        controls[edit] = controls[edit].replace(y=controls[edit].y + 2.0)
+        split = preset.with_pixel_controls(controls, points)
+        assert len(split.vectors) == len(preset.vectors) + 1
+        assert split.vectors[:k] == preset.vectors[:k]
+        assert split.vectors[k + 2 :] == preset.vectors[k + 1 :]
+        kept = split.vectors[k + 1] if edit == twin else split.vectors[k]
+        assert kept == (vector.mirrored() if edit == twin else replace(vector, mirror=False))
+        assert kept.goal is not None and not kept.mirror  # its own form, goal and all
+        _assert_places(split, points, controls)
+
+
+def test_a_saved_edit_transfers_unedited_vectors_as_the_original(tmp_path):
+    preset, placed, plain, twin, points = _edit_sad()
+    controls = list(placed.controls)
+    controls[plain] = controls[plain].replace(x=controls[plain].x - 4.0)
+    controls[twin + 1] = controls[twin + 1].replace(sigma=controls[twin + 1].sigma * 1.5)
+    ps.save_preset(tmp_path / "sad.toml", preset.with_pixel_controls(controls, points))
+    saved = ps.load_preset(tmp_path / "sad.toml")
+    _, _, other = _face("astronaut")
+    want = preset.place(other, use_detail=False).controls
+    got = saved.place(other, use_detail=False).controls
+    assert len(got) == len(want)
+    for j, (a, b) in enumerate(zip(got, want, strict=True)):
+        if j in (plain, twin + 1):
+            assert a != b
+        else:
+            assert a == b  # exactly the original's vector on the other face
 
 
 def test_save_and_load_round_trip(tmp_path):

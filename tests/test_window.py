@@ -440,6 +440,51 @@ def test_preset_saves_landmark_relative_and_never_over_the_bundled_file(display,
 
 
 @pytest.mark.window
+def test_ctrl_s_of_a_preset_keeps_its_mirror_pairs_goals_and_anchors(display, tmp_path):
+    import glfw
+
+    from elasticgl.landmarks import sample_landmarks
+    from elasticgl.presets import load_preset
+    from elasticgl.resources import data_dir
+    from elasticgl.window import Window
+
+    original = load_preset("sad")
+    assert any(v.mirror for v in original.vectors) and any(v.goal for v in original.vectors)
+    image_path = data_dir() / "hopper.jpg"
+    saved = tmp_path / "sad.toml"
+    with Window(
+        read_image(image_path),
+        image_path=image_path,
+        preset="sad",
+        size=(700, 400),
+        visible=False,
+        vsync=False,
+        output_dir=tmp_path,
+    ) as window:
+        window.frame()
+        key(window, "S", glfw.MOD_CONTROL)  # unedited: the same preset
+        assert load_preset(saved).vectors == original.vectors
+        # edit one plain vector (the panel's x slider): only that vector changes
+        sources = original.place(sample_landmarks("hopper"), use_detail=False).sources
+        j = next(j for j, (k, _) in enumerate(sources) if not original.vectors[k].mirror)
+        window.editor.update(j, x=window.editor.controls[j].x + 5.0)
+        window.frame()
+        key(window, "S", glfw.MOD_CONTROL)
+        after = load_preset(saved).vectors
+        changed = [
+            k for k, (a, b) in enumerate(zip(after, original.vectors, strict=True)) if a != b
+        ]
+        assert changed == [sources[j][0]]
+        key(window, "S", glfw.MOD_CONTROL)  # saving again changes nothing more
+        assert load_preset(saved).vectors == after
+    # on the other face the unedited vectors give the original's controls exactly
+    astronaut = sample_landmarks("astronaut")
+    got = load_preset(saved).place(astronaut, use_detail=False).controls
+    want = original.place(astronaut, use_detail=False).controls
+    assert [a == b for a, b in zip(got, want, strict=True)] == [k != j for k in range(len(want))]
+
+
+@pytest.mark.window
 def test_broken_shader_and_bad_scene_edits_show_errors_and_the_window_keeps_running(
     display, files, tmp_path, monkeypatch
 ):
