@@ -19,7 +19,8 @@ import moderngl
 from .resources import shader_dir
 
 _INCLUDE = re.compile(r'^\s*#include\s+"([^"]+)"\s*$')
-_MESSAGE_LOCATION = re.compile(r"\b(\d+):(\d+)\((\d+)\)")
+_MESSAGE_LOCATION = re.compile(r"\b(\d+):(\d+)\((\d+)\)")  # Mesa: "0:12(3): error"
+_NVIDIA_LOCATION = re.compile(r"\b(\d+)\((\d+)\) :")  # NVIDIA: "0(12) : error"
 
 #: The OpenGL version every program needs.
 GL_VERSION = 330
@@ -86,7 +87,12 @@ class ShaderSource:
             name = self.files[index] if index < len(self.files) else f"source {index}"
             return f"{name}:{line}:{col}"
 
-        return _MESSAGE_LOCATION.sub(repl, message)
+        def repl_nvidia(match: re.Match[str]) -> str:
+            index, line = (int(g) for g in match.groups())
+            name = self.files[index] if index < len(self.files) else f"source {index}"
+            return f"{name}:{line}:"
+
+        return _NVIDIA_LOCATION.sub(repl_nvidia, _MESSAGE_LOCATION.sub(repl, message))
 
 
 def preprocess(
@@ -182,11 +188,12 @@ def load_program(
         return ctx.program(vertex_shader=vs.text, fragment_shader=fs.text)
     except moderngl.Error as exc:
         message = str(exc)
-        source = fs if "fragment" in message.lower() else vs
+        in_vertex = "vertex" in message.lower() and "fragment" not in message.lower()
+        source, stage = (vs, vertex) if in_vertex else (fs, fragment)
         explained = source.explain(message)
         lines = [ln.strip() for ln in explained.splitlines() if ln.strip()]
         first = next((ln for ln in lines if "error" in ln.lower()), lines[-1] if lines else "")
-        raise ShaderError(f"{fragment}: {first or 'compile or link failed'}") from None
+        raise ShaderError(f"{stage}: {first or 'compile or link failed'}") from None
 
 
 def release(ctx: moderngl.Context, *objects: object | None) -> None:

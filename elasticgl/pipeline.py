@@ -178,6 +178,13 @@ class Pipeline:
         assert self._warped_fbo is not None
         return self._warped, self._warped_fbo
 
+    def reset_state(self) -> None:
+        """Put the fixed-function state the passes assume: no blending, depth test, face
+        culling or scissor. The context is handed in (a window may draw a UI with blending
+        in between), so the pipeline sets it rather than trusting it."""
+        self.ctx.disable(moderngl.BLEND | moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+        self.ctx.scissor = None
+
     def render(
         self,
         *,
@@ -196,6 +203,7 @@ class Pipeline:
         use_detail = detail and self.has_detail
         if not warp and not use_detail:
             raise ValueError("render(warp=False) needs a detail source: call set_detail()")
+        self.reset_state()
         image = self.source
         if warp:
             target = self.output_fbo
@@ -236,6 +244,7 @@ class Pipeline:
             self._positions = self.ctx.texture((width, height), 4, dtype="f4")
             self._positions_fbo = self.ctx.framebuffer(color_attachments=[self._positions])
         assert self.source is not None and self._positions_fbo is not None
+        self.reset_state()
         self.warp_pass.render(
             self.source,
             self._positions_fbo,

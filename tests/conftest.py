@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -38,3 +40,19 @@ def gl(renderer):
     assert renderer.ctx.error == "GL_NO_ERROR", "a GL error was pending before the test"
     yield renderer
     assert renderer.ctx.error == "GL_NO_ERROR", "the test left a GL error"
+
+
+_MISSING_EXTRA = ("could not import", "not installed", "No module named", "extra is absent")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """With ELASTICGL_REQUIRE_EXTRAS set (CI installs '.[all]'), a test skipped because an
+    optional extra (dlib, PyAV, OpenCV, imgui-bundle) is missing fails instead."""
+    outcome = yield
+    report = outcome.get_result()
+    if report.skipped and os.environ.get("ELASTICGL_REQUIRE_EXTRAS"):
+        reason = str(report.longrepr[-1]) if isinstance(report.longrepr, tuple) else ""
+        if any(words in reason for words in _MISSING_EXTRA):
+            report.outcome = "failed"
+            report.longrepr = f"ELASTICGL_REQUIRE_EXTRAS is set but: {reason}"

@@ -76,3 +76,20 @@ def test_compile_error_names_file_and_line(gl, tmp_path):
     )
     with pytest.raises(ShaderError, match=r"bad.frag.*bad.frag:4"):
         load_program(gl.ctx, "fullscreen.vert", "bad.frag", directory=tmp_path)
+
+
+def test_vertex_errors_name_the_vertex_file(gl, tmp_path):
+    (tmp_path / "bad.vert").write_text("#version 330 core\nvoid main() { gl_Position = nope; }\n")
+    (tmp_path / "ok.frag").write_text(
+        "#version 330 core\nout vec4 c;\nvoid main() { c = vec4(1); }\n"
+    )
+    with pytest.raises(ShaderError, match=r"^bad\.vert: .*bad\.vert:2"):
+        load_program(gl.ctx, "bad.vert", "ok.frag", directory=tmp_path)
+
+
+def test_nvidia_style_locations_are_explained(tmp_path):
+    (tmp_path / "a.frag").write_text("#version 330 core\n")
+    source = preprocess("a.frag", directory=tmp_path)
+    assert source.explain("0(7) : error C1008: undefined variable") == (
+        "a.frag:7: error C1008: undefined variable"
+    )

@@ -367,3 +367,20 @@ def test_field_grid_fits_the_texture_limit(gl, monkeypatch):
     gl.warp(image, [ControlVector(30, 4, 2, 1, angle=0), ControlVector(10, 4, 20, 30, angle=0)])
     grid = gl.pipeline.warp_pass.grid
     assert max(grid.columns, grid.rows) <= 64
+
+
+def test_pipeline_sets_the_state_it_needs(gl, rng):
+    # a window may leave blending and a scissor on (its UI); the result must not change
+    import moderngl
+
+    image = smooth_image(rng, (32, 40))
+    controls = [ControlVector(20, 16, 6, 4, angle=45)]
+    clean = gl.warp(image, controls)
+    gl.ctx.enable(moderngl.BLEND)
+    gl.ctx.blend_func = moderngl.ONE, moderngl.ONE
+    gl.ctx.scissor = (0, 0, 4, 4)
+    try:
+        np.testing.assert_array_equal(gl.warp(image, controls), clean)
+    finally:
+        gl.ctx.disable(moderngl.BLEND)
+        gl.ctx.scissor = None
