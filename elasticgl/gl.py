@@ -196,6 +196,13 @@ def load_program(
         raise ShaderError(f"{stage}: {first or 'compile or link failed'}") from None
 
 
+def set_uniform(program: moderngl.Program, name: str, value: object) -> None:
+    """Set a uniform if the compiler kept it (unused uniforms are optimised away)."""
+    member = program.get(name, None)
+    if member is not None:
+        member.value = value  # type: ignore[union-attr]
+
+
 def release(ctx: moderngl.Context, *objects: object | None) -> None:
     """Release GL objects (None is skipped), unbinding a framebuffer that is bound.
 

@@ -33,6 +33,7 @@ import moderngl
 import numpy as np
 
 from ..gl import load_program, release
+from ..gl import set_uniform as _set
 from ..reference import DETAIL_MODES, max_levels, pyramid_shapes
 
 #: Float formats the pass can keep its levels in (moderngl dtype names).
@@ -75,13 +76,6 @@ def working_boxes(mask: np.ndarray, levels: int) -> tuple[list[Box | None], list
     for l in reversed(range(levels)):
         grow[l] = 2 * grow[l + 1] + 4
     return [box(l, 0) for l in range(levels + 1)], [box(l, grow[l]) for l in range(levels + 1)]
-
-
-def _set(program: moderngl.Program, name: str, value: object) -> None:
-    """Set a uniform if the compiler kept it."""
-    member = program.get(name, None)
-    if member is not None:
-        member.value = value  # type: ignore[union-attr]
 
 
 class DetailPass:

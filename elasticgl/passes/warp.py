@@ -16,6 +16,7 @@ import moderngl
 
 from ..controls import STD140_BYTES_PER_CONTROL, ControlVector, pack_std140
 from ..gl import load_program, max_texture_size, release, uniform_block_capacity
+from ..gl import set_uniform as _set
 
 _BINDING = 0
 
@@ -35,13 +36,6 @@ class FieldGrid:
         columns = math.ceil((width + 2 * margin) / step) + 1
         rows = math.ceil((height + 2 * margin) / step) + 1
         return cls(-margin, step, columns, rows)
-
-
-def _set(program: moderngl.Program, name: str, value: object) -> None:
-    """Set a uniform if the compiler kept it (unused uniforms are optimised away)."""
-    member = program.get(name, None)
-    if member is not None:
-        member.value = value  # type: ignore[union-attr]
 
 
 class WarpPass:
