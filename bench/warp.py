@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -47,13 +48,11 @@ def scene(rng: np.random.Generator, count: int, width: int, height: int) -> list
     return out
 
 
-def numpy_cv2_baseline(image: np.ndarray, controls: list[ControlVector]):  # noqa: ANN201
+def numpy_cv2_baseline(image: np.ndarray, controls: list[ControlVector]) -> np.ndarray:
     import cv2
 
     height, width = image.shape[:2]
-    xs, ys = np.meshgrid(
-        np.arange(width, dtype=np.float32), np.arange(height, dtype=np.float32)
-    )
+    xs, ys = np.meshgrid(np.arange(width, dtype=np.float32), np.arange(height, dtype=np.float32))
     dx = np.zeros_like(xs)
     dy = np.zeros_like(ys)
     for c in controls:
@@ -64,7 +63,7 @@ def numpy_cv2_baseline(image: np.ndarray, controls: list[ControlVector]):  # noq
     return cv2.remap(image, xs - dx, ys - dy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 
-def median_ms(fn, repeats: int, warmup: int = 2) -> float:  # noqa: ANN001
+def median_ms(fn: Callable[[], object], repeats: int, warmup: int = 2) -> float:
     for _ in range(warmup):
         fn()
     times = []
@@ -121,7 +120,9 @@ def main() -> None:
 
                 t_copy = median_ms(copy_frame, args.repeats)
                 t_base = median_ms(
-                    lambda: numpy_cv2_baseline(image, controls), max(3, args.repeats // 3), 1
+                    lambda image=image, controls=controls: numpy_cv2_baseline(image, controls),
+                    max(3, args.repeats // 3),
+                    1,
                 )
                 ratio = t_base / (t_render + t_read)
                 print(
