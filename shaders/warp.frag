@@ -21,16 +21,31 @@ uniform vec2 field_origin;
 uniform float field_step;
 uniform vec2 field_size;         // grid nodes (columns, rows)
 
+vec2 field_uv(vec2 p) {
+    return ((p - field_origin) / field_step + 0.5) / field_size;
+}
+
 void field_at(vec2 p, out vec2 d, out mat2 J) {
-    vec2 uv = ((p - field_origin) / field_step + 0.5) / field_size;
+    vec2 uv = field_uv(p);
     vec4 t0 = texture(field_d_j0_tex, uv);
     vec2 t1 = texture(field_j1_tex, uv).xy;
     d = t0.xy;
     J = mat2(t0.zw, t1);
 }
+
+vec2 displacement_at(vec2 p) {  // d alone: one fetch
+    return texture(field_d_j0_tex, field_uv(p)).xy;
+}
 #else
 void field_at(vec2 p, out vec2 d, out mat2 J) {
     elastic_field(p, d, J);
+}
+
+vec2 displacement_at(vec2 p) {
+    vec2 d;
+    mat2 J;
+    elastic_field(p, d, J);
+    return d;
 }
 #endif
 
@@ -40,8 +55,7 @@ void main() {
     vec2 x = gl_FragCoord.xy;  // pixel centre, image coordinates (row 0 = top)
     vec2 d;
     mat2 J;
-    field_at(x, d, J);
-    vec2 y = x - d;
+    vec2 y = x - displacement_at(x);  // the first-order guess needs no Jacobian
     for (int k = 0; k < newton_steps; ++k) {
         field_at(y, d, J);
         vec2 F = y + d - x;
