@@ -54,6 +54,16 @@ def _steps(text: str) -> int:
     return value
 
 
+def _face_index(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0 (0 is the best-scoring face), got {value}")
+    return value
+
+
 def _field_step(text: str) -> float | str:
     if text in ("auto", "exact"):
         return text
@@ -145,7 +155,7 @@ def _add_expression_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--face",
-        type=int,
+        type=_face_index,
         default=0,
         metavar="N",
         help="with --preset: which detected face, by detection score (default 0, the best)",
@@ -379,6 +389,8 @@ def _place_preset(args: argparse.Namespace, image_path: Path, image):  # type: i
     from .presets import load_preset
 
     preset = load_preset(args.preset)
+    if args.face != 0 and args.landmarks is not None:
+        raise UserError(f"--face {args.face} picks a detected face; not with --landmarks")
     points = landmarks_for_image(image_path, image, landmarks=args.landmarks, face=args.face)
     placed = preset.place(
         points,
@@ -435,7 +447,7 @@ def _add_landmarks(sub: argparse._SubParsersAction) -> None:
         "--overlay", type=Path, metavar="OUT.png", help="also draw the points on the image"
     )
     p.add_argument(
-        "--face", type=int, default=0, metavar="N", help="which detected face (default 0)"
+        "--face", type=_face_index, default=0, metavar="N", help="which detected face (default 0)"
     )
     p.add_argument(
         "--landmarks",
@@ -615,7 +627,7 @@ def _add_animate(sub: argparse._SubParsersAction) -> None:
         "else detected (needs the elasticgl[landmarks] extra)",
     )
     p.add_argument(
-        "--face", type=int, default=0, metavar="N", help="which detected face (default 0)"
+        "--face", type=_face_index, default=0, metavar="N", help="which detected face (default 0)"
     )
     p.add_argument("--no-detail", action="store_true", help="skip the presets' detail pass")
     p.add_argument(

@@ -84,3 +84,29 @@ def test_batch_output_must_be_a_folder(photos, capsys):
     _, paths = photos
     assert main(["batch", str(paths[0]), "-o", str(paths[1])]) == 2
     assert "not a folder" in capsys.readouterr().err
+
+
+def test_face_index_must_be_nonnegative_and_needs_detection(photos, capsys):
+    tmp, paths = photos
+    with pytest.raises(SystemExit) as info:
+        main(["render", "--preset", "happy", "--face", "-1", "-o", str(tmp / "o.png")])
+    assert info.value.code == 2
+    (tmp / "pts.json").write_text(
+        '{"landmarks": ' + str([[10.0 + i % 9, 10.0 + i // 9] for i in range(68)]) + "}"
+    )
+    code = main(
+        [
+            "render",
+            str(paths[0]),
+            "--preset",
+            "happy",
+            "--face",
+            "1",
+            "--landmarks",
+            str(tmp / "pts.json"),
+            "-o",
+            str(tmp / "o.png"),
+        ]
+    )
+    assert code == 2
+    assert "not with --landmarks" in capsys.readouterr().err
