@@ -179,7 +179,7 @@ def _add_expression_options(p: argparse.ArgumentParser) -> None:
         default="auto",
         metavar="PX|auto|exact",
         help="spacing of the coarse force-field grid in pixels; 'exact' evaluates "
-        "the force sum per pixel (default auto: bilinear error < 0.05 px)",
+        "the force sum per pixel (default auto: bilinear error < 0.08 px)",
     )
     p.add_argument(
         "--no-detail",

@@ -20,8 +20,8 @@ STD140_BYTES_PER_CONTROL = 4 * STD140_FLOATS_PER_CONTROL
 #: the sigmas (and largest d0) a vector may have, in pixels: float32 packs 1/(2 sigma^2)
 #: without overflow or underflow far beyond both ends.
 SIGMA_RANGE = (1e-3, 1e6)
-#: influence is cut off beyond this many sigmas (exp(-CUTOFF^2 / 2) ~ 1.5e-8 of d0).
-CUTOFF_SIGMAS = 6.0
+#: influence is cut off beyond this many sigmas (exp(-CUTOFF^2 / 2) ~ 3.7e-6 of d0).
+CUTOFF_SIGMAS = 5.0
 
 
 def _finite(name: str, value: float) -> float:
@@ -299,7 +299,7 @@ def total_reach(controls: Iterable[ControlVector]) -> float:
 
 
 #: Default bound, in pixels, on the bilinear interpolation error of the coarse field grid.
-FIELD_TOLERANCE = 0.05
+FIELD_TOLERANCE = 0.08
 #: Coarsest and finest field grid spacing chosen automatically, in pixels.
 FIELD_STEP_RANGE = (1.0, 8.0)
 

@@ -20,8 +20,9 @@ from .gl import max_texture_size, release
 from .passes import DetailPass, WarpPass
 from .reference import DETAIL_MODES
 
-#: Newton steps of the inverse warp by default (METHOD.md E2; measured in tests/test_renderer.py).
-DEFAULT_NEWTON_STEPS = 3
+#: At most this many Newton steps of the inverse warp (METHOD.md E2); each pixel stops as
+#: soon as its residual is below 1e-3 px, most after one to three (tests/test_renderer.py).
+DEFAULT_NEWTON_STEPS = 8
 
 FieldStep = float | str | None
 

@@ -1,7 +1,8 @@
 #version 330 core
 // The exact inverse warp of METHOD.md E2: out(x) = in(T^-1(x)) with T(y) = y + d(y).
 // Newton's method on F(y) = y + d(y) - x with the analytic Jacobian of d, started from
-// the first-order guess y0 = x - d(x); then the neutral image is sampled bilinearly.
+// the first-order guess y0 = x - d(x), until |F| < 1e-3 px or newton_steps steps; then
+// the neutral image is sampled bilinearly.
 //
 // Defines from Python:
 //   MAX_CONTROLS        capacity of the Controls block (controls.glsl)
@@ -12,7 +13,8 @@
 
 uniform sampler2D neutral;       // the input image, row 0 = top, LINEAR, CLAMP_TO_EDGE
 uniform vec2 image_size;         // (W, H) in pixels
-uniform int newton_steps;
+uniform int newton_steps;        // at most this many steps ...
+const float NEWTON_TOLERANCE = 1e-3;  // ... stopping once |F(y)| is below this (pixels)
 
 #if FIELD_FROM_TEXTURE
 uniform sampler2D field_d_j0_tex;
@@ -59,6 +61,7 @@ void main() {
     for (int k = 0; k < newton_steps; ++k) {
         field_at(y, d, J);
         vec2 F = y + d - x;
+        if (dot(F, F) < NEWTON_TOLERANCE * NEWTON_TOLERANCE) break;  // converged
         mat2 A = mat2(1.0) + J;
         float det = determinant(A);
         // Newton step; where I + J is singular (a fold) fall back to fixed-point.

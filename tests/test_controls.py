@@ -9,6 +9,7 @@ import pytest
 
 from elasticgl import reference
 from elasticgl.controls import (
+    CUTOFF_SIGMAS,
     ControlVector,
     auto_field_step,
     find_folds,
@@ -57,7 +58,7 @@ def test_std140_layout():
     rows = np.frombuffer(pack_std140([c], capacity=3), dtype=np.float32).reshape(3, 8)
     np.testing.assert_allclose(rows[0, :4], [3, 4, 0, -1], atol=1e-7)
     np.testing.assert_allclose(rows[0, 4:7], [1 / 8, 1 / 32, 5])
-    assert rows[0, 7] == pytest.approx((6 * 4) ** 2)  # cutoff radius^2 uses the larger sigma
+    assert rows[0, 7] == pytest.approx((CUTOFF_SIGMAS * 4) ** 2)  # radius uses the larger sigma
     assert not rows[1:].any()
     with pytest.raises(ValueError, match="do not fit"):
         pack_std140([c] * 4, capacity=3)

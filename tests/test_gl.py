@@ -31,7 +31,7 @@ def test_warp_shader_compiles_under_every_define_set(gl, from_texture, positions
 @pytest.mark.parametrize("capacity", [1, 64])
 def test_field_shader_compiles(gl, capacity):
     release(
-        gl.ctx, load_program(gl.ctx, "fullscreen.vert", "field.frag", {"MAX_CONTROLS": capacity})
+        gl.ctx, load_program(gl.ctx, "field_splat.vert", "field.frag", {"MAX_CONTROLS": capacity})
     )
 
 

@@ -3,9 +3,10 @@
 Tolerances, measured on llvmpipe (Mesa 22.3) and reasoned:
 - field nodes: the field pass evaluates eq. 3-6 in float32, so nodes match the float64
   reference to ~1e-5 px; we allow 1e-3 px.
-- "the field the shader uses" is the bilinear interpolation of those nodes; its error
-  against eq. 3-6 is bounded by FIELD_TOLERANCE = 0.05 px by construction
-  (controls.auto_field_step), and the issue allows 0.1 px: we assert 0.1 px.
+- "the field the shader uses" is the bilinear interpolation of those nodes; the grid
+  step bounds its error against eq. 3-6 by FIELD_TOLERANCE = 0.08 px (summing the
+  curvature of overlapping vectors, controls.auto_field_step), and the issue allows
+  0.1 px: we assert 0.1 px (measured <= 0.07 on stacked vectors, the worst case).
 - the inverse residual |y + d(y) - x| for that field: Newton (3 steps) reaches < 0.012 px
   on random fold-free scenes with d0 up to sigma; the issue allows 0.05 px: we assert that.
 - the exact path (field_step="exact") has no interpolation: positions within 0.01 px of

@@ -80,7 +80,8 @@ class WarpPass:
         if kind == "warp":
             defines["FIELD_FROM_TEXTURE"] = int(from_texture)
             defines["OUTPUT_POSITIONS"] = int(positions)
-        program = load_program(self.ctx, "fullscreen.vert", f"{kind}.frag", defines)
+        vertex = "field_splat.vert" if kind == "field" else "fullscreen.vert"
+        program = load_program(self.ctx, vertex, f"{kind}.frag", defines)
         program["Controls"].binding = _BINDING  # type: ignore[union-attr]
         return program, self.ctx.vertex_array(program, [])
 
@@ -155,11 +156,20 @@ class WarpPass:
         vao = self._program("field", False, False)
         program = vao.program
         self._field_fbo.use()
+        self._field_fbo.clear(0.0, 0.0, 0.0, 0.0)
         self.ubo.bind_to_uniform_block(_BINDING)
-        _set(program, "control_count", len(self.controls))
         _set(program, "field_origin", (self.grid.origin, self.grid.origin))
         _set(program, "field_step", self.grid.step)
-        vao.render(moderngl.TRIANGLES, vertices=3)
+        _set(program, "field_size", (float(self.grid.columns), float(self.grid.rows)))
+        if self.controls:
+            # one quad per vector over the nodes it reaches, summed by additive blending
+            self.ctx.enable(moderngl.BLEND)
+            self.ctx.blend_equation = moderngl.FUNC_ADD
+            self.ctx.blend_func = moderngl.ONE, moderngl.ONE
+            try:
+                vao.render(moderngl.TRIANGLE_STRIP, vertices=4, instances=len(self.controls))
+            finally:
+                self.ctx.disable(moderngl.BLEND)
         self._grid_controls = self.controls
 
     def render(
