@@ -171,7 +171,8 @@ def _add_expression_options(p: argparse.ArgumentParser) -> None:
         "--iterations",
         type=_steps,
         default=None,
-        help="Newton steps of the exact inverse warp (default 3)",
+        help="at most this many Newton steps of the exact inverse warp; each pixel stops at "
+        "a 1e-3 px residual (default 8)",
     )
     p.add_argument(
         "--field-step",

@@ -75,7 +75,8 @@ class Renderer:
         controls
             Control vectors in pixels.
         iterations
-            Newton steps of the inverse (default :data:`elasticgl.pipeline.DEFAULT_NEWTON_STEPS`).
+            At most this many Newton steps of the inverse; each pixel stops once its
+            residual is below 1e-3 px (default :data:`elasticgl.pipeline.DEFAULT_NEWTON_STEPS`).
         field_step
             ``"auto"`` (default): the force sum is evaluated on a grid whose spacing keeps
             the bilinear error below :data:`elasticgl.controls.FIELD_TOLERANCE` px;
