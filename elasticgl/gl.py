@@ -10,13 +10,16 @@ right file and line.
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar
 
 import moderngl
 
 from .resources import shader_dir
+
+K = TypeVar("K")
 
 _INCLUDE = re.compile(r'^\s*#include\s+"([^"]+)"\s*$')
 _MESSAGE_LOCATION = re.compile(r"\b(\d+):(\d+)\((\d+)\)")  # Mesa: "0:12(3): error"
@@ -194,6 +197,26 @@ def load_program(
         lines = [ln.strip() for ln in explained.splitlines() if ln.strip()]
         first = next((ln for ln in lines if "error" in ln.lower()), lines[-1] if lines else "")
         raise ShaderError(f"{stage}: {first or 'compile or link failed'}") from None
+
+
+def compile_all(
+    ctx: moderngl.Context,
+    keys: Iterable[K],
+    compile_one: Callable[[K], tuple[moderngl.Program, moderngl.VertexArray]],
+) -> dict[K, tuple[moderngl.Program, moderngl.VertexArray]]:
+    """Compile a (program, vertex array) per key, all or none: for live shader reloads.
+
+    If one fails, the ones already made are released and the error is raised, so the
+    caller keeps the programs it has (the last good ones go on rendering).
+    """
+    fresh: dict[K, tuple[moderngl.Program, moderngl.VertexArray]] = {}
+    try:
+        for key in keys:
+            fresh[key] = compile_one(key)
+    except BaseException:
+        release(ctx, *(obj for pair in fresh.values() for obj in reversed(pair)))
+        raise
+    return fresh
 
 
 def set_uniform(program: moderngl.Program, name: str, value: object) -> None:

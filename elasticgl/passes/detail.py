@@ -32,7 +32,7 @@ from __future__ import annotations
 import moderngl
 import numpy as np
 
-from ..gl import load_program, release
+from ..gl import compile_all, load_program, release
 from ..gl import set_uniform as _set
 from ..reference import DETAIL_MODES, max_levels, pyramid_shapes
 
@@ -138,13 +138,7 @@ class DetailPass:
         ShaderError
             A shader failed; the programs in use are kept, so rendering goes on.
         """
-        fresh: dict[str, tuple[moderngl.Program, moderngl.VertexArray]] = {}
-        try:
-            for key in self._sources:
-                fresh[key] = self._compile(key)
-        except BaseException:
-            release(self.ctx, *(obj for pair in fresh.values() for obj in reversed(pair)))
-            raise
+        fresh = compile_all(self.ctx, self._sources, self._compile)
         release(self.ctx, *self._vaos.values(), *self._programs.values())
         self._programs = {key: pair[0] for key, pair in fresh.items()}
         self._vaos = {key: pair[1] for key, pair in fresh.items()}

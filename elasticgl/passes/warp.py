@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import moderngl
 
 from ..controls import STD140_BYTES_PER_CONTROL, ControlVector, pack_std140
-from ..gl import load_program, max_texture_size, release, uniform_block_capacity
+from ..gl import compile_all, load_program, max_texture_size, release, uniform_block_capacity
 from ..gl import set_uniform as _set
 
 _BINDING = 0
@@ -93,13 +93,7 @@ class WarpPass:
         ShaderError
             A shader failed; the programs in use are kept, so rendering goes on.
         """
-        fresh: dict[tuple[str, bool, bool], tuple[moderngl.Program, moderngl.VertexArray]] = {}
-        try:
-            for key in self._programs:
-                fresh[key] = self._compile(key)
-        except BaseException:
-            release(self.ctx, *(obj for pair in fresh.values() for obj in reversed(pair)))
-            raise
+        fresh = compile_all(self.ctx, self._programs, self._compile)
         release(self.ctx, *self._vaos.values(), *self._programs.values())
         self._programs = {key: pair[0] for key, pair in fresh.items()}
         self._vaos = {key: pair[1] for key, pair in fresh.items()}
