@@ -31,17 +31,7 @@ import numpy as np
 import elasticgl
 from elasticgl import ControlVector, reference
 from elasticgl.passes import DetailPass
-
-
-def median_ms(fn: Callable[[], object], repeats: int, warmup: int = 2) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - start) * 1000)
-    return statistics.median(times)
+from timing import median_ms
 
 
 def smile(width: int, height: int) -> list[ControlVector]:

@@ -18,9 +18,6 @@ this machine is noisy, so trust ratios over absolute numbers.
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
-from collections.abc import Callable
 
 import numpy as np
 
@@ -28,6 +25,7 @@ import elasticgl
 from elasticgl import ControlVector
 from elasticgl.passes import CopyPass
 from elasticgl.pipeline import resolve_field_step
+from timing import median_ms
 
 
 def scene(rng: np.random.Generator, count: int, width: int, height: int) -> list[ControlVector]:
@@ -61,17 +59,6 @@ def numpy_cv2_baseline(image: np.ndarray, controls: list[ControlVector]) -> np.n
         dx += c.d0 * g * ux
         dy += c.d0 * g * uy
     return cv2.remap(image, xs - dx, ys - dy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-
-
-def median_ms(fn: Callable[[], object], repeats: int, warmup: int = 2) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - start) * 1000)
-    return statistics.median(times)
 
 
 def main() -> None:
