@@ -56,3 +56,22 @@ def pytest_runtest_makereport(item, call):
         if any(words in reason for words in _MISSING_EXTRA):
             report.outcome = "failed"
             report.longrepr = f"ELASTICGL_REQUIRE_EXTRAS is set but: {reason}"
+
+
+@pytest.fixture
+def gl_objects_made(monkeypatch) -> list[object]:
+    """Every texture, buffer, framebuffer, program and vertex array made during the test;
+    after the owner's ``close()``, each must be released (an ``InvalidObject``)."""
+    import moderngl
+
+    made: list[object] = []
+    for name in ("texture", "buffer", "framebuffer", "program", "vertex_array"):
+        original = getattr(moderngl.Context, name)
+
+        def recording(self, *args, _original=original, **kwargs):
+            obj = _original(self, *args, **kwargs)
+            made.append(obj)
+            return obj
+
+        monkeypatch.setattr(moderngl.Context, name, recording)
+    return made

@@ -264,21 +264,10 @@ def test_image_larger_than_max_texture_size_is_a_user_error(gl):
         gl.pipeline.check_image(big)
 
 
-def test_close_releases_every_gl_object(monkeypatch):
-    import moderngl
-
+def test_close_releases_every_gl_object(gl_objects_made):
     from elasticgl.renderer import Renderer
 
-    made: list[object] = []
-    for name in ("texture", "buffer", "framebuffer", "program", "vertex_array"):
-        original = getattr(moderngl.Context, name)
-
-        def recording(self, *args, _original=original, **kwargs):
-            obj = _original(self, *args, **kwargs)
-            made.append(obj)
-            return obj
-
-        monkeypatch.setattr(moderngl.Context, name, recording)
+    made = gl_objects_made
     r = Renderer()
     image = np.zeros((20, 30, 3), np.uint8)
     r.warp(image, [ControlVector(10, 10, 4, 2, angle=0)])

@@ -574,19 +574,8 @@ def test_png_and_recording(display, files, tmp_path, monkeypatch):
 
 
 @pytest.mark.window
-def test_close_releases_every_gl_object(display, files, monkeypatch):
-    import moderngl
-
-    made: list[object] = []
-    for name in ("texture", "buffer", "framebuffer", "program", "vertex_array"):
-        original = getattr(moderngl.Context, name)
-
-        def recording(self, *args, _original=original, **kwargs):
-            obj = _original(self, *args, **kwargs)
-            made.append(obj)
-            return obj
-
-        monkeypatch.setattr(moderngl.Context, name, recording)
+def test_close_releases_every_gl_object(display, files, gl_objects_made):
+    made = gl_objects_made
     image_path, _ = files
     window = open_window(image_path)
     c = CONTROLS[0]
