@@ -75,3 +75,26 @@ def gl_objects_made(monkeypatch) -> list[object]:
 
         monkeypatch.setattr(moderngl.Context, name, recording)
     return made
+
+
+def _smooth_image(
+    rng: np.random.Generator, shape: tuple[int, int], channels: int = 3
+) -> np.ndarray:
+    """A band-limited random uint8 image: |grad| stays well under 8 levels per pixel, so a
+    position error e moves a colour by less than 8 e (tests/test_renderer.py's bound)."""
+    height, width = shape
+    ys, xs = np.mgrid[0:height, 0:width]
+    out = np.zeros((height, width, channels))
+    for ch in range(channels):
+        acc = np.full((height, width), 128.0)
+        for _ in range(4):
+            fx, fy = rng.uniform(-0.04, 0.04, 2)
+            acc += rng.uniform(10, 25) * np.sin(2 * np.pi * (fx * xs + fy * ys) + rng.uniform(0, 6))
+        out[..., ch] = acc
+    return np.clip(np.round(out), 0, 255).astype(np.uint8)
+
+
+@pytest.fixture
+def smooth_image():
+    """``smooth_image(rng, (H, W), channels=3)``: see :func:`_smooth_image`."""
+    return _smooth_image

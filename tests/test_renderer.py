@@ -33,20 +33,6 @@ from elasticgl.scene import load_scene
 pytestmark = pytest.mark.gl
 
 
-def smooth_image(rng: np.random.Generator, shape: tuple[int, int], channels: int = 3) -> np.ndarray:
-    """A band-limited random image: |grad| stays well under 8 levels per pixel."""
-    height, width = shape
-    ys, xs = np.mgrid[0:height, 0:width]
-    out = np.zeros((height, width, channels))
-    for ch in range(channels):
-        acc = np.full((height, width), 128.0)
-        for _ in range(4):
-            fx, fy = rng.uniform(-0.04, 0.04, 2)
-            acc += rng.uniform(10, 25) * np.sin(2 * np.pi * (fx * xs + fy * ys) + rng.uniform(0, 6))
-        out[..., ch] = acc
-    return np.clip(np.round(out), 0, 255).astype(np.uint8)
-
-
 def random_scene(
     rng: np.random.Generator, count: int, shape: tuple[int, int]
 ) -> list[ControlVector]:
@@ -125,7 +111,7 @@ def test_exact_path_matches_reference_inverse(gl, rng):
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_warp_matches_reference_on_random_scenes(gl, seed):
+def test_warp_matches_reference_on_random_scenes(gl, seed, smooth_image):
     rng = np.random.default_rng(100 + seed)
     shape = (64, 80)
     image = smooth_image(rng, shape)
@@ -136,7 +122,7 @@ def test_warp_matches_reference_on_random_scenes(gl, seed):
     assert np.abs(gpu - ref).max() <= 2.0
 
 
-def test_rgba_input_keeps_alpha_and_shape(gl, rng):
+def test_rgba_input_keeps_alpha_and_shape(gl, rng, smooth_image):
     image = smooth_image(rng, (40, 50), channels=4)
     controls = [ControlVector(25, 20, 8, 5, angle=30)]
     out = gl.warp(image, controls)
@@ -215,7 +201,7 @@ def test_figure3_displaced_area_grows_with_sigma(gl):
     assert areas[1] > areas[0] * 1.5
 
 
-def test_anisotropic_sigma_q_on_gpu(gl, rng):
+def test_anisotropic_sigma_q_on_gpu(gl, rng, smooth_image):
     shape = (64, 64)
     image = smooth_image(rng, shape)
     narrow = [ControlVector(32, 32, 14, 8, angle=0, sigma_q=5)]
@@ -231,7 +217,7 @@ def test_anisotropic_sigma_q_on_gpu(gl, rng):
     )
 
 
-def test_vectors_only_uploaded_when_changed(gl, rng):
+def test_vectors_only_uploaded_when_changed(gl, rng, smooth_image):
     image = smooth_image(rng, (32, 32))
     controls = [ControlVector(16, 16, 6, 3, angle=0)]
     gl.warp(image, controls)
@@ -359,7 +345,7 @@ def test_field_grid_fits_the_texture_limit(gl, monkeypatch):
     assert max(grid.columns, grid.rows) <= 64
 
 
-def test_pipeline_sets_the_state_it_needs(gl, rng):
+def test_pipeline_sets_the_state_it_needs(gl, rng, smooth_image):
     # a window may leave blending and a scissor on (its UI); the result must not change
     import moderngl
 

@@ -49,20 +49,6 @@ def display() -> None:
         pytest.skip(problem)
 
 
-def smooth_image(seed: int = 3) -> np.ndarray:
-    """A band-limited image: |grad| well under 8 levels per pixel."""
-    rng = np.random.default_rng(seed)
-    ys, xs = np.mgrid[0:H, 0:W]
-    out = np.zeros((H, W, 3))
-    for ch in range(3):
-        acc = np.full((H, W), 128.0)
-        for _ in range(4):
-            fx, fy = rng.uniform(-0.04, 0.04, 2)
-            acc += rng.uniform(10, 25) * np.sin(2 * np.pi * (fx * xs + fy * ys) + rng.uniform(0, 6))
-        out[..., ch] = acc
-    return np.clip(np.round(out), 0, 255).astype(np.uint8)
-
-
 CONTROLS = (
     ControlVector(60.0, 50.0, 12.0, 6.0, angle=30.0),
     ControlVector(110.0, 70.0, 10.0, 5.0, angle=200.0, sigma_q=7.0),
@@ -70,9 +56,9 @@ CONTROLS = (
 
 
 @pytest.fixture
-def files(tmp_path: Path) -> tuple[Path, Path]:
+def files(tmp_path: Path, smooth_image) -> tuple[Path, Path]:
     image_path = tmp_path / "face.png"
-    write_image(image_path, smooth_image())
+    write_image(image_path, smooth_image(np.random.default_rng(3), (H, W)))
     scene_path = tmp_path / "face.toml"
     save_scene(scene_path, CONTROLS, image="face.png")
     return image_path, scene_path
