@@ -41,12 +41,12 @@ import numpy as np
 from PIL import Image
 
 from elasticgl.animate import FrameRenderer, place_presets, render_animation, write_frames
-from elasticgl.imageio import read_image
-from elasticgl.landmarks import sample_landmarks
-from elasticgl.renderer import Renderer
+from elasticgl.io.images import read_image
+from elasticgl.face.landmarks import sample_landmarks
+from elasticgl.gpu.renderer import Renderer
 from elasticgl.resources import data_dir
-from elasticgl.timeline import Timeline
-from elasticgl.video import open_video
+from elasticgl.io.timeline import Timeline
+from elasticgl.io.video import open_video
 
 FPS = 24
 

@@ -12,7 +12,7 @@ For each size and level count it prints the median ms per frame of
                  stays cached while the vectors do not change)
   - warp+detail  Pipeline.render() with both passes, no readback
   - readback     reading the RGBA8 result back to NumPy
-  - numpy ref    elasticgl.reference.transfer_detail (float64, pyramids of target, source
+  - numpy ref    elasticgl.core.reference.transfer_detail (float64, pyramids of target, source
                  and mask every call)
 and the ratio numpy ref / (detail + readback). Medians over --repeats after warm-up (the
 reference: a third as many); the four per-frame GPU timings are taken round-robin. This
@@ -30,7 +30,7 @@ import numpy as np
 
 import elasticgl
 from elasticgl import ControlVector, reference
-from elasticgl.passes import DetailPass
+from elasticgl.gpu.passes import DetailPass
 from timing import median_ms
 
 

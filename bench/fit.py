@@ -1,4 +1,4 @@
-"""Benchmark of `elasticgl.fit`: time to fit 68 landmarks, with the residuals.
+"""Benchmark of `elasticgl.face.fit`: time to fit 68 landmarks, with the residuals.
 
     python bench/fit.py [--repeats 9] [--blas-threads N] [--write-pair DIR]
 
@@ -43,13 +43,13 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from elasticgl.face_frame import Similarity  # noqa: E402
-from elasticgl.fit import FitResult, fit  # noqa: E402
-from elasticgl.landmarks import sample_landmarks, save_landmarks  # noqa: E402
-from elasticgl.presets import Anchor, Preset, PresetVector  # noqa: E402
-from elasticgl.reference import displacement  # noqa: E402
+from elasticgl.face.frame import Similarity  # noqa: E402
+from elasticgl.face.fit import FitResult, fit  # noqa: E402
+from elasticgl.face.landmarks import sample_landmarks, save_landmarks  # noqa: E402
+from elasticgl.face.presets import Anchor, Preset, PresetVector  # noqa: E402
+from elasticgl.core.reference import displacement  # noqa: E402
 from elasticgl.resources import data_dir  # noqa: E402
-from elasticgl.scene import load_scene  # noqa: E402
+from elasticgl.io.scene import load_scene  # noqa: E402
 
 
 def smile_pair() -> tuple[np.ndarray, np.ndarray]:
@@ -115,8 +115,8 @@ def write_pair(folder: Path) -> None:
     moved landmarks get :data:`HEAD_MOTION`, as if the head had moved between the shots.
     """
     from elasticgl import Renderer
-    from elasticgl.fit import _warp_affine
-    from elasticgl.imageio import read_image, write_image
+    from elasticgl.face.fit import _warp_affine
+    from elasticgl.io.images import read_image, write_image
 
     folder.mkdir(parents=True, exist_ok=True)
     _neutral, expressive = smile_pair()
@@ -146,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
         write_pair(args.write_pair)
         return 0
     threads = os.environ.get("OMP_NUM_THREADS", "default")
-    print(f"elasticgl.fit, 68 landmarks, median of {args.repeats} (BLAS threads: {threads})")
+    print(f"elasticgl.face.fit, 68 landmarks, median of {args.repeats} (BLAS threads: {threads})")
     neutral, smile = smile_pair()
     run("smile scene", neutral, smile, args.repeats)
     run("smile, N=12", neutral, smile, args.repeats, vectors=12)

@@ -2,8 +2,8 @@
 
     python bench/preview.py [--size 512] [--frames 60] [--scene]
 
-Drives :class:`elasticgl.window.Window` (real glfw, vsync off) with synthetic events, the way
-a user would: a canvas of SIZE x SIZE window units beside the panel, showing the bundled
+Drives :class:`elasticgl.apps.preview.window.Window` (real glfw, vsync off) with
+synthetic events, the way a user would: a canvas of SIZE x SIZE window units beside the panel, showing the bundled
 portrait cropped to SIZE x SIZE with the happy preset (``--scene``: the bundled smile scene,
 which has no detail section). Without a display it re-runs itself under ``xvfb-run -a``.
 
@@ -50,11 +50,11 @@ def main() -> int:
 
     import glfw
 
-    from elasticgl.gl import renderer_string
-    from elasticgl.imageio import read_image
-    from elasticgl.landmarks import sample_landmarks
+    from elasticgl.gpu.gl import renderer_string
+    from elasticgl.io.images import read_image
+    from elasticgl.face.landmarks import sample_landmarks
     from elasticgl.resources import data_dir
-    from elasticgl.window import PANEL_WIDTH, Window
+    from elasticgl.apps.preview.window import PANEL_WIDTH, Window
 
     side = args.size
     image = read_image(data_dir() / "hopper.jpg")  # 512x600

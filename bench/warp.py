@@ -23,8 +23,8 @@ import numpy as np
 
 import elasticgl
 from elasticgl import ControlVector
-from elasticgl.passes import CopyPass
-from elasticgl.pipeline import resolve_field_step
+from elasticgl.gpu.passes import CopyPass
+from elasticgl.core.controls import resolve_field_step
 from timing import median_ms
 
 

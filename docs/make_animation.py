@@ -19,11 +19,11 @@ import numpy as np
 from PIL import Image
 
 from elasticgl.animate import frames, write_frames
-from elasticgl.imageio import read_image
-from elasticgl.landmarks import sample_landmarks
+from elasticgl.io.images import read_image
+from elasticgl.face.landmarks import sample_landmarks
 from elasticgl.resources import data_dir
-from elasticgl.timeline import Timeline
-from elasticgl.video import open_video
+from elasticgl.io.timeline import Timeline
+from elasticgl.io.video import open_video
 
 #: The face in the sample (x0, y0, x1, y1), and the size it is scaled to (0.75x).
 CROP = (120, 96, 408, 432)

@@ -14,9 +14,9 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from elasticgl import Renderer
-from elasticgl.imageio import read_image, write_image
+from elasticgl.io.images import read_image, write_image
 from elasticgl.resources import data_dir
-from elasticgl.scene import load_scene
+from elasticgl.io.scene import load_scene
 
 OUT = Path(__file__).resolve().parent / "images" / "detail_triptych.png"
 TOP, BOTTOM, LEFT, RIGHT = 160, 330, 170, 370  # cheeks, mouth and chin

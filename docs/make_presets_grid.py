@@ -17,10 +17,10 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from elasticgl import Renderer, find_folds
-from elasticgl.face_frame import canonical_to_image
-from elasticgl.imageio import read_image, write_image
-from elasticgl.landmarks import bundled_faces, load_landmarks
-from elasticgl.presets import load_preset
+from elasticgl.face.frame import canonical_to_image
+from elasticgl.io.images import read_image, write_image
+from elasticgl.face.landmarks import bundled_faces, load_landmarks
+from elasticgl.face.presets import load_preset
 
 OUT = Path(__file__).resolve().parent / "images" / "presets_grid.png"
 PRESETS = ("neutral", "happy", "sad", "surprise", "anger", "fear", "disgust")

@@ -27,8 +27,8 @@ def main() -> int:
         cmd = ["xvfb-run", "-a", "-s", "-screen 0 1600x1000x24", sys.executable, *sys.argv]
         return subprocess.call(cmd, env=env)
 
-    from elasticgl.imageio import write_image
-    from elasticgl.window import open_preview
+    from elasticgl.io.images import write_image
+    from elasticgl.apps.preview.window import open_preview
 
     window = open_preview(size=(1180, 720), visible=True, vsync=False)
     try:

@@ -12,10 +12,10 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from elasticgl import Renderer
-from elasticgl.imageio import read_image, write_image
-from elasticgl.overlay import draw_controls
+from elasticgl.io.images import read_image, write_image
+from elasticgl.io.overlay import draw_controls
 from elasticgl.resources import data_dir
-from elasticgl.scene import load_scene
+from elasticgl.io.scene import load_scene
 
 OUT = Path(__file__).resolve().parent / "images"
 

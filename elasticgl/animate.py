@@ -1,7 +1,7 @@
 """Expression animation: the frames of a timeline, and a video of them (METHOD.md E6).
 
     from elasticgl.animate import frames, render_animation
-    from elasticgl.timeline import Timeline
+    from elasticgl.io.timeline import Timeline
 
     timeline = Timeline.from_presets(["happy"], duration=2.0, loop="ping-pong")
     render_animation(image, timeline, "happy.mp4", fps=24, landmarks=points)
@@ -12,7 +12,7 @@
 Each preset of the timeline is placed once, at intensity 1, on the face's landmarks. For a
 frame at time ``t`` every preset's vectors get ``d0`` times its weight
 ``Timeline.weights(t)`` and the frame renders their union: displacement is a sum, so the
-union is the blend (:func:`elasticgl.presets.combine`). The detail pass takes one photo,
+union is the blend (:func:`elasticgl.face.presets.combine`). The detail pass takes one photo,
 that of the preset with the largest ``weight * strength``, at ``strength * weight``.
 A negative weight (a key with ``intensity < 0``) turns that preset's vectors around.
 
@@ -37,16 +37,16 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .controls import ControlVector
-from .errors import UserError
-from .pipeline import FieldStep
-from .presets import PlacedExpression, Preset, combine, load_preset
-from .progress import ProgressBar
-from .timeline import NEUTRAL, Timeline
-from .video import VideoWriter, open_video
+from elasticgl.core.controls import ControlVector
+from elasticgl.errors import UserError
+from elasticgl.core.controls import FieldStep
+from elasticgl.face.presets import PlacedExpression, Preset, combine, load_preset
+from elasticgl.io.progress import ProgressBar
+from elasticgl.io.timeline import NEUTRAL, Timeline
+from elasticgl.io.video import VideoWriter, open_video
 
 if TYPE_CHECKING:
-    from .renderer import Renderer
+    from elasticgl.gpu.renderer import Renderer
 
 #: Frames per second when neither the caller nor the timeline says.
 DEFAULT_FPS = 24.0
@@ -70,15 +70,15 @@ def place_presets(
     Parameters
     ----------
     names
-        Preset names (a timeline's :attr:`~elasticgl.timeline.Timeline.presets`);
+        Preset names (a timeline's :attr:`~elasticgl.io.timeline.Timeline.presets`);
         ``"neutral"`` is skipped (it has no vectors).
     landmarks
         (68, 2) landmarks of the face, pixels; may be None when every name is given as a
-        :class:`~elasticgl.presets.PlacedExpression` in ``presets``.
+        :class:`~elasticgl.face.presets.PlacedExpression` in ``presets``.
     presets
-        Name -> a :class:`~elasticgl.presets.Preset` (placed here) or an already placed
+        Name -> a :class:`~elasticgl.face.presets.Preset` (placed here) or an already placed
         expression (used as it is). Names not in it are loaded with
-        :func:`~elasticgl.presets.load_preset` (a bundled name or a ``.toml`` path).
+        :func:`~elasticgl.face.presets.load_preset` (a bundled name or a ``.toml`` path).
     detail
         False: place without the detail pass (``--no-detail``).
     image_path
@@ -148,7 +148,7 @@ class _Union:
     ) -> tuple[tuple[ControlVector, ...], Any, float]:
         """(controls, the intensity-1 detail spec or None, its weight) for ``weights``.
 
-        The controls are :func:`~elasticgl.presets.combine`'s; the detail is chosen by its
+        The controls are :func:`~elasticgl.face.presets.combine`'s; the detail is chosen by its
         rule (largest ``weight * strength``, the first on a tie) but returned unscaled, so
         that its cached pyramids are reused from frame to frame.
         """
@@ -200,7 +200,7 @@ class FrameRenderer:
 
     It drives ``renderer.pipeline`` directly, so that the detail strength changes per
     frame without rebuilding the detail pyramids: each detail spec is set up once by a
-    still :meth:`Renderer.render <elasticgl.renderer.Renderer.render>`, which also keeps
+    still :meth:`Renderer.render <elasticgl.gpu.renderer.Renderer.render>`, which also keeps
     the renderer's own cache right. Other renders on the same renderer between frames are
     fine: the image and the detail source are set again, and a frame overwritten before
     it was read is rendered again.
@@ -291,21 +291,21 @@ def frames(
     image
         The neutral face: uint8 ndarray (H, W, 3) or (H, W, 4).
     timeline
-        Which presets, at what weight, when (:class:`elasticgl.timeline.Timeline`).
+        Which presets, at what weight, when (:class:`elasticgl.io.timeline.Timeline`).
     fps
         Frames per second: the frames are at ``timeline.frame_times(fps)``.
     landmarks
         (68, 2) landmarks of the face, pixels (needed to place presets).
     presets
         As :func:`place_presets`: name -> Preset or PlacedExpression; other names are
-        loaded by :func:`~elasticgl.presets.load_preset`.
+        loaded by :func:`~elasticgl.face.presets.load_preset`.
     renderer
-        A :class:`~elasticgl.renderer.Renderer` to use; None: one is made for the
+        A :class:`~elasticgl.gpu.renderer.Renderer` to use; None: one is made for the
         iteration and closed when it ends (or the generator is closed).
     detail
         False: no detail pass.
     iterations, field_step
-        As :meth:`Renderer.warp <elasticgl.renderer.Renderer.warp>`.
+        As :meth:`Renderer.warp <elasticgl.gpu.renderer.Renderer.warp>`.
     image_path
         The image's file, if known (see :func:`place_presets`).
 
@@ -342,7 +342,7 @@ def _generate(
 ) -> Generator[np.ndarray, None, None]:
     own = renderer is None
     if renderer is None:
-        from .renderer import Renderer
+        from elasticgl.gpu.renderer import Renderer
 
         renderer = Renderer()
     try:
@@ -414,8 +414,8 @@ def render_animation(
 ) -> int:
     """Render ``timeline`` over ``image`` into the video file (or folder) ``output``.
 
-    Frames stream from :func:`frames` into :func:`elasticgl.video.open_video` (the path's
-    extension picks the format) one at a time, with a :class:`~elasticgl.progress.ProgressBar`.
+    Frames stream from :func:`frames` into :func:`elasticgl.io.video.open_video` (the path's
+    extension picks the format) one at a time, with a :class:`~elasticgl.io.progress.ProgressBar`.
 
     Parameters
     ----------

@@ -1,7 +1,7 @@
 // The elastic force of METHOD.md 1.2-1.3 with E1, summed over the control vectors.
 // Needs MAX_CONTROLS (a define injected from Python: the uniform block's capacity).
 //
-// Each vector is two vec4 in std140 (packed by elasticgl.controls.pack_std140):
+// Each vector is two vec4 in std140 (packed by elasticgl.core.controls.pack_std140):
 //   a = (P1.x, P1.y, u.x, u.y)
 //   b = (1 / (2 sigma_i^2), 1 / (2 sigma_q^2), d0, (cutoff radius)^2)
 layout(std140) uniform Controls {

@@ -23,7 +23,7 @@ def rng() -> np.random.Generator:
 @pytest.fixture(scope="session")
 def renderer():
     """One headless Renderer for the session. No context is a failure, never a skip."""
-    from elasticgl.renderer import Renderer
+    from elasticgl.gpu.renderer import Renderer
 
     try:
         r = Renderer()

@@ -29,12 +29,12 @@ from elasticgl.animate import (
     render_animation,
     write_frames,
 )
-from elasticgl.cli import main
+from elasticgl.apps.cli import main
 from elasticgl.errors import UserError
-from elasticgl.landmarks import sample_landmarks, save_landmarks
+from elasticgl.face.landmarks import sample_landmarks, save_landmarks
 from elasticgl.resources import data_dir
-from elasticgl.timeline import Key, Timeline
-from elasticgl.video import open_video, read_frames
+from elasticgl.io.timeline import Key, Timeline
+from elasticgl.io.video import open_video, read_frames
 
 pytestmark = pytest.mark.gl
 

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from elasticgl import reference
-from elasticgl.cli import main
-from elasticgl.imageio import read_image
+from elasticgl.core import reference
+from elasticgl.apps.cli import main
+from elasticgl.io.images import read_image
 from elasticgl.resources import data_dir
-from elasticgl.scene import load_scene
+from elasticgl.io.scene import load_scene
 
 pytestmark = pytest.mark.gl
 
@@ -208,9 +208,9 @@ def test_bad_input_is_one_line_exit_2_no_traceback(small, setup, args, message):
 
 def test_too_large_image_is_a_user_error(small, monkeypatch, capsys):
     tmp, _ = small
-    import elasticgl.pipeline
+    import elasticgl.gpu.pipeline
 
-    monkeypatch.setattr(elasticgl.pipeline, "max_texture_size", lambda ctx: 16)
+    monkeypatch.setattr(elasticgl.gpu.pipeline, "max_texture_size", lambda ctx: 16)
     assert main(["render", str(tmp / "in.png"), "-o", str(tmp / "o.png")]) == 2
     err = capsys.readouterr().err
     assert "in.png" in err and "GL_MAX_TEXTURE_SIZE" in err

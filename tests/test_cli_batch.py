@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from elasticgl.cli import main
-from elasticgl.imageio import read_image
+from elasticgl.apps.cli import main
+from elasticgl.io.images import read_image
 
 pytestmark = pytest.mark.gl
 

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from elasticgl.cli import main
-from elasticgl.imageio import read_image
-from elasticgl.landmarks import bundled_faces, detector_available, load_landmarks
-from elasticgl.presets import bundled_preset_names
+from elasticgl.apps.cli import main
+from elasticgl.io.images import read_image
+from elasticgl.face.landmarks import bundled_faces, detector_available, load_landmarks
+from elasticgl.face.presets import bundled_preset_names
 
 pytestmark = pytest.mark.gl
 

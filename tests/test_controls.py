@@ -7,14 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from elasticgl import reference
-from elasticgl.controls import (
+from elasticgl.core import reference
+from elasticgl.core.controls import (
     CUTOFF_SIGMAS,
     ControlVector,
     auto_field_step,
-    find_folds,
     pack_std140,
 )
+from elasticgl.core.folds import find_folds
 
 
 def test_angle_direction_is_counter_clockwise_on_screen():

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from elasticgl import reference as ref
-from elasticgl.cli import main
-from elasticgl.detail import (
+from elasticgl.core import grid
+from elasticgl.core import reference as ref
+from elasticgl.apps.cli import main
+from elasticgl.face.detail import (
     DEFAULT_FEATHER,
     DetailSpec,
     Region,
@@ -20,9 +21,9 @@ from elasticgl.detail import (
     rasterize_mask,
 )
 from elasticgl.errors import UserError
-from elasticgl.face_frame import Similarity
+from elasticgl.face.frame import Similarity
 from elasticgl.resources import data_dir
-from elasticgl.scene import load_scene
+from elasticgl.io.scene import load_scene
 
 SQUARE = [[10.0, 10.0], [30.0, 10.0], [30.0, 30.0], [10.0, 30.0]]
 
@@ -100,7 +101,7 @@ def test_align_source_undoes_a_known_similarity(scale):
     true = Similarity(scale, math.radians(12.0), (9.0, -4.0))  # target -> source
     # a source photo: the target seen through `true` (sampled where the source pixels are)
     src_h, src_w = int(60 * scale) + 8, int(70 * scale) + 8
-    source_positions = true.inverse().apply(ref.pixel_centres((src_h, src_w)))
+    source_positions = true.inverse().apply(grid.pixel_centres((src_h, src_w)))
     source = np.round(ref.bilinear_sample(target, source_positions)).astype(np.uint8)
     points_target = np.array([[20.0, 20.0], [50.0, 22.0], [35.0, 45.0]])
     points_source = true.apply(points_target)

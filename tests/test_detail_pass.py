@@ -21,15 +21,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from elasticgl import reference as ref
-from elasticgl.controls import ControlVector
-from elasticgl.gl import load_program, release
-from elasticgl.imageio import read_image
-from elasticgl.passes import DetailPass
-from elasticgl.passes.detail import working_boxes
-from elasticgl.pipeline import Pipeline
+from elasticgl.core import reference as ref
+from elasticgl.core.controls import ControlVector
+from elasticgl.gpu.gl import load_program, release
+from elasticgl.io.images import read_image
+from elasticgl.gpu.passes import DetailPass
+from elasticgl.gpu.passes.detail import working_boxes
+from elasticgl.gpu.pipeline import Pipeline
 from elasticgl.resources import data_dir
-from elasticgl.scene import load_scene
+from elasticgl.io.scene import load_scene
 
 pytestmark = pytest.mark.gl
 

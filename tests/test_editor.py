@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from elasticgl.controls import ControlVector
-from elasticgl.editor import (
+from elasticgl.core.controls import ControlVector
+from elasticgl.apps.preview.editor import (
     D0_STEP,
     POINT,
     RING,

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from elasticgl import face_frame as ff
-from elasticgl import landmarks as lm
+from elasticgl.face import frame as ff
+from elasticgl.face import landmarks as lm
 from elasticgl.errors import UserError
 
 

@@ -1,4 +1,4 @@
-"""Tests for elasticgl.fit: control vectors fitted from an example pair (METHOD.md E4)."""
+"""Tests for elasticgl.face.fit: control vectors fitted from an example pair (METHOD.md E4)."""
 
 from __future__ import annotations
 
@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 import elasticgl
-from elasticgl import cli
-from elasticgl.controls import find_folds
+from elasticgl.apps import cli
+from elasticgl.core.folds import find_folds
 from elasticgl.errors import UserError
-from elasticgl.face_frame import Similarity, interocular_distance
-from elasticgl.fit import MIN_JACOBIAN_DET, SIGMA_SET, STABLE_WEIGHTS, FitResult, fit
-from elasticgl.imageio import read_image, write_image
-from elasticgl.landmarks import (
+from elasticgl.face.frame import Similarity, interocular_distance
+from elasticgl.face.fit import MIN_JACOBIAN_DET, SIGMA_SET, STABLE_WEIGHTS, FitResult, fit
+from elasticgl.io.images import read_image, write_image
+from elasticgl.face.landmarks import (
     JAW,
     LEFT_BROW,
     MOUTH_OUTER,
@@ -22,8 +22,8 @@ from elasticgl.landmarks import (
     sample_landmarks,
     save_landmarks,
 )
-from elasticgl.presets import Anchor, Preset, PresetVector, load_preset, save_preset
-from elasticgl.reference import displacement
+from elasticgl.face.presets import Anchor, Preset, PresetVector, load_preset, save_preset
+from elasticgl.core.reference import displacement
 from elasticgl.resources import data_dir
 
 HOPPER = data_dir() / "hopper.jpg"

@@ -6,7 +6,7 @@ import itertools
 
 import pytest
 
-from elasticgl.gl import ShaderError, load_program, preprocess, release
+from elasticgl.gpu.gl import ShaderError, load_program, preprocess, release
 from elasticgl.resources import shader_dir
 
 pytestmark = pytest.mark.gl

@@ -7,7 +7,7 @@ import pytest
 from PIL import Image
 
 from elasticgl.errors import UserError
-from elasticgl.imageio import atomic_output, check_not_input, read_image, to_uint8, write_image
+from elasticgl.io.images import atomic_output, check_not_input, read_image, to_uint8, write_image
 
 
 def test_formats_and_modes(tmp_path, rng):

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from elasticgl import landmarks as lm
+from elasticgl.face import landmarks as lm
 from elasticgl.errors import UserError
-from elasticgl.face_frame import fit_similarity, interocular_distance
-from elasticgl.imageio import read_image, write_image
+from elasticgl.face.frame import fit_similarity, interocular_distance
+from elasticgl.io.images import read_image, write_image
 
 CENTRE_LINE = {8, 27, 28, 29, 30, 33, 51, 57, 62, 66}
 
@@ -132,7 +132,7 @@ def test_sample_landmarks_unknown_name():
 
 
 def test_module_does_not_import_moderngl():
-    code = "import sys, elasticgl.landmarks; print('moderngl' in sys.modules)"
+    code = "import sys, elasticgl.face.landmarks; print('moderngl' in sys.modules)"
     root = Path(__file__).resolve().parent.parent
     out = subprocess.run(
         [sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=True

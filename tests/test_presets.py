@@ -12,12 +12,13 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from elasticgl import presets as ps
-from elasticgl.controls import ControlVector, find_folds
+from elasticgl.face import presets as ps
+from elasticgl.core.controls import ControlVector
+from elasticgl.core.folds import find_folds
 from elasticgl.errors import UserError
-from elasticgl.face_frame import CANONICAL_SHAPE, Similarity, canonical_to_image
-from elasticgl.imageio import read_image
-from elasticgl.landmarks import MIRROR_INDEX, bundled_faces, load_landmarks, mirror_landmarks
+from elasticgl.face.frame import CANONICAL_SHAPE, Similarity, canonical_to_image
+from elasticgl.io.images import read_image
+from elasticgl.face.landmarks import MIRROR_INDEX, bundled_faces, load_landmarks, mirror_landmarks
 
 BUNDLED = ("anger", "disgust", "fear", "happy", "neutral", "sad", "surprise")
 FACES = ("hopper", "astronaut")
@@ -489,7 +490,7 @@ def test_intensity_zero_is_the_identity(gl):
 @pytest.mark.gl
 @pytest.mark.parametrize("face", FACES)
 def test_every_preset_renders_on_both_faces(gl, face):
-    from elasticgl.reference import displacement
+    from elasticgl.core.reference import displacement
 
     image_path, image, points = _face(face)
     height, width = image.shape[:2]

@@ -4,7 +4,7 @@ import io
 
 import pytest
 
-from elasticgl.progress import ProgressBar, format_duration
+from elasticgl.io.progress import ProgressBar, format_duration
 
 
 class FakeClock:

@@ -6,8 +6,9 @@ import math
 
 import numpy as np
 
-from elasticgl import reference
-from elasticgl.controls import ControlVector
+from elasticgl.core import grid
+from elasticgl.core import reference
+from elasticgl.core.controls import ControlVector
 
 
 def test_displacement_matches_equations_3_to_6():
@@ -80,14 +81,14 @@ def test_jacobian_matches_finite_differences(rng):
 def test_inverse_map_inverts_the_forward_map():
     controls = [ControlVector(30, 30, 10, 10, angle=45)]  # d0 = sigma, as the paper's lips
     y = reference.inverse_map((64, 64), controls)
-    x = reference.pixel_centres((64, 64))
+    x = grid.pixel_centres((64, 64))
     forward = y + reference.displacement(y.reshape(-1, 2), controls).reshape(y.shape)
     np.testing.assert_allclose(forward, x, atol=1e-9)
 
 
 def test_bilinear_sample_at_centres_and_between():
     image = np.arange(12, dtype=np.float64).reshape(3, 4, 1)
-    centres = reference.pixel_centres((3, 4))
+    centres = grid.pixel_centres((3, 4))
     np.testing.assert_array_equal(reference.bilinear_sample(image, centres), image)
     mid = reference.bilinear_sample(image, np.array([[1.0, 0.5]]))  # between (0,0) and (1,0)
     np.testing.assert_allclose(mid, [[0.5]])

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from elasticgl import reference as ref
+from elasticgl.core import grid
+from elasticgl.core import reference as ref
 
 SHAPES = [(37, 53), (32, 48), (5, 7), (2, 3)]
 
@@ -36,7 +37,7 @@ def test_reduce_matches_opencv_pyrdown(rng):
 
 @pytest.mark.parametrize("shape", SHAPES)
 def test_expand_keeps_constants_and_reduce_keeps_constants(shape):
-    coarse_shape = ref.pyramid_shapes(shape, 1)[1]
+    coarse_shape = grid.pyramid_shapes(shape, 1)[1]
     np.testing.assert_allclose(ref.expand(np.full(coarse_shape, 7.0), shape), 7.0, atol=1e-12)
     np.testing.assert_allclose(ref.reduce(np.full(shape, 7.0)), 7.0, atol=1e-12)
 
@@ -52,16 +53,16 @@ def test_expand_interpolates_at_odd_pixels_and_smooths_at_even():
 
 @pytest.mark.parametrize("shape", SHAPES)
 def test_pyramid_shapes_halve_rounding_up(shape):
-    levels = ref.max_levels(shape)
+    levels = grid.max_levels(shape)
     pyramid = ref.laplacian_pyramid(np.zeros((*shape, 3)), levels)
-    assert [p.shape[:2] for p in pyramid] == ref.pyramid_shapes(shape, levels)
+    assert [p.shape[:2] for p in pyramid] == grid.pyramid_shapes(shape, levels)
     assert min(pyramid[levels - 1].shape[:2]) >= 2  # every blended level has a border
 
 
 def test_max_levels():
-    assert ref.max_levels((512, 512)) == 9
-    assert ref.max_levels((37, 53)) == 6  # 37 19 10 5 3 2 | 1
-    assert ref.max_levels((1, 100)) == 0
+    assert grid.max_levels((512, 512)) == 9
+    assert grid.max_levels((37, 53)) == 6  # 37 19 10 5 3 2 | 1
+    assert grid.max_levels((1, 100)) == 0
 
 
 @pytest.mark.parametrize("levels", [1, 3, 6])
@@ -93,7 +94,7 @@ def test_full_mask_replaces_the_finest_bands(rng):
     # the blended pyramid is [L_0(S), L_1(S), G_2(T)], so the result differs from the
     # source only by the expanded difference of the residuals
     g_s, g_t = ref.gaussian_pyramid(source, 2)[2], ref.gaussian_pyramid(target, 2)[2]
-    zero = [np.zeros_like(source), np.zeros(ref.pyramid_shapes(source.shape[:2], 1)[1] + (3,))]
+    zero = [np.zeros_like(source), np.zeros(grid.pyramid_shapes(source.shape[:2], 1)[1] + (3,))]
     np.testing.assert_allclose(out - source, ref.collapse([*zero, g_t - g_s]), atol=1e-10)
 
 

@@ -24,11 +24,13 @@ import os
 import numpy as np
 import pytest
 
-from elasticgl import reference
-from elasticgl.controls import ControlVector, find_folds
-from elasticgl.imageio import read_image
+from elasticgl.core import grid
+from elasticgl.core import reference
+from elasticgl.core.controls import ControlVector
+from elasticgl.core.folds import find_folds
+from elasticgl.io.images import read_image
 from elasticgl.resources import data_dir
-from elasticgl.scene import load_scene
+from elasticgl.io.scene import load_scene
 
 pytestmark = pytest.mark.gl
 
@@ -88,7 +90,7 @@ def test_field_and_inverse_residual_meet_the_bounds(gl, seed):
     controls = random_scene(rng, 5, shape)
     positions = gl.inverse_map(shape, controls)  # defaults: auto field step, 3 Newton steps
     y = positions[..., :2].astype(np.float64).reshape(-1, 2)
-    x = reference.pixel_centres(shape).reshape(-1, 2)
+    x = grid.pixel_centres(shape).reshape(-1, 2)
 
     d_shader, nodes = field_the_shader_uses(gl, y)
     node_points = grid_nodes(gl.pipeline.warp_pass.grid)
@@ -157,7 +159,7 @@ def test_far_pixels_unchanged(gl, rng):
     image = rng.integers(0, 256, (96, 128, 3), dtype=np.uint8)  # noise: any shift would show
     c = ControlVector(40, 40, 6, 5, angle=20)
     out = gl.warp(image, [c])
-    centres = reference.pixel_centres((96, 128))
+    centres = grid.pixel_centres((96, 128))
     far = np.hypot(centres[..., 0] - c.x, centres[..., 1] - c.y) > 5 * c.sigma
     np.testing.assert_array_equal(out[far], image[far])
     assert (out[~far] != image[~far]).any()
@@ -251,7 +253,7 @@ def test_image_larger_than_max_texture_size_is_a_user_error(gl):
 
 
 def test_close_releases_every_gl_object(gl_objects_made):
-    from elasticgl.renderer import Renderer
+    from elasticgl.gpu.renderer import Renderer
 
     made = gl_objects_made
     r = Renderer()
@@ -277,7 +279,7 @@ def test_default_newton_steps_converge_for_d0_equal_sigma(gl):
     controls = [ControlVector(40, 40, 10, 10, angle=0)]
     assert gl.inverse_map((80, 80), controls)[..., 2].max() < 0.05
     assert gl.inverse_map((80, 80), controls, iterations=1)[..., 2].max() > 0.05
-    y = reference.pixel_centres((80, 80)).reshape(-1, 2)
+    y = grid.pixel_centres((80, 80)).reshape(-1, 2)
     x = y.copy()
     for _ in range(3):  # three plain fixed-point steps from y0 = x
         y = x - reference.displacement(y, controls)
@@ -289,7 +291,7 @@ def assert_field_bounds(gl, shape: tuple[int, int], controls) -> None:
     """The issue's bounds for the default path: field error < 0.1 px, residual < 0.05 px."""
     positions = gl.inverse_map(shape, controls)
     y = positions[..., :2].astype(np.float64).reshape(-1, 2)
-    x = reference.pixel_centres(shape).reshape(-1, 2)
+    x = grid.pixel_centres(shape).reshape(-1, 2)
     d_shader, _ = field_the_shader_uses(gl, y)
     with np.errstate(under="ignore"):  # norms of vanishing differences
         field_error = np.linalg.norm(d_shader - reference.displacement(y, controls), axis=1)
@@ -311,8 +313,8 @@ def test_field_bound_holds_for_stacked_vectors(gl):
 
 @pytest.mark.parametrize("face", ["hopper", "astronaut"])
 def test_field_bound_holds_for_every_bundled_preset(gl, face):
-    from elasticgl.landmarks import load_landmarks
-    from elasticgl.presets import list_presets
+    from elasticgl.face.landmarks import load_landmarks
+    from elasticgl.face.presets import list_presets
 
     image = read_image(data_dir() / ("hopper.jpg" if face == "hopper" else "astronaut.png"))
     points = load_landmarks(data_dir() / f"{face}.landmarks.json")
@@ -325,7 +327,7 @@ def test_field_bound_holds_for_every_bundled_preset(gl, face):
 def test_missing_egl_is_a_clear_runtime_error(monkeypatch):
     import moderngl
 
-    from elasticgl.renderer import Renderer
+    from elasticgl.gpu.renderer import Renderer
 
     def fail(**kwargs):
         raise Exception("libEGL.so.1: cannot open shared object file")
@@ -336,7 +338,7 @@ def test_missing_egl_is_a_clear_runtime_error(monkeypatch):
 
 
 def test_field_grid_fits_the_texture_limit(gl, monkeypatch):
-    import elasticgl.passes.warp as warp_module
+    import elasticgl.gpu.passes.warp as warp_module
 
     monkeypatch.setattr(warp_module, "max_texture_size", lambda ctx: 64)
     image = np.zeros((8, 60, 3), np.uint8)

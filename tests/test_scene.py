@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from elasticgl.controls import ControlVector
+from elasticgl.core.controls import ControlVector
 from elasticgl.errors import UserError
 from elasticgl.resources import data_dir
-from elasticgl.scene import load_scene, save_scene
+from elasticgl.io.scene import load_scene, save_scene
 
 
 def write(tmp_path, text: str):
@@ -94,7 +94,7 @@ def test_missing_file(tmp_path):
 
 
 def test_save_rebases_the_detail_source_to_the_new_folder(tmp_path):
-    from elasticgl.scene import rebase_detail_table
+    from elasticgl.io.scene import rebase_detail_table
 
     bundled = data_dir() / "hopper_smile_detail.toml"
     scene = load_scene(bundled)

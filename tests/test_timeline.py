@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from elasticgl.errors import UserError
-from elasticgl.timeline import (
+from elasticgl.io.timeline import (
     EASINGS,
     Key,
     Timeline,

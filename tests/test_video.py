@@ -12,7 +12,7 @@ import pytest
 from PIL import Image
 
 from elasticgl.errors import UserError
-from elasticgl.video import open_video, read_frames, read_video_frames
+from elasticgl.io.video import open_video, read_frames, read_video_frames
 
 H, W, N = 48, 64, 10
 
@@ -474,7 +474,7 @@ def test_video_and_frame_folders_honour_the_umask(tmp_path):
     import os
     import stat
 
-    from elasticgl.video import open_video
+    from elasticgl.io.video import open_video
 
     old = os.umask(0o022)
     try:

@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from elasticgl import reference
-from elasticgl.controls import ControlVector
-from elasticgl.imageio import read_image, write_image
-from elasticgl.scene import load_scene, save_scene
+from elasticgl.core import reference
+from elasticgl.core.controls import ControlVector
+from elasticgl.io.images import read_image, write_image
+from elasticgl.io.scene import load_scene, save_scene
 
 W, H = 160, 120  # the test image; the canvas below shows it at 2x
 
@@ -34,7 +34,7 @@ def _problem() -> str | None:
     ):
         return "no DISPLAY or WAYLAND_DISPLAY (run under xvfb-run -a)"
     try:
-        from elasticgl.window import display_problem
+        from elasticgl.apps.preview.window import display_problem
     except ImportError as exc:  # imgui-bundle or glfw missing
         return f"cannot import the window: {exc}"
     return display_problem()
@@ -65,7 +65,7 @@ def files(tmp_path: Path, smooth_image) -> tuple[Path, Path]:
 
 
 def open_window(image_path: Path, **options):
-    from elasticgl.window import PANEL_WIDTH, Window
+    from elasticgl.apps.preview.window import PANEL_WIDTH, Window
 
     options.setdefault("scene", image_path.with_suffix(".toml"))
     window = Window(
@@ -143,8 +143,8 @@ def test_drag_moves_the_point_by_the_dragged_amount_and_the_frame_follows(displa
 
 
 def _handle(window, c):
-    from elasticgl.editor import handle_position
-    from elasticgl.window import MIN_HANDLE
+    from elasticgl.apps.preview.editor import handle_position
+    from elasticgl.apps.preview.window import MIN_HANDLE
 
     return handle_position(c, MIN_HANDLE * window.pixel_ratio[0] / window.letterbox.scale[0])
 
@@ -283,7 +283,7 @@ def _render(cwd: Path, *args: str) -> np.ndarray:
 
 def _open_detail_scene(tmp_path: Path):
     from elasticgl.resources import data_dir
-    from elasticgl.window import Window
+    from elasticgl.apps.preview.window import Window
 
     image_path = data_dir() / "hopper.jpg"
     window = Window(
@@ -356,10 +356,10 @@ def test_a_saved_detail_scene_renders_as_the_window_shows_it(
 def test_preset_saves_landmark_relative_and_never_over_the_bundled_file(display, tmp_path):
     import glfw
 
-    from elasticgl.landmarks import sample_landmarks
-    from elasticgl.presets import load_preset
+    from elasticgl.face.landmarks import sample_landmarks
+    from elasticgl.face.presets import load_preset
     from elasticgl.resources import data_dir, preset_dir
-    from elasticgl.window import Window
+    from elasticgl.apps.preview.window import Window
 
     bundled = (preset_dir() / "happy.toml").read_bytes()
     image_path = data_dir() / "hopper.jpg"
@@ -429,10 +429,10 @@ def test_preset_saves_landmark_relative_and_never_over_the_bundled_file(display,
 def test_ctrl_s_of_a_preset_keeps_its_mirror_pairs_goals_and_anchors(display, tmp_path):
     import glfw
 
-    from elasticgl.landmarks import sample_landmarks
-    from elasticgl.presets import load_preset
+    from elasticgl.face.landmarks import sample_landmarks
+    from elasticgl.face.presets import load_preset
     from elasticgl.resources import data_dir
-    from elasticgl.window import Window
+    from elasticgl.apps.preview.window import Window
 
     original = load_preset("sad")
     assert any(v.mirror for v in original.vectors) and any(v.goal for v in original.vectors)
@@ -474,12 +474,12 @@ def test_ctrl_s_of_a_preset_keeps_its_mirror_pairs_goals_and_anchors(display, tm
 def test_broken_shader_and_bad_scene_edits_show_errors_and_the_window_keeps_running(
     display, files, tmp_path, monkeypatch
 ):
-    import elasticgl.gl
+    import elasticgl.gpu.gl
     from elasticgl.resources import shader_dir
 
     shaders = tmp_path / "shaders"
     shutil.copytree(shader_dir(), shaders)
-    monkeypatch.setattr(elasticgl.gl, "shader_dir", lambda: shaders)
+    monkeypatch.setattr(elasticgl.gpu.gl, "shader_dir", lambda: shaders)
     image_path, scene_path = files
     with open_window(image_path) as window:
         assert window.shader_folder == shaders
@@ -531,7 +531,7 @@ def _write_later(path: Path, text: str) -> None:
 
 @pytest.mark.window
 def test_png_and_recording(display, files, tmp_path, monkeypatch):
-    import elasticgl.video
+    import elasticgl.io.video
 
     image_path, _ = files
     with open_window(image_path) as window:
@@ -552,7 +552,7 @@ def test_png_and_recording(display, files, tmp_path, monkeypatch):
 
         import elasticgl.errors
 
-        monkeypatch.setattr(elasticgl.video, "open_video", no_pyav)
+        monkeypatch.setattr(elasticgl.io.video, "open_video", no_pyav)
         key(window, "R")
         assert not window.recording
         assert window.messages[-1] == ("error", "MP4 needs PyAV: pip install 'elasticgl[video]'")
@@ -601,7 +601,7 @@ def test_preview_without_a_display_is_a_one_line_error(tmp_path):
 
 @pytest.mark.window
 def test_open_preview_defaults(display, files, tmp_path):
-    from elasticgl.window import open_preview
+    from elasticgl.apps.preview.window import open_preview
 
     with open_preview(visible=False, vsync=False, size=(700, 400), output_dir=tmp_path) as w:
         assert w.document.kind == "preset" and w.document.preset.name == "happy"
@@ -643,7 +643,7 @@ def test_hidpi_framebuffer_maps_the_cursor_through_the_pixel_ratio(display, file
 def test_window_and_headless_renderer_share_a_process(display, files):
     # CI runs every test in one process: EGL contexts of the renderer tests live on while
     # the window opens (a GLX window context would then die with BadAccess)
-    from elasticgl.renderer import Renderer
+    from elasticgl.gpu.renderer import Renderer
 
     image_path, _ = files
     with Renderer() as headless:

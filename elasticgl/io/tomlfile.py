@@ -14,8 +14,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from .errors import UserError
-from .imageio import atomic_output
+from elasticgl.errors import UserError
+from elasticgl.io.images import atomic_output
 
 if sys.version_info >= (3, 11):
     import tomllib

@@ -54,8 +54,8 @@ from typing import Any
 import numpy as np
 from PIL import Image, ImageSequence
 
-from .errors import UserError
-from .imageio import give_default_mode, to_uint8
+from elasticgl.errors import UserError
+from elasticgl.io.images import give_default_mode, to_uint8
 
 #: File extensions and the format each selects (a folder is selected by the path's form).
 FORMATS = {
@@ -202,7 +202,7 @@ class VideoWriter:
     def write(self, frame: np.ndarray) -> None:
         """Encode and write one frame: ``uint8`` (H, W, 3) or (H, W, 4), same size each time.
 
-        Other dtypes go through :func:`elasticgl.imageio.to_uint8`. Alpha is dropped for
+        Other dtypes go through :func:`elasticgl.io.images.to_uint8`. Alpha is dropped for
         MP4, WebM and GIF; for the others a frame is converted to the first frame's
         channels. On an error the writer is aborted (no output) and the error re-raised.
         """

@@ -1,11 +1,11 @@
 """Landmark-anchored expression presets (METHOD.md E3, E6).
 
 A preset defines an expression once, relative to the 68-point landmarks, in the canonical
-face frame of :mod:`elasticgl.face_frame` (lengths in interocular distances, IOD; x to the
+face frame of :mod:`elasticgl.face.frame` (lengths in interocular distances, IOD; x to the
 image's right, y down; the subject's right eye at (-0.5, 0)). :meth:`Preset.place` maps it
 onto a face: each vector's point is its anchor on *that face's* landmarks plus an offset,
 and offsets, directions, sigmas and d0 go through the similarity
-:func:`elasticgl.face_frame.canonical_to_image` fitted to the face.
+:func:`elasticgl.face.frame.canonical_to_image` fitted to the face.
 
 The file format (TOML, UTF-8)::
 
@@ -58,7 +58,7 @@ a neutral photo. ``d0`` is then ``reach * max(0, (goal - point) . u)`` in pixels
 by ``max_d0``), computed on the input landmarks before any warp.
 
 ``mirror = true`` makes the twin by flipping the canonical frame left-right: every landmark
-index goes through :data:`elasticgl.landmarks.MIRROR_INDEX`, offsets' x change sign and an
+index goes through :data:`elasticgl.face.landmarks.MIRROR_INDEX`, offsets' x change sign and an
 angle ``a`` becomes ``180 - a``.
 
 Detail regions are placed on the landmarks *after* the global warp (each landmark moved
@@ -78,12 +78,12 @@ from typing import Any
 
 import numpy as np
 
-from .controls import ControlVector
-from .errors import UserError
-from .face_frame import FIT_WEIGHTS, Similarity, canonical_to_image
-from .landmarks import MIRROR_INDEX, N_LANDMARKS, bundled_faces
-from .resources import preset_dir
-from .toml_io import check_keys, get_number, load_toml
+from elasticgl.core.controls import ControlVector
+from elasticgl.errors import UserError
+from elasticgl.face.frame import FIT_WEIGHTS, Similarity, canonical_to_image
+from elasticgl.face.landmarks import MIRROR_INDEX, N_LANDMARKS, bundled_faces
+from elasticgl.resources import preset_dir
+from elasticgl.io.tomlfile import check_keys, get_number, load_toml
 
 #: The preset file format version this module reads and writes.
 PRESET_VERSION = 1
@@ -116,14 +116,14 @@ DETAIL_KEYS = (
 )
 REGION_KEYS = ("points", "mirror", "label")
 POINT_KEYS = ("anchor", "offset")
-#: Detail modes a preset may name (those of :func:`elasticgl.reference.transfer_detail`).
+#: Detail modes a preset may name (those of :func:`elasticgl.core.reference.transfer_detail`).
 DETAIL_MODES = ("rgb", "luma")
 #: Defaults of the ``[detail]`` table.
 DEFAULT_LEVELS = 2
 DEFAULT_MODE = "luma"
 DEFAULT_STRENGTH = 1.0
 #: Default soft edge of detail regions, in IOD (12 px on a face with an 80 px IOD, the
-#: pixel default of :data:`elasticgl.detail.DEFAULT_FEATHER`).
+#: pixel default of :data:`elasticgl.face.detail.DEFAULT_FEATHER`).
 DEFAULT_FEATHER = 0.15
 
 #: Landmarks whose pairs align a detail photo to the target: those the canonical fit uses
@@ -316,7 +316,7 @@ class PresetVector:
     ) -> ControlVector:
         """This vector (not its twin) in pixels on a face with landmarks ``points``.
 
-        ``frame`` is the face's :func:`~elasticgl.face_frame.canonical_to_image`;
+        ``frame`` is the face's :func:`~elasticgl.face.frame.canonical_to_image`;
         ``intensity`` scales ``d0``.
         """
         p1 = self.anchor.position(points) + frame.apply_vectors(np.array(self.offset))
@@ -462,7 +462,7 @@ def parse_vector(table: Any, *, where: str) -> PresetVector:
         label=_label(table, where=where),
     )
     if toward is not None:
-        from .face_frame import CANONICAL_SHAPE
+        from elasticgl.face.frame import CANONICAL_SHAPE
 
         for v in vector.expanded():
             assert v.toward is not None
@@ -661,7 +661,7 @@ class PlacedExpression:
     Attributes
     ----------
     controls : the control vectors in pixels (twins included)
-    detail : an :class:`elasticgl.detail.DetailSpec`, or None (no detail)
+    detail : an :class:`elasticgl.face.detail.DetailSpec`, or None (no detail)
     frame : the face's canonical-to-image similarity (``frame.s`` is about its IOD, px)
     notes : one-line remarks on what was skipped and why (the CLI prints them)
     name : the preset's name (combined expressions join the names with '+')
@@ -760,7 +760,7 @@ def _same_path(a: str | os.PathLike[str] | None, b: str | os.PathLike[str] | Non
 
 def warped_landmarks(points: np.ndarray, controls: Sequence[ControlVector]) -> np.ndarray:
     """Where the global warp takes each landmark: ``T(y) = y + d(y)`` (forward, METHOD 2)."""
-    from .reference import displacement
+    from elasticgl.core.reference import displacement
 
     pts = np.asarray(points, dtype=np.float64)
     if not controls:
@@ -856,8 +856,8 @@ class Preset:
             if detail_photo is not None:
                 notes.append(f"preset {self.name!r} has no [detail] regions: detail photo ignored")
             return None
-        from .imageio import read_image
-        from .landmarks import landmarks_for_image, load_landmarks
+        from elasticgl.io.images import read_image
+        from elasticgl.face.landmarks import landmarks_for_image, load_landmarks
 
         if detail_photo is not None:
             photo: Path = Path(detail_photo)
@@ -921,7 +921,7 @@ class Preset:
 
         Each vector is anchored to its nearest landmark; its offset, sigma, sigma_q and d0
         are converted to IOD and its angle to the canonical frame by the inverse of the
-        face's :func:`~elasticgl.face_frame.canonical_to_image`. Placing the result on the
+        face's :func:`~elasticgl.face.frame.canonical_to_image`. Placing the result on the
         same landmarks gives the same vectors back (to rounding). No ``mirror`` pairs are
         made: every vector is written out.
         """
@@ -1050,13 +1050,13 @@ def _make_detail_spec(
     strength: float,
     origin: str,
 ) -> Any:
-    """The :class:`elasticgl.detail.DetailSpec` for placed regions and alignment pairs.
+    """The :class:`elasticgl.face.detail.DetailSpec` for placed regions and alignment pairs.
 
     ``levels`` and ``first_level`` are at the source's scale; they are shifted here by
     ``round(log2(m))``, ``m`` the alignment's magnification (see the module docstring).
     """
-    from .detail import DetailSpec, Region
-    from .face_frame import fit_similarity
+    from elasticgl.face.detail import DetailSpec, Region
+    from elasticgl.face.frame import fit_similarity
 
     magnification = fit_similarity(source_points, target_points).s
     shift = round(math.log2(magnification)) if magnification > 0 else 0
@@ -1167,7 +1167,7 @@ def list_presets() -> list[Preset]:
 
 def _toml_value(value: Any) -> str:
     """A TOML value on one line: scalars, arrays and inline tables (keys in order)."""
-    from .toml_io import _scalar
+    from elasticgl.io.tomlfile import _scalar
 
     if isinstance(value, Mapping):
         items = ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items())
@@ -1223,7 +1223,7 @@ def save_preset(path: str | os.PathLike[str], preset: Preset) -> None:
 
     A detail photo or landmark path is rewritten relative to the new file's folder.
     """
-    from .imageio import atomic_output
+    from elasticgl.io.images import atomic_output
 
     path = Path(path)
     text = dumps_preset(preset, base=path.resolve().parent)

@@ -28,9 +28,15 @@ from typing import Any
 
 import numpy as np
 
-from .errors import UserError
-from .imageio import WRITE_FORMATS, atomic_output, check_not_input, read_image, write_image
-from .resources import data_dir
+from elasticgl.errors import UserError
+from elasticgl.io.images import (
+    WRITE_FORMATS,
+    atomic_output,
+    check_not_input,
+    read_image,
+    write_image,
+)
+from elasticgl.resources import data_dir
 
 #: Number of points in the iBUG / Multi-PIE layout.
 N_LANDMARKS = 68

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import UserError
+from elasticgl.errors import UserError
 
 try:  # Python >= 3.11
     import tomllib

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import moderngl
 
-from ..gl import load_program, release
+from elasticgl.gpu.gl import load_program, release
 
 
 class CopyPass:

@@ -13,12 +13,13 @@ from typing import TYPE_CHECKING
 import moderngl
 import numpy as np
 
-from .controls import ControlVector
-from .gl import create_context, renderer_string
-from .pipeline import FieldStep, Pipeline
+from elasticgl.core.controls import ControlVector
+from elasticgl.gpu.gl import create_context, renderer_string
+from elasticgl.core.controls import FieldStep
+from elasticgl.gpu.pipeline import Pipeline
 
 if TYPE_CHECKING:
-    from .detail import DetailSpec
+    from elasticgl.face.detail import DetailSpec
 
 
 class Renderer:
@@ -29,7 +30,7 @@ class Renderer:
     Parameters
     ----------
     backend
-        Context backend for :func:`elasticgl.gl.create_context` (default ``"egl"``).
+        Context backend for :func:`elasticgl.gpu.gl.create_context` (default ``"egl"``).
 
     Raises
     ------
@@ -76,10 +77,11 @@ class Renderer:
             Control vectors in pixels.
         iterations
             At most this many Newton steps of the inverse; each pixel stops once its
-            residual is below 1e-3 px (default :data:`elasticgl.pipeline.DEFAULT_NEWTON_STEPS`).
+            residual is below 1e-3 px
+            (default :data:`elasticgl.core.controls.DEFAULT_NEWTON_STEPS`).
         field_step
             ``"auto"`` (default): the force sum is evaluated on a grid whose spacing keeps
-            the bilinear error below :data:`elasticgl.controls.FIELD_TOLERANCE` px;
+            the bilinear error below :data:`elasticgl.core.controls.FIELD_TOLERANCE` px;
             a number: that spacing in pixels; ``"exact"``: evaluated per pixel.
 
         Returns
@@ -103,7 +105,7 @@ class Renderer:
         strength: float = 1.0,
         first_level: int = 0,
     ) -> np.ndarray:
-        """The detail pass alone: :func:`elasticgl.reference.transfer_detail` on the GPU.
+        """The detail pass alone: :func:`elasticgl.core.reference.transfer_detail` on the GPU.
 
         Parameters
         ----------
@@ -149,7 +151,8 @@ class Renderer:
         controls
             Control vectors in pixels.
         detail
-            The detail source, its alignment and regions (:class:`elasticgl.detail.DetailSpec`);
+            The detail source, its alignment and regions
+            (:class:`elasticgl.face.detail.DetailSpec`);
             None renders the warp alone (as :meth:`warp`).
         intensity
             Expression intensity s >= 0 (E6): scales every ``d0`` and the detail strength.

@@ -14,9 +14,15 @@ from dataclasses import dataclass
 
 import moderngl
 
-from ..controls import STD140_BYTES_PER_CONTROL, ControlVector, pack_std140
-from ..gl import compile_all, load_program, max_texture_size, release, uniform_block_capacity
-from ..gl import set_uniform as _set
+from elasticgl.core.controls import STD140_BYTES_PER_CONTROL, ControlVector, pack_std140
+from elasticgl.gpu.gl import (
+    compile_all,
+    load_program,
+    max_texture_size,
+    release,
+    uniform_block_capacity,
+)
+from elasticgl.gpu.gl import set_uniform as _set
 
 _BINDING = 0
 

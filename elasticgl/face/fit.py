@@ -2,7 +2,7 @@
 
 Given the 68 landmarks of a neutral face and of the same face with an expression,
 :func:`fit` finds control vectors whose warp moves the neutral landmarks onto the
-expressive ones, and writes them as a landmark-anchored preset (:mod:`elasticgl.presets`),
+expressive ones, and writes them as a landmark-anchored preset (:mod:`elasticgl.face.presets`),
 so the expression transfers to any other face.
 
 The method, step by step (``docs/fit.md`` has the same in prose):
@@ -67,12 +67,12 @@ from typing import Any
 
 import numpy as np
 
-from .controls import ControlVector
-from .errors import UserError
-from .face_frame import CANONICAL_SHAPE, Similarity, canonical_to_image, fit_similarity
-from .face_frame import interocular_distance as _iod
-from .landmarks import GROUPS, MIRROR_INDEX, N_LANDMARKS
-from .presets import Anchor, Preset, PresetVector
+from elasticgl.core.controls import ControlVector
+from elasticgl.errors import UserError
+from elasticgl.face.frame import CANONICAL_SHAPE, Similarity, canonical_to_image, fit_similarity
+from elasticgl.face.frame import interocular_distance as _iod
+from elasticgl.face.landmarks import GROUPS, MIRROR_INDEX, N_LANDMARKS
+from elasticgl.face.presets import Anchor, Preset, PresetVector
 
 #: Radii of the candidate vectors, in IOD (geometric, x1.5): from the lids' and lips' own
 #: scale (0.08 IOD, about 6 px on an 80 px IOD) to whole-cheek and jaw motion (0.4 IOD).
@@ -140,7 +140,7 @@ class FitResult:
 
     Attributes
     ----------
-    preset : the fitted :class:`~elasticgl.presets.Preset` (canonical frame, IOD units)
+    preset : the fitted :class:`~elasticgl.face.presets.Preset` (canonical frame, IOD units)
     controls : the preset placed on the neutral face (pixels), what the report renders
     neutral : (68, 2) neutral landmarks, pixels
     target : (68, 2) expressive landmarks mapped onto the neutral face by ``head_motion``
@@ -781,7 +781,7 @@ def _check_grid(q: np.ndarray, sigmas: Sequence[float]) -> np.ndarray:
 
 
 def _min_det(controls: Sequence[ControlVector], grid: np.ndarray) -> tuple[float, np.ndarray]:
-    from .reference import jacobian
+    from elasticgl.core.reference import jacobian
 
     if not controls:
         return 1.0, grid[0]
@@ -802,7 +802,7 @@ def _make_fold_free(
     lam: float,
 ) -> tuple[np.ndarray, float, list[str]]:
     """Ridge coefficients for ``chosen`` that keep the warp's determinant >= the bound."""
-    from .reference import jacobian
+    from elasticgl.core.reference import jacobian
 
     penalty = lam * atoms.cost[chosen]
     w = _ridge(gx, gy, mx, my, chosen, penalty)
@@ -965,7 +965,7 @@ def fit(
         placed = preset.place(neutral, use_detail=False)
         fitted = neutral.copy()
         if placed.controls:
-            from .reference import displacement
+            from elasticgl.core.reference import displacement
 
             fitted = neutral + displacement(neutral, placed.controls)
         after = 100 * _rms(target - fitted) / iod_px
@@ -1051,7 +1051,7 @@ def draw_report(
        mapped onto it by the head motion (red) and the fitted motion (cyan arrows from
        each neutral landmark); motions are drawn ``exaggerate`` times their length
        (default: so the largest is about 0.3 IOD, at least x1).
-    2. The fitted control vectors on the neutral photo (:func:`elasticgl.overlay.draw_controls`).
+    2. The fitted control vectors on the neutral photo (:func:`elasticgl.io.overlay.draw_controls`).
     3. The neutral photo warped by the fitted preset (``warped``, rendered by the caller
        with :class:`elasticgl.Renderer`).
     4. The expressive photo, aligned to the neutral one by the head motion.
@@ -1112,7 +1112,7 @@ def draw_report(
             outline=(0, 0, 0, 255),
         )
 
-    from .overlay import draw_controls
+    from elasticgl.io.overlay import draw_controls
 
     zoom = max(1, math.ceil(scale))
     drawn = draw_controls(neutral_image, result.controls, scale=zoom)

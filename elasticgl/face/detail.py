@@ -4,8 +4,8 @@ The paper copies wrinkles and shading from an expressive photo of another person
 warped face, region by region, with a Laplacian pyramid. elasticgl aligns that photo to the
 target first (a least-squares similarity fitted to point pairs, e.g. eye centres, nose tip
 and mouth corners from both faces' landmarks) and selects regions by polygons with a
-feathered edge. The pyramid step itself is :func:`elasticgl.reference.transfer_detail`
-(NumPy) and :class:`elasticgl.passes.DetailPass` (GPU).
+feathered edge. The pyramid step itself is :func:`elasticgl.core.reference.transfer_detail`
+(NumPy) and :class:`elasticgl.gpu.passes.DetailPass` (GPU).
 
 A scene file's detail section::
 
@@ -38,10 +38,11 @@ from typing import Any
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
-from .errors import UserError
-from .face_frame import Similarity, fit_similarity
-from .imageio import read_image
-from .reference import DETAIL_MODES, bilinear_sample, max_levels, pixel_centres, reduce
+from elasticgl.errors import UserError
+from elasticgl.face.frame import Similarity, fit_similarity
+from elasticgl.io.images import read_image
+from elasticgl.core.grid import DETAIL_MODES, max_levels, pixel_centres
+from elasticgl.core.reference import bilinear_sample, reduce
 
 #: Feather radius in pixels when neither the region nor ``[detail]`` gives one: wide
 #: enough that no edge of the region shows in the bundled smile scene (looked at in
@@ -225,8 +226,8 @@ def align_source(
     """Warp ``source_image`` onto the target frame by the similarity fitted to point pairs.
 
     The least-squares similarity ``S`` with ``S(points_source) ~ points_target``
-    (:func:`elasticgl.face_frame.fit_similarity`) is inverted per target pixel centre and
-    the source sampled bilinearly (edge-clamped, :func:`elasticgl.reference.bilinear_sample`).
+    (:func:`elasticgl.face.frame.fit_similarity`) is inverted per target pixel centre and
+    the source sampled bilinearly (edge-clamped, :func:`elasticgl.core.reference.bilinear_sample`).
     Where ``S`` shrinks the source by more than 2, the source is first reduced by the
     pyramid's own ``reduce`` (so it does not alias).
 
@@ -270,7 +271,7 @@ class DetailSpec:
     regions
         Where detail is taken, in target pixels.
     levels, mode, strength, first_level
-        As :func:`elasticgl.reference.transfer_detail`.
+        As :func:`elasticgl.core.reference.transfer_detail`.
     origin
         What error messages name (e.g. ``"scene.toml: [detail]"``).
     """

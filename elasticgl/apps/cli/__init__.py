@@ -12,9 +12,9 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from . import __version__
-from .errors import UserError
-from .resources import data_dir
+from elasticgl import __version__
+from elasticgl.errors import UserError
+from elasticgl.resources import data_dir
 
 #: The bundled sample portrait and its example scene.
 SAMPLE_IMAGE = "hopper.jpg"
@@ -72,7 +72,7 @@ def _field_step(text: str) -> float | str:
 
 def open_renderer():  # type: ignore[no-untyped-def]
     """Make the headless renderer, turning a missing EGL/OpenGL into a one-line error."""
-    from .renderer import Renderer
+    from elasticgl.gpu.renderer import Renderer
 
     try:
         return Renderer()
@@ -197,9 +197,9 @@ def _add_expression_options(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
-    from .imageio import check_not_input, check_output, read_image, write_image
+    from elasticgl.io.images import check_not_input, check_output, read_image, write_image
 
-    from .scene import load_scene
+    from elasticgl.io.scene import load_scene
 
     _check_expression_options(args)
     scene_path: Path | None = args.controls
@@ -228,7 +228,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
     with open_renderer() as renderer:
         result = _render_still(renderer, args, image_path, image, controls, detail)
 
-    from .overlay import draw_controls
+    from elasticgl.io.overlay import draw_controls
 
     if args.overlay:
         result = draw_controls(result, controls, scale=1)
@@ -251,8 +251,8 @@ def _check_expression_options(args: argparse.Namespace) -> None:
 
 def _expression_for(args: argparse.Namespace, image_path: Path, image):  # type: ignore[no-untyped-def]
     """(controls, detail spec or None) that --controls or --preset give for this image."""
-    from .controls import find_folds
-    from .scene import load_scene
+    from elasticgl.core.folds import find_folds
+    from elasticgl.io.scene import load_scene
 
     detail = None
     if args.preset is not None:
@@ -336,8 +336,8 @@ def _add_batch(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:
-    from .imageio import check_not_input, check_output, read_image, write_image
-    from .progress import ProgressBar
+    from elasticgl.io.images import check_not_input, check_output, read_image, write_image
+    from elasticgl.io.progress import ProgressBar
 
     _check_expression_options(args)
     if args.preset is not None and args.landmarks is not None and len(args.images) > 1:
@@ -386,8 +386,8 @@ def _cmd_batch(args: argparse.Namespace) -> int:
 
 def _place_preset(args: argparse.Namespace, image_path: Path, image):  # type: ignore[no-untyped-def]
     """(controls, detail spec or None, preset file) of ``--preset`` on the image's face."""
-    from .landmarks import landmarks_for_image
-    from .presets import load_preset
+    from elasticgl.face.landmarks import landmarks_for_image
+    from elasticgl.face.presets import load_preset
 
     preset = load_preset(args.preset)
     if args.face != 0 and args.landmarks is not None:
@@ -419,7 +419,7 @@ def _add_presets(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_presets(args: argparse.Namespace) -> int:
-    from .presets import list_presets
+    from elasticgl.face.presets import list_presets
 
     presets = list_presets()
     width = max((len(p.name) for p in presets), default=0)
@@ -460,7 +460,7 @@ def _add_landmarks(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_landmarks(args: argparse.Namespace) -> int:
-    from .landmarks import landmarks_command
+    from elasticgl.face.landmarks import landmarks_command
 
     landmarks_command(
         args.image, args.output, overlay=args.overlay, face=args.face, landmarks=args.landmarks
@@ -532,7 +532,7 @@ def _cmd_preview(args: argparse.Namespace) -> int:
     ):
         raise UserError(_NO_DISPLAY.format(reason="no DISPLAY or WAYLAND_DISPLAY is set"))
     try:
-        from .window import open_preview
+        from elasticgl.apps.preview.window import open_preview
     except ImportError as exc:
         raise UserError(
             f"the preview window needs imgui-bundle and glfw ({exc}); "
@@ -540,7 +540,7 @@ def _cmd_preview(args: argparse.Namespace) -> int:
         ) from None
     options: dict[str, object] = {"size": args.size}
     if args.landmarks is not None:
-        from .landmarks import load_landmarks
+        from elasticgl.face.landmarks import load_landmarks
 
         options["landmarks"] = load_landmarks(args.landmarks)
     window = open_preview(args.image, preset=args.preset, scene=args.controls, **options)
@@ -561,7 +561,7 @@ _ANIMATE_SHAPE_FLAGS = ("duration", "ease", "loop", "hold", "intensity")
 
 
 def _add_animate(sub: argparse._SubParsersAction) -> None:
-    from .timeline import EASINGS, LOOP_MODES
+    from elasticgl.io.timeline import EASINGS, LOOP_MODES
 
     p = sub.add_parser(
         "animate",
@@ -661,8 +661,8 @@ def _cmd_animate(args: argparse.Namespace) -> int:
 
 
 def _animate_timeline(args: argparse.Namespace):  # -> Timeline (imported lazily)
-    from .presets import bundled_preset_names
-    from .timeline import Timeline, load_timeline
+    from elasticgl.face.presets import bundled_preset_names
+    from elasticgl.io.timeline import Timeline, load_timeline
 
     if args.timeline is not None:
         if args.presets:
@@ -692,11 +692,11 @@ def _animate_timeline(args: argparse.Namespace):  # -> Timeline (imported lazily
 
 
 def _animate(args: argparse.Namespace) -> int:
-    from .animate import DEFAULT_FPS, expression_at, frames, place_presets, write_frames
-    from .controls import find_folds
-    from .imageio import check_not_input, read_image
-    from .landmarks import landmarks_for_image
-    from .video import open_video
+    from elasticgl.animate import DEFAULT_FPS, expression_at, frames, place_presets, write_frames
+    from elasticgl.core.folds import find_folds
+    from elasticgl.io.images import check_not_input, read_image
+    from elasticgl.face.landmarks import landmarks_for_image
+    from elasticgl.io.video import open_video
 
     timeline = _animate_timeline(args)
     fps = args.fps if args.fps is not None else (timeline.fps or DEFAULT_FPS)
@@ -741,7 +741,7 @@ def _animate(args: argparse.Namespace) -> int:
 
 
 def _fit_vectors(text: str) -> int:
-    from .fit import MAX_VECTORS
+    from elasticgl.face.fit import MAX_VECTORS
 
     try:
         value = int(text)
@@ -815,11 +815,11 @@ def _add_fit(sub: argparse._SubParsersAction) -> None:
 def _cmd_fit(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .controls import find_folds
-    from .fit import draw_report, fit
-    from .imageio import check_not_input, check_output, read_image, write_image
-    from .landmarks import landmarks_for_image
-    from .presets import save_preset
+    from elasticgl.core.folds import find_folds
+    from elasticgl.face.fit import draw_report, fit
+    from elasticgl.io.images import check_not_input, check_output, read_image, write_image
+    from elasticgl.face.landmarks import landmarks_for_image
+    from elasticgl.face.presets import save_preset
 
     inputs = (args.neutral, args.expressive, args.landmarks_neutral, args.landmarks_expressive)
     check_output(args.output, allowed=(".toml",))

@@ -19,7 +19,7 @@ import statistics
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from .controls import ControlVector
+from elasticgl.core.controls import ControlVector
 
 #: sigma is multiplied by this per scroll notch (up enlarges).
 SIGMA_STEP = 1.1

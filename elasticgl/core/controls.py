@@ -1,4 +1,6 @@
-"""Control vectors (METHOD.md 1.1, E1), their std140 packing, and the fold check (E2).
+"""Control vectors (METHOD.md 1.1, E1), their std140 packing and the field-grid bound.
+
+The fold check (E2) is :mod:`elasticgl.core.folds`.
 
 A control vector is a control point ``P1 = (x, y)``, a unit direction ``u``, a radius
 ``sigma`` along ``u`` (``sigma_q`` across it) and a strength ``d0``, all in pixels in
@@ -200,99 +202,6 @@ def pack_std140(controls: Sequence[ControlVector], capacity: int | None = None) 
     return rows.tobytes()
 
 
-@dataclass(frozen=True)
-class FoldReport:
-    """Result of :func:`find_folds`.
-
-    ``min_det`` is the smallest Jacobian determinant of ``T(y) = y + d(y)`` on the grid;
-    the warp folds where it is <= 0. ``where`` holds up to a few grid points (x, y) with the
-    smallest determinants, ``culprits`` the indices of vectors that dominate there.
-    """
-
-    folds: bool
-    min_det: float
-    where: tuple[tuple[float, float], ...]
-    culprits: tuple[int, ...]
-
-    def describe(self, controls: Sequence[ControlVector]) -> str:
-        """A one-line human description of the fold, naming the offending vectors."""
-        if not self.folds:
-            return f"no fold (min Jacobian determinant {self.min_det:.3f})"
-        parts = []
-        for k in self.culprits:
-            c = controls[k]
-            parts.append(
-                f"#{k} at ({c.x:.1f}, {c.y:.1f}) d0={c.d0:g} sigma={c.sigma:g}"
-                + (f" sigma_q={c.sigma_q:g}" if c.sigma_q != c.sigma else "")
-                + f" (d0/sigma={c.d0 / min(c.sigma, c.sigma_q or c.sigma):.2f}, fold-free < 1.65)"
-            )
-        x, y = self.where[0]
-        return (
-            f"the warp folds (Jacobian determinant {self.min_det:.3f} <= 0 "
-            f"near ({x:.0f}, {y:.0f})); "
-            "offending vectors: " + "; ".join(parts)
-        )
-
-
-def find_folds(
-    controls: Sequence[ControlVector],
-    shape: tuple[int, int],
-    *,
-    step: float = 1.0,
-    margin: float = 0.0,
-) -> FoldReport:
-    """Check whether the forward map ``T(y) = y + d(y)`` folds anywhere on a grid.
-
-    Parameters
-    ----------
-    controls
-        The vectors in pixel coordinates.
-    shape
-        ``(height, width)`` of the image in pixels.
-    step
-        Grid spacing in pixels (default 1: every pixel centre).
-    margin
-        Extra pixels checked outside the image on each side.
-
-    Returns
-    -------
-    FoldReport
-        ``folds`` is True when ``det(I + grad d) <= 0`` at some grid point.
-    """
-    from . import reference  # the analytic Jacobian lives with the maths it checks
-
-    height, width = shape
-    if not controls:
-        return FoldReport(False, 1.0, (), ())
-    xs = np.arange(0.5 - margin, width + margin, step)
-    ys = np.arange(0.5 - margin, height + margin, step)
-    grid = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
-    min_det = np.inf
-    worst: list[tuple[float, np.ndarray]] = []
-    for start in range(0, len(grid), 1 << 16):
-        chunk = grid[start : start + (1 << 16)]
-        jac = reference.jacobian(chunk, controls)
-        with np.errstate(under="ignore"):  # products of vanishing terms are exact zeros
-            det = (1 + jac[:, 0, 0]) * (1 + jac[:, 1, 1]) - jac[:, 0, 1] * jac[:, 1, 0]
-        k = int(np.argmin(det))
-        min_det = min(min_det, float(det[k]))
-        bad = np.nonzero(det <= 0)[0]
-        if bad.size:
-            order = bad[np.argsort(det[bad])][:5]
-            worst.extend((float(det[i]), chunk[i]) for i in order)
-    if min_det > 0:
-        return FoldReport(False, float(min_det), (), ())
-    worst.sort(key=lambda item: item[0])
-    where = tuple((float(pt[0]), float(pt[1])) for _, pt in worst[:5])
-    culprits: set[int] = set()
-    for _, pt in worst[:5]:
-        strengths = np.array(
-            [np.linalg.norm(reference.jacobian(pt[None], [c])[0], ord=2) for c in controls]
-        )
-        culprits.update(int(i) for i in np.nonzero(strengths >= 0.25 * strengths.max())[0])
-    return FoldReport(True, float(min_det), where, tuple(sorted(culprits)))
-
-
 def total_reach(controls: Iterable[ControlVector]) -> float:
     """An upper bound on |d| anywhere: the sum of all d0 (pixels)."""
     return float(sum(c.d0 for c in controls))
@@ -333,3 +242,22 @@ def auto_field_step(
     bound = float((envelope * (arrays["d0"] / small**2)[None, :]).sum(axis=1).max())
     step = 2.0 * math.sqrt(tolerance / bound)
     return float(min(hi, max(lo, step)))
+
+
+#: At most this many Newton steps of the inverse warp (METHOD.md E2); each pixel stops as
+#: soon as its residual is below 1e-3 px, most after one to three (tests/test_renderer.py).
+DEFAULT_NEWTON_STEPS = 8
+
+FieldStep = float | str | None
+
+
+def resolve_field_step(field_step: FieldStep, controls: Sequence[ControlVector]) -> float | None:
+    """``"auto"`` -> :func:`auto_field_step`; ``"exact"`` or None -> per-pixel (None)."""
+    if field_step is None or field_step == "exact":
+        return None
+    if field_step == "auto":
+        return auto_field_step(controls)
+    step = float(field_step)
+    if not step > 0:
+        raise ValueError(f"field_step must be > 0 pixels, 'auto' or 'exact', got {field_step!r}")
+    return step

@@ -7,7 +7,7 @@ Per frame, from the warped image ``T`` (a texture the pass never reads back):
    expand(D_{l+1})`` with ``L_l(T) = G_l(T) - expand(G_{l+1}(T))`` (``detail_blend.frag``),
    and at ``l = 0`` the output ``T + D_0``.
 
-That is the reference's blend-then-collapse (:func:`elasticgl.reference.transfer_detail`)
+That is the reference's blend-then-collapse (:func:`elasticgl.core.reference.transfer_detail`)
 rearranged by linearity: the target's own bands collapse back to ``T``, so only the change
 ``D`` is carried down, and ``strength = 0`` or an empty mask gives ``T`` exactly.
 
@@ -32,9 +32,9 @@ from __future__ import annotations
 import moderngl
 import numpy as np
 
-from ..gl import compile_all, load_program, release
-from ..gl import set_uniform as _set
-from ..reference import DETAIL_MODES, max_levels, pyramid_shapes
+from elasticgl.gpu.gl import compile_all, load_program, release
+from elasticgl.gpu.gl import set_uniform as _set
+from elasticgl.core.grid import DETAIL_MODES, max_levels, pyramid_shapes
 
 #: Float formats the pass can keep its levels in (moderngl dtype names).
 LEVEL_DTYPES = {"f2": np.float16, "f4": np.float32}
@@ -188,7 +188,7 @@ class DetailPass:
         mask
             float ndarray (H, W) in [0, 1].
         levels
-            How many of the finest levels to blend, 1..``reference.max_levels((H, W))``.
+            How many of the finest levels to blend, 1..``grid.max_levels((H, W))``.
         """
         if not isinstance(source, np.ndarray) or source.dtype != np.uint8:
             raise ValueError(

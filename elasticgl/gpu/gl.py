@@ -17,7 +17,7 @@ from typing import TypeVar
 
 import moderngl
 
-from .resources import shader_dir
+from elasticgl.resources import shader_dir
 
 K = TypeVar("K")
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageOps, UnidentifiedImageError
 
-from .errors import UserError
+from elasticgl.errors import UserError
 
 #: Extensions `write_image` accepts, mapped to Pillow format names.
 WRITE_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG"}
@@ -34,7 +34,7 @@ def to_uint8(image: np.ndarray) -> np.ndarray:
         if array.size and float(np.nanmax(array)) > 1.0 + 1e-6:
             raise ValueError(
                 f"float images must be in [0, 1], got values up to {float(np.nanmax(array)):g}; "
-                "for [0, 255] floats (such as elasticgl.reference results) use "
+                "for [0, 255] floats (such as elasticgl.core.reference results) use "
                 "np.round(image).clip(0, 255).astype(np.uint8)"
             )
         return np.round(np.clip(array, 0.0, 1.0) * 255.0).astype(np.uint8)

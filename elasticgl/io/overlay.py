@@ -12,7 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 from PIL import Image, ImageDraw
 
-from .controls import ControlVector
+from elasticgl.core.controls import ControlVector
 
 RED = (230, 30, 30)
 GREEN = (30, 200, 60)

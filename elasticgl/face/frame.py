@@ -13,7 +13,7 @@ that face's landmarks (`canonical_to_image`). In the canonical frame:
   onto itself.
 
 `CANONICAL_SHAPE` is read from ``elasticgl/data/canonical68.json`` at import time;
-``python -m elasticgl.face_frame --rebuild`` regenerates that file from the bundled faces.
+``python -m elasticgl.face.frame --rebuild`` regenerates that file from the bundled faces.
 """
 
 from __future__ import annotations
@@ -28,9 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import UserError
-from .imageio import atomic_output
-from .landmarks import (
+from elasticgl.errors import UserError
+from elasticgl.io.images import atomic_output
+from elasticgl.face.landmarks import (
     JAW,
     LEFT_BROW,
     LEFT_EYE,
@@ -42,7 +42,7 @@ from .landmarks import (
     bundled_faces,
     load_landmarks,
 )
-from .resources import data_dir
+from elasticgl.resources import data_dir
 
 #: The file holding `CANONICAL_SHAPE`, inside `resources.data_dir()`.
 CANONICAL_FILE = "canonical68.json"
@@ -271,7 +271,7 @@ def _load_canonical() -> np.ndarray:
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise RuntimeError(
             f"{path}: cannot read the canonical face shape ({exc}); reinstall elasticgl "
-            "or run 'python -m elasticgl.face_frame --rebuild'"
+            "or run 'python -m elasticgl.face.frame --rebuild'"
         ) from None
     if shape.shape != (N_LANDMARKS, 2) or not np.all(np.isfinite(shape)):
         raise RuntimeError(f"{path}: the canonical face shape must be 68 finite [x, y] pairs")
@@ -316,7 +316,7 @@ def _write_canonical(path: Path, shape: np.ndarray) -> None:
         '  "description": "elasticgl canonical 68-point face shape: eye centres at '
         "(-0.5, 0) and (0.5, 0), y down, left-right symmetric; mean of the bundled faces "
         f'({names}) and their mirror images",\n'
-        '  "generator": "python -m elasticgl.face_frame --rebuild",\n'
+        '  "generator": "python -m elasticgl.face.frame --rebuild",\n'
         '  "landmarks": [\n' + rows + "\n  ]\n}\n"
     )
     with atomic_output(path) as tmp:
@@ -324,9 +324,9 @@ def _write_canonical(path: Path, shape: np.ndarray) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m elasticgl.face_frame --rebuild``: regenerate ``data/canonical68.json``."""
+    """``python -m elasticgl.face.frame --rebuild``: regenerate ``data/canonical68.json``."""
     parser = argparse.ArgumentParser(
-        prog="python -m elasticgl.face_frame", description=__doc__.splitlines()[0]
+        prog="python -m elasticgl.face.frame", description=__doc__.splitlines()[0]
     )
     parser.add_argument("--rebuild", action="store_true", help=f"regenerate data/{CANONICAL_FILE}")
     args = parser.parse_args(argv)

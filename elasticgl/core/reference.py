@@ -16,7 +16,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .controls import ControlVector
+from elasticgl.core.controls import ControlVector
+from elasticgl.core.grid import DETAIL_MODES, max_levels, pixel_centres
 
 
 def _terms(points: np.ndarray, c: ControlVector) -> tuple[np.ndarray, ...]:
@@ -70,14 +71,6 @@ def jacobian(points: np.ndarray, controls: Sequence[ControlVector]) -> np.ndarra
             )
             jac += c.d0 * u[None, :, None] * grad_g[:, None, :]
     return jac
-
-
-def pixel_centres(shape: tuple[int, int]) -> np.ndarray:
-    """Pixel-centre positions of an image of ``shape = (H, W)``: ndarray (H, W, 2)."""
-    height, width = shape
-    xs = np.arange(width) + 0.5
-    ys = np.arange(height) + 0.5
-    return np.stack(np.meshgrid(xs, ys), axis=-1)
 
 
 def inverse_map(
@@ -194,10 +187,8 @@ BINOMIAL_5 = np.array([1.0, 4.0, 6.0, 4.0, 1.0]) / 16.0
 #: Luma weights of ITU-R BT.601 (R, G, B), used by ``mode="luma"``.
 LUMA_WEIGHTS = np.array([0.299, 0.587, 0.114])
 
+
 #: Detail modes: per RGB channel (the paper's) or luminance only (E5).
-DETAIL_MODES = ("rgb", "luma")
-
-
 def reflect101(index: np.ndarray, n: int) -> np.ndarray:
     """Reflect-101 indices into ``[0, n)``: ``-1 -> 1``, ``n -> n - 2`` (``n == 1``: all 0)."""
     index = np.asarray(index)
@@ -264,31 +255,6 @@ def expand(image: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     a = np.asarray(image, dtype=np.float64)
     height, width = shape
     return _expand_axis(_expand_axis(a, 0, height), 1, width)
-
-
-def pyramid_shapes(shape: tuple[int, int], levels: int) -> list[tuple[int, int]]:
-    """(H, W) of pyramid levels 0..levels: each side halves, rounding up."""
-    height, width = shape
-    shapes = [(height, width)]
-    for _ in range(levels):
-        height, width = (height + 1) // 2, (width + 1) // 2
-        shapes.append((height, width))
-    return shapes
-
-
-def max_levels(shape: tuple[int, int]) -> int:
-    """The most detail levels an image of ``shape = (H, W)`` has.
-
-    Every blended level ``l < levels`` must be at least 2 pixels on each side (a 1-pixel
-    level has no reflect-101 border and nothing to expand into); the residual
-    ``G_levels`` may be 1 pixel. That is ``ceil(log2(min(H, W)))``: 9 for 512, 6 for 37.
-    """
-    side = min(shape)
-    levels = 0
-    while side >= 2:
-        levels += 1
-        side = (side + 1) // 2
-    return levels
 
 
 def gaussian_pyramid(image: np.ndarray, levels: int) -> list[np.ndarray]:

@@ -12,7 +12,7 @@ angle = 120.0               # degrees CCW on screen from +x ... or:
 # toward = [220.0, 270.0]   # the paper's direction point P2
 # sigma_q = 8.0             # optional, across the direction (E1)
 
-[detail]                    # optional, see elasticgl.detail
+[detail]                    # optional, see elasticgl.face.detail
 """
 
 from __future__ import annotations
@@ -23,9 +23,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .controls import ControlVector
-from .errors import UserError
-from .toml_io import check_keys, get_number, get_point, load_toml, write_toml
+from elasticgl.core.controls import ControlVector
+from elasticgl.errors import UserError
+from elasticgl.io.tomlfile import check_keys, get_number, get_point, load_toml, write_toml
 
 SCENE_VERSION = 1
 CONTROL_KEYS = ("x", "y", "sigma", "d0", "angle", "toward", "sigma_q")
@@ -42,10 +42,10 @@ class Scene:
     detail_table: dict[str, Any] | None = None
 
     def detail(self) -> Any:
-        """The scene's :class:`elasticgl.detail.DetailSpec`, or None without ``[detail]``."""
+        """The scene's :class:`elasticgl.face.detail.DetailSpec`, or None without ``[detail]``."""
         if self.detail_table is None:
             return None
-        from .detail import DetailSpec
+        from elasticgl.face.detail import DetailSpec
 
         return DetailSpec.from_table(self.detail_table, file=self.path or Path("<scene>"))
 

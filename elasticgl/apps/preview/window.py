@@ -2,20 +2,20 @@
 
 The window owns the glfw window, its OpenGL context (``gc_mode = "context_gc"``, collected
 by :func:`collect_garbage` once per frame) and the default framebuffer. It hands the context to a
-:class:`elasticgl.pipeline.Pipeline` (the same one the headless renderer uses) and draws the
+:class:`elasticgl.gpu.pipeline.Pipeline` (the same one the headless renderer uses) and draws the
 pipeline's output texture straight into the window through a present pass (no readback),
 letterboxed. Dear ImGui (``imgui-bundle``) draws the panel and, on its background draw list,
 the controls as in the paper's Figure 1; its draw data is rendered by a small moderngl
 backend here (so every GL object belongs to this context and is released by
 :meth:`Window.close`).
 
-Editing (selection, drags, undo, hit testing) lives in :mod:`elasticgl.editor`, pure
+Editing (selection, drags, undo, hit testing) lives in :mod:`elasticgl.apps.preview.editor`, pure
 Python; this module only maps window events to image coordinates and back.
 
 Coordinates: glfw reports the cursor in window units ("screen coordinates"); the
 framebuffer may have more pixels (HiDPI). ImGui works in window units with
-``display_framebuffer_scale``; the letterbox (:class:`elasticgl.editor.Letterbox`) is in
-framebuffer pixels so the GL viewport is exact.
+``display_framebuffer_scale``; the letterbox
+(:class:`elasticgl.apps.preview.editor.Letterbox`) is in framebuffer pixels so the GL viewport is exact.
 """
 
 from __future__ import annotations
@@ -37,14 +37,15 @@ import moderngl
 import numpy as np
 from imgui_bundle import imgui
 
-from . import gl as _gl
-from .controls import ControlVector, find_folds
-from .editor import Editor, Letterbox, handle_position
-from .errors import UserError
-from .gl import ShaderError, load_program, max_texture_size, release
-from .overlay import GREEN, RED, SIGMA, ellipse_points
-from .pipeline import Pipeline
-from .resources import data_dir, preset_dir
+from elasticgl.gpu import gl as _gl
+from elasticgl.core.controls import ControlVector
+from elasticgl.core.folds import find_folds
+from elasticgl.apps.preview.editor import Editor, Letterbox, handle_position
+from elasticgl.errors import UserError
+from elasticgl.gpu.gl import ShaderError, load_program, max_texture_size, release
+from elasticgl.io.overlay import GREEN, RED, SIGMA, ellipse_points
+from elasticgl.gpu.pipeline import Pipeline
+from elasticgl.resources import data_dir, preset_dir
 
 #: The panel's width in window units.
 PANEL_WIDTH = 360
@@ -643,7 +644,7 @@ class Window:
     def landmarks(self) -> np.ndarray:
         """The face's 68 landmarks (bundled, given or detected); UserError if none."""
         if self._landmarks is None:
-            from .landmarks import landmarks_for_image
+            from elasticgl.face.landmarks import landmarks_for_image
 
             try:
                 self._landmarks = landmarks_for_image(self.image_path, self.image)
@@ -652,7 +653,7 @@ class Window:
         return self._landmarks
 
     def _open_preset(self, name_or_path: str | os.PathLike[str], *, record: bool = True) -> None:
-        from .presets import load_preset
+        from elasticgl.face.presets import load_preset
 
         preset = load_preset(name_or_path)
         controls, detail, notes = self._place(preset)
@@ -675,7 +676,7 @@ class Window:
         return placed.controls, placed.detail, placed.notes
 
     def _open_scene(self, path: Path, *, record: bool = True) -> None:
-        from .scene import load_scene
+        from elasticgl.io.scene import load_scene
 
         scene = load_scene(path)
         notes: tuple[str, ...] = ()
@@ -731,7 +732,7 @@ class Window:
         return self.intensity * self._animation_weight()
 
     def _animation_weight(self) -> float:
-        from .timeline import Timeline
+        from elasticgl.io.timeline import Timeline
 
         key = (self.play_speed, self.easing)
         if self._timeline is None or self._timeline_key != key:
@@ -939,7 +940,7 @@ class Window:
         doc = self.document
         target = Path(path) if path is not None else doc.save_path
         if doc.kind == "preset":
-            from .presets import load_preset, save_preset
+            from elasticgl.face.presets import load_preset, save_preset
 
             # vectors left as placed keep their own form (anchor mix, goal, mirror pair);
             # only edited or added ones are re-anchored to their nearest landmark
@@ -952,7 +953,7 @@ class Window:
             _controls, self.detail, _notes = self._place(saved)
             self.message(f"saved preset {saved.name!r} (landmark-relative) to {target}")
         else:
-            from .scene import save_scene
+            from elasticgl.io.scene import save_scene
 
             controls = self.editor.controls
             if self.intensity != 1.0:
@@ -985,7 +986,7 @@ class Window:
                 # it came from; a copy written elsewhere (a bundled scene) rebases them
                 base_dir=scene.path.parent if scene is not None and scene.path else None,
             )
-            from .scene import load_scene
+            from elasticgl.io.scene import load_scene
 
             baked = self.intensity != 1.0
             if baked:
@@ -1028,7 +1029,7 @@ class Window:
 
     def screenshot(self, path: str | os.PathLike[str] | None = None) -> Path:
         """Save the current frame as a PNG (P): the rendered face at image resolution."""
-        from .imageio import write_image
+        from elasticgl.io.images import write_image
 
         glfw.make_context_current(self._win)
         target = Path(path) if path is not None else self._numbered(".png")
@@ -1040,7 +1041,7 @@ class Window:
         """Start or stop recording the window to an MP4 (R); returns the file when stopped."""
         if self._recorder is not None:
             return self._stop_recording()
-        from .video import open_video
+        from elasticgl.io.video import open_video
 
         target = Path(path) if path is not None else self._numbered(".mp4")
         self._recorder = open_video(target, fps=RECORD_FPS)
@@ -1333,7 +1334,7 @@ class Window:
         imgui.text_disabled(self.document.label)
 
         # presets
-        from .presets import bundled_preset_names
+        from elasticgl.face.presets import bundled_preset_names
 
         names = bundled_preset_names()
         current = -1
@@ -1363,7 +1364,7 @@ class Window:
         changed, speed = imgui.slider_float("speed", self.play_speed, 0.1, 4.0, "%.1fx")
         if changed:
             self.play_speed = max(0.1, speed)
-        from .timeline import EASINGS
+        from elasticgl.io.timeline import EASINGS
 
         easings = list(EASINGS)
         changed, k = imgui.combo("easing", easings.index(self.easing), easings)
@@ -1589,7 +1590,7 @@ def open_preview(
     bundled sample when ``image_path`` is None); if the face has no landmarks (no bundled
     file, no detector installed) the window opens with no vectors and says why.
     """
-    from .imageio import read_image
+    from elasticgl.io.images import read_image
 
     path = Path(image_path) if image_path is not None else data_dir() / "hopper.jpg"
     default = preset is None and scene is None

@@ -14,29 +14,16 @@ from collections.abc import Sequence
 import moderngl
 import numpy as np
 
-from .controls import ControlVector, auto_field_step
-from .errors import UserError
-from .gl import max_texture_size, release
-from .passes import DetailPass, WarpPass
-from .reference import DETAIL_MODES
-
-#: At most this many Newton steps of the inverse warp (METHOD.md E2); each pixel stops as
-#: soon as its residual is below 1e-3 px, most after one to three (tests/test_renderer.py).
-DEFAULT_NEWTON_STEPS = 8
-
-FieldStep = float | str | None
-
-
-def resolve_field_step(field_step: FieldStep, controls: Sequence[ControlVector]) -> float | None:
-    """``"auto"`` -> :func:`auto_field_step`; ``"exact"`` or None -> per-pixel (None)."""
-    if field_step is None or field_step == "exact":
-        return None
-    if field_step == "auto":
-        return auto_field_step(controls)
-    step = float(field_step)
-    if not step > 0:
-        raise ValueError(f"field_step must be > 0 pixels, 'auto' or 'exact', got {field_step!r}")
-    return step
+from elasticgl.core.controls import (
+    DEFAULT_NEWTON_STEPS,
+    ControlVector,
+    FieldStep,
+    resolve_field_step,
+)
+from elasticgl.errors import UserError
+from elasticgl.gpu.gl import max_texture_size, release
+from elasticgl.gpu.passes import DetailPass, WarpPass
+from elasticgl.core.grid import DETAIL_MODES
 
 
 class Pipeline:
@@ -141,11 +128,11 @@ class Pipeline:
         Parameters
         ----------
         source
-            uint8 ndarray (H, W, 3), already aligned to the image (:mod:`elasticgl.detail`).
+            uint8 ndarray (H, W, 3), already aligned to the image (:mod:`elasticgl.face.detail`).
         mask
             float ndarray (H, W) in [0, 1].
         levels, mode, strength, first_level
-            As :func:`elasticgl.reference.transfer_detail`.
+            As :func:`elasticgl.core.reference.transfer_detail`.
 
         The source's Laplacian and the mask's Gaussian pyramids are built on the GPU here,
         once, and reused by every :meth:`render` until the next ``set_detail``.
@@ -275,7 +262,7 @@ class Pipeline:
         """Recompile the passes' programs from the shader files (the preview's hot reload).
 
         Each pass swaps in its new programs only when all of them compile; on a
-        :class:`elasticgl.gl.ShaderError` the programs in use are kept.
+        :class:`elasticgl.gpu.gl.ShaderError` the programs in use are kept.
         """
         self.warp_pass.reload_shaders()
         reload_detail = getattr(self.detail_pass, "reload_shaders", None)

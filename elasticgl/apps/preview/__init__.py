@@ -1,0 +1,1 @@
+"""The live preview: a GL-free editing model, its panel and a thin glfw shell."""

@@ -1,0 +1,42 @@
+"""Pixel grids and pyramid shapes: the conventions the GPU passes, the reference and the
+detail alignment share (METHOD.md section 2: pixel centres at (i + 0.5, j + 0.5))."""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: How the detail pass blends: every RGB channel, or luma only (chroma kept).
+DETAIL_MODES = ("rgb", "luma")
+
+
+def pixel_centres(shape: tuple[int, int]) -> np.ndarray:
+    """Pixel-centre positions of an image of ``shape = (H, W)``: ndarray (H, W, 2)."""
+    height, width = shape
+    xs = np.arange(width) + 0.5
+    ys = np.arange(height) + 0.5
+    return np.stack(np.meshgrid(xs, ys), axis=-1)
+
+
+def pyramid_shapes(shape: tuple[int, int], levels: int) -> list[tuple[int, int]]:
+    """(H, W) of pyramid levels 0..levels: each side halves, rounding up."""
+    height, width = shape
+    shapes = [(height, width)]
+    for _ in range(levels):
+        height, width = (height + 1) // 2, (width + 1) // 2
+        shapes.append((height, width))
+    return shapes
+
+
+def max_levels(shape: tuple[int, int]) -> int:
+    """The most detail levels an image of ``shape = (H, W)`` has.
+
+    Every blended level ``l < levels`` must be at least 2 pixels on each side (a 1-pixel
+    level has no reflect-101 border and nothing to expand into); the residual
+    ``G_levels`` may be 1 pixel. That is ``ceil(log2(min(H, W)))``: 9 for 512, 6 for 37.
+    """
+    side = min(shape)
+    levels = 0
+    while side >= 2:
+        levels += 1
+        side = (side + 1) // 2
+    return levels
