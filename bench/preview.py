@@ -3,9 +3,10 @@
     python bench/preview.py [--size 512] [--frames 60] [--scene]
 
 Drives :class:`elasticgl.apps.preview.window.Window` (real glfw, vsync off) with
-synthetic events, the way a user would: a canvas of SIZE x SIZE window units beside the panel, showing the bundled
-portrait cropped to SIZE x SIZE with the happy preset (``--scene``: the bundled smile scene,
-which has no detail section). Without a display it re-runs itself under ``xvfb-run -a``.
+synthetic events, the way a user would: a canvas of SIZE x SIZE window units beside the
+panel, showing the bundled portrait cropped to SIZE x SIZE with the happy preset
+(``--scene``: the bundled smile scene, which has no detail section). Without a display
+it re-runs itself under ``xvfb-run -a``.
 
 Scenarios, each after a warm-up, median over ``--frames`` frames of the wall time of one
 ``Window.frame()`` (events, panel, overlay, the pipeline when something changed, present,

@@ -15,7 +15,8 @@ Python; this module only maps window events to image coordinates and back.
 Coordinates: glfw reports the cursor in window units ("screen coordinates"); the
 framebuffer may have more pixels (HiDPI). ImGui works in window units with
 ``display_framebuffer_scale``; the letterbox
-(:class:`elasticgl.apps.preview.editor.Letterbox`) is in framebuffer pixels so the GL viewport is exact.
+(:class:`elasticgl.apps.preview.editor.Letterbox`) is in framebuffer pixels so the GL
+viewport is exact.
 """
 
 from __future__ import annotations
