@@ -1,4 +1,4 @@
-"""Benchmark of the detail pass (METHOD.md 1.5, E5): GPU against the NumPy reference, same run.
+"""Benchmark of the detail pass (docs/method.md 1.5, E5): GPU against the NumPy reference, same run.
 
     python bench/detail.py [--sizes 512x512,1024x1024,1920x1080] [--levels 1,3]
                            [--repeats 11] [--dtype f2|f4] [--quick]

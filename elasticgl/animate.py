@@ -1,4 +1,4 @@
-"""Expression animation: the frames of a timeline, and a video of them (METHOD.md E6).
+"""Expression animation: the frames of a timeline, and a video of them (docs/method.md E6).
 
     from elasticgl.animate import frames, render_animation
     from elasticgl.io.timeline import Timeline

@@ -1,4 +1,4 @@
-// The elastic force of METHOD.md 1.2-1.3 with E1, summed over the control vectors.
+// The elastic force of docs/method.md 1.2-1.3 with E1, summed over the control vectors.
 // Needs MAX_CONTROLS (a define injected from Python: the uniform block's capacity).
 //
 // Each vector is two vec4 in std140 (packed by elasticgl.core.controls.pack_std140):

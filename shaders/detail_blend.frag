@@ -1,5 +1,5 @@
 #version 330 core
-// The detail blend of METHOD.md 1.5 / E5 at pyramid level l, collapsed on the fly:
+// The detail blend of docs/method.md 1.5 / E5 at pyramid level l, collapsed on the fly:
 //   L'_l = L_l(T) + strength * m_l * (L_l(S) - L_l(T)),   L_l(T) = G_l(T) - expand(G_{l+1}(T))
 // Collapse is linear and the target's own pyramid collapses back to the target, so only the
 // change is carried down the pyramid:

@@ -1,7 +1,7 @@
 #version 330 core
 // The field pass splats: instance k draws one quad over the field-grid nodes within
 // vector k's cutoff radius, so each node evaluates only the vectors that reach it
-// (eq. 3-6 summed by additive blending, METHOD.md 1.3). Four vertices, a strip.
+// (eq. 3-6 summed by additive blending, docs/method.md 1.3). Four vertices, a strip.
 #include "controls.glsl"
 
 uniform vec2 field_origin;

@@ -1,5 +1,5 @@
 #version 330 core
-// Dear ImGui's fragments: vertex colour times the font texture (display only, no METHOD.md
+// Dear ImGui's fragments: vertex colour times the font texture (display only, no docs/method.md
 // equation).
 uniform sampler2D atlas;
 in vec2 frag_uv;

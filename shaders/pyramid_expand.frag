@@ -1,5 +1,5 @@
 #version 330 core
-// A Laplacian band, L_l = G_l - expand(G_{l+1}) (METHOD.md 1.5, E5), at the resolution of
+// A Laplacian band, L_l = G_l - expand(G_{l+1}) (docs/method.md 1.5, E5), at the resolution of
 // G_l. Used to build the cached Laplacian pyramid of the detail source.
 #include "pyramid.glsl"
 

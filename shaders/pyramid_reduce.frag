@@ -1,5 +1,5 @@
 #version 330 core
-// One Burt-Adelson reduction, G_{l+1} = reduce(G_l) (METHOD.md 1.5, E5): 5x5 binomial blur
+// One Burt-Adelson reduction, G_{l+1} = reduce(G_l) (docs/method.md 1.5, E5): 5x5 binomial blur
 // at the even texels of the finer level, reflect-101 borders. The render target is the
 // coarser level, ceil(n / 2) texels per side.
 #include "pyramid.glsl"

@@ -1,4 +1,4 @@
-"""Detail inputs (METHOD.md E5): regions and masks, alignment, the scene's [detail] table."""
+"""Detail inputs (docs/method.md E5): regions and masks, alignment, the scene's [detail] table."""
 
 from __future__ import annotations
 

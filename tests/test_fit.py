@@ -1,4 +1,4 @@
-"""Tests for elasticgl.face.fit: control vectors fitted from an example pair (METHOD.md E4)."""
+"""Tests for elasticgl.face.fit: control vectors fitted from an example pair (docs/method.md E4)."""
 
 from __future__ import annotations
 

@@ -41,7 +41,7 @@ def test_every_fragment_shader_file_starts_with_version_and_cites_method():
         if path.suffix in (".frag", ".vert"):
             assert text.startswith("#version 330 core\n"), path.name
         if path.suffix in (".frag", ".glsl") and path.name not in ("copy.frag",):
-            assert "METHOD.md" in text or "eq." in text, f"{path.name} cites no equation"
+            assert "docs/method.md" in text or "eq." in text, f"{path.name} cites no equation"
 
 
 def test_unknown_define_is_rejected(gl):

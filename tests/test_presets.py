@@ -1,5 +1,5 @@
 """Expression presets: the file format, placement maths, mirror and scale laws, the bundled
-presets on the bundled faces, and every loading error (METHOD.md E3, E6)."""
+presets on the bundled faces, and every loading error (docs/method.md E3, E6)."""
 
 from __future__ import annotations
 

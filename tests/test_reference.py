@@ -1,4 +1,4 @@
-"""The NumPy reference against the equations it restates (METHOD.md 1.2-1.3, E1, E2)."""
+"""The NumPy reference against the equations it restates (docs/method.md 1.2-1.3, E1, E2)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The NumPy reference of the Laplacian-pyramid detail transfer (METHOD.md 1.5, E5)."""
+"""The NumPy reference of the Laplacian-pyramid detail transfer (docs/method.md 1.5, E5)."""
 
 from __future__ import annotations
 

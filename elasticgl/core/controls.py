@@ -1,4 +1,4 @@
-"""Control vectors (METHOD.md 1.1, E1), their std140 packing and the field-grid bound.
+"""Control vectors (docs/method.md 1.1, E1), their std140 packing and the field-grid bound.
 
 The fold check (E2) is :mod:`elasticgl.core.folds`.
 
@@ -244,7 +244,7 @@ def auto_field_step(
     return float(min(hi, max(lo, step)))
 
 
-#: At most this many Newton steps of the inverse warp (METHOD.md E2); each pixel stops as
+#: At most this many Newton steps of the inverse warp (docs/method.md E2); each pixel stops as
 #: soon as its residual is below 1e-3 px, most after one to three (tests/test_renderer.py).
 DEFAULT_NEWTON_STEPS = 8
 

@@ -1,5 +1,5 @@
 """Pixel grids and pyramid shapes: the conventions the GPU passes, the reference and the
-detail alignment share (METHOD.md section 2: pixel centres at (i + 0.5, j + 0.5))."""
+detail alignment share (docs/method.md section 2: pixel centres at (i + 0.5, j + 0.5))."""
 
 from __future__ import annotations
 

@@ -1,9 +1,9 @@
-"""The NumPy reference: the maths of METHOD.md written for clarity, not speed.
+"""The NumPy reference: the maths of docs/method.md written for clarity, not speed.
 
 This module is the truth the GPU path is tested against. Every function loops over
 control vectors in plain NumPy, in float64.
 
-Warp section (METHOD.md 1.2-1.3, E1, E2):
+Warp section (docs/method.md 1.2-1.3, E1, E2):
     r_i = R . u, r_q = R . n                                  (eq. 1, 2)
     g   = exp(-r_i^2 / (2 sigma_i^2)) * exp(-r_q^2 / (2 sigma_q^2))   (eq. 3 with E1)
     d   = sum_k d0_k * g_k * u_k                             (eq. 4-6, summed)
@@ -161,7 +161,7 @@ def first_order_warp(image: np.ndarray, controls: Sequence[ControlVector]) -> np
 
 # --------------------------------------------------------------------------- detail section
 #
-# The Laplacian-pyramid detail transfer (METHOD.md 1.5, E5), after Burt & Adelson (1983):
+# The Laplacian-pyramid detail transfer (docs/method.md 1.5, E5), after Burt & Adelson (1983):
 #
 #     reduce(G)  = (w * G)[::2, ::2],  w = [1 4 6 4 1]^T [1 4 6 4 1] / 256   (level l+1 has
 #                                     ceil(n / 2) pixels along each side)

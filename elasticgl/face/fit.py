@@ -1,4 +1,4 @@
-"""Fitting control vectors from an example pair (METHOD.md 1.4 made a solve, E4).
+"""Fitting control vectors from an example pair (docs/method.md 1.4 made a solve, E4).
 
 Given the 68 landmarks of a neutral face and of the same face with an expression,
 :func:`fit` finds control vectors whose warp moves the neutral landmarks onto the

@@ -1,4 +1,4 @@
-"""Landmark-anchored expression presets (METHOD.md E3, E6).
+"""Landmark-anchored expression presets (docs/method.md E3, E6).
 
 A preset defines an expression once, relative to the 68-point landmarks, in the canonical
 face frame of :mod:`elasticgl.face.frame` (lengths in interocular distances, IOD; x to the
@@ -22,7 +22,7 @@ The file format (TOML, UTF-8)::
     # toward = 36                        #   another anchor (same forms as 'anchor'),
     # toward_offset = [0.0, -0.1]        #   plus an offset in IOD
     sigma = 0.18                         # IOD, > 0, along the direction
-    # sigma_q = 0.12                     # IOD, > 0, across it (METHOD.md E1)
+    # sigma_q = 0.12                     # IOD, > 0, across it (docs/method.md E1)
     d0 = 0.12                            # IOD, >= 0: the displacement at the point, or
     # goal = [51, 57]                    #   an anchor (+ goal_offset) to reach: d0 becomes
     # goal_offset = [0.0, 0.08]          #   reach * (how far the goal lies along the
@@ -699,7 +699,7 @@ def _intensity(value: float) -> float:
 def combine(
     placed_list: Sequence[PlacedExpression], weights: Sequence[float] | None = None
 ) -> PlacedExpression:
-    """The weighted union of placed expressions (METHOD.md E6: displacement is a sum).
+    """The weighted union of placed expressions (docs/method.md E6: displacement is a sum).
 
     Every vector of ``placed_list[k]`` is kept with its ``d0`` times ``weights[k]``
     (default: all 1). The detail pass takes one photo, so the detail of the combination
@@ -759,7 +759,7 @@ def _same_path(a: str | os.PathLike[str] | None, b: str | os.PathLike[str] | Non
 
 
 def warped_landmarks(points: np.ndarray, controls: Sequence[ControlVector]) -> np.ndarray:
-    """Where the global warp takes each landmark: ``T(y) = y + d(y)`` (forward, METHOD 2)."""
+    """Where the global warp takes each landmark: ``T(y) = y + d(y)`` (docs/method.md section 2)."""
     from elasticgl.core.reference import displacement
 
     pts = np.asarray(points, dtype=np.float64)
@@ -808,7 +808,7 @@ class Preset:
         landmarks
             (68, 2) landmarks of the target face, pixels.
         intensity
-            Scales every ``d0`` and the detail strength (METHOD.md E6); 0 is the identity.
+            Scales every ``d0`` and the detail strength (docs/method.md E6); 0 is the identity.
         detail_photo
             A detail source photo replacing the preset's own ``photo`` (the CLI's
             ``--detail``); its landmarks are ``detail_landmarks`` (an array or a file),

@@ -1,6 +1,6 @@
 """The pipeline: composes the passes over one image. It never creates a context.
 
-Passes: the warp (METHOD.md 1.3, E2), then, when a detail source is set, the
+Passes: the warp (docs/method.md 1.3, E2), then, when a detail source is set, the
 Laplacian-pyramid detail transfer (1.5, E5) on the warped frame, all on the GPU.
 
 The same pipeline serves the headless :class:`elasticgl.Renderer`, the preview window

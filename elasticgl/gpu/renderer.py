@@ -1,7 +1,7 @@
 """The headless renderer: one EGL context, one pipeline, NumPy in and out.
 
 :meth:`Renderer.warp` is the warp alone; :meth:`Renderer.transfer_detail` the detail pass
-alone; :meth:`Renderer.render` both, the paper's two stages (METHOD.md 1.4, 1.5).
+alone; :meth:`Renderer.render` both, the paper's two stages (docs/method.md 1.4, 1.5).
 """
 
 from __future__ import annotations
@@ -67,7 +67,7 @@ class Renderer:
         iterations: int | None = None,
         field_step: FieldStep = "auto",
     ) -> np.ndarray:
-        """Warp ``image`` by the elastic forces of ``controls`` (exact inverse, METHOD.md E2).
+        """Warp ``image`` by the elastic forces of ``controls`` (exact inverse, docs/method.md E2).
 
         Parameters
         ----------

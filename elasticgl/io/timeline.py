@@ -1,4 +1,4 @@
-"""Expression timelines: which presets, at what weight, at each instant (METHOD E6).
+"""Expression timelines: which presets, at what weight, at each instant (docs/method.md E6).
 
 A :class:`Timeline` is a list of :class:`Key` s. At key time ``t`` the face shows ``preset``
 at ``intensity``; between two keys the weights move along the later key's easing curve.

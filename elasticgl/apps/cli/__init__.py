@@ -570,7 +570,7 @@ def _add_animate(sub: argparse._SubParsersAction) -> None:
             "Render a video of IMAGE going from neutral into the expression of each --preset "
             "in turn (or along a --timeline file): every frame scales each preset's d0 and "
             "detail strength by its weight at that instant and renders their union "
-            "(METHOD.md E6). With no IMAGE: the bundled sample portrait. OUT's extension "
+            "(docs/method.md E6). With no IMAGE: the bundled sample portrait. OUT's extension "
             "picks the format. OUT is written to a temporary file beside it and renamed when "
             "complete: an error or an interruption (Ctrl-C, SIGTERM) leaves neither a partial "
             "output nor a temporary file, and an existing OUT is replaced only by a complete "
@@ -768,7 +768,7 @@ def _add_fit(sub: argparse._SubParsersAction) -> None:
         description="Find the control vectors that warp the NEUTRAL face's landmarks onto "
         "the EXPRESSIVE ones (the same person; head motion between the photos is removed "
         "first) and write them as a preset in canonical units, which 'elasticgl render "
-        "--preset' then applies to any face (METHOD.md E4). Landmarks come from "
+        "--preset' then applies to any face (docs/method.md E4). Landmarks come from "
         "--landmarks-neutral/--landmarks-expressive (JSON or CK+ text), the bundled file of "
         "a sample face, or dlib detection.",
     )

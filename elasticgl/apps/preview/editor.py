@@ -1,12 +1,12 @@
 """The preview window's editing model: vectors, selection, drags, undo, hit testing.
 
 Pure Python (no GL, no glfw) so it is tested without a window. Every coordinate here is in
-image pixels (origin top-left, y down, METHOD.md section 2) except in :class:`Letterbox`,
+image pixels (origin top-left, y down, docs/method.md section 2) except in :class:`Letterbox`,
 which maps between the image and the window's framebuffer pixels.
 
 Gestures follow the paper's Figure 1: a control vector is a red control point ``P1`` and a
 green direction point. Dragging the red point moves the vector, dragging the green point
-turns it (only the direction counts, METHOD.md 1.1); scrolling over a vector scales its
+turns it (only the direction counts, docs/method.md 1.1); scrolling over a vector scales its
 sigma (and sigma_q with it), Shift+scroll changes d0. Each gesture is one undo step: the
 changes of one drag, of consecutive scroll notches on one vector or of one slider drag are
 merged (:meth:`Editor.end_gesture` closes a gesture).

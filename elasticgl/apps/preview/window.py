@@ -716,7 +716,7 @@ class Window:
 
     # -- state API (the panel's widgets call these; so can tests) ----------------------------
     def set_intensity(self, value: float) -> None:
-        """The global intensity s >= 0 (METHOD.md E6): every d0 and the detail scale by it."""
+        """The global intensity s >= 0 (docs/method.md E6): every d0 and the detail scale by it."""
         value = float(value)
         if not (math.isfinite(value) and value >= 0):
             raise ValueError(f"intensity must be a finite number >= 0, got {value!r}")

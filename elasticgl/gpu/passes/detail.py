@@ -1,4 +1,4 @@
-"""The detail pass: Laplacian-pyramid detail transfer on the GPU (METHOD.md 1.5, E5).
+"""The detail pass: Laplacian-pyramid detail transfer on the GPU (docs/method.md 1.5, E5).
 
 Per frame, from the warped image ``T`` (a texture the pass never reads back):
 

@@ -1,4 +1,4 @@
-"""The warp pass: the elastic-force field and its exact inverse (METHOD.md 1.3, E1, E2).
+"""The warp pass: the elastic-force field and its exact inverse (docs/method.md 1.3, E1, E2).
 
 Two programs: ``field.frag`` evaluates the force sum and its Jacobian on a coarse grid
 into two float textures; ``warp.frag`` inverts ``T(y) = y + d(y)`` per output pixel by
