@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from elasticgl.errors import UserError
+from elasticgl.io.files import check_nesting, read_bytes
 from elasticgl.io.images import (
     WRITE_FORMATS,
     atomic_output,
@@ -137,6 +138,7 @@ def _check_count(path: Path, count: int) -> None:
 
 
 def _parse_json(path: Path, text: str) -> np.ndarray:
+    check_nesting(path, text, what="landmark file")
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -221,14 +223,7 @@ def load_landmarks(path: str | os.PathLike[str]) -> np.ndarray:
         a count other than 68, a non-numeric or non-finite value (naming the index).
     """
     path = Path(path)
-    if not path.exists():
-        raise UserError(f"{path}: no such landmark file")
-    if path.is_dir():
-        raise UserError(f"{path}: is a folder, not a landmark file")
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read landmark file ({exc.strerror or exc})") from None
+    raw = read_bytes(path, what="landmark file")
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:

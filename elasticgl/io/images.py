@@ -12,6 +12,7 @@ import numpy as np
 from PIL import Image, ImageOps, UnidentifiedImageError
 
 from elasticgl.errors import UserError
+from elasticgl.io.files import MAX_IMAGE_BYTES, check_regular_file
 
 #: Extensions `write_image` accepts, mapped to Pillow format names.
 WRITE_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG"}
@@ -70,11 +71,9 @@ def read_image(path: str | os.PathLike[str]) -> np.ndarray:
     UserError
         The file is missing, unreadable or not an image.
     """
-    path = Path(path)
-    if not path.exists():
-        raise UserError(f"{path}: no such file")
-    if path.is_dir():
-        raise UserError(f"{path}: is a folder, not an image file")
+    path = check_regular_file(
+        path, what="image file", limit=MAX_IMAGE_BYTES, missing="no such file"
+    )
     try:
         with Image.open(path) as img:
             img.load()

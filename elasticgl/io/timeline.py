@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from elasticgl.errors import UserError
+from elasticgl.io.files import check_nesting, read_text
 
 try:  # Python >= 3.11
     import tomllib
@@ -403,19 +404,12 @@ def load_timeline(path: str | os.PathLike[str]) -> Timeline:
     naming the file (and for TOML syntax errors, the line).
     """
     path = Path(path)
+    text = read_text(path, what="timeline file", missing="no such file")
+    check_nesting(path, text, what="timeline file")
     try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except FileNotFoundError:
-        raise UserError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise UserError(f"{path}: is a folder, not a timeline file") from None
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise UserError(f"{path}: invalid TOML: {exc}") from None
-    except UnicodeDecodeError:
-        raise UserError(f"{path}: not a UTF-8 text file") from None
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read ({exc.strerror or exc})") from None
     try:
         return _timeline_from_dict(data)
     except UserError as exc:

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from elasticgl.errors import UserError
+from elasticgl.io.files import check_nesting, read_text
 from elasticgl.io.images import atomic_output
 
 if sys.version_info >= (3, 11):
@@ -24,18 +25,17 @@ else:  # pragma: no cover - exercised on Python 3.10 only
 
 
 def load_toml(path: str | os.PathLike[str], *, what: str = "file") -> dict[str, Any]:
-    """Parse a TOML file; a missing file or a syntax error is a one-line :class:`UserError`."""
+    """Parse a TOML file; a missing, special or oversized file or a syntax error is a one-line
+    :class:`UserError` (see :mod:`elasticgl.io.files`)."""
     path = Path(path)
-    if not path.is_file():
-        raise UserError(f"{path}: no such {what}")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UserError(f"{path}: cannot read {what} ({exc})") from None
+    text = read_text(path, what=what)
+    check_nesting(path, text, what=what)
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise UserError(f"{path}: TOML syntax error: {exc}") from None
+    except RecursionError:  # pragma: no cover - check_nesting stops these first
+        raise UserError(f"{path}: nested too deep; not a {what}") from None
 
 
 def check_keys(table: Mapping[str, Any], allowed: Sequence[str], *, where: str) -> None:

@@ -1,0 +1,112 @@
+"""Reading the user's input files safely: regular files only, with a size cap per kind.
+
+A named pipe, a device such as ``/dev/zero`` or a socket would block or read without end,
+so every parser of a user file (TOML, landmarks, timelines, images) comes through
+:func:`read_bytes` (or :func:`check_regular_file` for readers that open the file
+themselves, such as Pillow), which checks the kind of file *before* opening it and never
+reads more than its cap.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+from pathlib import Path
+
+from elasticgl.errors import UserError
+
+#: Caps per kind of file, in bytes: far above any real file of that kind, far below memory.
+MAX_TEXT_BYTES = 16 * 1024 * 1024  # scenes, presets, timelines, landmark files, jobs
+MAX_IMAGE_BYTES = 512 * 1024 * 1024  # compressed image files (decoded size: Pillow's bomb check)
+
+#: The deepest nesting a TOML or JSON input may have (ours nest 3 levels; Python's parsers
+#: recurse, so a hostile file 3,000 deep would otherwise end in RecursionError).
+MAX_NESTING = 64
+
+
+def check_regular_file(
+    path: str | os.PathLike[str], *, what: str, limit: int, missing: str | None = None
+) -> Path:
+    """Return ``path`` if it is a readable regular file of at most ``limit`` bytes.
+
+    ``missing`` is the message for a file that does not exist (default ``no such <what>``).
+
+    Raises
+    ------
+    UserError
+        Missing, a folder, not a regular file (a pipe, device or socket), or too large;
+        the message names the file by its name only and says what was expected.
+    """
+    path = Path(path)
+    try:
+        info = path.stat()
+    except FileNotFoundError:
+        raise UserError(f"{path}: {missing or 'no such ' + what}") from None
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read {what} ({exc.strerror or exc})") from None
+    if stat.S_ISDIR(info.st_mode):
+        raise UserError(f"{path}: is a folder, not a {what}")
+    if not stat.S_ISREG(info.st_mode):
+        raise UserError(
+            f"{path.name}: not a regular file (a pipe, device or socket); expected a {what}"
+        )
+    if info.st_size > limit:
+        raise UserError(
+            f"{path.name}: {info.st_size} bytes is too large for a {what} (at most {limit})"
+        )
+    return path
+
+
+def read_bytes(
+    path: str | os.PathLike[str],
+    *,
+    what: str,
+    limit: int = MAX_TEXT_BYTES,
+    missing: str | None = None,
+) -> bytes:
+    """The bytes of a regular file of at most ``limit`` bytes (see :func:`check_regular_file`)."""
+    path = check_regular_file(path, what=what, limit=limit, missing=missing)
+    try:
+        with open(path, "rb") as f:
+            data = f.read(limit + 1)  # the file may have grown since stat()
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read {what} ({exc.strerror or exc})") from None
+    if len(data) > limit:
+        raise UserError(f"{path.name}: too large for a {what} (at most {limit} bytes)")
+    return data
+
+
+def read_text(
+    path: str | os.PathLike[str],
+    *,
+    what: str,
+    limit: int = MAX_TEXT_BYTES,
+    missing: str | None = None,
+) -> str:
+    """The UTF-8 text (a BOM is dropped) of a regular file of at most ``limit`` bytes."""
+    data = read_bytes(path, what=what, limit=limit, missing=missing)
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise UserError(f"{path}: cannot read {what} (not UTF-8 text)") from None
+
+
+def nesting_depth(text: str, openers: str = "[{", closers: str = "]}") -> int:
+    """The deepest bracket nesting of ``text`` (brackets inside strings count too: an upper
+    bound, which is what a guard against runaway recursion needs)."""
+    depth = deepest = 0
+    for char in text:
+        if char in openers:
+            depth += 1
+            deepest = max(deepest, depth)
+        elif char in closers:
+            depth = max(0, depth - 1)
+    return deepest
+
+
+def check_nesting(path: str | os.PathLike[str], text: str, *, what: str) -> None:
+    """Raise a one-line :class:`UserError` when ``text`` nests deeper than :data:`MAX_NESTING`."""
+    if nesting_depth(text) > MAX_NESTING:
+        raise UserError(
+            f"{Path(path).name}: nested more than {MAX_NESTING} levels deep; not a {what}"
+        )
