@@ -1,0 +1,147 @@
+"""``elasticgl fit``: fit a preset to a neutral/expressive photo pair."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from elasticgl.apps.cli.common import (
+    Subparsers,
+    open_renderer,
+    positive_float,
+    warn,
+)
+from elasticgl.errors import UserError
+
+
+def _fit_vectors(text: str) -> int:
+    from elasticgl.face.fit import MAX_VECTORS
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if not 0 <= value <= MAX_VECTORS:
+        raise argparse.ArgumentTypeError(f"must be between 0 and {MAX_VECTORS}, got {value}")
+    return value
+
+
+def _fit_sigma(text: str) -> float | str:
+    if text == "auto":
+        return text
+    value = positive_float(text)
+    if value > 4:
+        raise argparse.ArgumentTypeError(f"is in IOD units (0.1-0.3 is typical), got {text!r}")
+    return value
+
+
+def add_parser(sub: Subparsers) -> None:
+    """Add the ``fit`` subcommand to ``sub``."""
+    p = sub.add_parser(
+        "fit",
+        help="fit a landmark-anchored preset to a neutral/expressive photo pair",
+        description="Find the control vectors that warp the NEUTRAL face's landmarks onto "
+        "the EXPRESSIVE ones (the same person; head motion between the photos is removed "
+        "first) and write them as a preset in canonical units, which 'elasticgl render "
+        "--preset' then applies to any face (docs/method.md E4). Landmarks come from "
+        "--landmarks-neutral/--landmarks-expressive (JSON or CK+ text), the bundled file of "
+        "a sample face, or dlib detection.",
+    )
+    p.add_argument("neutral", type=Path, help="the neutral photo")
+    p.add_argument("expressive", type=Path, help="the same face showing the expression")
+    p.add_argument(
+        "-o", "--output", type=Path, required=True, metavar="PRESET.toml", help="output preset"
+    )
+    p.add_argument(
+        "--vectors",
+        type=_fit_vectors,
+        default=None,
+        metavar="N",
+        help="place at most N control vectors, mirrored twins counted (default: chosen by "
+        "cross-validation over the landmarks, up to 30)",
+    )
+    p.add_argument(
+        "--sigma",
+        type=_fit_sigma,
+        default="auto",
+        metavar="auto|IOD",
+        help="every vector's radius, in interocular distances (default auto: each "
+        "vector's from 0.08-0.4 IOD)",
+    )
+    p.add_argument(
+        "--landmarks-neutral", type=Path, metavar="F", help="the neutral photo's 68 landmarks"
+    )
+    p.add_argument(
+        "--landmarks-expressive",
+        type=Path,
+        metavar="F",
+        help="the expressive photo's 68 landmarks",
+    )
+    p.add_argument(
+        "--report",
+        type=Path,
+        metavar="REPORT.png",
+        help="also write a picture: residuals, landmarks and motion, the warped neutral face "
+        "beside the expressive photo",
+    )
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``elasticgl fit``; returns the exit status."""
+    import numpy as np
+
+    from elasticgl.core.folds import find_folds
+    from elasticgl.face.fit import draw_report, fit
+    from elasticgl.face.landmarks import landmarks_for_image
+    from elasticgl.face.presets import save_preset
+    from elasticgl.io.images import check_not_input, check_output, read_image, write_image
+
+    inputs = (args.neutral, args.expressive, args.landmarks_neutral, args.landmarks_expressive)
+    check_output(args.output, allowed=(".toml",))
+    check_not_input(args.output, *inputs)
+    if args.report is not None:
+        check_output(args.report)
+        check_not_input(args.report, *inputs)
+        if args.report.resolve() == args.output.resolve():
+            raise UserError(f"{args.report}: the report and the preset must differ")
+    neutral_image = read_image(args.neutral)
+    expressive_image = read_image(args.expressive)
+    neutral = landmarks_for_image(args.neutral, neutral_image, landmarks=args.landmarks_neutral)
+    expressive = landmarks_for_image(
+        args.expressive, expressive_image, landmarks=args.landmarks_expressive
+    )
+    result = fit(
+        neutral,
+        expressive,
+        vectors=args.vectors,
+        sigma=args.sigma,
+        name=args.output.stem or "fitted",
+        description=f"fitted by elasticgl fit from {args.neutral.name} and {args.expressive.name}",
+    )
+    preset = result.preset
+    if preset.vectors:
+        from dataclasses import replace
+
+        preset = replace(
+            preset,
+            description=f"{preset.description}: {result.vector_count} vectors, landmark "
+            f"residual {result.rms_after_pct:.2f}% IOD (no warp: {result.rms_before_pct:.2f}%)",
+        )
+    with np.errstate(under="ignore"):  # far from every vector the terms are exactly 0
+        report = find_folds(result.controls, neutral_image.shape[:2], step=2.0)
+    if report.folds:  # the fit checks a canonical grid; this is the photo's own grid
+        warn(f"{args.output}: {report.describe(result.controls)}")
+    save_preset(args.output, preset)
+    for line in result.summary():
+        print(line)
+    print(f"wrote {args.output} ({len(preset.vectors)} [[vector]] tables)")
+    if args.report is not None:
+        with open_renderer() as renderer:
+            warped = renderer.warp(neutral_image, result.controls)
+        title = f"elasticgl fit {args.neutral.name} -> {args.expressive.name}"
+        write_image(
+            args.report, draw_report(result, neutral_image, expressive_image, warped, title=title)
+        )
+        print(f"wrote {args.report}")
+    return 0

@@ -1,0 +1,100 @@
+"""``elasticgl render``: warp a photo by a scene or a preset and write a still."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from elasticgl.apps.cli.common import (
+    SAMPLE_IMAGE,
+    SAMPLE_SCENE,
+    Subparsers,
+    add_expression_options,
+    check_expression_options,
+    detail_inputs,
+    expression_for,
+    open_renderer,
+    render_still,
+)
+from elasticgl.errors import UserError
+from elasticgl.resources import data_dir
+
+
+def add_parser(sub: Subparsers) -> None:
+    """Add the ``render`` subcommand to ``sub``."""
+    p = sub.add_parser(
+        "render",
+        help="warp a face photo by control vectors and write a still image",
+        description=(
+            "Warp IMAGE by the control vectors of a scene file (pixels) or of an expression "
+            "preset placed on the face's landmarks, and write OUT. With no IMAGE: the bundled "
+            "sample portrait (and, with neither --controls nor --preset, its example smile "
+            "scene). OUT is written to a temporary file and renamed when complete; an input "
+            "is never overwritten."
+        ),
+    )
+    p.add_argument("image", nargs="?", type=Path, help="input photo (PNG, JPEG, WebP, TIFF)")
+    p.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        required=True,
+        metavar="OUT.png",
+        help="output image (.png, .jpg)",
+    )
+    p.add_argument(
+        "--overlay",
+        action="store_true",
+        help="draw the controls on OUT (red control point, green direction point, sigma "
+        "circle, as in the paper's Figure 1)",
+    )
+    p.add_argument(
+        "--overlay-to",
+        type=Path,
+        metavar="PATH",
+        help="draw the controls on the input photo and write that to PATH (OUT stays clean)",
+    )
+    add_expression_options(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``elasticgl render``; returns the exit status."""
+    from elasticgl.io.images import check_not_input, check_output, read_image, write_image
+    from elasticgl.io.scene import load_scene
+
+    check_expression_options(args)
+    scene_path: Path | None = args.controls
+    if scene_path is None and args.image is None and args.preset is None:
+        scene_path = data_dir() / SAMPLE_SCENE
+        args.controls = scene_path
+    image_path: Path = args.image or data_dir() / SAMPLE_IMAGE
+    if args.image is None and scene_path is not None:
+        scene_image = load_scene(scene_path).image  # the photo the scene was made for
+        if scene_image is not None:
+            image_path = scene_image
+    inputs = (image_path, scene_path, args.landmarks, args.detail)
+    overlay_path: Path | None = args.overlay_to
+    check_output(args.output)
+    check_not_input(args.output, *inputs)
+    if overlay_path is not None:
+        check_output(overlay_path)
+        check_not_input(overlay_path, *inputs)
+        if overlay_path.resolve() == Path(args.output).resolve():
+            raise UserError(f"{overlay_path}: --overlay-to and -o name the same file")
+    image = read_image(image_path)
+    controls, detail = expression_for(args, image_path, image)
+    for path in (args.output, overlay_path):
+        if path is not None:
+            check_not_input(path, *detail_inputs(detail))
+    with open_renderer() as renderer:
+        result = render_still(renderer, args, image_path, image, controls, detail)
+
+    from elasticgl.io.overlay import draw_controls
+
+    if args.overlay:
+        result = draw_controls(result, controls, scale=1)
+    write_image(args.output, result)
+    if overlay_path is not None:
+        write_image(overlay_path, draw_controls(image, controls))
+    return 0
