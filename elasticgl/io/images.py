@@ -12,6 +12,7 @@ import numpy as np
 from PIL import Image, ImageOps, UnidentifiedImageError
 
 from elasticgl.errors import UserError
+from elasticgl.io.interrupts import deferred_stop
 from elasticgl.io.files import MAX_IMAGE_BYTES, check_regular_file
 
 #: Extensions `write_image` accepts, mapped to Pillow format names.
@@ -116,20 +117,23 @@ def atomic_output(path: str | os.PathLike[str], *, suffix: str | None = None) ->
         raise UserError(f"{path}: folder {folder} does not exist")
     if not os.access(folder, os.W_OK):
         raise UserError(f"{path}: folder {folder} is not writable")
-    fd, tmp_name = tempfile.mkstemp(
-        prefix=f".{path.name}.tmp-",
-        suffix=suffix if suffix is not None else path.suffix,
-        dir=folder,
-    )
-    os.close(fd)
-    tmp = Path(tmp_name)
-    give_default_mode(tmp)
+    tmp: Path | None = None
     try:
+        with deferred_stop():  # a stop signal between mkstemp and `tmp = ` would leak it
+            fd, tmp_name = tempfile.mkstemp(
+                prefix=f".{path.name}.tmp-",
+                suffix=suffix if suffix is not None else path.suffix,
+                dir=folder,
+            )
+            tmp = Path(tmp_name)
+            os.close(fd)
+        give_default_mode(tmp)
         yield tmp
         os.replace(tmp, path)
     except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
+        if tmp is not None:
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
         raise
 
 

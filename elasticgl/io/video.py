@@ -56,6 +56,7 @@ from PIL import Image, ImageSequence
 
 from elasticgl.errors import UserError
 from elasticgl.io.images import give_default_mode, to_uint8
+from elasticgl.io.interrupts import deferred_stop
 
 #: File extensions and the format each selects (a folder is selected by the path's form).
 FORMATS = {
@@ -158,8 +159,9 @@ class VideoWriter:
         self.frames_written = 0
         self.channels: int | None = None
         self._done = False
-        self.temp = self._make_temp()
-        self._finalizer = weakref.finalize(self, _remove, self.temp)
+        with deferred_stop():  # the temporary is made and its remover registered as one
+            self.temp = self._make_temp()
+            self._finalizer = weakref.finalize(self, _remove, self.temp)
 
     # -- temporary --------------------------------------------------------------------------
     def _make_temp(self) -> Path:

@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from elasticgl import __version__
 from elasticgl.apps.cli import animate, batch, fit, landmarks, presets, preview, render
 from elasticgl.errors import UserError
+from elasticgl.io.interrupts import stop_signals_unwind
 
 #: The subcommands, in the order ``elasticgl --help`` lists them.
 COMMANDS = (render, batch, presets, landmarks, preview, animate, fit)
@@ -36,15 +37,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit status."""
+    """Run the command line; returns the exit status.
+
+    SIGINT, SIGTERM and SIGHUP stop a command alike and cleanly: nothing partial is left
+    (every output goes through a temporary file); it prints ``elasticgl: interrupted`` and
+    exits with status 130.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        with stop_signals_unwind():
+            return int(args.func(args) or 0)
     except UserError as exc:
         print(f"elasticgl: error: {exc}", file=sys.stderr)
         return exc.exit_status
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # Ctrl-C, or an Interrupted from SIGTERM / SIGHUP
         print("elasticgl: interrupted", file=sys.stderr)
         return 130
 

@@ -104,21 +104,8 @@ def add_parser(sub: Subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run ``elasticgl animate``; returns the exit status."""
-    import signal
-
-    def interrupt(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
-
-    try:  # SIGTERM aborts the writer as Ctrl-C does: no partial output, no temporary
-        previous = signal.signal(signal.SIGTERM, interrupt)
-    except ValueError:  # not the main thread
-        previous = None
-    try:
-        return _animate(args)
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+    """Run ``elasticgl animate``; returns the exit status (SIGTERM: see ``cli.main``)."""
+    return _animate(args)
 
 
 def _animate_timeline(args: argparse.Namespace):  # -> Timeline (imported lazily)

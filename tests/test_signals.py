@@ -1,0 +1,130 @@
+"""SIGTERM, SIGHUP and SIGINT during every writing command: no temporary file, no partial output.
+
+Each command runs in a subprocess; the signal is sent as soon as the command has made its
+first temporary file (watched for in the folder), the moment a careless cleanup leaks it.
+``fit`` and ``landmarks`` write through the same ``atomic_output`` as ``render``.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from elasticgl.resources import data_dir
+
+pytestmark = pytest.mark.gl
+
+HOPPER = data_dir() / "hopper.jpg"
+HOPPER_LANDMARKS = data_dir() / "hopper.landmarks.json"
+
+
+def _big_photo(folder: Path) -> Path:
+    """The sample, upscaled so that a render takes long enough to be interrupted."""
+    with Image.open(HOPPER) as img:
+        img.convert("RGB").resize((1400, 1400)).save(folder / "big.png")
+    return folder / "big.png"
+
+
+def _commands(folder: Path) -> dict[str, list[str]]:
+    big = _big_photo(folder)
+    (folder / "in").mkdir()
+    for k in range(6):
+        (folder / "in" / f"p{k}.png").write_bytes(big.read_bytes())
+    landmarks = folder / "big.json"
+    scale = 1400 / np.asarray(Image.open(HOPPER)).shape[1]
+    import json
+
+    pts = np.array(json.loads(HOPPER_LANDMARKS.read_text())["landmarks"]) * scale
+    landmarks.write_text(json.dumps({"landmarks": pts.tolist()}))
+    return {
+        "render": [
+            "render",
+            str(big),
+            "--preset",
+            "happy",
+            "--landmarks",
+            str(landmarks),
+            "-o",
+            str(folder / "out.png"),
+        ],
+        "batch": [
+            "batch",
+            *(str(p) for p in sorted((folder / "in").iterdir())),
+            "--controls",
+            str(data_dir() / "hopper_smile.toml"),
+            "-o",
+            str(folder / "b"),
+        ],
+        "animate": [
+            "animate",
+            "--preset",
+            "happy",
+            "--duration",
+            "20",
+            "-o",
+            str(folder / "a.gif"),
+        ],
+    }
+
+
+def _wait_for_work(proc: subprocess.Popen, folder: Path, seconds: float = 60.0) -> None:
+    """Wait until the command has made its first temporary file (so it is mid-write)."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        if any(".tmp-" in p.name for p in folder.rglob("*")):
+            return
+        if proc.poll() is not None:
+            return
+        time.sleep(0.01)
+
+
+CASES = [  # every writing command under SIGTERM; SIGHUP and a double SIGINT once each
+    ("render", signal.SIGTERM),
+    ("batch", signal.SIGTERM),
+    ("animate", signal.SIGTERM),
+    ("render", signal.SIGHUP),
+    ("batch", signal.SIGINT),
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("command", "sig"), CASES)
+def test_a_stop_signal_leaves_no_temporary_and_no_partial_file(tmp_path, command, sig):
+    argv = _commands(tmp_path)[command]
+    before = {p for p in tmp_path.rglob("*")}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "elasticgl", *argv],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    _wait_for_work(proc, tmp_path)
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        if command != "render":  # a second signal during the cleanup is ignored
+            time.sleep(0.05)
+            if proc.poll() is None:
+                proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    left = [p.name for p in tmp_path.rglob("*") if ".tmp-" in p.name]
+    assert not left, f"temporary files left: {left}; rc={proc.returncode} err={err[-600:]}"
+    assert "Traceback" not in err, err
+    if proc.returncode == 0:
+        return  # finished before the signal arrived: a complete output is fine
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "elasticgl: interrupted"
+    new = {p for p in tmp_path.rglob("*")} - before
+    outputs = [p for p in new if p.is_file()]
+    for out in outputs:  # whatever was renamed into place is whole
+        if out.suffix == ".png":
+            with Image.open(out) as img:
+                img.load()
