@@ -337,8 +337,13 @@ def test_folder_names_and_forms(tmp_path):
         "frame_00001.png",
         "frame_00002.png",
     ]
-    (tmp_path / "dir.gif").mkdir()  # an existing (empty) folder, whatever its name
-    w = write_all(tmp_path / "dir.gif", frames)
+    (tmp_path / "frames").mkdir()  # an existing (empty) folder
+    w = write_all(tmp_path / "frames", frames)
+    assert w.format == "folder" and len(os.listdir(tmp_path / "frames")) == 3
+    (tmp_path / "dir.gif").mkdir()  # a folder with a video extension: only when said so
+    with pytest.raises(UserError, match=r"dir.gif: is a folder, not a .gif file"):
+        open_video(tmp_path / "dir.gif", fps=10)
+    w = write_all(str(tmp_path / "dir.gif") + "/", frames)
     assert w.format == "folder" and len(os.listdir(tmp_path / "dir.gif")) == 3
     w = write_all(str(tmp_path / "slash.mp4") + "/", frames)  # trailing slash
     assert w.format == "folder" and (tmp_path / "slash.mp4").is_dir()

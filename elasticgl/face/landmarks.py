@@ -33,6 +33,7 @@ from elasticgl.io.files import check_nesting, read_bytes
 from elasticgl.io.images import (
     WRITE_FORMATS,
     atomic_output,
+    check_output,
     check_not_input,
     read_image,
     write_image,
@@ -534,9 +535,11 @@ def landmarks_command(
             raise UserError(
                 f"{overlay}: unknown overlay extension '{overlay.suffix}' (allowed: {allowed})"
             )
+        check_output(overlay)
         check_not_input(overlay, image_path, landmarks)
         if Path(output).resolve() == overlay.resolve():
             raise UserError(f"{overlay}: the overlay and the points file must differ")
+    check_output(output, allowed=(".json",))  # every output is checked before the first write
     image = read_image(image_path)
     pts, source = _landmarks_and_source(image_path, image, landmarks=landmarks, face=face)
     save_landmarks(output, pts, image=image_path.name, source=source)

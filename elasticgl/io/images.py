@@ -137,25 +137,41 @@ def atomic_output(path: str | os.PathLike[str], *, suffix: str | None = None) ->
         raise
 
 
+def same_file(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> bool:
+    """Whether two paths name one existing file: the same resolved path or the same inode
+    (a hard link or a bind mount reaches one file by two paths)."""
+    first, second = Path(a), Path(b)
+    if not (first.exists() and second.exists()):
+        return False
+    if first.resolve() == second.resolve():
+        return True
+    try:
+        return os.path.samefile(first, second)
+    except OSError:
+        return False
+
+
 def check_not_input(output: str | os.PathLike[str], *inputs: str | os.PathLike[str] | None) -> None:
-    """Refuse to write ``output`` over one of the ``inputs``."""
+    """Refuse to write ``output`` over one of the ``inputs`` (by resolved path and inode)."""
     out = Path(output)
     for item in inputs:
         if item is None:
             continue
         src = Path(item)
-        if out.exists() and src.exists() and out.resolve() == src.resolve():
+        if same_file(out, src):
             raise UserError(f"{out}: refusing to overwrite the input {src}; choose another -o")
 
 
 def check_output(path: str | os.PathLike[str], allowed: Sequence[str] | None = None) -> None:
     """Fail early, before any work, if ``path`` cannot be written.
 
-    Checks the extension against ``allowed`` (default: :data:`WRITE_FORMATS`) and that the
-    folder exists and is writable.
+    Checks that ``path`` is not a folder, its extension against ``allowed`` (default:
+    :data:`WRITE_FORMATS`) and that its folder exists and is writable.
     """
     path = Path(path)
     extensions = sorted(WRITE_FORMATS) if allowed is None else list(allowed)
+    if path.is_dir():
+        raise UserError(f"{path}: is a folder; give a file name ({', '.join(extensions)})")
     if path.suffix.lower() not in extensions:
         shown = path.suffix or "(none)"
         raise UserError(

@@ -96,7 +96,14 @@ def _allowed() -> str:
 
 
 def _is_folder_target(raw: str, path: Path) -> bool:
-    return raw.endswith(("/", os.sep)) or path.is_dir() or path.suffix == ""
+    if raw.endswith(("/", os.sep)):
+        return True  # said to be a folder: numbered PNG frames, whatever its name
+    if path.suffix.lower() in FORMATS and path.is_dir():
+        raise UserError(
+            f"{path}: is a folder, not a {path.suffix} file; for PNG frames in it, "
+            f"end the path with '/' ({path}/)"
+        )
+    return path.is_dir() or path.suffix == ""
 
 
 def _pad_even(frame: np.ndarray) -> np.ndarray:

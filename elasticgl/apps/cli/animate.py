@@ -11,6 +11,7 @@ from elasticgl.apps.cli.common import (
     Subparsers,
     face_index,
     open_renderer,
+    preset_inputs,
     warn,
 )
 from elasticgl.errors import UserError
@@ -144,6 +145,7 @@ def _animate(args: argparse.Namespace) -> int:
     from elasticgl.core.folds import find_folds
     from elasticgl.face.landmarks import landmarks_for_image
     from elasticgl.io.images import check_not_input, read_image
+    from elasticgl.io.timeline import NEUTRAL
     from elasticgl.io.video import open_video
 
     timeline = _animate_timeline(args)
@@ -152,7 +154,13 @@ def _animate(args: argparse.Namespace) -> int:
         raise UserError(f"--fps must be a finite number > 0, got {fps:g}")
     count = timeline.frame_count(fps)
     image_path: Path = args.image or data_dir() / SAMPLE_IMAGE
-    check_not_input(args.output, image_path, args.timeline, args.landmarks)
+    check_not_input(
+        args.output,
+        image_path,
+        args.timeline,
+        args.landmarks,
+        *preset_inputs(*(p for p in timeline.presets if p != NEUTRAL)),
+    )
     # The output is checked (extension, folder, PyAV) and its temporary made first; leaving
     # this block by an error or an interruption removes the temporary.
     with open_video(args.output, fps=fps, loop=timeline.loop != "once") as writer:

@@ -13,6 +13,7 @@ from elasticgl.apps.cli.common import (
     detail_inputs,
     expression_for,
     open_renderer,
+    preset_inputs,
     render_still,
 )
 from elasticgl.errors import UserError
@@ -59,7 +60,11 @@ def run(args: argparse.Namespace) -> int:
     if not outdir.exists():
         if not outdir.parent.is_dir():
             raise UserError(f"{outdir}: folder {outdir.parent} does not exist")
-        outdir.mkdir()
+        try:
+            outdir.mkdir()
+        except OSError as exc:
+            raise UserError(f"{outdir}: cannot make the folder ({exc.strerror or exc})") from None
+    protected = preset_inputs(args.preset, detail=args.detail)
     outputs: dict[Path, Path] = {}
     for image_path in args.images:
         out = outdir / f"{image_path.stem}{args.suffix}.{args.format}"
@@ -69,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
                 "rename one or render them separately"
             )
         check_output(out)
-        check_not_input(out, image_path, args.controls, args.landmarks, args.detail)
+        check_not_input(out, image_path, args.controls, args.landmarks, args.detail, *protected)
         outputs[out] = image_path
     failures = 0
     with (

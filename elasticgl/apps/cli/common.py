@@ -7,6 +7,7 @@ module holds what more than one of them needs.
 from __future__ import annotations
 
 import argparse
+import os
 import math
 import sys
 from collections.abc import Callable, Sequence
@@ -213,6 +214,26 @@ def expression_for(
     if report.folds:
         warn(f"{origin}: {report.describe(controls)}")
     return controls, detail
+
+
+def preset_inputs(
+    *presets: str | os.PathLike[str] | None, detail: Path | None = None
+) -> tuple[Path, ...]:
+    """The files presets read: each preset file itself, and its ``[detail]`` photo and
+    landmarks unless ``detail`` (``--detail``) replaces them; to protect them from -o."""
+    from elasticgl.face.presets import load_preset
+
+    files: list[Path] = []
+    for name in presets:
+        if name is None:
+            continue
+        preset = load_preset(name)
+        if preset.path is not None:
+            files.append(Path(preset.path))
+        spec = preset.detail
+        if spec is not None and detail is None:
+            files.extend(p for p in (spec.photo_path, spec.landmarks_path) if p is not None)
+    return tuple(files)
 
 
 def detail_inputs(detail: DetailSpec | None) -> tuple[Path, ...]:

@@ -14,6 +14,7 @@ from elasticgl.apps.cli.common import (
     detail_inputs,
     expression_for,
     open_renderer,
+    preset_inputs,
     render_still,
 )
 from elasticgl.errors import UserError
@@ -73,7 +74,13 @@ def run(args: argparse.Namespace) -> int:
         scene_image = load_scene(scene_path).image  # the photo the scene was made for
         if scene_image is not None:
             image_path = scene_image
-    inputs = (image_path, scene_path, args.landmarks, args.detail)
+    inputs = (
+        image_path,
+        scene_path,
+        args.landmarks,
+        args.detail,
+        *preset_inputs(args.preset, detail=args.detail),
+    )
     overlay_path: Path | None = args.overlay_to
     check_output(args.output)
     check_not_input(args.output, *inputs)
