@@ -237,9 +237,11 @@ def auto_field_step(
     large = np.maximum(arrays["sigma_i"], arrays["sigma_q"])
     points = arrays["p"]
     r2 = ((points[:, None, :] - points[None, :, :]) ** 2).sum(axis=-1)  # [at k, from j]
-    with np.errstate(under="ignore"):
+    with np.errstate(under="ignore"):  # vanishing terms (d0 = 5e-324, far vectors) are 0
         envelope = (1.0 + r2 / small[None, :] ** 2) * np.exp(-r2 / (2.0 * large[None, :] ** 2))
-    bound = float((envelope * (arrays["d0"] / small**2)[None, :]).sum(axis=1).max())
+        bound = float((envelope * (arrays["d0"] / small**2)[None, :]).sum(axis=1).max())
+    if not bound > tolerance * 4.0 / hi**2:
+        return float(hi)  # so gentle that the widest grid is exact enough
     step = 2.0 * math.sqrt(tolerance / bound)
     return float(min(hi, max(lo, step)))
 
@@ -250,6 +252,10 @@ DEFAULT_NEWTON_STEPS = 8
 
 FieldStep = float | str | None
 
+#: The finest explicit field grid: half a pixel. Finer grids cost memory (and can pass
+#: GL_MAX_TEXTURE_SIZE) for nothing, since ``"exact"`` evaluates the force per pixel.
+FIELD_STEP_MIN = 0.5
+
 
 def resolve_field_step(field_step: FieldStep, controls: Sequence[ControlVector]) -> float | None:
     """``"auto"`` -> :func:`auto_field_step`; ``"exact"`` or None -> per-pixel (None)."""
@@ -258,6 +264,9 @@ def resolve_field_step(field_step: FieldStep, controls: Sequence[ControlVector])
     if field_step == "auto":
         return auto_field_step(controls)
     step = float(field_step)
-    if not step > 0:
-        raise ValueError(f"field_step must be > 0 pixels, 'auto' or 'exact', got {field_step!r}")
+    if not (math.isfinite(step) and step >= FIELD_STEP_MIN):
+        raise ValueError(
+            f"field_step must be >= {FIELD_STEP_MIN:g} pixels (finer is what 'exact' gives), "
+            f"'auto' or 'exact', got {field_step!r}"
+        )
     return step

@@ -78,7 +78,7 @@ from typing import Any
 
 import numpy as np
 
-from elasticgl.core.controls import ControlVector
+from elasticgl.core.controls import SIGMA_RANGE, ControlVector
 from elasticgl.errors import UserError
 from elasticgl.face.frame import FIT_WEIGHTS, Similarity, canonical_to_image
 from elasticgl.face.landmarks import MIRROR_INDEX, N_LANDMARKS, bundled_faces
@@ -223,6 +223,11 @@ def parse_anchor(value: Any, *, where: str, key: str = "anchor") -> Anchor:
     return Anchor.of(_index(value, where=where, key=key))
 
 
+#: The largest length a preset may give, in IOD (sigma, d0, offsets): ten interocular
+#: distances is several faces wide, so anything larger is a typo, not an expression.
+MAX_FACE_UNITS = 10.0
+
+
 def _offset(table: Mapping[str, Any], key: str, *, where: str) -> tuple[float, float]:
     if key not in table:
         return (0.0, 0.0)
@@ -236,6 +241,10 @@ def _offset(table: Mapping[str, Any], key: str, *, where: str) -> tuple[float, f
     dx, dy = float(value[0]), float(value[1])
     if not (math.isfinite(dx) and math.isfinite(dy)):
         raise UserError(f"{where}: '{key}' must be finite, got {value!r}")
+    if max(abs(dx), abs(dy)) > MAX_FACE_UNITS:
+        raise UserError(
+            f"{where}: '{key}' must be within {MAX_FACE_UNITS:g} IOD of its anchor, got {value!r}"
+        )
     return (dx, dy)
 
 
@@ -416,23 +425,29 @@ def parse_vector(table: Any, *, where: str) -> PresetVector:
         raise UserError(f"{where}: missing key 'anchor' (a landmark index 0-67 or a mix)")
     anchor = parse_anchor(table["anchor"], where=where)
     offset = _offset(table, "offset", where=where)
-    sigma = get_number(table, "sigma", where=where, exclusive_minimum=0.0)
+    sigma = get_number(table, "sigma", where=where, exclusive_minimum=0.0, maximum=MAX_FACE_UNITS)
     has_goal = "goal" in table
     if has_goal == ("d0" in table):
         raise UserError(f"{where}: give exactly one of 'd0' (IOD) and 'goal' (an anchor to reach)")
     for key in ("goal_offset", "reach", "max_d0"):
         if key in table and not has_goal:
             raise UserError(f"{where}: '{key}' needs 'goal'")
-    d0 = None if has_goal else get_number(table, "d0", where=where, minimum=0.0)
+    d0 = (
+        None
+        if has_goal
+        else get_number(table, "d0", where=where, minimum=0.0, maximum=MAX_FACE_UNITS)
+    )
     goal = parse_anchor(table["goal"], where=where, key="goal") if has_goal else None
-    reach = get_number(table, "reach", where=where, default=1.0, exclusive_minimum=0.0)
+    reach = get_number(
+        table, "reach", where=where, default=1.0, exclusive_minimum=0.0, maximum=MAX_FACE_UNITS
+    )
     max_d0 = (
-        get_number(table, "max_d0", where=where, exclusive_minimum=0.0)
+        get_number(table, "max_d0", where=where, exclusive_minimum=0.0, maximum=MAX_FACE_UNITS)
         if "max_d0" in table
         else None
     )
     sigma_q = (
-        get_number(table, "sigma_q", where=where, exclusive_minimum=0.0)
+        get_number(table, "sigma_q", where=where, exclusive_minimum=0.0, maximum=MAX_FACE_UNITS)
         if "sigma_q" in table
         else None
     )
@@ -828,7 +843,10 @@ class Preset:
         if pts.shape != (N_LANDMARKS, 2) or not np.all(np.isfinite(pts)):
             raise ValueError(f"landmarks must be a finite ({N_LANDMARKS}, 2) array")
         frame = canonical_to_image(pts)
-        controls = tuple(v.place(pts, frame, intensity=s) for v in self.expanded_vectors)
+        try:
+            controls = tuple(v.place(pts, frame, intensity=s) for v in self.expanded_vectors)
+        except ValueError:
+            raise self._placement_error(pts, frame, s) from None
         sources = tuple(
             (k, twin) for k, vector in enumerate(self.vectors) for twin in range(1 + vector.mirror)
         )
@@ -839,6 +857,22 @@ class Preset:
                 pts, frame, controls, s, detail_photo, detail_landmarks, image_path, notes
             )
         return PlacedExpression(controls, detail, frame, tuple(notes), self.name, sources)
+
+    def _placement_error(self, pts: np.ndarray, frame: Similarity, intensity: float) -> UserError:
+        """Why a vector left :class:`ControlVector`'s ranges: a d0 over its bound at this
+        intensity (naming the most it allows), or a face too small for the thinnest sigma."""
+        try:
+            strongest = max(v.place(pts, frame).d0 for v in self.expanded_vectors)
+        except ValueError:
+            return UserError(
+                f"the face's eyes are {frame.s:.3g} px apart, too small for preset "
+                f"{self.name!r} (a sigma would fall under {SIGMA_RANGE[0]:g} px); are these "
+                "the landmarks of this image?"
+            )
+        return UserError(
+            f"intensity {intensity:g} is too strong for preset {self.name!r} on this face: its "
+            f"d0 would pass {SIGMA_RANGE[1]:g} px; at most {SIGMA_RANGE[1] / strongest:.4g}"
+        )
 
     def _place_detail(
         self,

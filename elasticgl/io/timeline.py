@@ -34,6 +34,14 @@ try:  # Python >= 3.11
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib  # type: ignore[no-redef]
 
+#: Limits: a key's time, a hold and a whole timeline are at most a day (86,400 s); a video
+#: has at most MAX_FRAMES frames (11.6 h at 24 fps; the frame-time array is then 8 MB) and
+#: a frame rate in FPS_RANGE (a GIF or APNG frame lasts at most 655.35 s, a 16-bit count
+#: of centiseconds; faster than 1,000 fps no format keeps distinct frames).
+MAX_SECONDS = 86_400.0
+MAX_FRAMES = 1_000_000
+FPS_RANGE = (0.01, 1000.0)
+
 #: The preset with no vectors: the unchanged input face.
 NEUTRAL = "neutral"
 
@@ -123,10 +131,31 @@ def _check_loop(loop: object) -> str:
     return loop  # type: ignore[return-value]
 
 
+def check_fps(fps: float, *, name: str = "fps") -> float:
+    """``fps`` as a float in :data:`FPS_RANGE`, or a one-line :class:`UserError`."""
+    lo, hi = FPS_RANGE
+    if not (math.isfinite(fps) and lo <= fps <= hi):
+        raise UserError(
+            f"{name} must be a finite number > 0 of frames per second, in [{lo:g}, {hi:g}] "
+            f"(got {fps:g})"
+        )
+    return float(fps)
+
+
+def _check_duration(duration: float) -> None:
+    if not (math.isfinite(duration) and 0 < duration <= 2 * MAX_SECONDS):
+        raise UserError(
+            f"duration must be a finite number of seconds > 0 and <= {2 * MAX_SECONDS:g} "
+            f"(got {duration:g})"
+        )
+
+
 def _check_hold(hold: object) -> float:
     value = _number(hold, "hold")
-    if not (math.isfinite(value) and value >= 0):
-        raise UserError(f"hold must be a finite number of seconds >= 0 (got {value})")
+    if not (math.isfinite(value) and 0 <= value <= MAX_SECONDS):
+        raise UserError(
+            f"hold must be a finite number of seconds >= 0 and <= {MAX_SECONDS:g} (got {value:g})"
+        )
     return value
 
 
@@ -146,8 +175,10 @@ class Key:
 
     def __post_init__(self) -> None:
         t = _number(self.t, "t")
-        if not (math.isfinite(t) and t >= 0):
-            raise UserError(f"t must be a finite number of seconds >= 0 (got {t})")
+        if not (math.isfinite(t) and 0 <= t <= MAX_SECONDS):
+            raise UserError(
+                f"t must be a finite number of seconds >= 0 and <= {MAX_SECONDS:g} (got {t:g})"
+            )
         if not isinstance(self.preset, str) or not self.preset:
             raise UserError(f"preset must be a non-empty string (got {self.preset!r})")
         intensity = _number(self.intensity, "intensity")
@@ -211,8 +242,7 @@ class Timeline:
         self.loop = _check_loop(loop)
         if fps is not None:
             fps = _number(fps, "fps")
-            if not (math.isfinite(fps) and fps > 0):
-                raise UserError(f"fps must be a finite number > 0 (got {fps})")
+            check_fps(fps)
         self.fps = fps
         if not self.duration > 0:
             raise UserError("the timeline lasts 0 s: give a key with t > 0 or a hold > 0")
@@ -300,9 +330,14 @@ class Timeline:
         Rounds half up (1.05 s at 10 fps is 11 frames).
         """
         fps = _number(fps, "fps")
-        if not (math.isfinite(fps) and fps > 0):
-            raise UserError(f"fps must be a finite number > 0 (got {fps})")
-        return max(2, _round_half_up(self.duration * fps))
+        check_fps(fps)
+        count = max(2, _round_half_up(self.duration * fps))
+        if count > MAX_FRAMES:
+            raise UserError(
+                f"{self.duration:g} s at {fps:g} fps is {count} frames; at most {MAX_FRAMES} "
+                "(shorten the timeline or lower the frame rate)"
+            )
+        return count
 
     def frame_times(self, fps: float) -> np.ndarray:
         """Wall times (seconds, float64, shape (n,)) of the ``n = frame_count(fps)`` frames.
@@ -352,8 +387,7 @@ class Timeline:
             if not isinstance(name, str) or not name:
                 raise UserError(f"preset must be a non-empty string (got {name!r})")
         d = _number(duration, "duration")
-        if not (math.isfinite(d) and d > 0):
-            raise UserError(f"duration must be a finite number of seconds > 0 (got {d})")
+        _check_duration(d)
         hold = _check_hold(hold)
         loop = _check_loop(loop)
         get_easing(ease)
@@ -430,8 +464,7 @@ def _timeline_from_dict(data: dict[str, Any]) -> Timeline:
     fps = data.get("fps")
     if fps is not None:
         fps = _number(fps, "fps")
-        if not (math.isfinite(fps) and fps > 0):
-            raise UserError(f"fps must be a finite number > 0 (got {fps})")
+        check_fps(fps)
     if "hold" in data and "duration" in data:
         raise UserError("give hold or duration, not both")
     hold = _check_hold(data.get("hold", 0.0))
@@ -467,8 +500,7 @@ def _timeline_from_dict(data: dict[str, Any]) -> Timeline:
 
     if "duration" in data:
         duration = _number(data["duration"], "duration")
-        if not (math.isfinite(duration) and duration > 0):
-            raise UserError(f"duration must be a finite number of seconds > 0 (got {duration})")
+        _check_duration(duration)
         forward = duration / 2.0 if loop == "ping-pong" else duration
         end = keys[-1].t
         if forward < end:

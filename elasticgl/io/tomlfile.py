@@ -53,6 +53,7 @@ def get_number(
     default: float | None = None,
     minimum: float | None = None,
     exclusive_minimum: float | None = None,
+    maximum: float | None = None,
 ) -> float:
     """Read a finite number from ``table[key]`` with bounds; errors name ``where`` and key."""
     if key not in table:
@@ -69,6 +70,8 @@ def get_number(
         raise UserError(f"{where}: '{key}' must be >= {minimum:g}, got {value!r}")
     if exclusive_minimum is not None and number <= exclusive_minimum:
         raise UserError(f"{where}: '{key}' must be > {exclusive_minimum:g}, got {value!r}")
+    if maximum is not None and number > maximum:
+        raise UserError(f"{where}: '{key}' must be <= {maximum:g}, got {value!r}")
     return number
 
 

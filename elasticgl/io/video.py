@@ -57,6 +57,7 @@ from PIL import Image, ImageSequence
 from elasticgl.errors import UserError
 from elasticgl.io.images import give_default_mode, to_uint8
 from elasticgl.io.interrupts import deferred_stop
+from elasticgl.io.timeline import check_fps
 
 #: File extensions and the format each selects (a folder is selected by the path's form).
 FORMATS = {
@@ -745,9 +746,7 @@ def open_video(
     raw = os.fspath(path)
     if not isinstance(fps, numbers.Real) or isinstance(fps, bool):
         raise UserError(f"fps must be a number (got {type(fps).__name__} {fps!r})")
-    if not (math.isfinite(fps) and fps > 0):
-        raise UserError(f"fps must be a finite number > 0 (got {fps})")
-    fps = float(fps)
+    fps = check_fps(fps)
     if size is not None:
         w, h = (int(v) for v in size)
         if w <= 0 or h <= 0:

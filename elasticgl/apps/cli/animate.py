@@ -111,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _animate_timeline(args: argparse.Namespace):  # -> Timeline (imported lazily)
     from elasticgl.face.presets import bundled_preset_names
-    from elasticgl.io.timeline import Timeline, load_timeline
+    from elasticgl.io.timeline import MAX_SECONDS, Timeline, load_timeline
 
     if args.timeline is not None:
         if args.presets:
@@ -128,8 +128,11 @@ def _animate_timeline(args: argparse.Namespace):  # -> Timeline (imported lazily
             f"give --preset NAME (bundled: {', '.join(bundled_preset_names())}) or --timeline FILE"
         )
     duration = 2.0 if args.duration is None else args.duration
-    if not (math.isfinite(duration) and duration > 0):
-        raise UserError(f"--duration must be a finite number of seconds > 0, got {duration:g}")
+    if not (math.isfinite(duration) and 0 < duration <= 2 * MAX_SECONDS):
+        raise UserError(
+            f"--duration must be a finite number of seconds > 0 and <= {2 * MAX_SECONDS:g}, "
+            f"got {duration:g}"
+        )
     return Timeline.from_presets(
         args.presets,
         duration=duration,
@@ -145,13 +148,12 @@ def _animate(args: argparse.Namespace) -> int:
     from elasticgl.core.folds import find_folds
     from elasticgl.face.landmarks import landmarks_for_image
     from elasticgl.io.images import check_not_input, read_image
-    from elasticgl.io.timeline import NEUTRAL
+    from elasticgl.io.timeline import NEUTRAL, check_fps
     from elasticgl.io.video import open_video
 
     timeline = _animate_timeline(args)
     fps = args.fps if args.fps is not None else (timeline.fps or DEFAULT_FPS)
-    if not (math.isfinite(fps) and fps > 0):
-        raise UserError(f"--fps must be a finite number > 0, got {fps:g}")
+    check_fps(fps, name="--fps")
     count = timeline.frame_count(fps)
     image_path: Path = args.image or data_dir() / SAMPLE_IMAGE
     check_not_input(

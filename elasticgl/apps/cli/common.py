@@ -77,10 +77,32 @@ def face_index(text: str) -> int:
 
 
 def field_step(text: str) -> float | str:
-    """An argparse type: ``auto``, ``exact`` or a grid spacing in pixels (> 0)."""
+    """An argparse type: ``auto``, ``exact`` or a grid spacing in pixels (>= 0.5)."""
+    from elasticgl.core.controls import FIELD_STEP_MIN
+
     if text in ("auto", "exact"):
         return text
-    return positive_float(text)
+    value = positive_float(text)
+    if value < FIELD_STEP_MIN:
+        raise argparse.ArgumentTypeError(
+            f"must be >= {FIELD_STEP_MIN:g} px (finer is what 'exact' gives), got {text!r}"
+        )
+    return value
+
+
+#: The strongest detail: the pass adds ``strength x`` the source's bands in place of the
+#: target's; past 4x the added bands clip to black or white instead of adding folds.
+MAX_DETAIL_STRENGTH = 4.0
+
+
+def detail_strength(text: str) -> float:
+    """An argparse type: a detail strength in [0, MAX_DETAIL_STRENGTH]."""
+    value = nonnegative_float(text)
+    if value > MAX_DETAIL_STRENGTH:
+        raise argparse.ArgumentTypeError(
+            f"must be in [0, {MAX_DETAIL_STRENGTH:g}] (1 = the source's own detail), got {text!r}"
+        )
+    return value
 
 
 def open_renderer() -> Renderer:
@@ -166,7 +188,7 @@ def add_expression_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--detail-strength",
-        type=nonnegative_float,
+        type=detail_strength,
         default=None,
         metavar="S",
         help="override the detail strength of the scene or preset (0 = none, 1 = full)",
@@ -205,7 +227,7 @@ def expression_for(
         elif not args.no_detail:
             detail = scene.detail()
         if args.intensity != 1.0:
-            controls = tuple(c.scaled(args.intensity) for c in controls)
+            controls = _scaled(controls, args.intensity, origin)
             if detail is not None:
                 detail = detail.with_strength(detail.strength * args.intensity)
     if detail is not None and args.detail_strength is not None:
@@ -234,6 +256,23 @@ def preset_inputs(
         if spec is not None and detail is None:
             files.extend(p for p in (spec.photo_path, spec.landmarks_path) if p is not None)
     return tuple(files)
+
+
+def _scaled(
+    controls: Sequence[ControlVector], intensity: float, origin: str
+) -> tuple[ControlVector, ...]:
+    """``controls`` with every d0 times ``intensity``, or a one-line error naming the most
+    ``--intensity`` allows (a d0 is at most SIGMA_RANGE[1] pixels)."""
+    from elasticgl.core.controls import SIGMA_RANGE
+
+    try:
+        return tuple(c.scaled(intensity) for c in controls)
+    except ValueError:
+        strongest = max(c.d0 for c in controls)
+        raise UserError(
+            f"--intensity {intensity:g} is too strong for {origin}: its d0 would pass "
+            f"{SIGMA_RANGE[1]:g} px; at most {SIGMA_RANGE[1] / strongest:.4g}"
+        ) from None
 
 
 def detail_inputs(detail: DetailSpec | None) -> tuple[Path, ...]:

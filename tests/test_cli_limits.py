@@ -1,0 +1,125 @@
+"""Extreme values are one-line errors that name the flag, key or value and the bound."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from elasticgl.apps.cli import main
+from elasticgl.core.controls import ControlVector, auto_field_step, resolve_field_step
+from elasticgl.resources import data_dir
+
+pytestmark = pytest.mark.gl
+
+PRESET_HEAD = 'version = 1\nname = "x"\ndescription = "x"\n[[vector]]\nanchor = 48\nangle = 0\n'
+
+
+def _one_line_error(capsys, argv: list[str], *needles: str) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    last = err.strip().splitlines()[-1]
+    for needle in needles:
+        assert needle in last, err
+
+
+def test_intensity_past_the_d0_bound_names_the_largest_allowed(tmp_path, capsys):
+    out = str(tmp_path / "o.png")
+    _one_line_error(
+        capsys,
+        ["render", "--intensity", "1e5", "--preset", "happy", "-o", out],
+        "intensity 100000 is too strong",
+        "at most",
+    )
+    _one_line_error(
+        capsys,
+        ["render", "--intensity", "1e6", "-o", out],
+        "--intensity 1e+06 is too strong",
+        "at most",
+    )
+
+
+def test_field_step_and_detail_strength_bounds(tmp_path, capsys):
+    out = str(tmp_path / "o.png")
+    with pytest.raises(SystemExit) as info:
+        main(["render", "--field-step", "0.01", "-o", out])
+    assert info.value.code == 2
+    assert "--field-step: must be >= 0.5 px" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["render", "--preset", "happy", "--detail-strength", "1e300", "-o", out])
+    assert "--detail-strength: must be in [0, 4]" in capsys.readouterr().err
+    with pytest.raises(ValueError, match=r"field_step must be >= 0\.5"):
+        resolve_field_step(1e-6, [])
+
+
+def test_a_vanishing_d0_takes_the_widest_grid():
+    assert auto_field_step([ControlVector(10, 10, 5, 5e-324, angle=0)]) == 8.0
+
+
+def test_preset_lengths_are_bounded_in_face_units(tmp_path, capsys):
+    big = tmp_path / "big.toml"
+    big.write_text(PRESET_HEAD + "sigma = 1e5\nd0 = 0.1\n")
+    _one_line_error(
+        capsys,
+        ["render", "--preset", str(big), "-o", str(tmp_path / "o.png")],
+        "big.toml",
+        "'sigma' must be <= 10",
+    )
+    far = tmp_path / "far.toml"
+    far.write_text(PRESET_HEAD + "sigma = 0.1\nd0 = 0.1\noffset = [1e308, 0]\n")
+    _one_line_error(
+        capsys,
+        ["render", "--preset", str(far), "-o", str(tmp_path / "o.png")],
+        "far.toml",
+        "'offset' must be within 10 IOD",
+    )
+
+
+def test_landmarks_of_a_tiny_face(tmp_path, capsys):
+    points = np.array(json.loads((data_dir() / "hopper.landmarks.json").read_text())["landmarks"])
+    centre = points.mean(axis=0)
+    tiny = tmp_path / "tiny.json"
+    tiny.write_text(json.dumps({"landmarks": (centre + (points - centre) * 1e-4).tolist()}))
+    _one_line_error(
+        capsys,
+        [
+            "render",
+            str(data_dir() / "hopper.jpg"),
+            "--landmarks",
+            str(tiny),
+            "--preset",
+            "happy",
+            "-o",
+            str(tmp_path / "o.png"),
+        ],
+        "too small for preset 'happy'",
+    )
+
+
+@pytest.mark.parametrize(
+    ("flags", "needle"),
+    [
+        (["--duration", "1e308"], "--duration must be a finite number of seconds > 0 and <= "),
+        (["--fps", "0.001"], "--fps must be a finite number > 0 of frames per second, in [0.01"),
+        (["--fps", "1e-6"], "--fps must be a finite number > 0 of frames per second"),
+    ],
+)
+def test_animation_time_bounds(tmp_path, capsys, flags, needle):
+    _one_line_error(
+        capsys, ["animate", "--preset", "happy", *flags, "-o", str(tmp_path / "a.gif")], needle
+    )
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("t", ["1e308", "1e15"])
+def test_timeline_key_times_are_bounded(tmp_path, capsys, t):
+    timeline = tmp_path / "t.toml"
+    timeline.write_text(f'version = 1\n[[key]]\nt = {t}\npreset = "happy"\n')
+    _one_line_error(
+        capsys,
+        ["animate", "--timeline", str(timeline), "-o", str(tmp_path / "a.gif")],
+        "t.toml",
+        "<= 86400",
+    )
