@@ -18,7 +18,7 @@ void add_elastic_term(int k, vec2 p, inout vec2 d, inout mat2 J) {
     vec4 a = control_data[2 * k];
     vec4 b = control_data[2 * k + 1];
     vec2 R = p - a.xy;
-    if (dot(R, R) > b.w) return;  // beyond CUTOFF_SIGMAS (5): below 3.7e-6 of d0
+    if (dot(R, R) > b.w) return;  // beyond CUTOFF_SIGMAS (5): < 3.7e-6 d0 (docs/method.md 4.1)
     vec2 u = a.zw;
     vec2 n = vec2(-u.y, u.x);
     float r_i = dot(R, u);

@@ -1,5 +1,6 @@
 #version 330 core
-// Evaluates one vector's elastic force and Jacobian (eq. 3-6, E1) at a coarse-grid node;
+// Evaluates one vector's elastic force and Jacobian (eq. 3-6, E1) at a node of the coarse
+// field grid of docs/method.md 4.3;
 // the field pass adds the vectors up by blending (ONE, ONE) into two float targets, for
 // the warp pass to sample bilinearly (FIELD_FROM_TEXTURE = 1).
 // Node (i, j) sits at field_origin + (i, j) * field_step in image pixels.

@@ -1,6 +1,6 @@
 #version 330 core
-// Dear ImGui's fragments: vertex colour times the font texture (display only, no docs/method.md
-// equation).
+// Dear ImGui's fragments: vertex colour times the font texture
+// (display only: no docs/method.md equation).
 uniform sampler2D atlas;
 in vec2 frag_uv;
 in vec4 frag_colour;

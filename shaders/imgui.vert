@@ -1,6 +1,6 @@
 #version 330 core
-// Dear ImGui's vertices (the preview window's panel and overlay; display only):
-// positions in window pixels, top-left origin.
+// Dear ImGui's vertices (the preview window's panel and overlay): positions in window
+// pixels, top-left origin (display only: no docs/method.md equation).
 uniform mat4 projection;
 in vec2 position;
 in vec2 uv;

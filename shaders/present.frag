@@ -1,5 +1,5 @@
 #version 330 core
-// Presents the pipeline's output in the preview window (display only, no docs/method.md equation):
+// Presents the pipeline's output in the preview window (display only: no docs/method.md equation):
 // the viewport is the letterbox rectangle (fit to the window, aspect kept), and the image is
 // flipped vertically because the pipeline keeps image row 0 (the top) at texture row 0 while
 // the window's framebuffer row 0 is the bottom.

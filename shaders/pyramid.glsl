@@ -1,5 +1,5 @@
 // Burt-Adelson pyramid kernels for the detail pass (docs/method.md 1.5, E5); the same maths as
-// the "detail section" of elasticgl/reference.py, pixel for pixel:
+// the "detail section" of elasticgl/core/reference.py, pixel for pixel:
 //   reduce(G)[j] = sum_{a,b} w[a] w[b] G[2j + (a, b)]               w = [1 4 6 4 1] / 16
 //   expand(C)[i] = 4 sum_{a,b} w[a] w[b] up(C)[i + (a, b)]          up(C)[2k] = C[k], else 0
 // with reflect-101 borders (dcb|abcd|cba) at the resolution the kernel runs at: the fine

@@ -1,5 +1,5 @@
 #version 330 core
-// The exact inverse warp of docs/method.md E2: out(x) = in(T^-1(x)) with T(y) = y + d(y).
+// The exact inverse warp of docs/method.md E2, 4.2: out(x) = in(T^-1(x)), T(y) = y + d(y).
 // Newton's method on F(y) = y + d(y) - x with the analytic Jacobian of d, started from
 // the first-order guess y0 = x - d(x), until |F| < 1e-3 px or newton_steps steps; then
 // the neutral image is sampled bilinearly.

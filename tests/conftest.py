@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -98,3 +100,36 @@ def _smooth_image(
 def smooth_image():
     """``smooth_image(rng, (H, W), channels=3)``: see :func:`_smooth_image`."""
     return _smooth_image
+
+
+# --------------------------------------------------------------------------- docs/method.md
+
+_METHOD = Path(__file__).resolve().parents[1] / "docs" / "method.md"
+_LABEL = r"(?:E\d+|\d+(?:\.\d+)?)"
+#: "docs/method.md" then labels: "E2", "1.3", "section 4.2", "1.2-1.3, E1, E2", "1.5 / E5"
+_CITATION = re.compile(
+    rf"docs/method\.md[ \t]+((?:section[ \t]+)?{_LABEL}"
+    rf"(?:[ \t]*(?:-|,|/|with|and)[ \t]*(?:section[ \t]+)?{_LABEL})*)"
+)
+
+
+def method_sections() -> set[str]:
+    """The labels docs/method.md defines: "2", "4", "1.3", "4.10", "E1" ..."""
+    text = _METHOD.read_text(encoding="utf-8")
+    labels = set(re.findall(r"^##+ (\d+(?:\.\d+)?)\.? ", text, flags=re.MULTILINE))
+    labels.update(re.findall(r"^- \*\*(E\d+) ", text, flags=re.MULTILINE))
+    return labels
+
+
+def cited_sections(text: str) -> list[str]:
+    """Every section label that ``text`` cites as ``docs/method.md LABEL`` (ranges: both ends)."""
+    labels = []
+    for match in _CITATION.finditer(text):
+        labels.extend(re.findall(_LABEL, match.group(1)))
+    return labels
+
+
+@pytest.fixture(scope="session")
+def method_citations():
+    """``(sections, cited_sections)``: the labels docs/method.md has, and a citation parser."""
+    return method_sections(), cited_sections

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import itertools
+from pathlib import Path
 
 import pytest
+
+from elasticgl.gpu import passes
 
 from elasticgl.gpu.gl import ShaderError, load_program, preprocess, release
 from elasticgl.resources import shader_dir
@@ -35,13 +38,31 @@ def test_field_shader_compiles(gl, capacity):
     )
 
 
-def test_every_fragment_shader_file_starts_with_version_and_cites_method():
-    for path in sorted(shader_dir().glob("*")):
+#: How a shader that implements no equation says so (it only shows or copies pixels).
+DISPLAY_ONLY = "(display only: no docs/method.md equation)"
+
+
+def test_every_shader_starts_with_version_and_cites_an_existing_section(method_citations):
+    sections, cited = method_citations
+    render_passes = "".join(
+        (Path(passes.__file__).parent / f"{name}.py").read_text() for name in ("warp", "detail")
+    )
+    paths = sorted(shader_dir().glob("*"))
+    assert {"warp.frag", "controls.glsl", "imgui.frag"} <= {p.name for p in paths}
+    for path in paths:
         text = path.read_text()
         if path.suffix in (".frag", ".vert"):
             assert text.startswith("#version 330 core\n"), path.name
-        if path.suffix in (".frag", ".glsl") and path.name not in ("copy.frag",):
-            assert "docs/method.md" in text or "eq." in text, f"{path.name} cites no equation"
+        labels = cited(text)
+        missing = [label for label in labels if label not in sections]
+        assert not missing, f"{path.name} cites docs/method.md {missing}, which it does not have"
+        if DISPLAY_ONLY in text:
+            assert not labels, f"{path.name} is marked display only but cites {labels}"
+            # a display-only shader is never part of a render: the warp and detail passes
+            # do not load it
+            assert f'"{path.name}"' not in render_passes, path.name
+        else:
+            assert labels, f"{path.name} cites no docs/method.md section and is not {DISPLAY_ONLY}"
 
 
 def test_unknown_define_is_rejected(gl):

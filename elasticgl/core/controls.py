@@ -1,4 +1,4 @@
-"""Control vectors (docs/method.md 1.1, E1), their std140 packing and the field-grid bound.
+"""Control vectors (docs/method.md 1.1, E1), their std140 packing (4.1), the field-grid bound (4.3).
 
 The fold check (E2) is :mod:`elasticgl.core.folds`.
 
@@ -218,6 +218,8 @@ def auto_field_step(
 ) -> float:
     """The coarsest field-grid spacing (pixels) whose bilinear error stays below ``tolerance``.
 
+    docs/method.md 4.3 states the bound and the grid it is used for.
+
     Tensor-product linear interpolation on a grid of spacing h errs by at most
     ``h^2 / 8 (max|d_xx| + max|d_yy|)``. Every second derivative of one vector's
     ``d0 g`` at distance r from its point is at most
@@ -244,7 +246,7 @@ def auto_field_step(
     return float(min(hi, max(lo, step)))
 
 
-#: At most this many Newton steps of the inverse warp (docs/method.md E2); each pixel stops as
+#: At most this many Newton steps of the inverse warp (docs/method.md 4.2); each pixel stops as
 #: soon as its residual is below 1e-3 px, most after one to three (tests/test_renderer.py).
 DEFAULT_NEWTON_STEPS = 8
 

@@ -1,4 +1,4 @@
-"""The fold check (docs/method.md E2): where ``T(y) = y + d(y)`` stops being invertible.
+"""The fold check (docs/method.md E2, 4.4): where ``T(y) = y + d(y)`` stops being invertible.
 
 The analytic Jacobian comes from :mod:`elasticgl.core.reference`, the float64 statement of
 the same maths (this module only samples it on a grid and names the vectors to blame).

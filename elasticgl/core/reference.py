@@ -161,7 +161,7 @@ def first_order_warp(image: np.ndarray, controls: Sequence[ControlVector]) -> np
 
 # --------------------------------------------------------------------------- detail section
 #
-# The Laplacian-pyramid detail transfer (docs/method.md 1.5, E5), after Burt & Adelson (1983):
+# The Laplacian-pyramid detail transfer (docs/method.md 1.5, E5, 4.5), after Burt & Adelson (1983):
 #
 #     reduce(G)  = (w * G)[::2, ::2],  w = [1 4 6 4 1]^T [1 4 6 4 1] / 256   (level l+1 has
 #                                     ceil(n / 2) pixels along each side)

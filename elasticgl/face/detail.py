@@ -1,4 +1,4 @@
-"""Detail transfer inputs (docs/method.md 1.5, E5): regions, masks, alignment, the scene table.
+"""Detail transfer inputs (docs/method.md 1.5, E5, 4.5): regions, masks, alignment, the scene table.
 
 The paper copies wrinkles and shading from an expressive photo of another person into the
 warped face, region by region, with a Laplacian pyramid. elasticgl aligns that photo to the

@@ -1,4 +1,4 @@
-"""Fitting control vectors from an example pair (docs/method.md 1.4 made a solve, E4).
+"""Fitting control vectors from an example pair (docs/method.md E4, 4.9: 1.4 made a solve).
 
 Given the 68 landmarks of a neutral face and of the same face with an expression,
 :func:`fit` finds control vectors whose warp moves the neutral landmarks onto the

@@ -1,4 +1,4 @@
-"""The canonical face frame (docs/method.md E3): a mean 68-point shape and similarity fits.
+"""The canonical face frame (docs/method.md E3, 4.6): a mean 68-point shape and similarity fits.
 
 Expressions are defined once in a canonical frame tied to the 68-point landmark layout
 and mapped onto any face by the similarity transform fitted from `CANONICAL_SHAPE` to

@@ -1,4 +1,4 @@
-"""Landmark-anchored expression presets (docs/method.md E3, E6).
+"""Landmark-anchored expression presets (docs/method.md E3, E6, 4.7, 4.8).
 
 A preset defines an expression once, relative to the 68-point landmarks, in the canonical
 face frame of :mod:`elasticgl.face.frame` (lengths in interocular distances, IOD; x to the
@@ -699,7 +699,7 @@ def _intensity(value: float) -> float:
 def combine(
     placed_list: Sequence[PlacedExpression], weights: Sequence[float] | None = None
 ) -> PlacedExpression:
-    """The weighted union of placed expressions (docs/method.md E6: displacement is a sum).
+    """The weighted union of placed expressions (docs/method.md 4.8: displacement is a sum).
 
     Every vector of ``placed_list[k]`` is kept with its ``d0`` times ``weights[k]``
     (default: all 1). The detail pass takes one photo, so the detail of the combination

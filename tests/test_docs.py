@@ -1,0 +1,76 @@
+"""The docs are self-contained: every citation of docs/method.md names a section it has."""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+#: Spelled in pieces so this file does not cite them itself.
+FORBIDDEN = ("METHOD" + ".md", "../" + "shared")
+
+
+def _tracked_text_files() -> list[Path]:
+    try:
+        out = subprocess.run(
+            ["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True
+        ).stdout
+    except (OSError, subprocess.CalledProcessError):  # an sdist: no git, walk the tree
+        files = [p for p in ROOT.rglob("*") if p.is_file() and ".git" not in p.parts]
+    else:
+        files = [ROOT / name for name in out.decode().split("\0") if name]
+    texts = []
+    for path in files:
+        if path.suffix in (".png", ".jpg", ".webp", ".npy") or not path.is_file():
+            continue
+        try:
+            path.read_text(encoding="utf-8")
+        except UnicodeDecodeError:
+            continue
+        texts.append(path)
+    return texts
+
+
+FILES = _tracked_text_files()
+
+
+def test_method_has_its_sections(method_citations):
+    sections, _ = method_citations
+    for label in ("1.1", "1.3", "1.5", "2", "3", "4", "4.1", "4.2", "4.3", "4.5", "4.9", "E2"):
+        assert label in sections
+    assert {f"E{k}" for k in range(1, 7)} <= sections
+
+
+def test_the_citation_parser_reads_every_form(method_citations):
+    _, cited = method_citations
+    text = (
+        "(docs/method.md E2) docs/method.md 1.3, docs/method.md section 4.2: "
+        "docs/method.md 1.2-1.3, E1, E2 and docs/method.md 1.5 / E5; docs/method.md 1.2-1.3 with "
+        "E1; docs/method.md. docs/method.md 9.9"
+    )
+    expected = "E2 1.3 4.2 1.2 1.3 E1 E2 1.5 E5 1.2 1.3 E1 9.9".split()
+    assert cited(text) == expected
+
+
+def test_every_citation_names_an_existing_section(method_citations):
+    sections, cited = method_citations
+    assert len(FILES) > 50 and any(p.name == "warp.frag" for p in FILES)
+    missing = []
+    count = 0
+    for path in FILES:
+        for label in cited(path.read_text(encoding="utf-8")):
+            count += 1
+            if label not in sections:
+                missing.append(f"{path.relative_to(ROOT)}: docs/method.md {label}")
+    assert count > 40  # the parser finds the citations (a broken regex would find none)
+    assert not missing, "citations of sections docs/method.md does not have:\n" + "\n".join(missing)
+
+
+@pytest.mark.parametrize("forbidden", FORBIDDEN)
+def test_no_file_cites_what_a_reader_does_not_have(forbidden):
+    offenders = [
+        str(p.relative_to(ROOT)) for p in FILES if forbidden in p.read_text(encoding="utf-8")
+    ]
+    assert not offenders, f"{forbidden!r} is cited in: {', '.join(offenders)}"
