@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 
-class UserError(Exception):
+class UserError(ValueError):
     """A problem with the user's input: a file, a field or a value.
 
     The message is one line that names the file, field or value and what is allowed.
     The CLI prints it as ``elasticgl: error: <message>`` and exits with status 2.
+
+    It is a :class:`ValueError`, so a program that calls the library catches every bad
+    value with ``except ValueError`` (CONVENTIONS.md, "Errors").
     """
 
     exit_status = 2

@@ -58,7 +58,7 @@ def test_render_scene_matches_reference(small):
         == 0
     )
     out = read_image(tmp / "out.png").astype(float)
-    expected = reference.warp(image, load_scene(tmp / "scene.toml").controls)
+    expected = 255 * reference.warp(image, load_scene(tmp / "scene.toml").controls)
     assert np.abs(out - expected).max() <= 2.0
     assert np.abs(out - image).max() > 5
 

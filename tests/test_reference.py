@@ -97,8 +97,8 @@ def test_bilinear_sample_at_centres_and_between():
 
 
 def test_exact_warp_differs_from_first_order():
-    image = np.tile(np.linspace(0, 255, 64), (64, 1))[..., None]
+    image = np.tile(np.linspace(0, 1, 64), (64, 1))[..., None]  # a float image: [0, 1]
     controls = [ControlVector(32, 32, 8, 8, angle=0)]
     exact = reference.warp(image, controls)
     naive = reference.first_order_warp(image, controls)
-    assert np.abs(exact - naive).max() > 1.0  # first order is visibly wrong at d0 = sigma
+    assert 255 * np.abs(exact - naive).max() > 1.0  # first order is visibly wrong at d0 = sigma

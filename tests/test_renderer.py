@@ -119,7 +119,7 @@ def test_warp_matches_reference_on_random_scenes(gl, seed, smooth_image):
     image = smooth_image(rng, shape)
     controls = random_scene(rng, 6, shape)
     gpu = gl.warp(image, controls).astype(np.float64)
-    ref = reference.warp(image, controls)
+    ref = 255 * reference.warp(image, controls)
     assert gpu.shape == image.shape
     assert np.abs(gpu - ref).max() <= 2.0
 
@@ -129,14 +129,14 @@ def test_rgba_input_keeps_alpha_and_shape(gl, rng, smooth_image):
     controls = [ControlVector(25, 20, 8, 5, angle=30)]
     out = gl.warp(image, controls)
     assert out.shape == (40, 50, 4) and out.dtype == np.uint8
-    assert np.abs(out.astype(float) - reference.warp(image, controls)).max() <= 2.0
+    assert np.abs(out.astype(float) - 255 * reference.warp(image, controls)).max() <= 2.0
 
 
 def test_sample_face_matches_reference(gl):
     image = read_image(data_dir() / "hopper.jpg")
     scene = load_scene(data_dir() / "hopper_smile.toml")
     gpu = gl.warp(image, scene.controls).astype(np.float64)
-    ref = reference.warp(image, scene.controls)
+    ref = 255 * reference.warp(image, scene.controls)
     diff = np.abs(gpu - ref)
     # A photo has sharp edges (|grad I| up to ~100 levels/px), so a 0.05 px position error
     # can move a few edge pixels by several levels; the bulk must agree to rounding.
@@ -195,7 +195,7 @@ def test_figure3_displaced_area_grows_with_sigma(gl):
         out = gl.warp(board, controls)
         # a hard-edged board: a 0.05 px position error flips edge pixels, so compare the
         # share of pixels that agree with the reference rather than every pixel
-        diff = np.abs(out.astype(float) - reference.warp(board, controls))
+        diff = np.abs(out.astype(float) - 255 * reference.warp(board, controls))
         assert (diff <= 2.0).mean() > 0.97  # ~1/10 of the board's pixels sit on an edge
         assert diff.mean() < 1.5
         changed = np.any(out != board, axis=2).mean()
@@ -210,7 +210,7 @@ def test_anisotropic_sigma_q_on_gpu(gl, rng, smooth_image):
     wide = [ControlVector(32, 32, 14, 8, angle=0)]
     out_narrow = gl.warp(image, narrow)
     out_wide = gl.warp(image, wide)
-    assert np.abs(out_narrow.astype(float) - reference.warp(image, narrow)).max() <= 2.0
+    assert np.abs(out_narrow.astype(float) - 255 * reference.warp(image, narrow)).max() <= 2.0
     # across the direction (rows far from y = 32) the narrow force moves less
     rows = slice(44, 52)
     assert (

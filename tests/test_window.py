@@ -84,7 +84,7 @@ def open_window(image_path: Path, **options):
 def assert_matches_reference(window, controls) -> None:
     assert window.ctx.error == "GL_NO_ERROR"
     got = window.pipeline.read().astype(np.float64)
-    expected = reference.warp(window.image, controls)
+    expected = 255 * reference.warp(window.image, controls)
     assert np.abs(got - expected).max() <= 2.0
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import Literal, TypeAlias
 
 import numpy as np
 
@@ -250,7 +251,8 @@ def auto_field_step(
 #: soon as its residual is below 1e-3 px, most after one to three (tests/test_renderer.py).
 DEFAULT_NEWTON_STEPS = 8
 
-FieldStep = float | str | None
+#: A field-grid spacing: pixels, ``"auto"`` (docs/method.md 4.3), or ``"exact"``/None (per pixel).
+FieldStep: TypeAlias = float | Literal["auto", "exact"] | None
 
 
 def resolve_field_step(field_step: FieldStep, controls: Sequence[ControlVector]) -> float | None:

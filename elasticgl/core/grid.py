@@ -3,10 +3,13 @@ detail alignment share (docs/method.md section 2: pixel centres at (i + 0.5, j +
 
 from __future__ import annotations
 
+from typing import Literal, TypeAlias, get_args
+
 import numpy as np
 
-#: How the detail pass blends: every RGB channel, or luma only (chroma kept).
-DETAIL_MODES = ("rgb", "luma")
+#: How the detail pass blends: every RGB channel, or luma only (chroma kept), docs/method.md 4.5.
+DetailMode: TypeAlias = Literal["rgb", "luma"]
+DETAIL_MODES: tuple[DetailMode, ...] = get_args(DetailMode)
 
 
 def pixel_centres(shape: tuple[int, int]) -> np.ndarray:

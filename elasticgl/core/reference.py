@@ -17,7 +17,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from elasticgl.core.controls import ControlVector
-from elasticgl.core.grid import DETAIL_MODES, max_levels, pixel_centres
+from elasticgl.core.dtypes import to_float
+from elasticgl.core.grid import DETAIL_MODES, DetailMode, max_levels, pixel_centres
 
 
 def _terms(points: np.ndarray, c: ControlVector) -> tuple[np.ndarray, ...]:
@@ -133,12 +134,12 @@ def bilinear_sample(image: np.ndarray, positions: np.ndarray) -> np.ndarray:
 def warp(
     image: np.ndarray, controls: Sequence[ControlVector], *, iterations: int = 12
 ) -> np.ndarray:
-    """The exact inverse warp ``out(x) = in(T^-1(x))`` (E2), bilinear, edge-clamped.
+    """The exact inverse warp ``out(x) = in(T^-1(x))`` (E2, 4.2), bilinear, edge-clamped.
 
     Parameters
     ----------
     image
-        uint8 ndarray (H, W, C).
+        ndarray (H, W, C): uint8 [0, 255] or float [0, 1] (docs/method.md 4.10).
     controls
         The control vectors in pixels.
     iterations
@@ -146,17 +147,34 @@ def warp(
 
     Returns
     -------
-    float64 ndarray (H, W, C) in the input's value range (not rounded).
+    float64 ndarray (H, W, C) in [0, 1], not quantised (``255 * warp(image)`` is in the
+    levels of a uint8 image).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from elasticgl.core.controls import ControlVector
+
+    A ramp of 32 levels per pixel pushed 1 px to the right at (4, 4): the pixel there now
+    shows what lay about one pixel to its left (128 - 30.3 levels).
+
+    >>> ramp = np.tile(np.arange(8, dtype=np.uint8) * 32, (8, 1))[..., None]
+    >>> out = warp(ramp, [ControlVector(4, 4, 2, 1, angle=0)])
+    >>> out.dtype, out.shape, round(float(255 * out[4, 4, 0]), 1)
+    (dtype('float64'), (8, 8, 1), 97.7)
     """
     positions = inverse_map(image.shape[:2], controls, iterations=iterations)
-    return bilinear_sample(image, positions)
+    return bilinear_sample(to_float(image), positions)
 
 
 def first_order_warp(image: np.ndarray, controls: Sequence[ControlVector]) -> np.ndarray:
-    """The first-order backward map ``out(x) = in(x - d(x))``: what a naive renderer does."""
+    """The first-order backward map ``out(x) = in(x - d(x))``: what a naive renderer does.
+
+    Values as :func:`warp`: uint8 or float [0, 1] in, float64 [0, 1] out.
+    """
     x = pixel_centres(image.shape[:2])
     y = x - displacement(x.reshape(-1, 2), controls).reshape(x.shape)
-    return bilinear_sample(image, y)
+    return bilinear_sample(to_float(image), y)
 
 
 # --------------------------------------------------------------------------- detail section
@@ -307,7 +325,7 @@ def _check_detail_inputs(
     source: np.ndarray,
     mask: np.ndarray,
     levels: int,
-    mode: str,
+    mode: DetailMode,
     first_level: int,
 ) -> None:
     if target.ndim != 3 or target.shape[2] != 3 or source.shape != target.shape:
@@ -333,7 +351,7 @@ def transfer_detail(
     mask: np.ndarray,
     *,
     levels: int = 1,
-    mode: str = "rgb",
+    mode: DetailMode = "rgb",
     strength: float = 1.0,
     first_level: int = 0,
 ) -> np.ndarray:

@@ -41,7 +41,7 @@ from PIL import Image, UnidentifiedImageError
 from elasticgl.errors import UserError
 from elasticgl.face.frame import Similarity, fit_similarity
 from elasticgl.io.images import read_image
-from elasticgl.core.grid import DETAIL_MODES, max_levels, pixel_centres
+from elasticgl.core.grid import DETAIL_MODES, DetailMode, max_levels, pixel_centres
 from elasticgl.core.reference import bilinear_sample, reduce
 
 #: Feather radius in pixels when neither the region nor ``[detail]`` gives one: wide
@@ -281,7 +281,7 @@ class DetailSpec:
     points_target: np.ndarray
     regions: tuple[Region, ...]
     levels: int = 1
-    mode: str = "rgb"
+    mode: DetailMode = "rgb"
     strength: float = 1.0
     first_level: int = 0
     origin: str = field(default="detail", kw_only=True)

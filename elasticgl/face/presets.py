@@ -79,6 +79,7 @@ from typing import Any
 import numpy as np
 
 from elasticgl.core.controls import ControlVector
+from elasticgl.core.grid import DETAIL_MODES as _DETAIL_MODES
 from elasticgl.errors import UserError
 from elasticgl.face.frame import FIT_WEIGHTS, Similarity, canonical_to_image
 from elasticgl.face.landmarks import MIRROR_INDEX, N_LANDMARKS, bundled_faces
@@ -117,7 +118,7 @@ DETAIL_KEYS = (
 REGION_KEYS = ("points", "mirror", "label")
 POINT_KEYS = ("anchor", "offset")
 #: Detail modes a preset may name (those of :func:`elasticgl.core.reference.transfer_detail`).
-DETAIL_MODES = ("rgb", "luma")
+DETAIL_MODES = _DETAIL_MODES
 #: Defaults of the ``[detail]`` table.
 DEFAULT_LEVELS = 2
 DEFAULT_MODE = "luma"
@@ -826,7 +827,9 @@ class Preset:
         s = _intensity(intensity)
         pts = np.asarray(landmarks, dtype=np.float64)
         if pts.shape != (N_LANDMARKS, 2) or not np.all(np.isfinite(pts)):
-            raise ValueError(f"landmarks must be a finite ({N_LANDMARKS}, 2) array")
+            raise UserError(
+                f"landmarks must be a finite ({N_LANDMARKS}, 2) array, got shape {pts.shape}"
+            )
         frame = canonical_to_image(pts)
         controls = tuple(v.place(pts, frame, intensity=s) for v in self.expanded_vectors)
         sources = tuple(
@@ -927,7 +930,9 @@ class Preset:
         """
         pts = np.asarray(landmarks, dtype=np.float64)
         if pts.shape != (N_LANDMARKS, 2) or not np.all(np.isfinite(pts)):
-            raise ValueError(f"landmarks must be a finite ({N_LANDMARKS}, 2) array")
+            raise UserError(
+                f"landmarks must be a finite ({N_LANDMARKS}, 2) array, got shape {pts.shape}"
+            )
         _check_text(name, "name")
         _check_text(description, "description")
         frame = canonical_to_image(pts)

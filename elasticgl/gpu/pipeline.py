@@ -200,7 +200,7 @@ class Pipeline:
             self.warp_pass.render(
                 self.source,
                 target,
-                newton_steps=DEFAULT_NEWTON_STEPS if iterations is None else int(iterations),
+                iterations=DEFAULT_NEWTON_STEPS if iterations is None else int(iterations),
                 field_step=resolve_field_step(field_step, self.warp_pass.controls),
             )
         if use_detail:
@@ -236,7 +236,7 @@ class Pipeline:
         self.warp_pass.render(
             self.source,
             self._positions_fbo,
-            newton_steps=DEFAULT_NEWTON_STEPS if iterations is None else int(iterations),
+            iterations=DEFAULT_NEWTON_STEPS if iterations is None else int(iterations),
             field_step=resolve_field_step(field_step, self.warp_pass.controls),
             output_positions=True,
         )

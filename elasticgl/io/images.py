@@ -1,4 +1,8 @@
-"""Reading and writing images: explicit conversions, EXIF orientation, atomic writes."""
+"""Reading and writing images: explicit conversions, EXIF orientation, atomic writes.
+
+``uint8`` images are [0, 255], float images [0, 1]; :func:`to_uint8` and :func:`to_float`
+(from :mod:`elasticgl.core.dtypes`) are the one place dtypes are converted.
+"""
 
 from __future__ import annotations
 
@@ -11,34 +15,22 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageOps, UnidentifiedImageError
 
+from elasticgl.core.dtypes import to_float, to_uint8
 from elasticgl.errors import UserError
+
+__all__ = [
+    "atomic_output",
+    "check_not_input",
+    "check_output",
+    "give_default_mode",
+    "read_image",
+    "to_float",
+    "to_uint8",
+    "write_image",
+]
 
 #: Extensions `write_image` accepts, mapped to Pillow format names.
 WRITE_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG"}
-
-
-def to_uint8(image: np.ndarray) -> np.ndarray:
-    """Convert an image array to ``uint8``, the one place dtypes are converted.
-
-    ``uint8`` passes through; ``uint16`` is scaled by 255/65535; floats are taken in
-    [0, 1], clipped and rounded; ``bool`` maps to 0/255.
-    """
-    array = np.asarray(image)
-    if array.dtype == np.uint8:
-        return array
-    if array.dtype == np.bool_:
-        return array.astype(np.uint8) * 255
-    if array.dtype == np.uint16:
-        return ((array.astype(np.uint32) * 255 + 32767) // 65535).astype(np.uint8)
-    if np.issubdtype(array.dtype, np.floating):
-        if array.size and float(np.nanmax(array)) > 1.0 + 1e-6:
-            raise ValueError(
-                f"float images must be in [0, 1], got values up to {float(np.nanmax(array)):g}; "
-                "for [0, 255] floats (such as elasticgl.core.reference results) use "
-                "np.round(image).clip(0, 255).astype(np.uint8)"
-            )
-        return np.round(np.clip(array, 0.0, 1.0) * 255.0).astype(np.uint8)
-    raise TypeError(f"image dtype {array.dtype} is not supported (uint8, uint16, float, bool)")
 
 
 def _pil_to_array(img: Image.Image) -> np.ndarray:

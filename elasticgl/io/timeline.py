@@ -22,7 +22,7 @@ import os
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, TypeAlias, cast, get_args
 
 import numpy as np
 
@@ -36,8 +36,12 @@ except ModuleNotFoundError:  # pragma: no cover - Python 3.10
 #: The preset with no vectors: the unchanged input face.
 NEUTRAL = "neutral"
 
+#: How a timeline repeats: once, from the start again, or forth and back.
+LoopMode: TypeAlias = Literal["once", "loop", "ping-pong"]
 #: Loop modes, in the order they are listed in messages.
-LOOP_MODES = ("once", "loop", "ping-pong")
+LOOP_MODES: tuple[LoopMode, ...] = get_args(LoopMode)
+#: The names of the easing curves (:data:`EASINGS`).
+EasingName: TypeAlias = Literal["linear", "smoothstep", "ease-in", "ease-out", "ease-in-out"]
 
 Easing = Callable[[Any], Any]
 
@@ -116,10 +120,10 @@ def _number(value: object, field: str) -> float:
     return float(value)  # type: ignore[arg-type]
 
 
-def _check_loop(loop: object) -> str:
+def _check_loop(loop: object) -> LoopMode:
     if loop not in LOOP_MODES:
         raise UserError(f"unknown loop {loop!r} (allowed: {', '.join(LOOP_MODES)})")
-    return loop  # type: ignore[return-value]
+    return cast(LoopMode, loop)
 
 
 def _check_hold(hold: object) -> float:
@@ -141,7 +145,7 @@ class Key:
     t: float
     preset: str
     intensity: float = 1.0
-    ease: str = "smoothstep"
+    ease: EasingName = "smoothstep"
 
     def __post_init__(self) -> None:
         t = _number(self.t, "t")
@@ -190,7 +194,7 @@ class Timeline:
         keys: Iterable[Key],
         *,
         hold: float = 0.0,
-        loop: str = "once",
+        loop: LoopMode = "once",
         fps: float | None = None,
     ) -> None:
         keys = list(keys)
@@ -329,8 +333,8 @@ class Timeline:
         presets: Sequence[str],
         *,
         duration: float,
-        ease: str = "smoothstep",
-        loop: str = "once",
+        ease: EasingName = "smoothstep",
+        loop: LoopMode = "once",
         hold: float = 0.0,
         intensity: float = 1.0,
     ) -> Timeline:

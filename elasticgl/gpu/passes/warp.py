@@ -177,7 +177,7 @@ class WarpPass:
         source: moderngl.Texture,
         target: moderngl.Framebuffer,
         *,
-        newton_steps: int,
+        iterations: int,
         field_step: float | None,
         output_positions: bool = False,
     ) -> None:
@@ -198,7 +198,7 @@ class WarpPass:
         source.use(location=0)
         _set(program, "neutral", 0)
         _set(program, "image_size", (float(width), float(height)))
-        _set(program, "newton_steps", int(newton_steps))
+        _set(program, "newton_steps", int(iterations))  # the shader's uniform name
         _set(program, "control_count", len(self.controls))
         if from_texture:
             assert self._field_textures is not None
