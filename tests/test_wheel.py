@@ -55,6 +55,9 @@ def test_installed_wheel_renders_the_sample(tmp_path):
         text=True,
         timeout=300,
     )
+    installed = target / "elasticgl"
+    assert (installed / "py.typed").is_file()  # PEP 561: type checkers use the package's hints
+    assert (installed / "apps" / "cli" / "render.py").is_file()
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     env = {**os.environ, "PYTHONPATH": str(target)}

@@ -84,7 +84,7 @@ class ControlVector:
             set_(self, "sigma_q", self.sigma)
         else:
             set_(self, "sigma_q", _finite("sigma_q", self.sigma_q))
-            if not SIGMA_RANGE[0] <= self.sigma_q <= SIGMA_RANGE[1]:  # type: ignore[operator]
+            if not SIGMA_RANGE[0] <= self.sigma_q <= SIGMA_RANGE[1]:
                 raise ValueError(
                     f"sigma_q must be between {SIGMA_RANGE[0]:g} and {SIGMA_RANGE[1]:g} "
                     f"pixels (> 0), got {self.sigma_q!r}"

@@ -220,7 +220,7 @@ def reflect101(index: np.ndarray, n: int) -> np.ndarray:
 def _reduce_axis(a: np.ndarray, axis: int) -> np.ndarray:
     n = a.shape[axis]
     centres = 2 * np.arange((n + 1) // 2)  # keep pixels 0, 2, 4, ...: ceil(n / 2) of them
-    out = 0.0
+    out = np.zeros(())  # a 0-d zero: the sum broadcasts it to the taps' shape
     for k, weight in zip(range(-2, 3), BINOMIAL_5, strict=True):
         out = out + weight * np.take(a, reflect101(centres + k, n), axis=axis)
     return out
@@ -237,7 +237,7 @@ def _expand_axis(a: np.ndarray, axis: int, n_fine: int) -> np.ndarray:
     even[axis] = slice(0, n_fine, 2)
     up[tuple(even)] = a
     positions = np.arange(n_fine)
-    out = 0.0
+    out = np.zeros(())
     for k, weight in zip(range(-2, 3), BINOMIAL_5, strict=True):
         # 2 w per axis: the 2-D kernel is 4 w w^T, so expand keeps a constant constant
         out = out + 2.0 * weight * np.take(up, reflect101(positions + k, n_fine), axis=axis)

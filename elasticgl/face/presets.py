@@ -80,6 +80,7 @@ import numpy as np
 
 from elasticgl.core.controls import ControlVector
 from elasticgl.core.grid import DETAIL_MODES as _DETAIL_MODES
+from elasticgl.core.grid import DetailMode
 from elasticgl.errors import UserError
 from elasticgl.face.frame import FIT_WEIGHTS, Similarity, canonical_to_image
 from elasticgl.face.landmarks import MIRROR_INDEX, N_LANDMARKS, bundled_faces
@@ -121,7 +122,7 @@ POINT_KEYS = ("anchor", "offset")
 DETAIL_MODES = _DETAIL_MODES
 #: Defaults of the ``[detail]`` table.
 DEFAULT_LEVELS = 2
-DEFAULT_MODE = "luma"
+DEFAULT_MODE: DetailMode = "luma"
 DEFAULT_STRENGTH = 1.0
 #: Default soft edge of detail regions, in IOD (12 px on a face with an 80 px IOD, the
 #: pixel default of :data:`elasticgl.face.detail.DEFAULT_FEATHER`).
@@ -560,7 +561,7 @@ class PresetDetail:
     landmarks_path: Path | None = None
     levels: int = DEFAULT_LEVELS
     first_level: int = 0
-    mode: str = DEFAULT_MODE
+    mode: DetailMode = DEFAULT_MODE
     strength: float = DEFAULT_STRENGTH
     feather: float = DEFAULT_FEATHER
 
@@ -1051,7 +1052,7 @@ def _make_detail_spec(
     feather: float,
     levels: int,
     first_level: int,
-    mode: str,
+    mode: DetailMode,
     strength: float,
     origin: str,
 ) -> Any:

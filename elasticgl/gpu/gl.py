@@ -13,7 +13,7 @@ import re
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import moderngl
 
@@ -48,7 +48,7 @@ def create_context(*, backend: str | None = "egl", share: bool = False) -> moder
     RuntimeError
         EGL or OpenGL is missing; the message says which packages to install.
     """
-    kwargs = {"backend": backend} if backend else {}
+    kwargs: dict[str, Any] = {"backend": backend} if backend else {}
     try:
         return moderngl.create_standalone_context(require=GL_VERSION, share=share, **kwargs)
     except Exception as exc:

@@ -19,6 +19,7 @@ import itertools
 import math
 import numbers
 import os
+import sys
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,10 +29,10 @@ import numpy as np
 
 from elasticgl.errors import UserError
 
-try:  # Python >= 3.11
+if sys.version_info >= (3, 11):
     import tomllib
-except ModuleNotFoundError:  # pragma: no cover - Python 3.10
-    import tomli as tomllib  # type: ignore[no-redef]
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
 
 #: The preset with no vectors: the unchanged input face.
 NEUTRAL = "neutral"
@@ -433,10 +434,10 @@ def _timeline_from_dict(data: dict[str, Any]) -> Timeline:
     version = data["version"]
     if not isinstance(version, int) or isinstance(version, bool) or version != 1:
         raise UserError(f"version must be 1 (got {version!r})")
-    loop = data.get("loop", "once")
-    if not isinstance(loop, str):
-        raise UserError(f"loop must be a string (got {type(loop).__name__} {loop!r})")
-    _check_loop(loop)
+    raw_loop = data.get("loop", "once")
+    if not isinstance(raw_loop, str):
+        raise UserError(f"loop must be a string (got {type(raw_loop).__name__} {raw_loop!r})")
+    loop = _check_loop(raw_loop)
     fps = data.get("fps")
     if fps is not None:
         fps = _number(fps, "fps")

@@ -31,7 +31,7 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import glfw  # must come before imgui_bundle
 import moderngl
@@ -47,6 +47,9 @@ from elasticgl.gpu.gl import ShaderError, load_program, max_texture_size, releas
 from elasticgl.io.overlay import GREEN, RED, SIGMA, ellipse_points
 from elasticgl.gpu.pipeline import Pipeline
 from elasticgl.resources import data_dir, preset_dir
+
+if TYPE_CHECKING:
+    from elasticgl.io.timeline import EasingName
 
 #: The panel's width in window units.
 PANEL_WIDTH = 360
@@ -284,7 +287,8 @@ class ImGuiRenderer:
         ctx = self.ctx
         ctx.viewport = (0, 0, fb_w, fb_h)
         ctx.enable_only(moderngl.BLEND)
-        ctx.blend_func = (
+        # moderngl takes 2 or 4 factors (colour, then alpha); its stub declares only 2
+        ctx.blend_func = (  # type: ignore[assignment]
             moderngl.SRC_ALPHA,
             moderngl.ONE_MINUS_SRC_ALPHA,
             moderngl.ONE,
@@ -469,7 +473,7 @@ class Window:
         self.playing = False
         self.play_time = 0.0
         self.play_speed = 1.0
-        self.easing = "smoothstep"
+        self.easing: EasingName = "smoothstep"
         self._timeline: Any = None
         self._timeline_key: tuple[float, str] | None = None
 
@@ -491,10 +495,11 @@ class Window:
             glfw.make_context_current(self._win)
             glfw.swap_interval(1 if vsync else 0)
             self.ctx = moderngl.create_context(
-                require=_gl.GL_VERSION, context=_GlfwLoader(self._win)
+                require=_gl.GL_VERSION,
+                context=_GlfwLoader(self._win),  # type: ignore[arg-type]  # a loader, as documented
             )
             self.ctx.gc_mode = "context_gc"
-            self._imgui = imgui.create_context()
+            self._imgui: imgui.internal.Context | None = imgui.create_context()
             io = imgui.get_io()
             io.set_ini_filename("")
             io.config_flags |= imgui.ConfigFlags_.nav_enable_keyboard
@@ -536,6 +541,7 @@ class Window:
         self._grab: tuple[moderngl.Texture, moderngl.Framebuffer] | None = None
         self._want_capture = False
         self.letterbox = Letterbox.fit(self.pipeline.size, (0, 0, *self.framebuffer_size))
+        note: str
         for note in self.notes:
             self.message(note)
 
@@ -1278,7 +1284,9 @@ class Window:
         sx, sy = sx / rx, sy / ry
         for k, c in enumerate(self.editor.controls):
             selected = k == self.editor.selected
-            ring = [imgui.ImVec2(ox + x * sx, oy + y * sy) for x, y in ellipse_points(c)]
+            ring: list[imgui.ImVec2 | tuple[float, float] | list[float]] = [
+                imgui.ImVec2(ox + x * sx, oy + y * sy) for x, y in ellipse_points(c)
+            ]
             draw.add_polyline(
                 ring,
                 white if selected else _rgba(SIGMA, 200),
@@ -1370,7 +1378,7 @@ class Window:
         easings = list(EASINGS)
         changed, k = imgui.combo("easing", easings.index(self.easing), easings)
         if changed:
-            self.easing = easings[k]
+            self.easing = cast("EasingName", easings[k])
 
         # view and detail
         imgui.separator_text("view")
@@ -1442,11 +1450,11 @@ class Window:
         imgui.begin_child(
             "vectors", imgui.ImVec2(0, rows * imgui.get_text_line_height_with_spacing() + 8)
         )
-        for k, c in enumerate(ed.controls):
-            label = f"#{k + 1:<3d} ({c.x:6.1f}, {c.y:6.1f})  sigma {c.sigma:4.1f}  d0 {c.d0:4.1f}"
-            clicked, _ = imgui.selectable(f"{label}##v{k}", k == ed.selected)
+        for i, c in enumerate(ed.controls):
+            label = f"#{i + 1:<3d} ({c.x:6.1f}, {c.y:6.1f})  sigma {c.sigma:4.1f}  d0 {c.d0:4.1f}"
+            clicked, _ = imgui.selectable(f"{label}##v{i}", i == ed.selected)
             if clicked:
-                ed.selected = k
+                ed.selected = i
         if not ed.controls:
             imgui.text_disabled("double-click the face to add a vector")
         imgui.end_child()
@@ -1509,8 +1517,9 @@ class Window:
             return
         glfw.make_context_current(win)
         ctx = getattr(self, "ctx", None)
-        if getattr(self, "_imgui", None) is not None:
-            imgui.set_current_context(self._imgui)
+        handle = getattr(self, "_imgui", None)
+        if handle is not None:
+            imgui.set_current_context(handle)
         if ctx is not None and getattr(self, "_grab", None) is not None:
             self._release_grab()
         for name in ("gui", "present", "pipeline"):
@@ -1524,7 +1533,7 @@ class Window:
         if ctx is not None:
             collect_garbage(ctx)
             ctx.release()
-        glfw.make_context_current(None)
+        glfw.make_context_current(None)  # type: ignore[arg-type]  # None detaches, as documented
         glfw.destroy_window(win)
         self._win = None
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import moderngl
 
-from elasticgl.gpu.gl import load_program, release
+from elasticgl.gpu.gl import load_program, release, set_uniform
 
 
 class CopyPass:
@@ -19,7 +19,7 @@ class CopyPass:
         """Draw ``source`` into ``target``."""
         target.use()
         source.use(location=0)
-        self.program["source"].value = 0
+        set_uniform(self.program, "source", 0)
         self.vao.render(moderngl.TRIANGLES, vertices=3)
 
     def release(self) -> None:

@@ -102,7 +102,7 @@ class DetailPass:
         self._add("band", "pyramid_expand.frag", {})
         for coarser in (0, 1):
             for final in (0, 1):
-                defines = {"HAS_COARSER": coarser, "FINAL": final}
+                defines: dict[str, int | float | str] = {"HAS_COARSER": coarser, "FINAL": final}
                 self._add(f"blend{coarser}{final}", "detail_blend.frag", defines)
         self.levels = 0
         self.size: tuple[int, int] | None = None  # (width, height) of level 0
