@@ -22,8 +22,11 @@ def test_displacement_matches_equations_3_to_6():
     force = math.exp(-(r_i**2) / 50) * math.exp(-(r_q**2) / 50)
     expected = 3 * force * u  # d = d0 |F| (cos theta, sin theta) in y-down coordinates
     np.testing.assert_allclose(reference.displacement(point, [c])[0], expected, rtol=1e-12)
-    # isotropic: eq. 3 equals exp(-|R|^2 / (2 sigma^2))
-    assert force == math.exp(-(r @ r) / 50) or abs(force - math.exp(-(r @ r) / 50)) < 1e-15
+    # isotropic: the package's eq. 3 equals exp(-|R|^2 / (2 sigma^2)) at points all around P1
+    around = np.random.default_rng(3).uniform(-15, 15, (50, 2)) + [10, 20]
+    rel = around - [10, 20]
+    isotropic = 3 * np.exp(-(rel**2).sum(axis=1) / 50)[:, None] * u
+    np.testing.assert_allclose(reference.displacement(around, [c]), isotropic, rtol=1e-12, atol=0)
 
 
 def test_d0_at_control_point_and_only_direction_matters():

@@ -26,7 +26,7 @@ import pytest
 
 from elasticgl.core import grid
 from elasticgl.core import reference
-from elasticgl.core.controls import ControlVector
+from elasticgl.core.controls import CUTOFF_SIGMAS, ControlVector
 from elasticgl.core.folds import find_folds
 from elasticgl.io.images import read_image
 from elasticgl.resources import data_dir
@@ -136,14 +136,38 @@ def test_sample_face_matches_reference(gl):
     image = read_image(data_dir() / "hopper.jpg")
     scene = load_scene(data_dir() / "hopper_smile.toml")
     gpu = gl.warp(image, scene.controls).astype(np.float64)
-    ref = 255 * reference.warp(image, scene.controls)
+    full_size = gpu.size
+    # The reference runs on the box the vectors reach (5 sigma + d0, docs/method.md 4.1) plus
+    # 8 px: outside it both leave the photo as it is, and inside it no sampled position
+    # leaves the box, so its warp is the crop of the whole photo's warp (and 4x cheaper).
+    x0, y0, x1, y1 = _reach_box(scene.controls, image.shape[:2], pad=8)
+    np.testing.assert_array_equal(
+        np.delete(gpu, np.s_[y0:y1], axis=0), np.delete(image, np.s_[y0:y1], axis=0)
+    )
+    np.testing.assert_array_equal(gpu[y0:y1, :x0], image[y0:y1, :x0])
+    np.testing.assert_array_equal(gpu[y0:y1, x1:], image[y0:y1, x1:])
+    shifted = [c.replace(x=c.x - x0, y=c.y - y0) for c in scene.controls]
+    ref = 255 * reference.warp(image[y0:y1, x0:x1], shifted)
+    gpu = gpu[y0:y1, x0:x1]
+    image = image[y0:y1, x0:x1]
     diff = np.abs(gpu - ref)
     # A photo has sharp edges (|grad I| up to ~100 levels/px), so a 0.05 px position error
     # can move a few edge pixels by several levels; the bulk must agree to rounding.
     assert np.percentile(diff, 99.9) <= 2.0
     assert diff.max() <= 24.0
-    assert diff.mean() < 0.1
+    # the mean over the whole photo, as before the crop (outside it the difference is 0)
+    assert diff.sum() / full_size < 0.1
     assert np.abs(gpu - image).max() > 20  # and the scene visibly changes the face
+
+
+def _reach_box(controls, shape: tuple[int, int], pad: int) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1): the pixels within some vector's reach, plus ``pad``, clipped."""
+    reach = [CUTOFF_SIGMAS * max(c.sigma, c.sigma_q) + c.d0 + pad for c in controls]
+    x0 = max(0, int(min(c.x - r for c, r in zip(controls, reach, strict=True))))
+    y0 = max(0, int(min(c.y - r for c, r in zip(controls, reach, strict=True))))
+    x1 = min(shape[1], int(max(c.x + r for c, r in zip(controls, reach, strict=True))) + 1)
+    y1 = min(shape[0], int(max(c.y + r for c, r in zip(controls, reach, strict=True))) + 1)
+    return x0, y0, x1, y1
 
 
 @pytest.mark.parametrize("channels", [3, 4])
@@ -287,11 +311,28 @@ def test_default_newton_steps_converge_for_d0_equal_sigma(gl):
     assert fixed_point > 0.05  # what Newton avoids
 
 
+def within_reach(x: np.ndarray, controls) -> np.ndarray:
+    """Which points (N, 2) lie inside some vector's cutoff radius (docs/method.md 4.1)."""
+    near = np.zeros(len(x), dtype=bool)
+    for c in controls:
+        reach = CUTOFF_SIGMAS * max(c.sigma, c.sigma_q) + c.d0
+        near |= ((x - (c.x, c.y)) ** 2).sum(axis=1) <= reach * reach
+    return near
+
+
 def assert_field_bounds(gl, shape: tuple[int, int], controls) -> None:
-    """The issue's bounds for the default path: field error < 0.1 px, residual < 0.05 px."""
+    """The issue's bounds for the default path: field error < 0.1 px, residual < 0.05 px.
+
+    Checked at every pixel within some vector's reach: beyond it the GPU adds no term and
+    the reference's field is below 3.7e-6 d0, so nothing there can break either bound (the
+    pixels that a large photo spends most of its time on).
+    """
     positions = gl.inverse_map(shape, controls)
     y = positions[..., :2].astype(np.float64).reshape(-1, 2)
     x = grid.pixel_centres(shape).reshape(-1, 2)
+    near = within_reach(x, controls)
+    assert near.any()
+    y, x = y[near], x[near]
     d_shader, _ = field_the_shader_uses(gl, y)
     with np.errstate(under="ignore"):  # norms of vanishing differences
         field_error = np.linalg.norm(d_shader - reference.displacement(y, controls), axis=1)
