@@ -23,7 +23,7 @@ def test_displacement_matches_equations_3_to_6():
     expected = 3 * force * u  # d = d0 |F| (cos theta, sin theta) in y-down coordinates
     np.testing.assert_allclose(reference.displacement(point, [c])[0], expected, rtol=1e-12)
     # isotropic: the package's eq. 3 equals exp(-|R|^2 / (2 sigma^2)) at points all around P1
-    around = np.random.default_rng(3).uniform(-15, 15, (50, 2)) + [10, 20]
+    around = np.array([10.0, 20.0]) + np.random.default_rng(3).uniform(-15, 15, (50, 2))
     rel = around - [10, 20]
     isotropic = 3 * np.exp(-(rel**2).sum(axis=1) / 50)[:, None] * u
     np.testing.assert_allclose(reference.displacement(around, [c]), isotropic, rtol=1e-12, atol=0)
