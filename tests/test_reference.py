@@ -22,8 +22,11 @@ def test_displacement_matches_equations_3_to_6():
     force = math.exp(-(r_i**2) / 50) * math.exp(-(r_q**2) / 50)
     expected = 3 * force * u  # d = d0 |F| (cos theta, sin theta) in y-down coordinates
     np.testing.assert_allclose(reference.displacement(point, [c])[0], expected, rtol=1e-12)
-    # isotropic: eq. 3 equals exp(-|R|^2 / (2 sigma^2))
-    assert force == math.exp(-(r @ r) / 50) or abs(force - math.exp(-(r @ r) / 50)) < 1e-15
+    # isotropic: the package's eq. 3 equals exp(-|R|^2 / (2 sigma^2)) at points all around P1
+    around = np.array([10.0, 20.0]) + np.random.default_rng(3).uniform(-15, 15, (50, 2))
+    rel = around - [10, 20]
+    isotropic = 3 * np.exp(-(rel**2).sum(axis=1) / 50)[:, None] * u
+    np.testing.assert_allclose(reference.displacement(around, [c]), isotropic, rtol=1e-12, atol=0)
 
 
 def test_d0_at_control_point_and_only_direction_matters():
@@ -97,8 +100,8 @@ def test_bilinear_sample_at_centres_and_between():
 
 
 def test_exact_warp_differs_from_first_order():
-    image = np.tile(np.linspace(0, 255, 64), (64, 1))[..., None]
+    image = np.tile(np.linspace(0, 1, 64), (64, 1))[..., None]  # a float image: [0, 1]
     controls = [ControlVector(32, 32, 8, 8, angle=0)]
     exact = reference.warp(image, controls)
     naive = reference.first_order_warp(image, controls)
-    assert np.abs(exact - naive).max() > 1.0  # first order is visibly wrong at d0 = sigma
+    assert 255 * np.abs(exact - naive).max() > 1.0  # first order is visibly wrong at d0 = sigma

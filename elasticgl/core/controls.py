@@ -1,4 +1,4 @@
-"""Control vectors (docs/method.md 1.1, E1), their std140 packing and the field-grid bound.
+"""Control vectors (docs/method.md 1.1, E1), their std140 packing (4.1), the field-grid bound (4.3).
 
 The fold check (E2) is :mod:`elasticgl.core.folds`.
 
@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import Literal, TypeAlias
 
 import numpy as np
 
@@ -83,7 +84,7 @@ class ControlVector:
             set_(self, "sigma_q", self.sigma)
         else:
             set_(self, "sigma_q", _finite("sigma_q", self.sigma_q))
-            if not SIGMA_RANGE[0] <= self.sigma_q <= SIGMA_RANGE[1]:  # type: ignore[operator]
+            if not SIGMA_RANGE[0] <= self.sigma_q <= SIGMA_RANGE[1]:
                 raise ValueError(
                     f"sigma_q must be between {SIGMA_RANGE[0]:g} and {SIGMA_RANGE[1]:g} "
                     f"pixels (> 0), got {self.sigma_q!r}"
@@ -218,6 +219,8 @@ def auto_field_step(
 ) -> float:
     """The coarsest field-grid spacing (pixels) whose bilinear error stays below ``tolerance``.
 
+    docs/method.md 4.3 states the bound and the grid it is used for.
+
     Tensor-product linear interpolation on a grid of spacing h errs by at most
     ``h^2 / 8 (max|d_xx| + max|d_yy|)``. Every second derivative of one vector's
     ``d0 g`` at distance r from its point is at most
@@ -246,11 +249,12 @@ def auto_field_step(
     return float(min(hi, max(lo, step)))
 
 
-#: At most this many Newton steps of the inverse warp (docs/method.md E2); each pixel stops as
+#: At most this many Newton steps of the inverse warp (docs/method.md 4.2); each pixel stops as
 #: soon as its residual is below 1e-3 px, most after one to three (tests/test_renderer.py).
 DEFAULT_NEWTON_STEPS = 8
 
-FieldStep = float | str | None
+#: A field-grid spacing: pixels, ``"auto"`` (docs/method.md 4.3), or ``"exact"``/None (per pixel).
+FieldStep: TypeAlias = float | Literal["auto", "exact"] | None
 
 #: The finest explicit field grid: half a pixel. Finer grids cost memory (and can pass
 #: GL_MAX_TEXTURE_SIZE) for nothing, since ``"exact"`` evaluates the force per pixel.

@@ -1,4 +1,4 @@
-"""Landmark-anchored expression presets (docs/method.md E3, E6).
+"""Landmark-anchored expression presets (docs/method.md E3, E6, 4.7, 4.8).
 
 A preset defines an expression once, relative to the 68-point landmarks, in the canonical
 face frame of :mod:`elasticgl.face.frame` (lengths in interocular distances, IOD; x to the
@@ -79,6 +79,8 @@ from typing import Any
 import numpy as np
 
 from elasticgl.core.controls import SIGMA_RANGE, ControlVector
+from elasticgl.core.grid import DETAIL_MODES as _DETAIL_MODES
+from elasticgl.core.grid import DetailMode
 from elasticgl.errors import UserError
 from elasticgl.face.frame import FIT_WEIGHTS, Similarity, canonical_to_image
 from elasticgl.face.landmarks import MIRROR_INDEX, N_LANDMARKS, bundled_faces
@@ -117,10 +119,10 @@ DETAIL_KEYS = (
 REGION_KEYS = ("points", "mirror", "label")
 POINT_KEYS = ("anchor", "offset")
 #: Detail modes a preset may name (those of :func:`elasticgl.core.reference.transfer_detail`).
-DETAIL_MODES = ("rgb", "luma")
+DETAIL_MODES = _DETAIL_MODES
 #: Defaults of the ``[detail]`` table.
 DEFAULT_LEVELS = 2
-DEFAULT_MODE = "luma"
+DEFAULT_MODE: DetailMode = "luma"
 DEFAULT_STRENGTH = 1.0
 #: Default soft edge of detail regions, in IOD (12 px on a face with an 80 px IOD, the
 #: pixel default of :data:`elasticgl.face.detail.DEFAULT_FEATHER`).
@@ -574,7 +576,7 @@ class PresetDetail:
     landmarks_path: Path | None = None
     levels: int = DEFAULT_LEVELS
     first_level: int = 0
-    mode: str = DEFAULT_MODE
+    mode: DetailMode = DEFAULT_MODE
     strength: float = DEFAULT_STRENGTH
     feather: float = DEFAULT_FEATHER
 
@@ -714,7 +716,7 @@ def _intensity(value: float) -> float:
 def combine(
     placed_list: Sequence[PlacedExpression], weights: Sequence[float] | None = None
 ) -> PlacedExpression:
-    """The weighted union of placed expressions (docs/method.md E6: displacement is a sum).
+    """The weighted union of placed expressions (docs/method.md 4.8: displacement is a sum).
 
     Every vector of ``placed_list[k]`` is kept with its ``d0`` times ``weights[k]``
     (default: all 1). The detail pass takes one photo, so the detail of the combination
@@ -841,7 +843,9 @@ class Preset:
         s = _intensity(intensity)
         pts = np.asarray(landmarks, dtype=np.float64)
         if pts.shape != (N_LANDMARKS, 2) or not np.all(np.isfinite(pts)):
-            raise ValueError(f"landmarks must be a finite ({N_LANDMARKS}, 2) array")
+            raise UserError(
+                f"landmarks must be a finite ({N_LANDMARKS}, 2) array, got shape {pts.shape}"
+            )
         frame = canonical_to_image(pts)
         try:
             controls = tuple(v.place(pts, frame, intensity=s) for v in self.expanded_vectors)
@@ -961,7 +965,9 @@ class Preset:
         """
         pts = np.asarray(landmarks, dtype=np.float64)
         if pts.shape != (N_LANDMARKS, 2) or not np.all(np.isfinite(pts)):
-            raise ValueError(f"landmarks must be a finite ({N_LANDMARKS}, 2) array")
+            raise UserError(
+                f"landmarks must be a finite ({N_LANDMARKS}, 2) array, got shape {pts.shape}"
+            )
         _check_text(name, "name")
         _check_text(description, "description")
         frame = canonical_to_image(pts)
@@ -1080,7 +1086,7 @@ def _make_detail_spec(
     feather: float,
     levels: int,
     first_level: int,
-    mode: str,
+    mode: DetailMode,
     strength: float,
     origin: str,
 ) -> Any:

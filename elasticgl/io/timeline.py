@@ -19,20 +19,21 @@ import itertools
 import math
 import numbers
 import os
+import sys
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, TypeAlias, cast, get_args
 
 import numpy as np
 
 from elasticgl.errors import UserError
 from elasticgl.io.files import check_nesting, read_text
 
-try:  # Python >= 3.11
+if sys.version_info >= (3, 11):
     import tomllib
-except ModuleNotFoundError:  # pragma: no cover - Python 3.10
-    import tomli as tomllib  # type: ignore[no-redef]
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
 
 #: Limits: a key's time, a hold and a whole timeline are at most a day (86,400 s); a video
 #: has at most MAX_FRAMES frames (11.6 h at 24 fps; the frame-time array is then 8 MB) and
@@ -45,8 +46,12 @@ FPS_RANGE = (0.01, 1000.0)
 #: The preset with no vectors: the unchanged input face.
 NEUTRAL = "neutral"
 
+#: How a timeline repeats: once, from the start again, or forth and back.
+LoopMode: TypeAlias = Literal["once", "loop", "ping-pong"]
 #: Loop modes, in the order they are listed in messages.
-LOOP_MODES = ("once", "loop", "ping-pong")
+LOOP_MODES: tuple[LoopMode, ...] = get_args(LoopMode)
+#: The names of the easing curves (:data:`EASINGS`).
+EasingName: TypeAlias = Literal["linear", "smoothstep", "ease-in", "ease-out", "ease-in-out"]
 
 Easing = Callable[[Any], Any]
 
@@ -125,10 +130,10 @@ def _number(value: object, field: str) -> float:
     return float(value)  # type: ignore[arg-type]
 
 
-def _check_loop(loop: object) -> str:
+def _check_loop(loop: object) -> LoopMode:
     if loop not in LOOP_MODES:
         raise UserError(f"unknown loop {loop!r} (allowed: {', '.join(LOOP_MODES)})")
-    return loop  # type: ignore[return-value]
+    return cast(LoopMode, loop)
 
 
 def check_fps(fps: float, *, name: str = "fps") -> float:
@@ -171,7 +176,7 @@ class Key:
     t: float
     preset: str
     intensity: float = 1.0
-    ease: str = "smoothstep"
+    ease: EasingName = "smoothstep"
 
     def __post_init__(self) -> None:
         t = _number(self.t, "t")
@@ -222,7 +227,7 @@ class Timeline:
         keys: Iterable[Key],
         *,
         hold: float = 0.0,
-        loop: str = "once",
+        loop: LoopMode = "once",
         fps: float | None = None,
     ) -> None:
         keys = list(keys)
@@ -365,8 +370,8 @@ class Timeline:
         presets: Sequence[str],
         *,
         duration: float,
-        ease: str = "smoothstep",
-        loop: str = "once",
+        ease: EasingName = "smoothstep",
+        loop: LoopMode = "once",
         hold: float = 0.0,
         intensity: float = 1.0,
     ) -> Timeline:
@@ -457,10 +462,10 @@ def _timeline_from_dict(data: dict[str, Any]) -> Timeline:
     version = data["version"]
     if not isinstance(version, int) or isinstance(version, bool) or version != 1:
         raise UserError(f"version must be 1 (got {version!r})")
-    loop = data.get("loop", "once")
-    if not isinstance(loop, str):
-        raise UserError(f"loop must be a string (got {type(loop).__name__} {loop!r})")
-    _check_loop(loop)
+    raw_loop = data.get("loop", "once")
+    if not isinstance(raw_loop, str):
+        raise UserError(f"loop must be a string (got {type(raw_loop).__name__} {raw_loop!r})")
+    loop = _check_loop(raw_loop)
     fps = data.get("fps")
     if fps is not None:
         fps = _number(fps, "fps")

@@ -164,7 +164,7 @@ class WarpPass:
         if self.controls:
             # one quad per vector over the nodes it reaches, summed by additive blending
             self.ctx.enable(moderngl.BLEND)
-            self.ctx.blend_equation = moderngl.FUNC_ADD
+            self.ctx.blend_equation = (moderngl.FUNC_ADD, moderngl.FUNC_ADD)  # colour, alpha
             self.ctx.blend_func = moderngl.ONE, moderngl.ONE
             try:
                 vao.render(moderngl.TRIANGLE_STRIP, vertices=4, instances=len(self.controls))
@@ -177,7 +177,7 @@ class WarpPass:
         source: moderngl.Texture,
         target: moderngl.Framebuffer,
         *,
-        newton_steps: int,
+        iterations: int,
         field_step: float | None,
         output_positions: bool = False,
     ) -> None:
@@ -198,7 +198,7 @@ class WarpPass:
         source.use(location=0)
         _set(program, "neutral", 0)
         _set(program, "image_size", (float(width), float(height)))
-        _set(program, "newton_steps", int(newton_steps))
+        _set(program, "newton_steps", int(iterations))  # the shader's uniform name
         _set(program, "control_count", len(self.controls))
         if from_texture:
             assert self._field_textures is not None
