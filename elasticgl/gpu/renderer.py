@@ -217,6 +217,32 @@ class Renderer:
         self.pipeline.set_controls(controls)
         return self.pipeline.render_positions(iterations=iterations, field_step=field_step)
 
+    def field(
+        self,
+        image_shape: tuple[int, ...],
+        controls: Sequence[ControlVector],
+        *,
+        iterations: int | None = None,
+        field_step: FieldStep = "auto",
+    ) -> np.ndarray:
+        """The warp's inverse map: where each output pixel samples the input (E2).
+
+        Parameters
+        ----------
+        image_shape
+            ``(H, W)`` or an image's ``(H, W, C)``.
+        controls, iterations, field_step
+            As :meth:`warp`; give the same values to get the map of that render.
+
+        Returns
+        -------
+        float32 ndarray (H, W, 2): at ``[j, i]`` the input position ``(x, y)``, pixels,
+        that output pixel centre ``(i + 0.5, j + 0.5)`` samples (bilinearly, edge-clamped).
+        """
+        shape = (int(image_shape[0]), int(image_shape[1]))
+        positions = self.inverse_map(shape, controls, iterations=iterations, field_step=field_step)
+        return np.ascontiguousarray(positions[..., :2])
+
     def _check_open(self) -> None:
         if self._closed:
             raise RuntimeError("this Renderer is closed")

@@ -884,7 +884,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"elasticgl {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     _add_render(sub)
-    _add_batch(sub)
+    from elasticgl.apps.cli import batch_job
+
+    batch_job.add_parser(sub)  # supersedes _add_batch / _cmd_batch (elasticgl.jobs)
     _add_presets(sub)
     _add_landmarks(sub)
     _add_preview(sub)

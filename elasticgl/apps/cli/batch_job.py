@@ -1,0 +1,248 @@
+"""``elasticgl batch``: a manifest-driven job (:mod:`elasticgl.jobs`) from options or JOB.toml.
+
+The old form (one scene or preset on many photos, ``--suffix``, ``--format``) is the
+one-expression job; it keeps its output names and writes no manifest unless asked.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+from elasticgl.errors import UserError
+
+
+def _nonnegative(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
+    return value
+
+
+def _whole(minimum: int, maximum: int | None = None):  # type: ignore[no-untyped-def]
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+        if value < minimum or (maximum is not None and value > maximum):
+            bound = f"between {minimum} and {maximum}" if maximum is not None else f">= {minimum}"
+            raise argparse.ArgumentTypeError(f"must be {bound}, got {value}")
+        return value
+
+    return parse
+
+
+def _field_step(text: str) -> float | str:
+    if text in ("auto", "exact"):
+        return text
+    value = _nonnegative(text)
+    if value == 0:
+        raise argparse.ArgumentTypeError("must be > 0, 'auto' or 'exact'")
+    return value
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add ``batch`` to the ``elasticgl`` subcommands."""
+    p = subparsers.add_parser(
+        "batch",
+        help="render many photos x expressions x intensities x variants into a folder",
+        description=(
+            "Render every IMAGE (files, globs, folders, or a CSV with a 'path' column) with "
+            "every --preset (or a --controls scene) at every --intensity, in --variants "
+            "jittered copies, into OUTDIR, with a progress bar. The same keys may come from "
+            "a JOB.toml (--job); options given here win. Each output is written atomically; "
+            "inputs are never overwritten. A job with more than one output per photo writes "
+            "OUTDIR/manifest.csv (and manifest.parquet with pyarrow), one row per output, and "
+            "re-running it skips what is done and retries failures. A photo that fails "
+            "(unreadable, no face found, ...) is reported on one line and skipped; the exit "
+            "status is then 2."
+        ),
+    )
+    p.add_argument("images", nargs="*", type=Path, metavar="IMAGE", help="input photos")
+    p.add_argument("-o", "--output", type=Path, metavar="OUTDIR", help="output folder")
+    p.add_argument("--job", type=Path, metavar="JOB.toml", help="a job file with these keys")
+    p.add_argument(
+        "--suffix", default=None, help="added to each output's name, e.g. _happy (default none)"
+    )
+    p.add_argument(
+        "--format", choices=("png", "jpg"), default=None, help="output format (default png)"
+    )
+    p.add_argument(
+        "--template",
+        default=None,
+        metavar="T",
+        help="output name, with {stem} {name} {preset} {intensity} {variant} {face} {index} "
+        "{seed} {suffix} {format} (default {stem}{suffix}.{format} for one expression, else "
+        "{stem}_{preset}_{intensity:.2f}_{variant}{suffix}.{format}); may hold subfolders",
+    )
+    p.add_argument(
+        "--controls", type=Path, metavar="SCENE.toml", help="scene file with [[control]] vectors"
+    )
+    p.add_argument(
+        "--preset",
+        dest="presets",
+        action="append",
+        metavar="NAME|FILE|BLEND",
+        help="an expression preset (bundled name, .toml file, or a blend like "
+        "happy+surprise*0.5); repeat for several",
+    )
+    p.add_argument(
+        "--intensity",
+        dest="intensity",
+        action="append",
+        metavar="S|A:B:STEP|S,S",
+        help="intensities: a number, a list 0,0.5,1 or a range 0:1:0.2 (stop included); "
+        "repeatable (default 1)",
+    )
+    p.add_argument(
+        "--variants", type=_whole(1), default=None, metavar="N", help="jittered copies per item"
+    )
+    p.add_argument(
+        "--jitter",
+        default=None,
+        metavar="SPREAD",
+        help="per-vector random spread of the variants: d0=0.1,angle=5,sigma=0.1 (relative, "
+        "degrees, relative), or one number S for d0=S, sigma=S, angle=S rad",
+    )
+    p.add_argument("--seed", type=_whole(0), default=None, help="the job's seed (default 0)")
+    p.add_argument(
+        "--size",
+        type=_whole(16),
+        default=None,
+        metavar="PX",
+        help="scale inputs down so their long side is at most PX before rendering",
+    )
+    p.add_argument(
+        "--engine",
+        choices=("default", "ray"),
+        default=None,
+        help="where items run (default: "
+        "this machine's processes; ray needs pip install 'elasticgl[ray]')",
+    )
+    p.add_argument(
+        "--workers",
+        type=_whole(1),
+        default=None,
+        metavar="N",
+        help="processes (default engine) or actors (ray), each with its own GL context",
+    )
+    p.add_argument("--address", default=None, metavar="ADDR", help="a Ray cluster to join")
+    p.add_argument(
+        "--export-field",
+        action="store_const",
+        const=True,
+        default=None,
+        help="write each output's inverse map (float32 (H, W, 2), input pixels) as .field.npy",
+    )
+    p.add_argument(
+        "--flo",
+        action="store_const",
+        const=True,
+        default=None,
+        help="with --export-field: also the Middlebury .flo of the output-to-input flow",
+    )
+    p.add_argument(
+        "--manifest",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="write OUTDIR/manifest.csv and resume from it (default: on unless one output per "
+        "photo)",
+    )
+    p.add_argument(
+        "--landmarks", type=Path, metavar="FILE", help="with --preset and one IMAGE: its landmarks"
+    )
+    p.add_argument(
+        "--face", type=_whole(0), default=None, metavar="N", help="which detected face (default 0)"
+    )
+    p.add_argument(
+        "--detail", type=Path, metavar="PHOTO", help="with --preset: the detail photo to use"
+    )
+    p.add_argument(
+        "--iterations", type=_whole(0, 64), default=None, help="at most this many Newton steps"
+    )
+    p.add_argument(
+        "--field-step",
+        type=_field_step,
+        default=None,
+        metavar="PX|auto|exact",
+        help="spacing of the coarse force-field grid (default auto)",
+    )
+    p.add_argument(
+        "--no-detail",
+        action="store_const",
+        const=True,
+        default=None,
+        help="skip the detail pass",
+    )
+    p.add_argument(
+        "--detail-strength",
+        type=_nonnegative,
+        default=None,
+        metavar="S",
+        help="override the detail strength (0 = none, 1 = full)",
+    )
+    p.set_defaults(func=run)
+    return p
+
+
+_KEYS = (
+    "output",
+    "presets",
+    "controls",
+    "intensity",
+    "variants",
+    "jitter",
+    "seed",
+    "template",
+    "format",
+    "size",
+    "suffix",
+    "engine",
+    "workers",
+    "address",
+    "export_field",
+    "flo",
+    "manifest",
+    "landmarks",
+    "face",
+    "detail",
+    "no_detail",
+    "detail_strength",
+    "iterations",
+    "field_step",
+)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``elasticgl batch``; returns the exit status (2 when some item failed)."""
+    from elasticgl.jobs import load_job, run_job
+
+    if args.job is None and not args.images:
+        raise UserError("give the input photos (IMAGE ...) or a job file (--job JOB.toml)")
+    if args.job is None and args.output is None:
+        raise UserError("give the output folder: -o OUTDIR")
+    overrides = {key: getattr(args, key) for key in _KEYS}
+    spec = load_job(args.job, overrides, inputs=args.images)
+    summary = run_job(spec)
+    per_image = summary.total == len(spec.inputs)
+    if summary.skipped:
+        print(
+            f"elasticgl: {summary.skipped} of {summary.total} outputs were already done "
+            f"({spec.output / 'manifest.csv'})",
+            file=sys.stderr,
+        )
+    if summary.failed:
+        what = "images" if per_image else "items"
+        print(
+            f"elasticgl: {summary.failed} of {summary.total} {what} failed; the others are in "
+            f"{spec.output}",
+            file=sys.stderr,
+        )
+        return UserError.exit_status
+    return 0

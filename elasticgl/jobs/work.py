@@ -1,0 +1,335 @@
+"""One item of a batch job, rendered: the code every engine's workers run.
+
+:class:`Worker` holds one lazily made :class:`~elasticgl.gpu.renderer.Renderer` (made on
+the thread of its first call, where its EGL context is then current) and small caches of
+the last image and placed expressions. :meth:`Worker.render` returns an
+:class:`ItemResult`: the manifest's fields and the encoded files, which the driver writes.
+Nothing here writes to disk, so an engine may run it on another machine.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from elasticgl.errors import UserError
+from elasticgl.jobs.fields import field_paths, flo_bytes, npy_bytes, push_forward
+from elasticgl.jobs.spec import Item, JobSpec, jitter_controls, parse_expression
+
+
+@dataclass(frozen=True)
+class Task:
+    """What a worker needs for one item (picklable; small)."""
+
+    item: Item
+    input_path: Path
+    input_checksum: str | None
+    landmarks_file: Path | None
+    face: int
+    points: tuple[tuple[float, float], ...] | None  # detected (or cached) landmarks
+    expression: str
+
+
+@dataclass
+class ItemResult:
+    """The manifest fields of one item and the files to write (relative path -> bytes)."""
+
+    index: int
+    fields: dict[str, Any]
+    files: dict[str, bytes] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
+    fold_warning: str | None = None
+
+
+def encode_image(image: np.ndarray, fmt: str, *, quality: int = 95) -> bytes:
+    """The bytes :func:`elasticgl.io.images.write_image` writes for ``image`` as ``fmt``."""
+    from PIL import Image
+
+    from elasticgl.io.images import to_uint8
+
+    img = Image.fromarray(to_uint8(image))
+    pil_format = "JPEG" if fmt == "jpg" else "PNG"
+    if pil_format == "JPEG" and img.mode == "RGBA":
+        img = img.convert("RGB")
+    buffer = io.BytesIO()
+    img.save(buffer, format=pil_format, **({"quality": quality} if pil_format == "JPEG" else {}))
+    return buffer.getvalue()
+
+
+def _controls_json(controls: Any) -> str:
+    rows = [
+        [round(c.x, 4), round(c.y, 4), round(c.sigma, 4), round(c.d0, 4), round(c.theta, 4)]
+        + ([] if c.sigma_q == c.sigma else [round(float(c.sigma_q), 4)])
+        for c in controls
+    ]
+    return json.dumps(rows, separators=(",", ":"))
+
+
+def _points_json(points: np.ndarray | None) -> str:
+    if points is None:
+        return ""
+    return json.dumps(np.round(np.asarray(points), 3).tolist(), separators=(",", ":"))
+
+
+def resize_to(image: np.ndarray, size: int) -> tuple[np.ndarray, float, float]:
+    """``image`` scaled down (Lanczos) so its long side is at most ``size``; (sx, sy) factors."""
+    height, width = image.shape[:2]
+    if max(height, width) <= size:
+        return image, 1.0, 1.0
+    from PIL import Image
+
+    scale = size / max(height, width)
+    new = (max(1, round(width * scale)), max(1, round(height * scale)))
+    small = np.asarray(Image.fromarray(image).resize(new, Image.Resampling.LANCZOS))
+    return small, new[0] / width, new[1] / height
+
+
+class Worker:
+    """Renders items of one job; holds one renderer, made on first use.
+
+    Parameters
+    ----------
+    spec
+        The job.
+    renderer
+        A renderer to use instead of making one (the caller keeps owning it).
+    """
+
+    def __init__(self, spec: JobSpec, renderer: Any = None) -> None:
+        self.spec = spec
+        self._renderer = renderer
+        self._owns_renderer = renderer is None
+        self._image_key: tuple[str, int] | None = None
+        self._image: tuple[np.ndarray, float, float] | None = None
+        self._placed: dict[tuple[Any, ...], Any] = {}
+        self._presets: dict[str, Any] = {}
+        self._scene: Any = None
+
+    @property
+    def renderer(self) -> Any:
+        if self._renderer is None:
+            from elasticgl.gpu.renderer import Renderer
+
+            try:
+                self._renderer = Renderer()
+            except RuntimeError as exc:
+                raise UserError(str(exc)) from None
+        return self._renderer
+
+    def close(self) -> None:
+        """Release the renderer if this worker made it."""
+        if self._owns_renderer and self._renderer is not None:
+            self._renderer.close()
+        self._renderer = None
+
+    # ------------------------------------------------------------------ inputs
+
+    def _load_image(self, task: Task, image: np.ndarray | None) -> tuple[np.ndarray, float, float]:
+        key = (str(task.input_path), id(image) if image is not None else 0)
+        if self._image_key != key or self._image is None:
+            from elasticgl.io.images import read_image
+
+            self._placed.clear()  # placed expressions belong to one image
+            array = read_image(task.input_path) if image is None else np.asarray(image)
+            self._image = (
+                (array, 1.0, 1.0) if self.spec.size is None else resize_to(array, self.spec.size)
+            )
+            self._image_key = key
+        return self._image
+
+    def _points(self, task: Task, image: np.ndarray, scale: tuple[float, float]) -> np.ndarray:
+        if task.points is not None:
+            points = np.array(task.points, dtype=np.float64)
+            return points * np.array(scale)
+        from elasticgl.face.landmarks import landmarks_for_image
+
+        if scale != (1.0, 1.0):
+            raise UserError(f"{task.input_path}: --size needs the landmarks detected or cached")
+        return landmarks_for_image(
+            task.input_path, image, landmarks=task.landmarks_file, face=task.face
+        )
+
+    def _preset(self, name: str) -> Any:
+        preset = self._presets.get(name)
+        if preset is None:
+            from elasticgl.face.presets import load_preset
+
+            preset = self._presets[name] = load_preset(name)
+        return preset
+
+    def expression(
+        self, task: Task, image: np.ndarray, scale: tuple[float, float]
+    ) -> tuple[tuple[Any, ...], Any, np.ndarray | None, tuple[str, ...]]:
+        """(controls at the item's intensity, detail spec or None, landmarks, notes)."""
+        spec, s = self.spec, task.item.intensity
+        key = (task.expression, s)
+        cached = self._placed.get(key)
+        if cached is not None:
+            return cached
+        points = None
+        notes: tuple[str, ...] = ()
+        if task.expression == "scene":
+            if spec.controls is None:
+                controls, detail = (), None
+            else:
+                from elasticgl.io.scene import load_scene
+
+                if self._scene is None:
+                    self._scene = load_scene(spec.controls)
+                controls = tuple(self._scene.controls)
+                detail = None if spec.no_detail else self._scene.detail()
+                if s != 1.0:
+                    controls = tuple(c.scaled(s) for c in controls)
+                    if detail is not None:
+                        detail = detail.with_strength(detail.strength * s)
+        else:
+            points = self._points(task, image, scale)
+            parts = parse_expression(task.expression)
+            placed = [
+                self._preset(name).place(
+                    points,
+                    intensity=s * weight if len(parts) > 1 else s,
+                    detail_photo=spec.detail,
+                    image_path=task.input_path,
+                    use_detail=not spec.no_detail,
+                )
+                for name, weight in parts
+            ]
+            if len(placed) == 1:
+                result = placed[0]
+            else:
+                from elasticgl.face.presets import combine
+
+                result = combine(placed)
+            controls, detail = tuple(result.controls), result.detail
+            notes = tuple(f"{task.expression}: {n}" for n in result.notes)
+        if detail is not None and spec.detail_strength is not None:
+            detail = detail.with_strength(spec.detail_strength)
+        cached = self._placed[key] = (controls, detail, points, notes)
+        return cached
+
+    # ------------------------------------------------------------------ render
+
+    def render(self, task: Task, image: np.ndarray | None = None) -> ItemResult:
+        """Render one item; user errors become a failed result, never an exception."""
+        try:
+            return self._render(task, image)
+        except UserError as exc:
+            return failed_result(task, str(exc))
+        except (ValueError, RuntimeError, OSError, MemoryError) as exc:
+            return failed_result(task, f"{task.input_path}: {type(exc).__name__}: {exc}")
+
+    def _render(self, task: Task, image: np.ndarray | None) -> ItemResult:
+        from elasticgl.core.folds import find_folds
+
+        spec, item = self.spec, task.item
+        array, sx, sy = self._load_image(task, image)
+        controls, detail, points, notes = self.expression(task, array, (sx, sy))
+        controls = jitter_controls(controls, spec.jitter, item.seed)
+        renderer = self.renderer
+        if len(controls) > renderer.capacity:
+            raise UserError(
+                f"{task.input_path}: {len(controls)} control vectors do not fit this GPU's "
+                f"uniform block ({renderer.capacity} at most)"
+            )
+        options = {"iterations": spec.iterations, "field_step": spec.field_step}
+        try:
+            if detail is not None:
+                out = renderer.render(array, controls, detail=detail, **options)
+            else:
+                out = renderer.warp(array, controls, **options)
+        except UserError as exc:
+            raise UserError(f"{task.input_path}: {exc}") from None
+        data = encode_image(out, spec.format)
+        files = {item.output.as_posix(): data}
+        fields = _common_fields(task)
+        field_name = ""
+        if spec.export_field:
+            npy_path, flo_path = field_paths(item.output)
+            grid = renderer.field(array.shape, controls, **options)
+            files[npy_path.as_posix()] = npy_bytes(grid)
+            field_name = npy_path.as_posix()
+            if spec.flo:
+                files[flo_path.as_posix()] = flo_bytes(grid)
+        report = find_folds(controls, array.shape[:2], step=2.0) if controls else None
+        fold_warning = None
+        if report is not None and report.folds:
+            fold_warning = f"{task.input_path}: {report.describe(controls)}"
+        fields.update(
+            width=int(array.shape[1]),
+            height=int(array.shape[0]),
+            controls=_controls_json(controls),
+            landmarks=_points_json(points),
+            output_landmarks=_points_json(
+                None if points is None else push_forward(points, controls)
+            ),
+            fold_margin=round(report.min_det, 6) if report is not None else 1.0,
+            output_sha256=hashlib.sha256(data).hexdigest(),
+            field=field_name,
+            status="ok",
+            error="",
+        )
+        return ItemResult(item.index, fields, files, notes, fold_warning)
+
+
+#: The manifest's columns, in order.
+COLUMNS = (
+    "item",
+    "input",
+    "input_sha256",
+    "face",
+    "preset",
+    "intensity",
+    "variant",
+    "seed",
+    "width",
+    "height",
+    "controls",
+    "landmarks",
+    "output_landmarks",
+    "fold_margin",
+    "output",
+    "output_sha256",
+    "field",
+    "key",
+    "status",
+    "error",
+)
+
+
+def failed_result(task: Task, message: str) -> ItemResult:
+    """The result of an item that could not be rendered."""
+    fields = _common_fields(task)
+    fields.update(status="failed", error=message)
+    return ItemResult(task.item.index, fields)
+
+
+def _common_fields(task: Task) -> dict[str, Any]:
+    item = task.item
+    fields: dict[str, Any] = dict.fromkeys(COLUMNS, "")
+    fields.update(
+        item=item.index,
+        input=str(task.input_path),
+        input_sha256=task.input_checksum or "",
+        face=task.face,
+        preset=task.expression,
+        intensity=item.intensity,
+        variant=item.variant,
+        seed=item.seed,
+        output=item.output.as_posix(),
+        key=item.key,
+    )
+    return fields
+
+
+def iod_of(points: np.ndarray) -> float:
+    """The interocular distance of 68 landmarks (eye centres), pixels."""
+    pts = np.asarray(points, dtype=np.float64)
+    return float(math.dist(pts[36:42].mean(axis=0), pts[42:48].mean(axis=0)))
