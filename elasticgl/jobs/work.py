@@ -111,6 +111,7 @@ class Worker:
         self._placed: dict[tuple[Any, ...], Any] = {}
         self._presets: dict[str, Any] = {}
         self._scene: Any = None
+        self._original: np.ndarray | None = None
 
     @property
     def renderer(self) -> Any:
@@ -138,23 +139,26 @@ class Worker:
 
             self._placed.clear()  # placed expressions belong to one image
             array = read_image(task.input_path) if image is None else np.asarray(image)
+            self._original = array
             self._image = (
                 (array, 1.0, 1.0) if self.spec.size is None else resize_to(array, self.spec.size)
             )
             self._image_key = key
         return self._image
 
-    def _points(self, task: Task, image: np.ndarray, scale: tuple[float, float]) -> np.ndarray:
+    def _points(self, task: Task, scale: tuple[float, float]) -> np.ndarray:
+        """The item's landmarks on the (maybe scaled) image."""
         if task.points is not None:
             points = np.array(task.points, dtype=np.float64)
-            return points * np.array(scale)
-        from elasticgl.face.landmarks import landmarks_for_image
+        else:
+            from elasticgl.face.landmarks import landmarks_for_image
 
-        if scale != (1.0, 1.0):
-            raise UserError(f"{task.input_path}: --size needs the landmarks detected or cached")
-        return landmarks_for_image(
-            task.input_path, image, landmarks=task.landmarks_file, face=task.face
-        )
+            points = landmarks_for_image(
+                task.input_path, self._original, landmarks=task.landmarks_file, face=task.face
+            )
+        if scale != (1.0, 1.0):  # pixel-centre coordinates scale with the image's edges
+            points = points * np.array(scale)
+        return points
 
     def _preset(self, name: str) -> Any:
         preset = self._presets.get(name)
@@ -190,7 +194,7 @@ class Worker:
                     if detail is not None:
                         detail = detail.with_strength(detail.strength * s)
         else:
-            points = self._points(task, image, scale)
+            points = self._points(task, scale)
             parts = parse_expression(task.expression)
             placed = [
                 self._preset(name).place(
