@@ -1269,3 +1269,22 @@ def save_preset(path: str | os.PathLike[str], preset: Preset) -> None:
     text = dumps_preset(preset, base=path.resolve().parent)
     with atomic_output(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
+
+
+def preset_input_files(
+    *presets: str | os.PathLike[str] | None, detail: str | os.PathLike[str] | None = None
+) -> tuple[Path, ...]:
+    """The files presets read: each preset file itself, and its ``[detail]`` photo and
+    landmarks unless ``detail`` (a ``--detail`` photo) replaces them; outputs must not
+    overwrite them."""
+    files: list[Path] = []
+    for name in presets:
+        if name is None:
+            continue
+        preset = load_preset(name)
+        if preset.path is not None:
+            files.append(Path(preset.path))
+        spec = preset.detail
+        if spec is not None and detail is None:
+            files.extend(p for p in (spec.photo_path, spec.landmarks_path) if p is not None)
+    return tuple(files)

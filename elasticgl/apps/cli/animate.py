@@ -11,10 +11,10 @@ from elasticgl.apps.cli.common import (
     Subparsers,
     face_index,
     open_renderer,
-    preset_inputs,
     warn,
 )
 from elasticgl.errors import UserError
+from elasticgl.face.presets import preset_input_files
 from elasticgl.resources import data_dir
 
 _ANIMATE_SHAPE_FLAGS = ("duration", "ease", "loop", "hold", "intensity")
@@ -161,7 +161,7 @@ def _animate(args: argparse.Namespace) -> int:
         image_path,
         args.timeline,
         args.landmarks,
-        *preset_inputs(*(p for p in timeline.presets if p != NEUTRAL)),
+        *preset_input_files(*(p for p in timeline.presets if p != NEUTRAL)),
     )
     # The output is checked (extension, folder, PyAV) and its temporary made first; leaving
     # this block by an error or an interruption removes the temporary.

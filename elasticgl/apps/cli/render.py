@@ -14,10 +14,10 @@ from elasticgl.apps.cli.common import (
     detail_inputs,
     expression_for,
     open_renderer,
-    preset_inputs,
     render_still,
 )
 from elasticgl.errors import UserError
+from elasticgl.face.presets import preset_input_files
 from elasticgl.resources import data_dir
 
 
@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
         scene_path,
         args.landmarks,
         args.detail,
-        *preset_inputs(args.preset, detail=args.detail),
+        *preset_input_files(args.preset, detail=args.detail),
     )
     overlay_path: Path | None = args.overlay_to
     check_output(args.output)
