@@ -46,7 +46,7 @@ from elasticgl.io.timeline import NEUTRAL, Timeline
 from elasticgl.io.video import VideoWriter, open_video
 
 if TYPE_CHECKING:
-    from elasticgl.gpu.renderer import Renderer
+    from elasticgl.gpu.renderer import Frame, Renderer
 
 #: Frames per second when neither the caller nor the timeline says.
 DEFAULT_FPS = 24.0
@@ -194,16 +194,15 @@ class FrameRenderer:
 
     ``submit(weights)`` issues a frame's render (the union of the placed presets at those
     weights, and the detail pass at its weight); ``read()`` waits for it and reads it back.
-    The image is uploaded once; the detail source of each placed preset is aligned, masked
-    and its pyramids built once. Used by ``bench/animate.py`` to time the stages and try
-    other loops; most code wants :func:`frames`.
+    Both go through the renderer's per-frame API (:meth:`Renderer.submit
+    <elasticgl.gpu.renderer.Renderer.submit>`, :meth:`~elasticgl.gpu.renderer.Renderer.read`),
+    whose pipeline uploads the image and prepares each placed preset's detail source only
+    when they change, so the frames only warp and blend. Used by ``bench/animate.py`` to
+    time the stages and try other loops; most code wants :func:`frames`.
 
-    It drives ``renderer.pipeline`` directly, so that the detail strength changes per
-    frame without rebuilding the detail pyramids: each detail spec is set up once by a
-    still :meth:`Renderer.render <elasticgl.gpu.renderer.Renderer.render>`, which also keeps
-    the renderer's own cache right. Other renders on the same renderer between frames are
-    fine: the image and the detail source are set again, and a frame overwritten before
-    it was read is rendered again.
+    Other renders on the same renderer between frames are fine: the renderer sets the
+    image and the detail source again, and renders a frame overwritten before it was read
+    again.
     """
 
     def __init__(
@@ -221,51 +220,27 @@ class FrameRenderer:
         self.iterations = iterations
         self.field_step = field_step
         self._union = _Union(placed)
-        self._uploads = -1  # the pipeline's image_uploads when it last took our image
-        self._weights: Mapping[str, float] | None = None  # of the last submit
+        self._frame: Frame | None = None  # of the last submit
         self.frames_submitted = 0
-
-    def _use_image(self) -> None:
-        if self.pipeline.image_uploads != self._uploads:  # first, or another image since
-            self.pipeline.set_image(self.image)
-            self._uploads = self.pipeline.image_uploads
-
-    def _use_detail(self, spec: Any) -> None:
-        key = self.renderer._detail_key
-        if key is not None and key[0] is spec and key[1] == self.image.shape[:2]:
-            return
-        # One still through the renderer sets the pipeline up for this spec (aligned
-        # source, mask, pyramids, mode, levels) and its cache key; the frames then change
-        # only the vectors and the detail strength.
-        self.renderer.render(self.image, (), detail=spec)
-        self._uploads = self.pipeline.image_uploads
 
     def submit(self, weights: Mapping[str, float]) -> None:
         """Issue the render of the frame with these preset weights (does not wait)."""
         controls, spec, w = self._union(weights)
-        self.renderer._check_open()
-        use_detail = spec is not None
-        if use_detail:
-            self._use_detail(spec)
-            self.pipeline.detail_strength = spec.strength * w
-        self._use_image()
-        self.pipeline.set_controls(controls)
-        self.pipeline.render(
-            iterations=self.iterations, field_step=self.field_step, detail=use_detail
+        self._frame = self.renderer.submit(
+            self.image,
+            controls,
+            detail=spec,
+            detail_strength=None if spec is None else spec.strength * w,
+            iterations=self.iterations,
+            field_step=self.field_step,
         )
-        self._weights = weights
         self.frames_submitted += 1
 
     def read(self) -> np.ndarray:
         """Wait for the last submitted frame and read it back: uint8 (H, W, C), a new array."""
-        if self._weights is None:
+        if self._frame is None:
             raise RuntimeError("nothing submitted yet")
-        self.renderer._check_open()
-        if self.pipeline.image_uploads != self._uploads:
-            # Someone rendered on this renderer since (every render uploads its image
-            # first), so the output holds their frame: render ours again.
-            self.submit(self._weights)
-        return self.pipeline.read()
+        return self.renderer.read(self._frame)
 
     def close(self) -> None:
         """Nothing to release: the renderer stays open, its caches consistent."""

@@ -1,5 +1,6 @@
 // The elastic force of docs/method.md 1.2-1.3 with E1, summed over the control vectors.
 // Needs MAX_CONTROLS (a define injected from Python: the uniform block's capacity).
+// requires: MAX_CONTROLS
 //
 // Each vector is two vec4 in std140 (packed by elasticgl.core.controls.pack_std140):
 //   a = (P1.x, P1.y, u.x, u.y)

@@ -13,6 +13,7 @@
 // Defines from Python:
 //   HAS_COARSER  1: add expand(D_{l+1}); 0: l = levels - 1, the coarsest blended level
 //   FINAL        1: l = 0, write T + D_0 (alpha: T's) to the output; 0: write D_l as floats
+// requires: HAS_COARSER, FINAL
 #include "pyramid.glsl"
 
 uniform sampler2D target_level;    // G_l(T); at l = 0 the warped image itself

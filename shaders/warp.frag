@@ -9,6 +9,7 @@
 //   FIELD_FROM_TEXTURE  1: d and J come from the field pass's textures (bilinear);
 //                       0: the force sum is evaluated per pixel and per step (exact)
 //   OUTPUT_POSITIONS    1: write (y, |F(y)|, 0) as floats instead of the colour
+// requires: FIELD_FROM_TEXTURE, OUTPUT_POSITIONS
 #include "controls.glsl"
 
 uniform sampler2D neutral;       // the input image, row 0 = top, LINEAR, CLAMP_TO_EDGE

@@ -35,11 +35,12 @@ def renderer():
 
 @pytest.fixture
 def gl(renderer):
-    """The session renderer, with GL errors checked before and after the test."""
-    renderer._check_open()  # makes its context current (another test may have made one)
-    assert renderer.ctx.error == "GL_NO_ERROR", "a GL error was pending before the test"
-    yield renderer
-    assert renderer.ctx.error == "GL_NO_ERROR", "the test left a GL error"
+    """The session renderer, its context current for the test (which may use ``gl.ctx``),
+    with GL errors checked before and after."""
+    with renderer.current():
+        assert renderer.ctx.error == "GL_NO_ERROR", "a GL error was pending before the test"
+        yield renderer
+        assert renderer.ctx.error == "GL_NO_ERROR", "the test left a GL error"
 
 
 _MISSING_EXTRA = ("could not import", "not installed", "No module named", "extra is absent")

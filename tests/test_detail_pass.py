@@ -308,7 +308,7 @@ def test_pipeline_release_releases_the_detail_pass(gl, rng):
     pipeline.render()
     dp = pipeline.detail_pass
     textures = [*dp._source_bands, *dp._mask_levels, *(t for t, _ in dp._target_levels)]
-    programs = list(dp._programs.values())
+    programs = dp.programs.programs()
     pipeline.release()
     assert pipeline.detail_pass is None
     for obj in (*textures, *programs):
@@ -318,8 +318,9 @@ def test_pipeline_release_releases_the_detail_pass(gl, rng):
 def test_reload_shaders_keeps_the_result(gl, rng):
     target, source, mask = _images(rng, (20, 24))
     before = gl.transfer_detail(target, source, mask, levels=2)
-    old = dict(gl.pipeline.detail_pass._programs)
+    programs = gl.pipeline.detail_pass.programs
+    old = {k: programs.program(k) for k in programs.keys()}
     gl.pipeline.reload_shaders()
-    assert all(gl.pipeline.detail_pass._programs[k] is not old[k] for k in old)
+    assert all(programs.program(k) is not old[k] for k in old)
     gl.pipeline.render(warp=False)
     np.testing.assert_array_equal(gl.pipeline.read(), before)

@@ -5,11 +5,19 @@ Laplacian-pyramid detail transfer (1.5, E5) on the warped frame, all on the GPU.
 
 The same pipeline serves the headless :class:`elasticgl.Renderer`, the preview window
 and video export; each hands it the context it owns.
+
+The pipeline is the one owner of what is on the GPU: :meth:`Pipeline.set_image` uploads
+only an image that differs from the one the source texture holds, :meth:`Pipeline.use_detail`
+prepares a detail spec and builds its pyramids only for a new (spec, image shape), and
+:meth:`Pipeline.render_frame` is the per-frame call (image, vectors, detail spec, detail
+strength) that the renderer, animation and the window all make. Callers never keep their
+own copy of that decision.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import moderngl
 import numpy as np
@@ -25,6 +33,9 @@ from elasticgl.gpu.gl import max_texture_size, release
 from elasticgl.gpu.passes import DetailPass, WarpPass
 from elasticgl.core.grid import DETAIL_MODES
 
+if TYPE_CHECKING:
+    from elasticgl.face.detail import DetailSpec
+
 
 class Pipeline:
     """Owns the image texture, the output target and the passes, in a context it is given."""
@@ -38,13 +49,19 @@ class Pipeline:
         self._positions: moderngl.Texture | None = None
         self._positions_fbo: moderngl.Framebuffer | None = None
         self.components = 4
-        self.image_uploads = 0
+        self._image: np.ndarray | None = None  # a read-only copy of what `source` holds
+        #: statistic: how many times image data went to the GPU (tests and benches count it)
+        self.uploads = 0
         self.detail_pass: DetailPass | None = None  # made on the first set_detail()
         self.detail_mode = "rgb"
         self.detail_first_level = 0
         self._detail_strength = 1.0
         self._warped: moderngl.Texture | None = None  # the warp's output when detail follows
         self._warped_fbo: moderngl.Framebuffer | None = None
+        # the (spec, (H, W)) whose aligned source and mask the detail pass holds, if any;
+        # the spec is kept (not only its id) so that its id cannot be reused meanwhile
+        self._detail_key: tuple[DetailSpec, tuple[int, int]] | None = None
+        #: statistic: how many times a detail source was uploaded (:meth:`set_detail`)
         self.detail_uploads = 0
 
     @property
@@ -71,8 +88,23 @@ class Pipeline:
             )
 
     def set_image(self, image: np.ndarray) -> None:
-        """Upload ``image`` (uint8 (H, W, 3|4)) as the neutral texture."""
+        """Make ``image`` (uint8 (H, W, 3|4)) the neutral texture; upload only on a change.
+
+        The change test is exact: ``image`` is compared, element for element, with a
+        private read-only copy of the last upload (``np.array_equal``: about half the cost
+        of the upload it saves on llvmpipe). Identity alone would miss an array edited in
+        place, and a sampled fingerprint would miss a small edit, so neither is used. The
+        copy costs the memory of one more image.
+        """
         self.check_image(image)
+        kept = self._image
+        if (
+            kept is not None
+            and self.source is not None
+            and kept.shape == image.shape
+            and np.array_equal(kept, image)
+        ):
+            return
         height, width, components = image.shape
         data = np.ascontiguousarray(image)
         if (
@@ -89,8 +121,15 @@ class Pipeline:
             self.output_fbo = self.ctx.framebuffer(color_attachments=[self.output])
         else:
             self.source.write(data, alignment=1)
+        if kept is not None and kept.shape == image.shape:
+            kept.flags.writeable = True
+            np.copyto(kept, image)
+        else:
+            kept = np.array(image, copy=True)
+        kept.flags.writeable = False
+        self._image = kept
         self.components = components
-        self.image_uploads += 1
+        self.uploads += 1
 
     def set_controls(self, controls: Sequence[ControlVector]) -> None:
         """Set the control vectors (uploaded only when they change)."""
@@ -135,8 +174,10 @@ class Pipeline:
             As :func:`elasticgl.core.reference.transfer_detail`.
 
         The source's Laplacian and the mask's Gaussian pyramids are built on the GPU here,
-        once, and reused by every :meth:`render` until the next ``set_detail``.
+        once, and reused by every :meth:`render` until the next ``set_detail``. Prefer
+        :meth:`use_detail`, which calls this only when the spec or the shape changed.
         """
+        self._detail_key = None  # whatever spec was prepared, the pass now holds this
         if source is None and mask is None:
             if self.detail_pass is not None:
                 self.detail_pass.clear()
@@ -154,6 +195,61 @@ class Pipeline:
         self.detail_mode = mode
         self.detail_first_level = int(first_level)
         self.detail_uploads += 1
+
+    def use_detail(self, spec: DetailSpec, shape: tuple[int, int]) -> None:
+        """Make ``spec``, prepared for an image of ``shape = (H, W)``, the detail source.
+
+        ``spec.prepare(shape)`` (align the source, draw the mask) and the pyramids run only
+        when ``(spec, shape)`` differs from the last call: specs are compared by identity
+        (a :class:`~elasticgl.face.detail.DetailSpec` is frozen; a new spec, e.g. from
+        ``with_strength()``, is prepared again). The mode and first level are the spec's;
+        the strength is set per frame (:attr:`detail_strength`, :meth:`render_frame`).
+
+        Raises
+        ------
+        UserError
+            The detail source cannot be read, or its levels do not fit ``shape``.
+        """
+        shape = (int(shape[0]), int(shape[1]))
+        key = self._detail_key
+        if key is None or key[0] is not spec or key[1] != shape or not self.has_detail:
+            aligned, mask = spec.prepare(shape)
+            self.set_detail(
+                aligned,
+                mask,
+                levels=spec.levels,
+                mode=spec.mode,
+                strength=spec.strength,
+                first_level=spec.first_level,
+            )
+            self._detail_key = (spec, shape)
+        self.detail_mode = spec.mode
+        self.detail_first_level = spec.first_level
+
+    def render_frame(
+        self,
+        image: np.ndarray,
+        controls: Sequence[ControlVector],
+        *,
+        detail: DetailSpec | None = None,
+        detail_strength: float | None = None,
+        iterations: int | None = None,
+        field_step: FieldStep = "auto",
+    ) -> moderngl.Texture:
+        """One frame: warp ``image`` by ``controls`` and blend ``detail`` in; no readback.
+
+        The per-frame call of every user of the pipeline: the image is uploaded, and the
+        detail prepared, only when they changed (:meth:`set_image`, :meth:`use_detail`);
+        the vectors only when they changed. ``detail_strength`` is the blend weight
+        (default ``detail.strength``); ``detail=None`` renders the warp alone (a prepared
+        detail source is kept for later frames). Returns the output texture.
+        """
+        self.set_image(image)
+        if detail is not None:
+            self.use_detail(detail, image.shape[:2])
+            self.detail_strength = detail.strength if detail_strength is None else detail_strength
+        self.set_controls(controls)
+        return self.render(iterations=iterations, field_step=field_step, detail=detail is not None)
 
     def _ensure_warped(
         self, size: tuple[int, int]
@@ -247,6 +343,7 @@ class Pipeline:
         release(self.ctx, self.output_fbo, self.output, self.source)
         self.source = self.output = None
         self.output_fbo = None
+        self._image = None
 
     def _release_warped(self) -> None:
         release(self.ctx, self._warped_fbo, self._warped)
@@ -265,9 +362,8 @@ class Pipeline:
         :class:`elasticgl.gpu.gl.ShaderError` the programs in use are kept.
         """
         self.warp_pass.reload_shaders()
-        reload_detail = getattr(self.detail_pass, "reload_shaders", None)
-        if reload_detail is not None:
-            reload_detail()
+        if self.detail_pass is not None:
+            self.detail_pass.reload_shaders()
 
     def release(self) -> None:
         """Release every GL object the pipeline and its passes made."""
@@ -278,3 +374,4 @@ class Pipeline:
         if self.detail_pass is not None:
             self.detail_pass.release()
             self.detail_pass = None
+        self._detail_key = None

@@ -2,30 +2,85 @@
 
 :meth:`Renderer.warp` is the warp alone; :meth:`Renderer.transfer_detail` the detail pass
 alone; :meth:`Renderer.render` both, the paper's two stages (docs/method.md 1.4, 1.5).
+:meth:`Renderer.submit` and :meth:`Renderer.read` split a render in two, for loops that
+render frames (animation, batch) and want the GPU busy while they do something else.
+
+Threads: a renderer may be used from any thread, one at a time. Each public call makes
+its context current on the calling thread and, when it returns, not current again (an EGL
+context is current on at most one thread), restoring the context that was current there
+before. Calls from two threads at once are serialised. Touch ``ctx`` or ``pipeline``
+directly only inside ``with renderer.current():``.
+
+A renderer that is dropped without :meth:`close` is released when it is collected, with a
+``ResourceWarning`` (as an unclosed file is): close it, or use it in a ``with`` block.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import warnings
+import weakref
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
 from types import TracebackType
 from typing import TYPE_CHECKING
 
 import moderngl
 import numpy as np
 
-from elasticgl.core.controls import ControlVector
-from elasticgl.gpu.gl import create_context, renderer_string
-from elasticgl.core.controls import FieldStep
+from elasticgl.core.controls import ControlVector, FieldStep
+from elasticgl.gpu.gl import ContextUse, open_context, renderer_string
 from elasticgl.gpu.pipeline import Pipeline
 
 if TYPE_CHECKING:
     from elasticgl.face.detail import DetailSpec
 
 
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """A submitted frame (:meth:`Renderer.submit`): the arguments it was rendered from."""
+
+    image: np.ndarray
+    controls: tuple[ControlVector, ...]
+    detail: DetailSpec | None
+    detail_strength: float | None
+    iterations: int | None
+    field_step: FieldStep
+
+
+class _Owned:
+    """What a renderer owns, apart from the renderer: so its finaliser can release it."""
+
+    def __init__(self, use: ContextUse) -> None:
+        self.use = use
+        self.pipeline: Pipeline | None = None
+        self.closed = False
+
+    def release(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            if self.pipeline is not None:
+                with self.use:
+                    self.pipeline.release()
+        finally:
+            self.use.release()
+
+
+def _release_unclosed(owned: _Owned, label: str) -> None:
+    owned.release()  # first: the warning may be an error (pytest -W error)
+    warnings.warn(
+        f"unclosed {label}: call close() or use it in a 'with' block", ResourceWarning, 2
+    )
+
+
 class Renderer:
     """Renders warps headless on the GPU; a context manager that owns its GL context.
 
-    Every GL object it makes belongs to it and is released by :meth:`close`.
+    Every GL object it makes belongs to it and is released by :meth:`close` (or, with a
+    ``ResourceWarning``, when it is collected unclosed). It may be used from any thread,
+    one at a time (see the module docstring).
 
     Parameters
     ----------
@@ -39,20 +94,44 @@ class Renderer:
     """
 
     def __init__(self, *, backend: str | None = "egl") -> None:
-        self.ctx: moderngl.Context = create_context(backend=backend)
+        use = open_context(backend=backend)
+        self.ctx: moderngl.Context = use.ctx
+        self._use = use
+        self._owned = _Owned(use)
         try:
-            self.pipeline = Pipeline(self.ctx)
+            with use:
+                self.pipeline = self._owned.pipeline = Pipeline(self.ctx)
         except BaseException:
-            self.ctx.release()
+            self._owned.release()
             raise
-        self._closed = False
-        # the DetailSpec and image shape whose aligned source and mask the pipeline holds
-        self._detail_key: tuple[DetailSpec, tuple[int, int]] | None = None
+        self._last: Frame | None = None  # the frame the pipeline's output holds
+        self._finalizer = weakref.finalize(
+            self, _release_unclosed, self._owned, f"Renderer at {id(self):#x}"
+        )
+        self._finalizer.atexit = False  # at exit the process's memory goes anyway
+
+    @contextmanager
+    def current(self) -> Iterator[moderngl.Context]:
+        """``with renderer.current() as ctx:`` the renderer's context current on this
+        thread, and this thread its only user, for the block (for code that uses ``ctx``
+        or ``pipeline`` directly). Public calls inside the block nest."""
+        if self._owned.closed:
+            raise RuntimeError("this Renderer is closed")
+        with self._use as ctx:
+            if self._owned.closed:  # closed by another thread while we waited
+                raise RuntimeError("this Renderer is closed")
+            yield ctx
+
+    @property
+    def closed(self) -> bool:
+        """Whether :meth:`close` has been called."""
+        return self._owned.closed
 
     @property
     def gl_renderer(self) -> str:
         """The GL renderer and version strings, e.g. ``llvmpipe (LLVM 15.0.6, 256 bits) / 4.5``."""
-        return renderer_string(self.ctx)
+        with self.current():
+            return renderer_string(self.ctx)
 
     @property
     def capacity(self) -> int:
@@ -88,11 +167,7 @@ class Renderer:
         -------
         uint8 ndarray of the input's shape.
         """
-        self._check_open()
-        self.pipeline.set_image(image)
-        self.pipeline.set_controls(controls)
-        self.pipeline.render(iterations=iterations, field_step=field_step, detail=False)
-        return self.pipeline.read()
+        return self.render(image, controls, iterations=iterations, field_step=field_step)
 
     def transfer_detail(
         self,
@@ -121,16 +196,16 @@ class Renderer:
         -------
         uint8 ndarray (H, W, 3).
         """
-        self._check_open()
-        if not isinstance(target, np.ndarray) or target.ndim != 3 or target.shape[2] != 3:
-            raise ValueError(f"target must be a uint8 ndarray (H, W, 3), got {target!r:.60}")
-        self.pipeline.set_image(target)
-        self._detail_key = None  # the pipeline's detail is now this one
-        self.pipeline.set_detail(
-            source, mask, levels=levels, mode=mode, strength=strength, first_level=first_level
-        )
-        self.pipeline.render(warp=False)
-        return self.pipeline.read()
+        with self.current():
+            if not isinstance(target, np.ndarray) or target.ndim != 3 or target.shape[2] != 3:
+                raise ValueError(f"target must be a uint8 ndarray (H, W, 3), got {target!r:.60}")
+            self._last = None
+            self.pipeline.set_image(target)
+            self.pipeline.set_detail(
+                source, mask, levels=levels, mode=mode, strength=strength, first_level=first_level
+            )
+            self.pipeline.render(warp=False)
+            return self.pipeline.read()
 
     def render(
         self,
@@ -139,6 +214,7 @@ class Renderer:
         *,
         detail: DetailSpec | None = None,
         intensity: float = 1.0,
+        detail_strength: float | None = None,
         iterations: int | None = None,
         field_step: FieldStep = "auto",
     ) -> np.ndarray:
@@ -156,46 +232,81 @@ class Renderer:
             None renders the warp alone (as :meth:`warp`).
         intensity
             Expression intensity s >= 0 (E6): scales every ``d0`` and the detail strength.
+        detail_strength
+            The detail blend weight itself, instead of ``detail.strength * intensity``
+            (for frames whose vectors are already scaled, as in an animation).
         iterations, field_step
             As :meth:`warp`.
 
-        The aligned source and the mask are prepared once per (``detail`` object, image
-        size) and their pyramids kept on the GPU, so rendering frames of one animation
-        only warps and blends.
+        The image is uploaded, and the aligned source, the mask and their pyramids made,
+        only when they changed (:meth:`Pipeline.set_image
+        <elasticgl.gpu.pipeline.Pipeline.set_image>`, :meth:`~elasticgl.gpu.pipeline.Pipeline.use_detail`),
+        so rendering the frames of one animation only warps and blends.
 
         Raises
         ------
         UserError
             The detail source cannot be read, or ``levels`` is more than the image allows.
         """
-        self._check_open()
+        with self.current():
+            frame = self.submit(
+                image,
+                controls,
+                detail=detail,
+                intensity=intensity,
+                detail_strength=detail_strength,
+                iterations=iterations,
+                field_step=field_step,
+            )
+            return self.read(frame)
+
+    def submit(
+        self,
+        image: np.ndarray,
+        controls: Sequence[ControlVector],
+        *,
+        detail: DetailSpec | None = None,
+        intensity: float = 1.0,
+        detail_strength: float | None = None,
+        iterations: int | None = None,
+        field_step: FieldStep = "auto",
+    ) -> Frame:
+        """Issue the render of one frame (as :meth:`render`) without waiting for it.
+
+        Returns the :class:`Frame` to pass to :meth:`read`.
+        """
         intensity = float(intensity)
         if not (intensity >= 0.0 and intensity != float("inf")):
             raise ValueError(f"intensity must be finite and >= 0, got {intensity!r}")
+        controls = tuple(controls)
         if intensity != 1.0:
-            controls = [c.scaled(intensity) for c in controls]
-        if detail is None:
-            return self.warp(image, controls, iterations=iterations, field_step=field_step)
-        self.pipeline.set_image(image)
-        shape = (int(image.shape[0]), int(image.shape[1]))
-        key = self._detail_key
-        if key is None or key[0] is not detail or key[1] != shape:
-            self._detail_key = None
-            aligned, mask = detail.prepare(shape)
-            self.pipeline.set_detail(
-                aligned,
-                mask,
-                levels=detail.levels,
-                mode=detail.mode,
-                first_level=detail.first_level,
-            )
-            self._detail_key = (detail, shape)
-        self.pipeline.detail_mode = detail.mode
-        self.pipeline.detail_first_level = detail.first_level
-        self.pipeline.detail_strength = detail.strength * intensity
-        self.pipeline.set_controls(controls)
-        self.pipeline.render(iterations=iterations, field_step=field_step)
-        return self.pipeline.read()
+            controls = tuple(c.scaled(intensity) for c in controls)
+        if detail is not None and detail_strength is None:
+            detail_strength = detail.strength * intensity
+        frame = Frame(image, controls, detail, detail_strength, iterations, field_step)
+        with self.current():
+            self._draw(frame)
+        return frame
+
+    def _draw(self, frame: Frame) -> None:
+        self._last = None
+        self.pipeline.render_frame(
+            frame.image,
+            frame.controls,
+            detail=frame.detail,
+            detail_strength=frame.detail_strength,
+            iterations=frame.iterations,
+            field_step=frame.field_step,
+        )
+        self._last = frame
+
+    def read(self, frame: Frame) -> np.ndarray:
+        """Wait for ``frame`` (from :meth:`submit`) and read it back: a new uint8 array
+        of its image's shape. If another call rendered since, it is rendered again."""
+        with self.current():
+            if frame is not self._last:
+                self._draw(frame)
+            return self.pipeline.read()
 
     def inverse_map(
         self,
@@ -210,27 +321,18 @@ class Renderer:
         Returns float32 (H, W, 3): the source position ``y`` sampled for each output pixel
         and the shader's own residual ``|y + d(y) - x|`` for the field it uses.
         """
-        self._check_open()
-        height, width = shape
-        if self.pipeline.source is None or self.pipeline.size != (width, height):
-            self.pipeline.set_image(np.zeros((height, width, 4), np.uint8))
-        self.pipeline.set_controls(controls)
-        return self.pipeline.render_positions(iterations=iterations, field_step=field_step)
-
-    def _check_open(self) -> None:
-        if self._closed:
-            raise RuntimeError("this Renderer is closed")
-        # Several renderers may live in one process: make ours the current context.
-        self.ctx.__enter__()
+        with self.current():
+            height, width = shape
+            if self.pipeline.source is None or self.pipeline.size != (width, height):
+                self._last = None  # the output is made again at the new size
+                self.pipeline.set_image(np.zeros((height, width, 4), np.uint8))
+            self.pipeline.set_controls(controls)
+            return self.pipeline.render_positions(iterations=iterations, field_step=field_step)
 
     def close(self) -> None:
         """Release every GL object and the context. Safe to call twice."""
-        if self._closed:
-            return
-        self._closed = True
-        self.ctx.__enter__()
-        self.pipeline.release()
-        self.ctx.release()
+        self._finalizer.detach()
+        self._owned.release()
 
     def __enter__(self) -> Renderer:
         return self

@@ -43,7 +43,7 @@ from elasticgl.core.controls import ControlVector
 from elasticgl.core.folds import find_folds
 from elasticgl.apps.preview.editor import Editor, Letterbox, handle_position
 from elasticgl.errors import UserError
-from elasticgl.gpu.gl import ShaderError, load_program, max_texture_size, release
+from elasticgl.gpu.gl import ProgramSet, ShaderError, max_texture_size, release
 from elasticgl.io.overlay import GREEN, RED, SIGMA, ellipse_points
 from elasticgl.gpu.pipeline import Pipeline
 from elasticgl.resources import data_dir, preset_dir
@@ -187,32 +187,28 @@ class PresentPass:
 
     def __init__(self, ctx: moderngl.Context, *, directory: Path | None = None) -> None:
         self.ctx = ctx
-        self.directory = directory
-        self.program = load_program(ctx, "fullscreen.vert", "present.frag", directory=directory)
-        self.vao = ctx.vertex_array(self.program, [])
+        self.programs: ProgramSet[str] = ProgramSet(
+            ctx,
+            lambda key: ("fullscreen.vert", "present.frag", {}),
+            keys=["present"],
+            directory=directory,
+        )
 
     def reload_shaders(self) -> None:
         """Recompile; on a :class:`ShaderError` the old program stays."""
-        program = load_program(
-            self.ctx, "fullscreen.vert", "present.frag", directory=self.directory
-        )
-        vao = self.ctx.vertex_array(program, [])
-        release(self.ctx, self.vao, self.program)
-        self.program, self.vao = program, vao
+        self.programs.reload()
 
     def render(self, texture: moderngl.Texture, viewport: tuple[int, int, int, int]) -> None:
         """Draw ``texture`` filling ``viewport`` (GL pixels, origin bottom-left)."""
         self.ctx.viewport = viewport
         texture.use(location=0)
-        for name, value in (("image", 0), ("viewport", tuple(float(v) for v in viewport))):
-            member = self.program.get(name, None)
-            if member is not None:
-                member.value = value  # type: ignore[union-attr]
-        self.vao.render(moderngl.TRIANGLES, vertices=3)
+        self.programs.set_uniform("present", "image", 0)
+        self.programs.set_uniform("present", "viewport", tuple(float(v) for v in viewport))
+        self.programs.vao("present").render(moderngl.TRIANGLES, vertices=3)
 
     def release(self) -> None:
         """Release the program and vertex array."""
-        release(self.ctx, self.vao, self.program)
+        self.programs.release()
 
 
 class ImGuiRenderer:
@@ -224,12 +220,20 @@ class ImGuiRenderer:
 
     def __init__(self, ctx: moderngl.Context, *, directory: Path | None = None) -> None:
         self.ctx = ctx
-        self.directory = directory
         self.textures: dict[int, moderngl.Texture] = {}
         self.vbo = ctx.buffer(reserve=1 << 16, dynamic=True)
         self.ibo = ctx.buffer(reserve=1 << 15, dynamic=True)
-        self.program = load_program(ctx, "imgui.vert", "imgui.frag", directory=directory)
-        self.vao = self._vertex_array(self.program)
+        try:
+            self.programs: ProgramSet[str] = ProgramSet(
+                ctx,
+                lambda key: ("imgui.vert", "imgui.frag", {}),
+                make_vertex_array=self._vertex_array,
+                keys=["imgui"],
+                directory=directory,
+            )
+        except BaseException:
+            release(ctx, self.vbo, self.ibo)
+            raise
         io = imgui.get_io()
         io.backend_flags |= imgui.BackendFlags_.renderer_has_textures
         platform = imgui.get_platform_io()
@@ -246,10 +250,7 @@ class ImGuiRenderer:
 
     def reload_shaders(self) -> None:
         """Recompile; on a :class:`ShaderError` the old program stays."""
-        program = load_program(self.ctx, "imgui.vert", "imgui.frag", directory=self.directory)
-        vao = self._vertex_array(program)
-        release(self.ctx, self.vao, self.program)
-        self.program, self.vao = program, vao
+        self.programs.reload()
 
     def _update_textures(self) -> None:
         status = imgui.ImTextureStatus
@@ -300,10 +301,10 @@ class ImGuiRenderer:
             ],
             dtype="f4",
         )
-        self.program["projection"].write(projection.tobytes())  # type: ignore[union-attr]
-        atlas = self.program.get("atlas", None)
-        if atlas is not None:
-            atlas.value = 0  # type: ignore[union-attr]
+        program = self.programs.program("imgui")
+        program["projection"].write(projection.tobytes())  # type: ignore[union-attr]
+        self.programs.set_uniform("imgui", "atlas", 0)
+        vao = self.programs.vao("imgui")
         try:
             for commands in draw_data.cmd_lists:
                 vertices = ctypes.string_at(
@@ -337,7 +338,7 @@ class ImGuiRenderer:
                         math.ceil(fb_h - y0) - bottom,
                     )
                     texture.use(location=0)
-                    self.vao.render(
+                    vao.render(
                         moderngl.TRIANGLES, vertices=command.elem_count, first=command.idx_offset
                     )
         finally:
@@ -351,7 +352,8 @@ class ImGuiRenderer:
                 self._destroy(tex)
         release(self.ctx, *self.textures.values())
         self.textures.clear()
-        release(self.ctx, self.vao, self.program, self.vbo, self.ibo)
+        self.programs.release()
+        release(self.ctx, self.vbo, self.ibo)
 
 
 # --------------------------------------------------------------------------- documents
@@ -518,7 +520,6 @@ class Window:
         self._imgui_busy = False
         self._rendered_key: object = None
         self._shown_controls: tuple[ControlVector, ...] | None = None
-        self._detail_loaded: Any = None
         self._fold_key: object = None
         self._changed_at = self._clock()
         self._last_frame: float | None = None
@@ -1123,21 +1124,12 @@ class Window:
         """Warp (and add detail) if anything it depends on changed; True if it rendered."""
         controls = self.effective_controls()
         w = self.weight()
-        has_detail_api = hasattr(self.pipeline, "set_detail")
-        use_detail = has_detail_api and self.detail is not None and self.detail_enabled
+        use_detail = self.detail is not None and self.detail_enabled
         if use_detail and self.draft_while_moving and self.moving:
             use_detail = False  # the detail pass costs several warps on software GL
-        if use_detail and self._detail_loaded is not self.detail:
-            try:
-                aligned, mask = self.detail.prepare(self.image.shape[:2])
-                self.pipeline.set_detail(
-                    aligned,
-                    mask,
-                    levels=self.detail.levels,
-                    mode=self.detail.mode,
-                    first_level=self.detail.first_level,
-                )
-                self._detail_loaded = self.detail
+        if use_detail:
+            try:  # prepared only for a new spec (the pipeline decides)
+                self.pipeline.use_detail(self.detail, self.image.shape[:2])
             except (UserError, ValueError) as exc:
                 self.error(f"detail off: {exc}")
                 self.detail = None
@@ -1147,13 +1139,12 @@ class Window:
         if key == self._rendered_key and not force:
             return False
         try:
-            self.pipeline.set_controls(controls)
-            kwargs: dict[str, Any] = {}
-            if has_detail_api:
-                kwargs["detail"] = use_detail
-                if use_detail:
-                    self.pipeline.detail_strength = strength
-            self.pipeline.render(**kwargs)
+            self.pipeline.render_frame(
+                self.image,
+                controls,
+                detail=self.detail if use_detail else None,
+                detail_strength=strength,
+            )
         except (ValueError, UserError) as exc:
             self.error(str(exc))
             self._rendered_key = key  # do not retry every frame

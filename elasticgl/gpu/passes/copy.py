@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import moderngl
 
-from elasticgl.gpu.gl import load_program, release
+from elasticgl.gpu.gl import ProgramSet, ProgramSource
+
+#: The one program (for tests/test_gl.py).
+VARIANTS: dict[str, ProgramSource] = {"copy": ("fullscreen.vert", "copy.frag", {})}
 
 
 class CopyPass:
@@ -12,16 +15,19 @@ class CopyPass:
 
     def __init__(self, ctx: moderngl.Context) -> None:
         self.ctx = ctx
-        self.program = load_program(ctx, "fullscreen.vert", "copy.frag")
-        self.vao = ctx.vertex_array(self.program, [])
+        self.programs: ProgramSet[str] = ProgramSet(ctx, VARIANTS.__getitem__, keys=VARIANTS)
 
     def render(self, source: moderngl.Texture, target: moderngl.Framebuffer) -> None:
         """Draw ``source`` into ``target``."""
         target.use()
         source.use(location=0)
-        self.program["source"].value = 0
-        self.vao.render(moderngl.TRIANGLES, vertices=3)
+        self.programs.set_uniform("copy", "source", 0)
+        self.programs.vao("copy").render(moderngl.TRIANGLES, vertices=3)
+
+    def reload_shaders(self) -> None:
+        """Recompile from the shader files; on a ``ShaderError`` the program in use stays."""
+        self.programs.reload()
 
     def release(self) -> None:
         """Release the program and vertex array."""
-        release(self.ctx, self.vao, self.program)
+        self.programs.release()

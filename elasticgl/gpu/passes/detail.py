@@ -32,8 +32,7 @@ from __future__ import annotations
 import moderngl
 import numpy as np
 
-from elasticgl.gpu.gl import compile_all, load_program, release
-from elasticgl.gpu.gl import set_uniform as _set
+from elasticgl.gpu.gl import ProgramSet, ProgramSource, release
 from elasticgl.core.grid import DETAIL_MODES, max_levels, pyramid_shapes
 
 #: Float formats the pass can keep its levels in (moderngl dtype names).
@@ -41,6 +40,22 @@ LEVEL_DTYPES = {"f2": np.float16, "f4": np.float32}
 
 
 Box = tuple[int, int, int, int]  # (x, y, width, height) in pixels of one level
+
+#: Every program the pass uses (all compile at construction), for tests/test_gl.py:
+#: ``reduce`` and ``band`` build pyramids, ``blend<HAS_COARSER><FINAL>`` blends a level.
+VARIANTS: dict[str, ProgramSource] = {
+    "reduce": ("fullscreen.vert", "pyramid_reduce.frag", {}),
+    "band": ("fullscreen.vert", "pyramid_expand.frag", {}),
+    **{
+        f"blend{coarser}{final}": (
+            "fullscreen.vert",
+            "detail_blend.frag",
+            {"HAS_COARSER": coarser, "FINAL": final},
+        )
+        for coarser in (0, 1)
+        for final in (0, 1)
+    },
+}
 
 
 def working_boxes(mask: np.ndarray, levels: int) -> tuple[list[Box | None], list[Box | None]]:
@@ -95,15 +110,7 @@ class DetailPass:
             raise ValueError(f"dtype must be one of {tuple(LEVEL_DTYPES)}, got {dtype!r}")
         self.ctx = ctx
         self.dtype = dtype
-        self._programs: dict[str, moderngl.Program] = {}
-        self._vaos: dict[str, moderngl.VertexArray] = {}
-        self._sources: dict[str, tuple[str, dict[str, int | float | str]]] = {}
-        self._add("reduce", "pyramid_reduce.frag", {})
-        self._add("band", "pyramid_expand.frag", {})
-        for coarser in (0, 1):
-            for final in (0, 1):
-                defines = {"HAS_COARSER": coarser, "FINAL": final}
-                self._add(f"blend{coarser}{final}", "detail_blend.frag", defines)
+        self.programs: ProgramSet[str] = ProgramSet(ctx, VARIANTS.__getitem__, keys=VARIANTS)
         self.levels = 0
         self.size: tuple[int, int] | None = None  # (width, height) of level 0
         self._source_bands: list[moderngl.Texture] = []  # L_0(S) .. L_{levels-1}(S)
@@ -116,16 +123,8 @@ class DetailPass:
         # llvmpipe); the framebuffer around the image texture is kept for the next frame
         self._image: moderngl.Texture | None = None
         self._image_fbo: moderngl.Framebuffer | None = None
-        self.builds = 0  # how many times the source/mask pyramids were built (for tests)
-
-    def _add(self, key: str, fragment: str, defines: dict[str, int | float | str]) -> None:
-        self._sources[key] = (fragment, defines)
-        self._programs[key], self._vaos[key] = self._compile(key)
-
-    def _compile(self, key: str) -> tuple[moderngl.Program, moderngl.VertexArray]:
-        fragment, defines = self._sources[key]
-        program = load_program(self.ctx, "fullscreen.vert", fragment, defines)
-        return program, self.ctx.vertex_array(program, [])
+        #: statistic: how many times the source/mask pyramids were built (tests count it)
+        self.builds = 0
 
     def reload_shaders(self) -> None:
         """Recompile every program from the shader files; swap them in only if all compile.
@@ -138,10 +137,7 @@ class DetailPass:
         ShaderError
             A shader failed; the programs in use are kept, so rendering goes on.
         """
-        fresh = compile_all(self.ctx, self._sources, self._compile)
-        release(self.ctx, *self._vaos.values(), *self._programs.values())
-        self._programs = {key: pair[0] for key, pair in fresh.items()}
-        self._vaos = {key: pair[1] for key, pair in fresh.items()}
+        self.programs.reload()
 
     def _texture(self, size: tuple[int, int], components: int) -> moderngl.Texture:
         tex = self.ctx.texture(size, components, dtype=self.dtype)
@@ -160,11 +156,11 @@ class DetailPass:
         box: Box | None = None,
         **samplers: moderngl.Texture,
     ) -> None:
-        vao = self._vaos[key]
+        vao = self.programs.vao(key)
         target.use()
         for unit, (name, texture) in enumerate(samplers.items()):
             texture.use(location=unit)
-            _set(vao.program, name, unit)
+            self.programs.set_uniform(key, name, unit)
         if box is not None:
             self.ctx.scissor = box
         try:
@@ -301,10 +297,10 @@ class DetailPass:
             if coarser:
                 samplers["detail_coarser"] = self._detail_levels[l][0]
             out = target if final else self._detail_levels[l - 1][1]
-            program = self._programs[f"blend{coarser}{final}"]
-            _set(program, "strength", float(strength) if l >= first_level else 0.0)
-            _set(program, "luma", int(mode == "luma"))
-            self._draw(f"blend{coarser}{final}", out, self._blend_boxes[l], **samplers)
+            key = f"blend{coarser}{final}"
+            self.programs.set_uniform(key, "strength", float(strength) if l >= first_level else 0.0)
+            self.programs.set_uniform(key, "luma", int(mode == "luma"))
+            self._draw(key, out, self._blend_boxes[l], **samplers)
 
     def read_level(self, kind: str, level: int) -> np.ndarray:
         """A cached or last-frame pyramid level as float32 (h, w, C), for tests.
@@ -367,9 +363,4 @@ class DetailPass:
         self._release_cache()
         release(self.ctx, self._image_fbo)
         self._image = self._image_fbo = None
-        for vao in self._vaos.values():
-            vao.release()
-        for program in self._programs.values():
-            program.release()
-        self._vaos.clear()
-        self._programs.clear()
+        self.programs.release()

@@ -16,8 +16,8 @@ import moderngl
 
 from elasticgl.core.controls import STD140_BYTES_PER_CONTROL, ControlVector, pack_std140
 from elasticgl.gpu.gl import (
-    compile_all,
-    load_program,
+    ProgramSet,
+    ProgramSource,
     max_texture_size,
     release,
     uniform_block_capacity,
@@ -25,6 +25,31 @@ from elasticgl.gpu.gl import (
 from elasticgl.gpu.gl import set_uniform as _set
 
 _BINDING = 0
+
+#: A program variant: (``"field"`` or ``"warp"``, FIELD_FROM_TEXTURE, OUTPUT_POSITIONS).
+Variant = tuple[str, bool, bool]
+
+#: Every variant the pass can use (for tests/test_gl.py); the first two compile eagerly.
+VARIANTS: tuple[Variant, ...] = (
+    ("field", False, False),
+    ("warp", True, False),
+    ("warp", False, False),
+    ("warp", True, True),
+    ("warp", False, True),
+)
+
+
+def variant_source(key: Variant, capacity: int) -> ProgramSource:
+    """The shader files and defines of a variant, for a Controls block of ``capacity``."""
+    kind, from_texture, positions = key
+    if kind == "field":
+        return "field_splat.vert", "field.frag", {"MAX_CONTROLS": capacity}
+    defines = {
+        "MAX_CONTROLS": capacity,
+        "FIELD_FROM_TEXTURE": int(from_texture),
+        "OUTPUT_POSITIONS": int(positions),
+    }
+    return "fullscreen.vert", "warp.frag", defines
 
 
 @dataclass(frozen=True)
@@ -60,36 +85,31 @@ class WarpPass:
         self.ctx = ctx
         self.capacity = capacity or uniform_block_capacity(ctx, STD140_BYTES_PER_CONTROL)
         self.controls: tuple[ControlVector, ...] = ()
-        self.ubo = ctx.buffer(reserve=self.capacity * STD140_BYTES_PER_CONTROL)
-        self._programs: dict[tuple[str, bool, bool], moderngl.Program] = {}
-        self._vaos: dict[tuple[str, bool, bool], moderngl.VertexArray] = {}
         self._field_textures: tuple[moderngl.Texture, moderngl.Texture] | None = None
         self._field_fbo: moderngl.Framebuffer | None = None
         self.grid: FieldGrid | None = None
         self._grid_controls: tuple[ControlVector, ...] | None = None
-        self.uploads = 0  # how many times the uniform buffer was written (for tests)
-        # Compile the default programs now so errors surface at construction.
-        self._program("field", False, False)
-        self._program("warp", True, False)
+        #: statistic: how many times the uniform buffer was written (tests count it)
+        self.uploads = 0
+        self.ubo = ctx.buffer(reserve=self.capacity * STD140_BYTES_PER_CONTROL)
+        try:
+            # the default programs compile now, so errors surface at construction
+            self.programs: ProgramSet[Variant] = ProgramSet(
+                ctx,
+                lambda key: variant_source(key, self.capacity),
+                make_vertex_array=self._vertex_array,
+                keys=VARIANTS[:2],
+            )
+        except BaseException:
+            release(ctx, self.ubo)
+            raise
+
+    def _vertex_array(self, program: moderngl.Program) -> moderngl.VertexArray:
+        program["Controls"].binding = _BINDING  # type: ignore[union-attr]
+        return self.ctx.vertex_array(program, [])
 
     def _program(self, kind: str, from_texture: bool, positions: bool) -> moderngl.VertexArray:
-        key = (kind, from_texture, positions)
-        if key not in self._vaos:
-            self._programs[key], self._vaos[key] = self._compile(key)
-        return self._vaos[key]
-
-    def _compile(
-        self, key: tuple[str, bool, bool]
-    ) -> tuple[moderngl.Program, moderngl.VertexArray]:
-        kind, from_texture, positions = key
-        defines: dict[str, int | float | str] = {"MAX_CONTROLS": self.capacity}
-        if kind == "warp":
-            defines["FIELD_FROM_TEXTURE"] = int(from_texture)
-            defines["OUTPUT_POSITIONS"] = int(positions)
-        vertex = "field_splat.vert" if kind == "field" else "fullscreen.vert"
-        program = load_program(self.ctx, vertex, f"{kind}.frag", defines)
-        program["Controls"].binding = _BINDING  # type: ignore[union-attr]
-        return program, self.ctx.vertex_array(program, [])
+        return self.programs.vao((kind, from_texture, positions))
 
     def reload_shaders(self) -> None:
         """Recompile every program from the shader files; swap them in only if all compile.
@@ -99,10 +119,7 @@ class WarpPass:
         ShaderError
             A shader failed; the programs in use are kept, so rendering goes on.
         """
-        fresh = compile_all(self.ctx, self._programs, self._compile)
-        release(self.ctx, *self._vaos.values(), *self._programs.values())
-        self._programs = {key: pair[0] for key, pair in fresh.items()}
-        self._vaos = {key: pair[1] for key, pair in fresh.items()}
+        self.programs.reload()
         self._grid_controls = None  # evaluate the field again with the new program
 
     def set_controls(self, controls: Sequence[ControlVector]) -> None:
@@ -230,6 +247,5 @@ class WarpPass:
     def release(self) -> None:
         """Release every GL object this pass made."""
         self._release_field()
-        release(self.ctx, *self._vaos.values(), *self._programs.values(), self.ubo)
-        self._vaos.clear()
-        self._programs.clear()
+        self.programs.release()
+        release(self.ctx, self.ubo)
