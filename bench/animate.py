@@ -207,7 +207,8 @@ def main() -> None:
     timeline = Timeline.from_presets(["happy"], duration=frames_per_file / FPS, loop="ping-pong")
     modes = ("sequential", "overlap", "overlap+pbo")
 
-    with Renderer() as renderer, tempfile.TemporaryDirectory() as tmp:
+    # the whole run inside current(): the stages use the context directly (PBOs, finish)
+    with Renderer() as renderer, renderer.current(), tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         print(f"renderer: {renderer.gl_renderer}")
         print(f"{frames_per_file} frames per file, medians of {repeats} runs\n")

@@ -114,7 +114,7 @@ def main() -> None:
     level_counts = [int(v) for v in args.levels.split(",")]
     rng = np.random.default_rng(7)
 
-    with elasticgl.Renderer() as renderer:
+    with elasticgl.Renderer() as renderer, renderer.current():  # ctx is used directly
         pipe = renderer.pipeline
         pipe.detail_pass = DetailPass(renderer.ctx, dtype=args.dtype)
         print(f"GL: {renderer.gl_renderer}; levels stored as {args.dtype}")

@@ -74,7 +74,7 @@ def main() -> None:
     counts = [int(v) for v in args.vectors.split(",")]
     rng = np.random.default_rng(7)
 
-    with elasticgl.Renderer() as renderer:
+    with elasticgl.Renderer() as renderer, renderer.current():  # ctx is used directly
         ctx = renderer.ctx
         pipe = renderer.pipeline
         copy = CopyPass(ctx)

@@ -6,7 +6,16 @@ import itertools
 
 import pytest
 
-from elasticgl.gpu.gl import ShaderError, load_program, preprocess, release
+from elasticgl.gpu.gl import (
+    ProgramSet,
+    ShaderError,
+    load_program,
+    preprocess,
+    release,
+    set_uniform,
+    shader_files,
+)
+from elasticgl.gpu.passes import copy, detail, warp
 from elasticgl.resources import shader_dir
 
 pytestmark = pytest.mark.gl
@@ -33,6 +42,135 @@ def test_field_shader_compiles(gl, capacity):
     release(
         gl.ctx, load_program(gl.ctx, "field_splat.vert", "field.frag", {"MAX_CONTROLS": capacity})
     )
+
+
+def _supported_programs(capacity: int) -> dict[str, tuple[str, str, dict]]:
+    """Every (vertex, fragment, defines) a pass compiles, by the passes' own tables."""
+    programs = {f"warp {key}": warp.variant_source(key, capacity) for key in warp.VARIANTS}
+    programs |= {f"detail {key}": source for key, source in detail.VARIANTS.items()}
+    programs |= {f"copy {key}": source for key, source in copy.VARIANTS.items()}
+    # the preview window's passes (apps/preview/window.py): no defines
+    programs["present"] = ("fullscreen.vert", "present.frag", {})
+    programs["imgui"] = ("imgui.vert", "imgui.frag", {})
+    return programs
+
+
+def test_every_shader_compiles_under_every_supported_define_set(gl):
+    used = set()
+    for label, (vertex, fragment, defines) in _supported_programs(gl.capacity).items():
+        program = load_program(gl.ctx, vertex, fragment, defines)
+        try:
+            assert program.extra.uniforms, label  # the loader read its uniforms
+        finally:
+            release(gl.ctx, program)
+        for stage in (vertex, fragment):
+            used.update(shader_files(stage)[0])
+    # a new shader file must be added to a pass's table (and so to this test)
+    assert used == {path.name for path in shader_dir().iterdir()}
+
+
+def requires(name: str) -> frozenset[str]:
+    return shader_files(name)[1]
+
+
+def test_warp_and_detail_shaders_declare_their_defines():
+    assert requires("warp.frag") == {
+        "MAX_CONTROLS",
+        "FIELD_FROM_TEXTURE",
+        "OUTPUT_POSITIONS",
+    }
+    assert requires("detail_blend.frag") == {"HAS_COARSER", "FINAL"}
+    assert requires("field.frag") == {"MAX_CONTROLS"}
+    assert requires("present.frag") == frozenset()
+
+
+def test_a_missing_define_fails_before_compiling(gl):
+    with pytest.raises(ShaderError, match=r"^warp\.frag: missing define 'OUTPUT_POSITIONS'"):
+        load_program(
+            gl.ctx,
+            "fullscreen.vert",
+            "warp.frag",
+            {"MAX_CONTROLS": 4, "FIELD_FROM_TEXTURE": 1},
+        )
+    with pytest.raises(ShaderError, match=r"missing define 'MAX_CONTROLS' \(required by controls"):
+        load_program(gl.ctx, "field_splat.vert", "field.frag")
+    with pytest.raises(ShaderError, match=r"^detail_blend\.frag: missing define 'HAS_COARSER'"):
+        preprocess("detail_blend.frag", {"FINAL": 1})
+
+
+def test_an_undeclared_name_in_an_if_is_an_error(tmp_path):
+    (tmp_path / "a.frag").write_text(
+        "#version 330 core\n// requires: FLAG\n#if FLAG && OTHER\n#endif\n"
+    )
+    with pytest.raises(ShaderError, match=r"a\.frag:3: #if uses 'OTHER'"):
+        preprocess("a.frag", {"FLAG": 1}, directory=tmp_path)
+    # declared in the file, or #define'd in it, or a GL_ name: fine
+    (tmp_path / "b.frag").write_text(
+        "#version 330 core\n// requires: FLAG, OTHER\n#define LOCAL 1\n"
+        "#if FLAG && OTHER && LOCAL && defined(GL_core_profile)\n#endif\n"
+    )
+    source = preprocess("b.frag", {"FLAG": 1, "OTHER": 0}, directory=tmp_path)
+    assert "#define FLAG 1\n#define OTHER 0\n#line 2 0" in source.text
+    assert source.requires == {"FLAG", "OTHER"}
+
+
+def test_set_uniform_raises_for_an_undeclared_name_and_skips_a_removed_one(gl, tmp_path):
+    (tmp_path / "fullscreen.vert").write_text((shader_dir() / "fullscreen.vert").read_text())
+    (tmp_path / "u.frag").write_text(
+        "#version 330 core\nuniform float used;\nuniform vec2 unused, also_unused[2];\n"
+        "out vec4 c;\nvoid main() { c = vec4(used); }\n"
+    )
+    program = load_program(gl.ctx, "fullscreen.vert", "u.frag", directory=tmp_path)
+    try:
+        assert program.extra.uniforms == {"used", "unused", "also_unused"}
+        assert "unused" not in program  # the compiler removed it ...
+        set_uniform(program, "unused", (1.0, 2.0))  # ... so setting it is skipped
+        set_uniform(program, "used", 0.25)
+        assert program["used"].value == 0.25
+        with pytest.raises(ShaderError, match=r"u\.frag: no uniform 'usde' is declared"):
+            set_uniform(program, "usde", 0.5)
+    finally:
+        release(gl.ctx, program)
+    bare = gl.ctx.program(
+        vertex_shader=preprocess("fullscreen.vert").text,
+        fragment_shader="#version 330 core\nout vec4 c;\nvoid main() { c = vec4(1); }\n",
+    )
+    with pytest.raises(TypeError, match="load_program"):
+        set_uniform(bare, "x", 1)
+    release(gl.ctx, bare)
+
+
+def test_program_set_reloads_all_or_none(gl, tmp_path):
+    (tmp_path / "fullscreen.vert").write_text((shader_dir() / "fullscreen.vert").read_text())
+    (tmp_path / "v.frag").write_text(
+        "#version 330 core\n// requires: VALUE\nout vec4 c;\nvoid main() { c = vec4(VALUE); }\n"
+    )
+    programs = ProgramSet(
+        gl.ctx,
+        lambda key: ("fullscreen.vert", "v.frag", {"VALUE": key}),
+        keys=[0.25],
+        directory=tmp_path,
+    )
+    try:
+        programs.vao(0.5)  # compiled on first use
+        assert programs.keys() == [0.25, 0.5]
+        old = programs.programs()
+        (tmp_path / "v.frag").write_text("#version 330 core\nvoid main() { nope; }\n")
+        with pytest.raises(ShaderError):
+            programs.reload()
+        assert programs.programs() == old  # the last good ones stay
+        assert all(type(p.mglo).__name__ != "InvalidObject" for p in old)
+        (tmp_path / "v.frag").write_text(
+            "#version 330 core\n// requires: VALUE\nout vec4 c;\n"
+            "void main() { c = vec4(VALUE * 2.0); }\n"
+        )
+        programs.reload()
+        assert all(a is not b for a, b in zip(programs.programs(), old, strict=True))
+        assert all(type(p.mglo).__name__ == "InvalidObject" for p in old)  # released
+    finally:
+        programs.release()
+    assert programs.keys() == []
+    programs.release()  # twice is fine
 
 
 def test_every_fragment_shader_file_starts_with_version_and_cites_method():

@@ -362,3 +362,139 @@ def test_pipeline_sets_the_state_it_needs(gl, rng, smooth_image):
     finally:
         gl.ctx.disable(moderngl.BLEND)
         gl.ctx.scissor = None
+
+
+# --------------------------------------------------------------------------- threads
+
+
+def _thread_scene(rng, smooth_image):
+    image = smooth_image(rng, (36, 44))
+    controls = [ControlVector(22, 18, 7, 4, angle=30), ControlVector(10, 10, 5, 2, angle=270)]
+    return image, controls
+
+
+def test_a_renderer_made_on_one_thread_renders_on_another(rng, smooth_image):
+    from concurrent.futures import ThreadPoolExecutor
+
+    from elasticgl.gpu.renderer import Renderer
+
+    image, controls = _thread_scene(rng, smooth_image)
+    with ThreadPoolExecutor(1) as maker, ThreadPoolExecutor(1) as worker:
+        r = maker.submit(Renderer).result()  # as a worker pool does: made here ...
+        try:
+            there = worker.submit(r.warp, image, controls).result()  # ... called there
+            positions = worker.submit(r.inverse_map, image.shape[:2], controls).result()
+            here = r.warp(image, controls)  # and on the main thread
+            back = maker.submit(r.warp, image, controls[:1]).result()
+        finally:
+            maker.submit(r.close).result()  # closed on yet another thread
+    with Renderer() as main:
+        np.testing.assert_array_equal(there, main.warp(image, controls))
+        np.testing.assert_array_equal(positions, main.inverse_map(image.shape[:2], controls))
+        np.testing.assert_array_equal(back, main.warp(image, controls[:1]))
+    np.testing.assert_array_equal(here, there)
+    assert not np.array_equal(there, image)
+
+
+def test_two_renderers_used_alternately(rng, smooth_image):
+    from concurrent.futures import ThreadPoolExecutor
+
+    from elasticgl.gpu.renderer import Renderer
+
+    image, controls = _thread_scene(rng, smooth_image)
+    other = image[::-1].copy()
+    with Renderer() as a, Renderer() as b, ThreadPoolExecutor(2) as pool:
+        want_a, want_b = a.warp(image, controls), b.warp(other, controls[:1])
+        for _ in range(3):  # interleaved on one thread: each keeps its own state
+            np.testing.assert_array_equal(a.warp(image, controls), want_a)
+            np.testing.assert_array_equal(b.warp(other, controls[:1]), want_b)
+        frame = a.submit(image, controls)
+        b.warp(other, controls[:1])  # another context current in between
+        np.testing.assert_array_equal(a.read(frame), want_a)
+        for _ in range(3):  # and on two threads at once
+            fa = pool.submit(a.warp, image, controls)
+            fb = pool.submit(b.warp, other, controls[:1])
+            np.testing.assert_array_equal(fa.result(), want_a)
+            np.testing.assert_array_equal(fb.result(), want_b)
+        assert want_a.tolist() != want_b.tolist()
+
+
+def test_one_thread_at_a_time(rng, smooth_image):
+    import threading
+
+    from elasticgl.gpu.renderer import Renderer
+
+    image, controls = _thread_scene(rng, smooth_image)
+    entered, leave = threading.Event(), threading.Event()
+    order: list[str] = []
+
+    def hold() -> None:
+        with r.current():
+            entered.set()
+            leave.wait(10)
+            order.append("holder left")
+
+    def call() -> None:
+        result.append(r.warp(image, controls))
+        order.append("caller done")
+
+    result: list[np.ndarray] = []
+    with Renderer() as r:
+        want = r.warp(image, controls)
+        holder = threading.Thread(target=hold)
+        holder.start()
+        assert entered.wait(10)
+        caller = threading.Thread(target=call)
+        caller.start()
+        caller.join(0.3)
+        assert caller.is_alive()  # waits for the holder ...
+        leave.set()
+        holder.join(10)
+        caller.join(10)
+        assert order == ["holder left", "caller done"]  # ... then renders
+        np.testing.assert_array_equal(result[0], want)
+
+
+def test_a_call_restores_the_context_current_before(gl, rng, smooth_image):
+    # the gl fixture holds its context current; another renderer's call must give it back
+    from elasticgl.gpu.renderer import Renderer
+
+    image, controls = _thread_scene(rng, smooth_image)
+    with Renderer() as other:
+        other.warp(image, controls)
+        tex = gl.ctx.texture((4, 4), 4)  # would fail with "cannot create texture"
+        tex.release()
+        assert gl.ctx.error == "GL_NO_ERROR"
+
+
+# --------------------------------------------------------------------------- lifetime
+
+
+def test_a_dropped_renderer_is_released_with_a_resource_warning(gl_objects_made):
+    import gc
+
+    from elasticgl.gpu.renderer import Renderer
+
+    r = Renderer()
+    r.warp(np.zeros((20, 30, 3), np.uint8), [ControlVector(10, 10, 4, 2, angle=0)])
+    ctx = r.ctx
+    assert len(gl_objects_made) >= 8
+    with pytest.warns(ResourceWarning, match="unclosed Renderer"):
+        del r
+        gc.collect()
+    alive = [obj for obj in gl_objects_made if type(obj.mglo).__name__ != "InvalidObject"]
+    assert not alive, alive
+    assert type(ctx.mglo).__name__ == "InvalidObject"
+
+
+def test_a_closed_renderer_does_not_warn(recwarn):
+    import gc
+
+    from elasticgl.gpu.renderer import Renderer
+
+    with Renderer() as r:
+        r.warp(np.zeros((8, 8, 3), np.uint8), [])
+    assert r.closed
+    del r
+    gc.collect()
+    assert not [w for w in recwarn if issubclass(w.category, ResourceWarning)]

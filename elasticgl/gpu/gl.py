@@ -44,10 +44,11 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import re
+import threading
 from collections.abc import Callable, Hashable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
 import moderngl
 
@@ -91,7 +92,7 @@ def create_context(*, backend: str | None = "egl", share: bool = False) -> moder
     RuntimeError
         EGL or OpenGL is missing; the message says which packages to install.
     """
-    kwargs = {"backend": backend} if backend else {}
+    kwargs: dict[str, Any] = {"backend": backend} if backend else {}
     try:
         return moderngl.create_standalone_context(require=GL_VERSION, share=share, **kwargs)
     except Exception as exc:
@@ -272,6 +273,14 @@ def preprocess(
         define``), or a name in an ``#if`` that its file does not declare.
     """
     return _finish(_load(name, directory), dict(defines or {}))
+
+
+def shader_files(
+    name: str, *, directory: Path | None = None
+) -> tuple[tuple[str, ...], frozenset[str]]:
+    """The files a shader reads (itself, then its includes) and the defines they declare."""
+    loaded = _load(name, directory)
+    return tuple(loaded.files), loaded.requires
 
 
 def _glsl_value(value: int | float | str | bool) -> str:
@@ -533,8 +542,6 @@ class ContextUse:
     """
 
     def __init__(self, ctx: moderngl.Context, *, egl: bool = True) -> None:
-        import threading
-
         self.ctx = ctx
         self._lock = threading.RLock()
         self._depth = 0
@@ -565,6 +572,22 @@ class ContextUse:
         finally:
             self._lock.release()
 
+    @classmethod
+    def open(cls, *, backend: str | None = "egl") -> ContextUse:
+        """A new standalone context (:func:`create_context`), current on no thread.
+
+        Creating a context makes it current on the calling thread; this puts back what was
+        current there before, so the context can be used from any thread through the
+        returned :class:`ContextUse`.
+        """
+        egl = _egl_api() if backend == "egl" else None
+        saved = egl.current() if egl is not None else None
+        use = cls(create_context(backend=backend), egl=egl is not None)
+        use._own = egl.get_context() if egl is not None else None
+        use._saved = saved
+        use._restore()
+        return use
+
     def release(self) -> None:
         """Release the context (after its objects): made current nowhere, it goes at once."""
         with self._lock:
@@ -578,20 +601,3 @@ class ContextUse:
         if other and self._egl is not None and self._egl.make_current(*saved):  # type: ignore[misc]
             return  # what was current before is current again
         self.ctx.__exit__(None, None, None)  # nothing current on this thread
-
-
-def open_context(*, backend: str | None = "egl") -> ContextUse:
-    """A new standalone context (:func:`create_context`), current on no thread.
-
-    Creating a context makes it current on the calling thread; this puts back what was
-    current there before, so the context can be used from any thread through the
-    returned :class:`ContextUse`.
-    """
-    egl = _egl_api() if backend == "egl" else None
-    saved = egl.current() if egl is not None else None
-    ctx = create_context(backend=backend)
-    use = ContextUse(ctx, egl=egl is not None)
-    use._own = egl.get_context() if egl is not None else None
-    use._saved = saved
-    use._restore()
-    return use

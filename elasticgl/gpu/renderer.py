@@ -29,7 +29,7 @@ import moderngl
 import numpy as np
 
 from elasticgl.core.controls import ControlVector, FieldStep
-from elasticgl.gpu.gl import ContextUse, open_context, renderer_string
+from elasticgl.gpu.gl import ContextUse, renderer_string
 from elasticgl.gpu.pipeline import Pipeline
 
 if TYPE_CHECKING:
@@ -70,9 +70,7 @@ class _Owned:
 
 def _release_unclosed(owned: _Owned, label: str) -> None:
     owned.release()  # first: the warning may be an error (pytest -W error)
-    warnings.warn(
-        f"unclosed {label}: call close() or use it in a 'with' block", ResourceWarning, 2
-    )
+    warnings.warn(f"unclosed {label}: call close() or use it in a 'with' block", ResourceWarning, 2)
 
 
 class Renderer:
@@ -94,7 +92,7 @@ class Renderer:
     """
 
     def __init__(self, *, backend: str | None = "egl") -> None:
-        use = open_context(backend=backend)
+        use = ContextUse.open(backend=backend)
         self.ctx: moderngl.Context = use.ctx
         self._use = use
         self._owned = _Owned(use)
@@ -239,9 +237,10 @@ class Renderer:
             As :meth:`warp`.
 
         The image is uploaded, and the aligned source, the mask and their pyramids made,
-        only when they changed (:meth:`Pipeline.set_image
-        <elasticgl.gpu.pipeline.Pipeline.set_image>`, :meth:`~elasticgl.gpu.pipeline.Pipeline.use_detail`),
-        so rendering the frames of one animation only warps and blends.
+        only when they changed (the pipeline decides:
+        :meth:`~elasticgl.gpu.pipeline.Pipeline.set_image`,
+        :meth:`~elasticgl.gpu.pipeline.Pipeline.use_detail`), so rendering the frames of
+        one animation only warps and blends.
 
         Raises
         ------

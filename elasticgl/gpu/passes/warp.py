@@ -181,7 +181,7 @@ class WarpPass:
         if self.controls:
             # one quad per vector over the nodes it reaches, summed by additive blending
             self.ctx.enable(moderngl.BLEND)
-            self.ctx.blend_equation = moderngl.FUNC_ADD
+            self.ctx.blend_equation = moderngl.FUNC_ADD  # type: ignore[assignment]
             self.ctx.blend_func = moderngl.ONE, moderngl.ONE
             try:
                 vao.render(moderngl.TRIANGLE_STRIP, vertices=4, instances=len(self.controls))
