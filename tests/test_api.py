@@ -108,4 +108,4 @@ def test_shared_renderer_is_made_once_and_closed(monkeypatch):
         assert out.shape == (6, 8, 3)
     finally:
         api._close_shared()
-    assert api._shared is None and first._closed
+    assert api._shared is None and first.closed
