@@ -1,0 +1,563 @@
+"""The preview's editing model: documents, saving, file watching, playback and fold checks.
+
+No GL, no glfw, no ImGui: the window (:mod:`elasticgl.apps.preview.window`) forwards its
+events here and draws what this says, and the tests drive it without a display. Vectors,
+selection, drags, undo and hit testing are the :class:`elasticgl.apps.preview.editor.Editor`
+it holds; everything is in image pixels.
+
+What the window draws each frame is :meth:`PreviewModel.frame_request`: the vectors scaled by
+the intensity and the animation's weight (docs/method.md E6), and the detail to blend with its
+strength, or none while something moves ("draft while moving").
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from elasticgl.apps.preview.editor import Editor
+from elasticgl.core.controls import ControlVector
+from elasticgl.core.folds import find_folds
+from elasticgl.errors import UserError
+from elasticgl.resources import data_dir, preset_dir
+
+#: The vectors must rest this long (seconds) before the fold check runs.
+FOLD_CHECK_AFTER_S = 0.3
+#: Shader file suffixes the model watches in its shader folder.
+SHADER_SUFFIXES = (".frag", ".vert", ".glsl")
+
+
+def _is_inside(path: Path, folder: Path) -> bool:
+    try:
+        path.resolve().relative_to(folder.resolve())
+    except (ValueError, OSError):
+        return False
+    return True
+
+
+def signature(path: Path) -> tuple[int, int] | None:
+    """``(mtime_ns, size)`` of a file, None when it is missing: what a change is."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return (st.st_mtime_ns, st.st_size)
+
+
+def shown_path(path: Path) -> str:
+    """``path`` relative to the working directory when it is inside it."""
+    try:
+        return os.path.join(".", str(path.resolve().relative_to(Path.cwd().resolve())))
+    except (ValueError, OSError):
+        return str(path)
+
+
+def one_line(text: str) -> str:
+    """``text`` with every run of white space (newlines too) made one space."""
+    return " ".join(str(text).split())
+
+
+def save_target(path: Path, output_dir: Path) -> Path:
+    """Where Ctrl+S writes a document read from ``path``: ``path`` itself, except for a
+    bundled file (sample data or preset), which is never overwritten: its copy goes to
+    ``output_dir``."""
+    bundled = _is_inside(path, data_dir())
+    with contextlib.suppress(RuntimeError):
+        bundled = bundled or _is_inside(path, preset_dir())
+    return output_dir / path.name if bundled else path
+
+
+@dataclass
+class Document:
+    """What the vectors came from and where Ctrl+S writes them.
+
+    ``kind`` is ``"preset"`` (landmark-relative, saved back in that form), ``"scene"``
+    (pixels) or ``"image"`` (no file yet: saved as a scene). ``path`` is the file on disk
+    (watched for changes), ``save_path`` where Ctrl+S writes: ``path`` itself, except for a
+    bundled file, which is never overwritten (a copy goes to the output folder).
+    """
+
+    kind: str
+    path: Path | None
+    save_path: Path
+    preset: Any = None
+    scene: Any = None
+
+    @property
+    def label(self) -> str:
+        """One line for the panel: kind and file name."""
+        if self.kind == "preset":
+            name = self.preset.name if self.preset is not None else "?"
+            return f"preset {name!r} ({self.path.name if self.path else '-'})"
+        if self.kind == "scene":
+            return f"scene {self.path.name if self.path else '-'}"
+        return "new scene (unsaved)"
+
+
+@dataclass(frozen=True, eq=False)
+class FrameRequest:
+    """What to render: ``controls`` (d0 already scaled), and ``detail`` (a
+    :class:`elasticgl.face.detail.DetailSpec`, or None for the warp only) at ``strength``."""
+
+    controls: tuple[ControlVector, ...]
+    detail: Any
+    strength: float
+
+    def same_as(self, other: FrameRequest | None) -> bool:
+        """Whether ``other`` renders the same picture (the same detail object, not a copy)."""
+        return (
+            other is not None
+            and other.controls == self.controls
+            and other.detail is self.detail
+            and other.strength == self.strength
+        )
+
+
+class FileWatch:
+    """Remembers the signatures of some files; :meth:`changed` says which differ since."""
+
+    def __init__(self) -> None:
+        self.signatures: dict[Path, tuple[int, int] | None] = {}
+
+    def reset(self, files: list[Path]) -> None:
+        """Take ``files`` as they are now as the unchanged state."""
+        self.signatures = {p: signature(p) for p in files}
+
+    def changed(self, files: list[Path]) -> list[Path]:
+        """The files of ``files`` changed since the last call (or :meth:`reset`); a file not
+        watched before counts as unchanged."""
+        old = self.signatures
+        self.reset(files)
+        return [p for p, sig in self.signatures.items() if old.get(p, sig) != sig]
+
+
+class PreviewModel:
+    """The state the preview window shows and its panel and shortcuts change.
+
+    Parameters
+    ----------
+    image
+        The neutral photo, uint8 (H, W, 3|4).
+    image_path
+        Its file (for a scene's ``image`` key, bundled landmarks and output names).
+    preset, scene
+        A bundled preset name or preset file (placed on the face's landmarks), or a scene
+        file (pixels); at most one. Neither: no vectors (Ctrl+S writes a new scene).
+    landmarks
+        (68, 2) landmarks of the face; default: bundled or detected when a preset needs them.
+    output_dir
+        Where saves of bundled files and numbered outputs go (default: the working directory).
+
+    Raises
+    ------
+    UserError
+        Both ``preset`` and ``scene``, or a file that cannot be read.
+    """
+
+    def __init__(
+        self,
+        image: np.ndarray,
+        *,
+        image_path: str | os.PathLike[str] | None = None,
+        preset: str | os.PathLike[str] | None = None,
+        scene: str | os.PathLike[str] | None = None,
+        landmarks: np.ndarray | None = None,
+        output_dir: str | os.PathLike[str] | None = None,
+    ) -> None:
+        if preset is not None and scene is not None:
+            raise UserError("give a preset or a scene (--controls), not both")
+        self.image = image
+        self.image_path = Path(image_path) if image_path is not None else None
+        self.output_dir = Path(output_dir) if output_dir is not None else Path.cwd()
+        self._landmarks = None if landmarks is None else np.asarray(landmarks, np.float64)
+        self.messages: deque[tuple[str, str]] = deque(maxlen=6)  # (level, text)
+        self.shader_error: str | None = None
+        self.fold_warning: str | None = None
+        self.notes: tuple[str, ...] = ()
+        #: the folder of shader files watched for hot reload (the window sets it)
+        self.shader_folder: Path | None = None
+
+        # state the panel and the shortcuts change
+        self.intensity = 1.0
+        self.overlay = True
+        self.show_before = False
+        self.show_panel = True
+        self.show_help = False
+        self.detail_enabled = True
+        self.detail_strength = 1.0
+        self.draft_while_moving = True  # skip the detail pass during drags and playback
+        self.busy = False  # a panel widget (a slider) is being dragged
+        self.playing = False
+        self.play_time = 0.0
+        self.play_speed = 1.0
+        self.easing = "smoothstep"
+        self._timeline: Any = None
+        self._timeline_key: tuple[float, str] | None = None
+        self._fold_key: object = None
+        self._changed_at = 0.0
+
+        self.detail: Any = None  # the DetailSpec of the document, at intensity 1
+        self.document = Document("image", None, self._default_save_path())
+        self.editor = Editor()
+        self._quiet = True  # notes of the first document are shown as info, not warnings
+        if preset is not None:
+            self._open_preset(preset, record=False)
+        elif scene is not None:
+            self._open_scene(Path(scene), record=False)
+        self._quiet = False
+        for note in self.notes:
+            self.message(note)
+        self.watch = FileWatch()
+        self.reset_watch()
+
+    def _default_save_path(self) -> Path:
+        stem = self.image_path.stem if self.image_path is not None else "scene"
+        return self.output_dir / f"{stem}.toml"
+
+    # -- messages ----------------------------------------------------------------------------
+    def message(self, text: str, level: str = "info") -> None:
+        """Show one line in the panel (``level`` ``info``, ``warning`` or ``error``)."""
+        self.messages.append((level, one_line(text)))
+
+    def error(self, text: str) -> None:
+        """Show an error line in the panel."""
+        self.message(text, "error")
+
+    # -- documents ---------------------------------------------------------------------------
+    def landmarks(self) -> np.ndarray:
+        """The face's 68 landmarks (bundled, given or detected); UserError if none."""
+        if self._landmarks is None:
+            from elasticgl.face.landmarks import landmarks_for_image
+
+            try:
+                self._landmarks = landmarks_for_image(self.image_path, self.image)
+            except UserError as exc:
+                raise UserError(f"presets need the face's landmarks: {exc}") from None
+        return self._landmarks
+
+    def _open_preset(self, name_or_path: str | os.PathLike[str], *, record: bool = True) -> None:
+        from elasticgl.face.presets import load_preset
+
+        preset = load_preset(name_or_path)
+        controls, detail, notes = self._place(preset)
+        path = preset.path
+        self.document = Document(
+            "preset",
+            path,
+            save_target(path, self.output_dir) if path else self._default_save_path(),
+            preset=preset,
+        )
+        self._set_controls(controls, detail, notes, record=record)
+
+    def _place(self, preset: Any) -> tuple[tuple[ControlVector, ...], Any, tuple[str, ...]]:
+        landmarks = self.landmarks()
+        try:
+            placed = preset.place(landmarks, intensity=1.0, image_path=self.image_path)
+        except UserError as exc:  # the detail photo is missing or unreadable: warp only
+            placed = preset.place(landmarks, intensity=1.0, use_detail=False)
+            return placed.controls, None, (*placed.notes, f"detail off: {exc}")
+        return placed.controls, placed.detail, placed.notes
+
+    def _open_scene(self, path: Path, *, record: bool = True) -> None:
+        from elasticgl.io.scene import load_scene
+
+        scene = load_scene(path)
+        notes: tuple[str, ...] = ()
+        try:
+            detail = scene.detail()
+        except UserError as exc:
+            detail, notes = None, (f"detail off: {exc}",)
+        self.document = Document("scene", path, save_target(path, self.output_dir), scene=scene)
+        self._set_controls(scene.controls, detail, notes, record=record)
+
+    def _set_controls(
+        self,
+        controls: tuple[ControlVector, ...],
+        detail: Any,
+        notes: tuple[str, ...],
+        *,
+        record: bool,
+    ) -> None:
+        self.editor.replace_all(controls, record=record)
+        self.detail = detail
+        self.notes = notes
+        if not self._quiet:
+            for note in notes:
+                self.message(note, "warning")
+
+    def load_preset(self, name_or_path: str | os.PathLike[str]) -> bool:
+        """Switch to a preset (the panel's picker); False, with the error shown, if it fails."""
+        try:
+            self._open_preset(name_or_path)
+        except (UserError, ValueError, OSError) as exc:
+            self.error(str(exc))
+            return False
+        self.reset_watch()
+        self.message(f"loaded {self.document.label}")
+        return True
+
+    # -- files on disk -----------------------------------------------------------------------
+    def watched_files(self) -> list[Path]:
+        """The shader files (when :attr:`shader_folder` is set), then the document's file."""
+        files: list[Path] = []
+        if self.shader_folder is not None:
+            files = sorted(p for p in self.shader_folder.glob("*") if p.suffix in SHADER_SUFFIXES)
+        if self.document.path is not None:
+            files.append(self.document.path)
+        return files
+
+    def reset_watch(self) -> None:
+        """Take the watched files as they are now (after our own writes)."""
+        self.watch.reset(self.watched_files())
+
+    def poll_files(self) -> bool:
+        """Reload the document if its file changed on disk (an unreadable edit is shown as an
+        error and the vectors stay); True when a shader file changed (the window recompiles)."""
+        changed = self.watch.changed(self.watched_files())
+        if not changed:
+            return False
+        doc = self.document.path
+        if doc is not None and doc in changed and self.watch.signatures.get(doc) is not None:
+            self._reload_document()
+        return any(p != doc for p in changed)
+
+    def _reload_document(self) -> None:
+        doc = self.document
+        try:
+            if doc.kind == "preset":
+                self._open_preset(doc.path)  # type: ignore[arg-type]
+            else:
+                self._open_scene(doc.path)  # type: ignore[arg-type]
+        except (UserError, ValueError) as exc:
+            self.error(str(exc))
+            return
+        self.message(f"reloaded {self.document.label}")
+
+    def shaders_compiled(self, error: str | None) -> None:
+        """Record the result of a shader reload: the compiler's message, or None when all
+        compiled (a message says so when they failed before)."""
+        if error is not None:
+            self.shader_error = one_line(error)
+            return
+        if self.shader_error is not None:
+            self.message("shaders compile again")
+        self.shader_error = None
+
+    def save(self, path: str | os.PathLike[str] | None = None) -> Path:
+        """Write the current vectors atomically (Ctrl+S): a preset in its landmark-relative
+        form, otherwise a scene in pixels that renders as the window shows it: the intensity
+        is baked into d0, and intensity times the detail slider into ``[detail] strength``;
+        with the detail switched off the scene is written without ``[detail]``."""
+        target = Path(path) if path is not None else self.document.save_path
+        if self.document.kind == "preset":
+            self._save_preset(target)
+        else:
+            self._save_scene(target)
+        self.reset_watch()
+        return target
+
+    def _save_preset(self, target: Path) -> None:
+        from elasticgl.face.presets import load_preset, save_preset
+
+        # vectors left as placed keep their own form (anchor mix, goal, mirror pair);
+        # only edited or added ones are re-anchored to their nearest landmark
+        edited = self.document.preset.with_pixel_controls(self.editor.controls, self.landmarks())
+        save_preset(target, edited)
+        saved = load_preset(target)  # what is on disk (it round-trips exactly)
+        self.document = Document("preset", target, target, preset=saved)
+        # the detail regions sit on the landmarks as the vectors move them: place them
+        # again for the saved vectors, so the window shows what 'render --preset' gives
+        _controls, self.detail, _notes = self._place(saved)
+        self.message(f"saved preset {saved.name!r} (landmark-relative) to {target}")
+
+    def _save_scene(self, target: Path) -> None:
+        from elasticgl.io.scene import load_scene, save_scene
+
+        controls = self.editor.controls
+        if self.intensity != 1.0:
+            controls = tuple(c.scaled(self.intensity) for c in controls)
+        image = None
+        if self.image_path is not None:
+            image = Path(
+                os.path.relpath(self.image_path.resolve(), target.resolve().parent)
+            ).as_posix()
+        scene = self.document.scene
+        detail_table = scene.detail_table if scene is not None else None
+        # what the window draws: the detail at strength * slider * intensity, or none
+        # when it is switched off; the saved table says the same, so it renders alike
+        dropped = detail_table is not None and self.detail is not None
+        dropped = dropped and not self.detail_enabled
+        strength_baked = False
+        strength = 0.0
+        if dropped:
+            detail_table = None
+        elif detail_table is not None and self.detail is not None:
+            strength = self.detail.strength * self.detail_strength * self.intensity
+            if strength != self.detail.strength:
+                detail_table = {**detail_table, "strength": strength}
+                strength_baked = True
+        save_scene(
+            target,
+            controls,
+            image=image,
+            detail_table=detail_table,
+            # the table's relative paths (its detail source) are relative to the scene
+            # it came from; a copy written elsewhere (a bundled scene) rebases them
+            base_dir=scene.path.parent if scene is not None and scene.path else None,
+        )
+        baked = self.intensity != 1.0
+        if baked:
+            self.editor.replace_all(controls)
+            self.intensity = 1.0
+        saved_scene = load_scene(target)
+        self.document = Document("scene", target, target, scene=saved_scene)
+        if dropped or strength_baked:
+            # show the saved file: its detail (strength baked in) at slider 1, or none
+            try:
+                self.detail = saved_scene.detail()
+            except UserError as exc:
+                self.detail = None
+                self.error(f"detail off: {exc}")
+            self.detail_strength = 1.0
+            self.detail_enabled = True
+        self.message(
+            f"saved scene ({len(controls)} vectors, pixels) to {target}"
+            + (" with the intensity baked into d0" if baked else "")
+            + (f", [detail] strength {strength:.3g}" if strength_baked else "")
+            + (" without the detail (switched off)" if dropped else "")
+        )
+
+    def numbered(self, suffix: str) -> Path:
+        """The first free ``<image>-preview-NNN<suffix>`` in the output folder (P and R)."""
+        stem = self.image_path.stem if self.image_path is not None else "elasticgl"
+        for n in range(1, 10000):
+            candidate = self.output_dir / f"{stem}-preview-{n:03d}{suffix}"
+            if not candidate.exists():
+                return candidate
+        raise UserError(f"{self.output_dir}: too many {stem}-preview-*{suffix} files")
+
+    # -- undo and the toggles the shortcuts make ---------------------------------------------
+    def undo(self) -> bool:
+        """Undo one step (Ctrl+Z); says so when there is nothing to undo."""
+        if self.editor.undo():
+            return True
+        self.message("nothing to undo")
+        return False
+
+    def redo(self) -> bool:
+        """Redo one step (Ctrl+Shift+Z, Ctrl+Y); says so when there is nothing to redo."""
+        if self.editor.redo():
+            return True
+        self.message("nothing to redo")
+        return False
+
+    def escape(self) -> None:
+        """Esc: close the help if it is shown, otherwise deselect."""
+        if self.show_help:
+            self.show_help = False
+        else:
+            self.editor.selected = None
+
+    # -- intensity and playback --------------------------------------------------------------
+    def set_intensity(self, value: float) -> None:
+        """The global intensity s >= 0 (docs/method.md E6): every d0 and the detail scale by it."""
+        value = float(value)
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"intensity must be a finite number >= 0, got {value!r}")
+        self.intensity = value
+
+    def play(self, playing: bool = True) -> None:
+        """Start (or pause) the neutral -> expression animation."""
+        self.playing = bool(playing)
+
+    def stop(self) -> None:
+        """Stop the animation and rewind it to neutral."""
+        self.playing = False
+        self.play_time = 0.0
+
+    def advance(self, dt: float) -> None:
+        """``dt`` seconds passed: the animation moves on while it plays."""
+        if self.playing:
+            self.play_time += dt
+
+    def weight(self) -> float:
+        """The expression's weight this frame: intensity times the animation's weight."""
+        if not self.playing and self.play_time == 0.0:
+            return self.intensity
+        return self.intensity * self._animation_weight()
+
+    def _animation_weight(self) -> float:
+        from elasticgl.io.timeline import Timeline
+
+        key = (self.play_speed, self.easing)
+        if self._timeline is None or self._timeline_key != key:
+            self._timeline = Timeline.from_presets(
+                ["expression"],
+                duration=4.0 / self.play_speed,
+                ease=self.easing,
+                loop="ping-pong",
+                hold=0.4 / self.play_speed,
+            )
+            self._timeline_key = key
+        return float(self._timeline.weights(self.play_time).get("expression", 0.0))
+
+    @property
+    def moving(self) -> bool:
+        """Whether a gesture (a drag on the canvas or a panel slider) or playback is going on."""
+        return self.editor.drag is not None or self.playing or self.busy
+
+    def effective_controls(self) -> tuple[ControlVector, ...]:
+        """The vectors rendered this frame (the editor's, d0 scaled by :meth:`weight`)."""
+        w = self.weight()
+        if w == 1.0:
+            return self.editor.controls
+        return tuple(c.scaled(w) for c in self.editor.controls)
+
+    def frame_request(self) -> FrameRequest:
+        """What to render now: the effective vectors and the detail, or none when it is off,
+        absent, or waiting for a gesture or playback to end ("draft while moving"; the
+        detail pass costs several warps on software GL)."""
+        controls = self.effective_controls()
+        detail = self.detail if self.detail_enabled else None
+        if detail is not None and self.draft_while_moving and self.moving:
+            detail = None
+        if detail is None:
+            return FrameRequest(controls, None, 0.0)
+        return FrameRequest(
+            controls, detail, detail.strength * self.detail_strength * self.weight()
+        )
+
+    def detail_failed(self, exc: Exception) -> None:
+        """The detail could not be prepared for the image: switch it off and say why."""
+        self.error(f"detail off: {exc}")
+        self.detail = None
+
+    # -- fold check --------------------------------------------------------------------------
+    def check_folds(self, now: float, controls: tuple[ControlVector, ...] | None) -> None:
+        """Warn (:attr:`fold_warning`) when ``controls``, the vectors shown, fold the warp
+        (docs/method.md E2); checked once they rested :data:`FOLD_CHECK_AFTER_S` seconds
+        (``now``, a monotonic clock), never during a drag or playback."""
+        if controls is None or self.editor.drag is not None or self.playing:
+            return
+        if controls == self._fold_key:
+            return
+        if self._fold_key != ("pending", controls):
+            self._fold_key = ("pending", controls)
+            self._changed_at = now
+        if now - self._changed_at < FOLD_CHECK_AFTER_S:
+            return
+        try:
+            with np.errstate(under="ignore"):
+                report = find_folds(controls, self.image.shape[:2], step=4.0)
+        except (FloatingPointError, ValueError):  # a check, never a reason to stop
+            self._fold_key = controls
+            return
+        self.fold_warning = report.describe(controls) if report.folds else None
+        self._fold_key = controls

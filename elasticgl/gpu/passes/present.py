@@ -1,0 +1,55 @@
+"""The present pass: a texture drawn into a viewport of the current framebuffer.
+
+The preview window draws the pipeline's output straight into its default framebuffer with it
+(no readback), letterboxed; the texture's first row is the image's top, so it is flipped
+(shaders/present.frag).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import moderngl
+
+from elasticgl.gpu.gl import load_program, release
+
+
+class PresentPass:
+    """Draws a texture into the current framebuffer's viewport, flipped (shaders/present.frag).
+
+    Parameters
+    ----------
+    ctx
+        The context to create objects in (not owned).
+    directory
+        Where the shaders are read from (default: the package's shaders).
+    """
+
+    def __init__(self, ctx: moderngl.Context, *, directory: Path | None = None) -> None:
+        self.ctx = ctx
+        self.directory = directory
+        self.program = load_program(ctx, "fullscreen.vert", "present.frag", directory=directory)
+        self.vao = ctx.vertex_array(self.program, [])
+
+    def reload_shaders(self) -> None:
+        """Recompile; on a :class:`elasticgl.gpu.gl.ShaderError` the old program stays."""
+        program = load_program(
+            self.ctx, "fullscreen.vert", "present.frag", directory=self.directory
+        )
+        vao = self.ctx.vertex_array(program, [])
+        release(self.ctx, self.vao, self.program)
+        self.program, self.vao = program, vao
+
+    def render(self, texture: moderngl.Texture, viewport: tuple[int, int, int, int]) -> None:
+        """Draw ``texture`` filling ``viewport`` (GL pixels, origin bottom-left)."""
+        self.ctx.viewport = viewport
+        texture.use(location=0)
+        for name, value in (("image", 0), ("viewport", tuple(float(v) for v in viewport))):
+            member = self.program.get(name, None)
+            if member is not None:
+                member.value = value  # type: ignore[union-attr]
+        self.vao.render(moderngl.TRIANGLES, vertices=3)
+
+    def release(self) -> None:
+        """Release the program and vertex array."""
+        release(self.ctx, self.vao, self.program)
