@@ -8,7 +8,9 @@ import sys
 
 import elasticgl
 
-GL_PACKAGES = ("elasticgl.gpu", "elasticgl.apps.preview")
+#: The GPU package and the preview's glfw shell and ImGui panel; the preview's editing model
+#: (model, editor) is checked as GL-free like everything else.
+GL_PACKAGES = ("elasticgl.gpu", "elasticgl.apps.preview.window", "elasticgl.apps.preview.panel")
 
 
 def _library_modules() -> list[str]:
@@ -29,6 +31,7 @@ def test_the_layout_has_its_subpackages():
 def test_non_gpu_modules_do_not_load_moderngl_or_glfw():
     modules = _library_modules()
     assert "elasticgl.core.reference" in modules and "elasticgl.animate" in modules
+    assert "elasticgl.apps.preview.model" in modules and "elasticgl.apps.preview.editor" in modules
     code = (
         "import importlib, sys\n"
         f"for name in {modules!r}:\n"

@@ -1,6 +1,10 @@
 """The preview window with the real glfw (under ``xvfb-run -a`` in CI), driven by its event
 handlers with synthetic events.
 
+The editing model's rules (documents, Ctrl+S's baking, file watching, playback, folds) are
+tested without a window in tests/test_preview_model.py; here they are checked where the
+picture matters, through the real window.
+
 These tests skip only when no display is available AND ``ELASTICGL_REQUIRE_WINDOW`` is
 unset; CI sets it, so there a missing display or imgui-bundle fails instead.
 
@@ -423,51 +427,6 @@ def test_preset_saves_landmark_relative_and_never_over_the_bundled_file(display,
     # texels there where a fresh process reads zeros (clearing them gives 0 difference).
     # Compared exactly once DetailPass clears them:
     assert render().shape == shown.shape
-
-
-@pytest.mark.window
-def test_ctrl_s_of_a_preset_keeps_its_mirror_pairs_goals_and_anchors(display, tmp_path):
-    import glfw
-
-    from elasticgl.face.landmarks import sample_landmarks
-    from elasticgl.face.presets import load_preset
-    from elasticgl.resources import data_dir
-    from elasticgl.apps.preview.window import Window
-
-    original = load_preset("sad")
-    assert any(v.mirror for v in original.vectors) and any(v.goal for v in original.vectors)
-    image_path = data_dir() / "hopper.jpg"
-    saved = tmp_path / "sad.toml"
-    with Window(
-        read_image(image_path),
-        image_path=image_path,
-        preset="sad",
-        size=(700, 400),
-        visible=False,
-        vsync=False,
-        output_dir=tmp_path,
-    ) as window:
-        window.frame()
-        key(window, "S", glfw.MOD_CONTROL)  # unedited: the same preset
-        assert load_preset(saved).vectors == original.vectors
-        # edit one plain vector (the panel's x slider): only that vector changes
-        sources = original.place(sample_landmarks("hopper"), use_detail=False).sources
-        j = next(j for j, (k, _) in enumerate(sources) if not original.vectors[k].mirror)
-        window.editor.update(j, x=window.editor.controls[j].x + 5.0)
-        window.frame()
-        key(window, "S", glfw.MOD_CONTROL)
-        after = load_preset(saved).vectors
-        changed = [
-            k for k, (a, b) in enumerate(zip(after, original.vectors, strict=True)) if a != b
-        ]
-        assert changed == [sources[j][0]]
-        key(window, "S", glfw.MOD_CONTROL)  # saving again changes nothing more
-        assert load_preset(saved).vectors == after
-    # on the other face the unedited vectors give the original's controls exactly
-    astronaut = sample_landmarks("astronaut")
-    got = load_preset(saved).place(astronaut, use_detail=False).controls
-    want = original.place(astronaut, use_detail=False).controls
-    assert [a == b for a, b in zip(got, want, strict=True)] == [k != j for k in range(len(want))]
 
 
 @pytest.mark.window
