@@ -30,6 +30,10 @@ from elasticgl.resources import data_dir, preset_dir
 
 #: The vectors must rest this long (seconds) before the fold check runs.
 FOLD_CHECK_AFTER_S = 0.3
+#: Frames per second of R's recordings.
+RECORD_FPS = 30.0
+#: At most this many copies of one frame are written when the frames fall behind the clock.
+RECORD_CATCH_UP = 5
 #: Shader file suffixes the model watches in its shader folder.
 SHADER_SUFFIXES = (".frag", ".vert", ".glsl")
 
@@ -202,6 +206,9 @@ class PreviewModel:
         self._timeline_key: tuple[float, str] | None = None
         self._fold_key: object = None
         self._changed_at = 0.0
+        self._recorder: Any = None
+        self._record_start = 0.0
+        self._record_size: tuple[int, int] | None = None
 
         self.detail: Any = None  # the DetailSpec of the document, at intensity 1
         self.document = Document("image", None, self._default_save_path())
@@ -442,6 +449,68 @@ class PreviewModel:
             if not candidate.exists():
                 return candidate
         raise UserError(f"{self.output_dir}: too many {stem}-preview-*{suffix} files")
+
+    # -- R: recording the window -----------------------------------------------------------
+    @property
+    def recording(self) -> bool:
+        """Whether R's recording is running."""
+        return self._recorder is not None
+
+    def start_recording(
+        self, now: float, size: tuple[int, int], path: str | os.PathLike[str] | None = None
+    ) -> Path:
+        """Start an MP4 of the window at :data:`RECORD_FPS` (default file: a numbered one);
+        ``now`` is the clock's time, ``size`` the frames' (width, height)."""
+        from elasticgl.io.video import open_video
+
+        target = Path(path) if path is not None else self.numbered(".mp4")
+        self._recorder = open_video(target, fps=RECORD_FPS)
+        self._record_start = now
+        self._record_size = size
+        self.message(f"recording to {target} (R stops)")
+        return target
+
+    def stop_recording(self, reason: str = "") -> Path | None:
+        """Finish the recording; its file, or None when nothing was recorded."""
+        recorder, self._recorder = self._recorder, None
+        if recorder is None:
+            return None
+        try:
+            frames = recorder.frames_written
+            if frames:
+                recorder.close()
+            else:
+                recorder.abort()
+        except (UserError, OSError, ValueError) as exc:
+            self.error(f"recording failed: {exc}")
+            return None
+        if frames:
+            self.message(f"recorded {frames} frames to {recorder.path}{reason}")
+            return Path(recorder.path)
+        return None
+
+    def frames_due(self, now: float, size: tuple[int, int]) -> int:
+        """How many frames the recording needs now to keep pace with the clock (0 when it
+        is ahead or not recording, at most :data:`RECORD_CATCH_UP`); a window resized since
+        the start stops it (a video has one size)."""
+        if self._recorder is None:
+            return 0
+        if size != self._record_size:
+            self.stop_recording(" (stopped: the window was resized)")
+            return 0
+        due = int((now - self._record_start) * RECORD_FPS) + 1 - self._recorder.frames_written
+        return max(0, min(due, RECORD_CATCH_UP))
+
+    def record(self, frame: np.ndarray, count: int = 1) -> None:
+        """Write ``frame`` (uint8 (H, W, 3)) ``count`` times; a failure ends the recording."""
+        if self._recorder is None:
+            return
+        try:
+            for _ in range(count):
+                self._recorder.write(frame)
+        except (UserError, OSError, ValueError) as exc:
+            self._recorder = None  # write() aborted it
+            self.error(f"recording failed: {exc}")
 
     # -- undo and the toggles the shortcuts make ---------------------------------------------
     def undo(self) -> bool:

@@ -38,7 +38,7 @@ from elasticgl.apps.preview.panel import MIN_HANDLE, PANEL_WIDTH, SHORTCUTS, Pan
 from elasticgl.core.controls import ControlVector
 from elasticgl.errors import UserError
 from elasticgl.gpu import gl as _gl
-from elasticgl.gpu.gl import ShaderError, release
+from elasticgl.gpu.gl import ShaderError
 from elasticgl.gpu.passes.imgui import ImGuiPass
 from elasticgl.gpu.passes.present import PresentPass
 from elasticgl.gpu.pipeline import Pipeline
@@ -53,8 +53,6 @@ DOUBLE_CLICK_S = 0.35
 DOUBLE_CLICK_PX = 6.0
 #: Files on disk are checked for changes this often (seconds).
 POLL_FILES_S = 0.25
-#: Frames per second of R's recordings.
-RECORD_FPS = 30.0
 #: Seconds without events after which an idle window waits for events instead of polling.
 IDLE_AFTER_S = 1.0
 
@@ -226,11 +224,7 @@ class Window:
         self.frame_ms: deque[float] = deque(maxlen=120)  # wall time between frames
         self.work_ms: deque[float] = deque(maxlen=120)  # time spent inside frame()
         self.renders = 0  # pipeline renders (a frame with no change renders nothing)
-        self._recorder: Any = None
-        self._record_start = 0.0
-        self._record_size: tuple[int, int] | None = None
         self._capture: np.ndarray | None = None
-        self._grab: tuple[moderngl.Texture, moderngl.Framebuffer] | None = None
         self._want_capture = False
         self.letterbox = self._layout()
 
@@ -472,75 +466,15 @@ class Window:
 
     def toggle_recording(self, path: str | os.PathLike[str] | None = None) -> Path | None:
         """Start or stop recording the window to an MP4 (R); returns the file when stopped."""
-        if self._recorder is not None:
-            return self._stop_recording()
-        from elasticgl.io.video import open_video
-
-        target = Path(path) if path is not None else self.model.numbered(".mp4")
-        self._recorder = open_video(target, fps=RECORD_FPS)
-        self._record_start = self._clock()
-        self._record_size = self.framebuffer_size
-        self.model.message(f"recording to {target} (R stops)")
-        return None
-
-    def _stop_recording(self, reason: str = "") -> Path | None:
-        recorder, self._recorder = self._recorder, None
-        if recorder is None:
-            return None
-        try:
-            frames = recorder.frames_written
-            if frames:
-                recorder.close()
-            else:
-                recorder.abort()
-        except (UserError, OSError, ValueError) as exc:
-            self.model.error(f"recording failed: {exc}")
-            return None
-        if frames:
-            self.model.message(f"recorded {frames} frames to {recorder.path}{reason}")
-            return Path(recorder.path)
+        if self.model.recording:
+            return self.model.stop_recording()
+        self.model.start_recording(self._clock(), self.framebuffer_size, path)
         return None
 
     @property
     def recording(self) -> bool:
         """Whether R's recording is running."""
-        return self._recorder is not None
-
-    def _record_frame(self, now: float) -> None:
-        if self._recorder is None:
-            return
-        if self.framebuffer_size != self._record_size:
-            self._stop_recording(" (stopped: the window was resized)")
-            return
-        due = int((now - self._record_start) * RECORD_FPS) + 1 - self._recorder.frames_written
-        if due <= 0:
-            return
-        frame = self._read_screen()
-        try:
-            for _ in range(min(due, 5)):
-                self._recorder.write(frame)
-        except (UserError, OSError, ValueError) as exc:
-            self._recorder = None  # write() aborted it
-            self.model.error(f"recording failed: {exc}")
-
-    def _read_screen(self) -> np.ndarray:
-        """The back buffer as uint8 (H, W, 3), top row first. Blitted into a framebuffer of
-        ours first: moderngl's read of the default framebuffer raises GL_INVALID_OPERATION."""
-        size = self.framebuffer_size
-        if self._grab is None or self._grab[0].size != size:
-            self._release_grab()
-            texture = self.ctx.texture(size, 4)
-            self._grab = (texture, self.ctx.framebuffer(color_attachments=[texture]))
-        self.ctx.copy_framebuffer(self._grab[1], self.ctx.screen)
-        data = self._grab[1].read(components=3, alignment=1)
-        self.ctx.screen.use()
-        fw, fh = size
-        return np.frombuffer(data, np.uint8).reshape(fh, fw, 3)[::-1].copy()
-
-    def _release_grab(self) -> None:
-        if self._grab is not None:
-            release(self.ctx, self._grab[1], self._grab[0])
-            self._grab = None
+        return self.model.recording
 
     def capture_window(self) -> np.ndarray:
         """Render one frame and return what the window shows, uint8 (H, W, 3) (reads back)."""
@@ -619,8 +553,10 @@ class Window:
         self.gui.render(imgui.get_draw_data(), (fw, fh))
         if self._want_capture:
             self._want_capture = False
-            self._capture = self._read_screen()
-        self._record_frame(now)
+            self._capture = self.present.read_screen((fw, fh))
+        due = self.model.frames_due(now, (fw, fh))
+        if due:
+            self.model.record(self.present.read_screen((fw, fh)), due)
         glfw.swap_buffers(self._win)
         collect_garbage(ctx)
         self.work_ms.append(1000.0 * (self._clock() - start))
@@ -641,7 +577,7 @@ class Window:
             while not glfw.window_should_close(self._win):
                 idle = (
                     not self.model.playing
-                    and self._recorder is None
+                    and not self.model.recording
                     and self.model.editor.drag is None
                     and self._clock() - self._last_event > IDLE_AFTER_S
                 )
@@ -661,7 +597,7 @@ class Window:
         """Stop a recording, release every GL object, the context and the window. Idempotent."""
         if self.closed:
             return
-        self._stop_recording()
+        self.model.stop_recording()
         self._teardown()
 
     def _teardown(self) -> None:
@@ -673,8 +609,6 @@ class Window:
         ctx = getattr(self, "ctx", None)
         if getattr(self, "_imgui", None) is not None:
             imgui.set_current_context(self._imgui)
-        if ctx is not None and getattr(self, "_grab", None) is not None:
-            self._release_grab()
         for name in ("gui", "present", "pipeline"):
             part = getattr(self, name, None)
             if part is not None:

@@ -2,7 +2,7 @@
 
 The preview window draws the pipeline's output straight into its default framebuffer with it
 (no readback), letterboxed; the texture's first row is the image's top, so it is flipped
-(shaders/present.frag).
+(shaders/present.frag). It also reads the window back (screenshots of the window, recordings).
 """
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import moderngl
+import numpy as np
 
 from elasticgl.gpu.gl import load_program, release
 
@@ -30,6 +31,7 @@ class PresentPass:
         self.directory = directory
         self.program = load_program(ctx, "fullscreen.vert", "present.frag", directory=directory)
         self.vao = ctx.vertex_array(self.program, [])
+        self._grab: tuple[moderngl.Texture, moderngl.Framebuffer] | None = None
 
     def reload_shaders(self) -> None:
         """Recompile; on a :class:`elasticgl.gpu.gl.ShaderError` the old program stays."""
@@ -50,6 +52,26 @@ class PresentPass:
                 member.value = value  # type: ignore[union-attr]
         self.vao.render(moderngl.TRIANGLES, vertices=3)
 
+    def read_screen(self, size: tuple[int, int]) -> np.ndarray:
+        """The default framebuffer's back buffer of ``size`` (width, height) pixels as uint8
+        (H, W, 3), top row first. Blitted into a framebuffer of ours first: moderngl's read of
+        the default framebuffer raises GL_INVALID_OPERATION."""
+        if self._grab is None or self._grab[0].size != size:
+            self._release_grab()
+            texture = self.ctx.texture(size, 4)
+            self._grab = (texture, self.ctx.framebuffer(color_attachments=[texture]))
+        self.ctx.copy_framebuffer(self._grab[1], self.ctx.screen)
+        data = self._grab[1].read(components=3, alignment=1)
+        self.ctx.screen.use()
+        width, height = size
+        return np.frombuffer(data, np.uint8).reshape(height, width, 3)[::-1].copy()
+
+    def _release_grab(self) -> None:
+        if self._grab is not None:
+            release(self.ctx, self._grab[1], self._grab[0])
+            self._grab = None
+
     def release(self) -> None:
-        """Release the program and vertex array."""
+        """Release the program, the vertex array and the screen grab's framebuffer."""
+        self._release_grab()
         release(self.ctx, self.vao, self.program)
