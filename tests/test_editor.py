@@ -186,3 +186,75 @@ def test_revision_counts_changes_only():
     ed.move(101, 100)
     assert ed.revision == 1
     assert math.isclose(ed.controls[0].x, 101)
+
+
+def test_an_unzoomed_view_is_the_plain_fit():
+    from elasticgl.apps.preview.editor import View
+
+    canvas = (0.0, 0.0, 500.0, 300.0)
+    plain = Letterbox.fit((400, 200), canvas)
+    assert View().box((400, 200), canvas) == plain
+    assert (plain.x, plain.y, plain.width, plain.height) == (0, 25, 500, 250)
+    assert plain.visible(300) == plain.gl_viewport(300)
+
+
+def test_zoom_keeps_the_point_under_the_cursor_and_is_clamped():
+    from elasticgl.apps.preview.editor import MAX_ZOOM, MIN_ZOOM, View
+
+    canvas, size = (0.0, 0.0, 500.0, 300.0), (400, 200)
+    view = View()
+    box = view.box(size, canvas)
+    for factor, at in ((2.0, (100.0, 120.0)), (1.5, (400.0, 60.0)), (0.5, (250.0, 150.0))):
+        under = box.to_image(*at)
+        view.zoom_at(box, *at, factor)
+        box = view.box(size, canvas)
+        assert box.to_framebuffer(*under) == pytest.approx(at, abs=0.5)  # integer rectangle
+    assert view.zoom == pytest.approx(1.5)
+    assert box.width == round(1.5 * 500)
+    view.zoom_at(box, 10.0, 10.0, 1e6)
+    assert view.zoom == MAX_ZOOM
+    view.zoom_at(view.box(size, canvas), 10.0, 10.0, 1e-6)
+    assert view.zoom == MIN_ZOOM
+    view.reset()
+    assert view.box(size, canvas) == Letterbox.fit(size, canvas)
+
+
+def test_pan_moves_the_image_with_the_cursor_and_keeps_it_in_view():
+    from elasticgl.apps.preview.editor import View
+
+    canvas, size = (0.0, 0.0, 500.0, 300.0), (400, 200)
+    view = View(zoom=3.0)
+    box = view.box(size, canvas)
+    before = box.to_framebuffer(100.0, 80.0)
+    view.pan(box, 30.0, -20.0)
+    after = view.box(size, canvas).to_framebuffer(100.0, 80.0)
+    assert (after[0] - before[0], after[1] - before[1]) == pytest.approx((30.0, -20.0), abs=0.5)
+    view.pan(view.box(size, canvas), 1e6, -1e6)  # far away: the image's corner stays centred
+    assert view.centre == (0.0, 200.0)
+    box = view.box(size, canvas)
+    assert box.visible(300) is not None
+
+
+def test_a_zoomed_box_is_drawn_only_where_the_canvas_is():
+    box = Letterbox.fit((100, 100), (0.0, 0.0, 200.0, 100.0), zoom=4.0, centre=(10.0, 90.0))
+    assert (box.width, box.height) == (400, 400)
+    assert (box.x, box.y) == (100 - 40, 50 - 360)
+    # GL viewport of the visible part: x 60..200, y 0..90 of the canvas (top-left origin)
+    assert box.visible(100) == (60, 10, 140, 90)
+    far = Letterbox.fit((100, 100), (0.0, 0.0, 200.0, 100.0), zoom=4.0, centre=(-200.0, 0.0))
+    assert far.visible(100) is None
+
+
+def test_frame_fills_the_canvas_with_the_bounds_and_a_margin():
+    from elasticgl.apps.preview.editor import FRAME_MARGIN, View
+
+    canvas, size = (0.0, 0.0, 600.0, 400.0), (900, 1200)
+    bounds = (300.0, 400.0, 500.0, 620.0)  # a small face in a tall photo
+    view = View()
+    view.frame(bounds, size, canvas)
+    box = view.box(size, canvas)
+    (x0, y0), (x1, y1) = box.to_framebuffer(*bounds[:2]), box.to_framebuffer(*bounds[2:])
+    assert 0 < x0 < x1 < 600 and 0 < y0 < y1 < 400
+    assert (y1 - y0) == pytest.approx(400 / (1 + 2 * FRAME_MARGIN), rel=0.01)  # height limits
+    assert ((x0 + x1) / 2, (y0 + y1) / 2) == pytest.approx((300, 200), abs=1)
+    assert view.zoom > 3

@@ -39,6 +39,20 @@ def files(tmp_path: Path, smooth_image) -> tuple[Path, Path]:
     return image_path, scene_path
 
 
+@pytest.fixture
+def no_detector(monkeypatch) -> None:
+    """The landmark detector finds no face (what it says on the test image; loading it takes
+    seconds, and tests/test_window.py runs the real one)."""
+    import elasticgl.face.landmarks
+
+    def no_face(image_path, image, **kwargs):
+        if image_path is not None and Path(image_path).parent == data_dir():
+            return sample_landmarks(Path(image_path).stem)
+        raise UserError("no face found in the image")
+
+    monkeypatch.setattr(elasticgl.face.landmarks, "landmarks_for_image", no_face)
+
+
 def scene_model(image_path: Path, **options) -> PreviewModel:
     options.setdefault("scene", image_path.with_suffix(".toml"))
     return PreviewModel(
@@ -90,7 +104,7 @@ def test_a_preset_and_a_scene_together_are_a_user_error(files):
         PreviewModel(read_image(image_path), preset="happy", scene=scene_path)
 
 
-def test_a_preset_on_a_face_without_landmarks_says_it_needs_them(files):
+def test_a_preset_on_a_face_without_landmarks_says_it_needs_them(files, no_detector):
     image_path, _ = files
     with pytest.raises(UserError, match="presets need the face's landmarks"):
         PreviewModel(read_image(image_path), image_path=image_path, preset="happy")
@@ -423,3 +437,15 @@ def test_intensity_must_be_finite_and_not_negative(files):
         with pytest.raises(ValueError, match="intensity"):
             model.set_intensity(bad)
     assert model.intensity == 1.0
+
+
+def test_face_bounds_are_the_landmarks_or_else_the_vectors(files, tmp_path, no_detector):
+    model = hopper_model(tmp_path, preset="happy")
+    points = sample_landmarks("hopper")
+    assert model.face_bounds() == pytest.approx((*points.min(axis=0), *points.max(axis=0)))
+    image_path, _ = files  # no landmarks for this image: the vectors' 1-sigma circles
+    model = scene_model(image_path)
+    assert model.face_bounds() == pytest.approx((48.0, 38.0, 120.0, 80.0))
+    model.editor.replace_all(())
+    assert model.face_bounds() is None
+    assert model.messages[-1] == ("info", "no face to frame: no landmarks and no vectors")

@@ -638,3 +638,143 @@ def test_a_folding_edit_is_reported_once_the_vectors_rest(display, files):
             now[0] += 0.5
             window.frame()
         assert window.fold_warning is None
+
+
+def _bilinear(image: np.ndarray, x: float, y: float) -> np.ndarray:
+    """``image`` sampled at (x, y) pixels as GL's linear filter does (texel centres at +0.5)."""
+    x, y = x - 0.5, y - 0.5
+    i, j = int(np.floor(x)), int(np.floor(y))
+    fx, fy = x - i, y - j
+    top = (1 - fx) * image[j, i] + fx * image[j, i + 1]
+    bottom = (1 - fx) * image[j + 1, i] + fx * image[j + 1, i + 1]
+    return (1 - fy) * top + fy * bottom
+
+
+def _units(window) -> tuple[float, float]:
+    """Image pixels per window unit, horizontally and vertically."""
+    (rx, ry), (sx, sy) = window.pixel_ratio, window.letterbox.scale
+    return (rx / sx, ry / sy)
+
+
+@pytest.mark.window
+def test_zoomed_and_panned_the_handles_still_grab_and_the_canvas_shows_the_zoomed_frame(
+    display, files
+):
+    import glfw
+
+    from elasticgl.apps.preview.editor import ZOOM_STEP
+
+    image_path, _ = files
+    with open_window(image_path) as window:
+        ed = window.editor
+        c = CONTROLS[0]
+        at = window.image_to_window(c.x, c.y)
+        window.on_cursor_pos(*at)
+        window.on_key(glfw.KEY_LEFT_CONTROL, 0, glfw.PRESS, 0)
+        window.on_scroll(0, 3)  # Ctrl+wheel: zoom about the cursor, no sigma change
+        window.on_key(glfw.KEY_LEFT_CONTROL, 0, glfw.RELEASE, glfw.MOD_CONTROL)
+        zoom = ZOOM_STEP**3
+        assert window.model.view.zoom == pytest.approx(zoom)
+        assert ed.controls == CONTROLS
+        assert window.image_to_window(c.x, c.y) == pytest.approx(at, abs=1.0)
+        window.frame()
+        assert window.letterbox.width == round(2 * W * zoom)  # larger than the canvas
+        ux, uy = _units(window)
+        assert (ux, uy) == pytest.approx((1 / (2 * zoom), 1 / (2 * zoom)), rel=1e-2)
+
+        # the red point moves by the dragged amount in image pixels at this zoom
+        drag(window, window.image_to_window(c.x, c.y), (14.0, -9.0))
+        moved = ed.controls[0]
+        assert (moved.x, moved.y) == pytest.approx((c.x + 14.0 * ux, c.y - 9.0 * uy))
+        assert ed.controls[1] == CONTROLS[1]
+        # the green point still turns it
+        tip = window.image_to_window(*_handle(window, moved))
+        above = window.image_to_window(moved.x, moved.y - 8)
+        drag(window, tip, (above[0] - tip[0], above[1] - tip[1]))
+        assert ed.controls[0].theta == pytest.approx(90.0, abs=1e-6)
+        moved = ed.controls[0]
+        # a miss at this zoom: a press 12 window units off (6 image px at 1x would hit)
+        spot = window.image_to_window(moved.x, moved.y)
+        window.on_cursor_pos(spot[0] - 12, spot[1] + 12)
+        window.on_mouse_button(glfw.MOUSE_BUTTON_LEFT, glfw.PRESS, 0)
+        assert ed.drag is None
+        window.on_mouse_button(glfw.MOUSE_BUTTON_LEFT, glfw.RELEASE, 0)
+
+        # middle drag pans: the image follows the cursor
+        before = window.image_to_window(moved.x, moved.y)
+        window.on_cursor_pos(100, 100)
+        window.on_mouse_button(glfw.MOUSE_BUTTON_MIDDLE, glfw.PRESS, 0)
+        window.on_cursor_pos(115, 90)
+        window.on_cursor_pos(130, 80)
+        window.on_mouse_button(glfw.MOUSE_BUTTON_MIDDLE, glfw.RELEASE, 0)
+        window.on_cursor_pos(160, 60)  # released: no more panning
+        after = window.image_to_window(moved.x, moved.y)
+        assert (after[0] - before[0], after[1] - before[1]) == pytest.approx((30, -20), abs=1)
+        assert ed.controls[0] == moved  # panning moves no vector
+        # and the vectors are still grabbed where they are drawn
+        drag(window, after, (4.0, 4.0))
+        assert (ed.controls[0].x, ed.controls[0].y) == pytest.approx(
+            (moved.x + 4 * ux, moved.y + 4 * uy)
+        )
+
+        # the canvas shows the pipeline's frame magnified where the mapping says
+        key(window, "O")  # no overlay over the face
+        window.frame()
+        assert_matches_reference(window, ed.controls)  # zoom does not touch the render
+        frame = window.pipeline.read().astype(int)
+        shot = window.capture_window().astype(int)
+        box = window.letterbox
+        right = int(window.panel.canvas_right(window))
+        errors = []
+        for fy in range(5, 2 * H - 5, 17):
+            for fx in range(5, right - 5, 19):
+                ix, iy = box.to_image(fx + 0.5, fy + 0.5)
+                if 1 <= ix < W - 1 and 1 <= iy < H - 1:
+                    errors.append(np.abs(shot[fy, fx] - _bilinear(frame, ix, iy)).max())
+        assert len(errors) > 50
+        # the texture's bilinear filter, up to its 8-bit weights and rounding
+        assert max(errors) <= 2
+
+        # + and - zoom about the canvas centre, 0 shows the whole image again
+        key(window, "EQUAL")
+        assert window.model.view.zoom == pytest.approx(zoom * ZOOM_STEP)
+        key(window, "MINUS")
+        key(window, "MINUS")
+        assert window.model.view.zoom == pytest.approx(zoom / ZOOM_STEP)
+        key(window, "0")
+        window.frame()
+        box = window.letterbox
+        assert (box.width, box.height, box.x, box.y) == (2 * W, 2 * H, 0, 0)
+
+
+@pytest.mark.window
+def test_f_frames_the_face_and_its_vectors_stay_grabbable(display, tmp_path):
+    from elasticgl.apps.preview.window import Window
+    from elasticgl.face.landmarks import sample_landmarks
+    from elasticgl.resources import data_dir
+
+    image_path = data_dir() / "hopper.jpg"
+    with Window(
+        read_image(image_path),
+        image_path=image_path,
+        preset="happy",
+        size=(700, 400),
+        visible=False,
+        vsync=False,
+        output_dir=tmp_path,
+    ) as window:
+        window.frame()
+        key(window, "F")
+        window.frame()
+        assert window.model.view.zoom > 1.5
+        points = np.array([window.image_to_window(x, y) for x, y in sample_landmarks("hopper")])
+        right = window.panel.canvas_right(window)
+        assert points.min() > 0 and points[:, 0].max() < right
+        assert points[:, 1].max() < window.window_size[1]
+        span = points.max(axis=0) - points.min(axis=0)
+        assert max(span[0] / right, span[1] / window.window_size[1]) > 0.6  # it fills the view
+        c = window.editor.controls[0]
+        ux, uy = _units(window)
+        drag(window, window.image_to_window(c.x, c.y), (6.0, -4.0))
+        moved = window.editor.controls[0]
+        assert (moved.x, moved.y) == pytest.approx((c.x + 6 * ux, c.y - 4 * uy))

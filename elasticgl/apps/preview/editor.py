@@ -51,10 +51,12 @@ class Hit:
 
 @dataclass(frozen=True)
 class Letterbox:
-    """Where an image of ``image_size`` is drawn in a canvas: fit, aspect kept, centred.
+    """Where an image of ``image_size`` is drawn in a canvas: fit, aspect kept, centred, or
+    zoomed and panned (:class:`View`).
 
     All fields are framebuffer pixels with the origin at the top-left of the window;
-    ``x, y, width, height`` is the drawn rectangle (integers, so the GL viewport is exact).
+    ``x, y, width, height`` is the drawn rectangle (integers, so the GL viewport is exact),
+    which a zoomed view makes larger than the ``canvas`` (x, y, width, height) it is shown in.
     """
 
     image_size: tuple[int, int]
@@ -62,20 +64,32 @@ class Letterbox:
     y: int
     width: int
     height: int
+    canvas: tuple[float, float, float, float] | None = None
 
     @classmethod
     def fit(
-        cls, image_size: tuple[int, int], canvas: tuple[float, float, float, float]
+        cls,
+        image_size: tuple[int, int],
+        canvas: tuple[float, float, float, float],
+        *,
+        zoom: float = 1.0,
+        centre: tuple[float, float] | None = None,
     ) -> Letterbox:
-        """Fit ``image_size = (W, H)`` into ``canvas = (x, y, w, h)`` (framebuffer pixels)."""
+        """Fit ``image_size = (W, H)`` into ``canvas = (x, y, w, h)`` (framebuffer pixels),
+        magnified ``zoom`` times, with image point ``centre`` (default: the image's centre)
+        at the canvas's centre."""
         iw, ih = image_size
         cx, cy, cw, ch = canvas
-        scale = min(cw / iw, ch / ih) if cw > 0 and ch > 0 else 0.0
+        scale = zoom * min(cw / iw, ch / ih) if cw > 0 and ch > 0 else 0.0
         width = max(1, round(iw * scale))
         height = max(1, round(ih * scale))
-        x = round(cx + (cw - width) / 2)
-        y = round(cy + (ch - height) / 2)
-        return cls((iw, ih), x, y, width, height)
+        if centre is None:
+            x = round(cx + (cw - width) / 2)
+            y = round(cy + (ch - height) / 2)
+        else:
+            x = round(cx + cw / 2 - centre[0] * width / iw)
+            y = round(cy + ch / 2 - centre[1] * height / ih)
+        return cls((iw, ih), x, y, width, height, (cx, cy, cw, ch))
 
     @property
     def scale(self) -> tuple[float, float]:
@@ -99,6 +113,94 @@ class Letterbox:
     def gl_viewport(self, framebuffer_height: int) -> tuple[int, int, int, int]:
         """The rectangle as a GL viewport (origin bottom-left)."""
         return (self.x, framebuffer_height - self.y - self.height, self.width, self.height)
+
+    def visible(self, framebuffer_height: int) -> tuple[int, int, int, int] | None:
+        """The part of the rectangle inside the canvas, as a GL viewport (origin bottom-left);
+        None when none of the image is in view."""
+        x0, y0, x1, y1 = self.x, self.y, self.x + self.width, self.y + self.height
+        if self.canvas is not None:
+            cx, cy, cw, ch = self.canvas
+            x0, y0 = max(x0, math.floor(cx)), max(y0, math.floor(cy))
+            x1, y1 = min(x1, math.ceil(cx + cw)), min(y1, math.ceil(cy + ch))
+        if x1 <= x0 or y1 <= y0:
+            return None
+        return (x0, framebuffer_height - y1, x1 - x0, y1 - y0)
+
+
+#: The zoom range of a :class:`View`, relative to the image fitted to the canvas.
+MIN_ZOOM = 0.5
+MAX_ZOOM = 32.0
+#: The zoom changes by this factor per wheel notch (Ctrl+wheel) and per + / - key.
+ZOOM_STEP = 1.25
+#: :meth:`View.frame` leaves this fraction of the framed box's size free on each side.
+FRAME_MARGIN = 0.15
+
+
+@dataclass
+class View:
+    """The canvas's zoom and pan: ``zoom`` times the fitted size, with image point ``centre``
+    (pixels; None: the image's centre) at the canvas's centre. Kept in image terms, so a
+    resized window keeps what it frames."""
+
+    zoom: float = 1.0
+    centre: tuple[float, float] | None = None
+
+    def box(
+        self, image_size: tuple[int, int], canvas: tuple[float, float, float, float]
+    ) -> Letterbox:
+        """Where the image is drawn in ``canvas`` (framebuffer pixels) with this view."""
+        return Letterbox.fit(image_size, canvas, zoom=self.zoom, centre=self.centre)
+
+    def reset(self) -> None:
+        """The whole image, fitted (zoom 1, centred)."""
+        self.zoom, self.centre = 1.0, None
+
+    def _clamped(self, box: Letterbox, x: float, y: float) -> tuple[float, float]:
+        iw, ih = box.image_size  # the canvas centre stays on the image: it cannot get lost
+        return (min(max(x, 0.0), float(iw)), min(max(y, 0.0), float(ih)))
+
+    def zoom_at(self, box: Letterbox, fx: float, fy: float, factor: float) -> None:
+        """Zoom by ``factor`` (clamped to [MIN_ZOOM, MAX_ZOOM]) keeping the image point under
+        framebuffer position (fx, fy) where it is; ``box`` is the current :meth:`box`."""
+        zoom = min(max(self.zoom * factor, MIN_ZOOM), MAX_ZOOM)
+        if zoom == self.zoom or box.canvas is None:
+            return
+        px, py = box.to_image(fx, fy)
+        cx, cy, cw, ch = box.canvas
+        iw, ih = box.image_size
+        scale = zoom * min(cw / iw, ch / ih)
+        self.zoom = zoom
+        self.centre = self._clamped(
+            box, px - (fx - (cx + cw / 2)) / scale, py - (fy - (cy + ch / 2)) / scale
+        )
+
+    def pan(self, box: Letterbox, dfx: float, dfy: float) -> None:
+        """Move the image by (dfx, dfy) framebuffer pixels (a middle-button drag)."""
+        iw, ih = box.image_size
+        x, y = self.centre if self.centre is not None else (iw / 2, ih / 2)
+        sx, sy = box.scale
+        self.centre = self._clamped(box, x - dfx / sx, y - dfy / sy)
+
+    def frame(
+        self,
+        bounds: tuple[float, float, float, float],
+        image_size: tuple[int, int],
+        canvas: tuple[float, float, float, float],
+        *,
+        margin: float = FRAME_MARGIN,
+    ) -> None:
+        """Zoom and pan so that ``bounds`` (x0, y0, x1, y1, image pixels: the face's
+        landmarks) fill the canvas with ``margin`` of their size free on each side."""
+        x0, y0, x1, y1 = bounds
+        iw, ih = image_size
+        _cx, _cy, cw, ch = canvas
+        w = max(x1 - x0, 1.0) * (1 + 2 * margin)
+        h = max(y1 - y0, 1.0) * (1 + 2 * margin)
+        fit = min(cw / iw, ch / ih)
+        if fit <= 0:
+            return
+        self.zoom = min(max(min(cw / (w * fit), ch / (h * fit)), MIN_ZOOM), MAX_ZOOM)
+        self.centre = ((x0 + x1) / 2, (y0 + y1) / 2)
 
 
 def handle_position(c: ControlVector, min_length: float = 0.0) -> tuple[float, float]:

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from elasticgl.apps.preview.editor import Editor
+from elasticgl.apps.preview.editor import Editor, View
 from elasticgl.core.controls import ControlVector
 from elasticgl.core.folds import find_folds
 from elasticgl.errors import UserError
@@ -190,6 +190,7 @@ class PreviewModel:
 
         # state the panel and the shortcuts change
         self.intensity = 1.0
+        self.view = View()  # the canvas's zoom and pan
         self.overlay = True
         self.show_before = False
         self.show_panel = True
@@ -511,6 +512,25 @@ class PreviewModel:
         except (UserError, OSError, ValueError) as exc:
             self._recorder = None  # write() aborted it
             self.error(f"recording failed: {exc}")
+
+    # -- the view ---------------------------------------------------------------------------
+    def face_bounds(self) -> tuple[float, float, float, float] | None:
+        """(x0, y0, x1, y1) image pixels around the face, for "fit the face" (F): its
+        landmarks, or, without any, the vectors' 1-sigma circles; None (and a message) when
+        there is neither."""
+        try:
+            points = self.landmarks()
+        except UserError:
+            controls = self.editor.controls
+            if not controls:
+                self.message("no face to frame: no landmarks and no vectors")
+                return None
+            r = np.array([max(c.sigma, c.sigma_q or c.sigma) for c in controls])
+            xy = np.array([(c.x, c.y) for c in controls])
+            lo, hi = (xy - r[:, None]).min(axis=0), (xy + r[:, None]).max(axis=0)
+            return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+        lo, hi = points.min(axis=0), points.max(axis=0)
+        return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
 
     # -- undo and the toggles the shortcuts make ---------------------------------------------
     def undo(self) -> bool:

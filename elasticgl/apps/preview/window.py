@@ -32,7 +32,7 @@ import moderngl
 import numpy as np
 from imgui_bundle import imgui
 
-from elasticgl.apps.preview.editor import Letterbox
+from elasticgl.apps.preview.editor import ZOOM_STEP, Letterbox
 from elasticgl.apps.preview.model import FrameRequest, PreviewModel
 from elasticgl.apps.preview.panel import MIN_HANDLE, PANEL_WIDTH, SHORTCUTS, Panel
 from elasticgl.core.controls import ControlVector
@@ -215,6 +215,8 @@ class Window:
         self.panel = Panel()
         self._cursor = (0.0, 0.0)  # window units
         self._mods = 0
+        self._panning = False  # the middle button is dragging the image
+        self._ctrl_keys: set[int] = set()  # the Ctrl / Cmd keys held down
         self._last_press: tuple[float, float, float] | None = None  # time, x, y
         self._rendered: FrameRequest | None = None  # what the pipeline's output shows
         self._detail_loaded: Any = None  # the DetailSpec set on the pipeline
@@ -259,7 +261,12 @@ class Window:
         glfw.set_scroll_callback(win, lambda _w, dx, dy: self.on_scroll(dx, dy))
         glfw.set_key_callback(win, lambda _w, k, s, a, m: self.on_key(k, s, a, m))
         glfw.set_char_callback(win, lambda _w, c: imgui.get_io().add_input_character(int(c)))
-        glfw.set_window_focus_callback(win, lambda _w, f: imgui.get_io().add_focus_event(bool(f)))
+        glfw.set_window_focus_callback(win, lambda _w, f: self._on_focus(bool(f)))
+
+    def _on_focus(self, focused: bool) -> None:
+        imgui.get_io().add_focus_event(focused)
+        self._ctrl_keys.clear()  # releases while unfocused never arrive
+        self._panning = False
 
     # -- geometry ----------------------------------------------------------------------------
     def _query_sizes(self) -> None:
@@ -291,10 +298,37 @@ class Window:
         """(width, height) of the image in pixels."""
         return self.pipeline.size
 
-    def _layout(self) -> Letterbox:
+    def _canvas(self) -> tuple[float, float, float, float]:
+        """The canvas left of the panel, framebuffer pixels (x, y, width, height)."""
         fw, fh = self.framebuffer_size
         panel = PANEL_WIDTH * self.pixel_ratio[0] if self.model.show_panel else 0.0
-        return Letterbox.fit(self.image_size, (0.0, 0.0, max(1.0, fw - panel), float(fh)))
+        return (0.0, 0.0, max(1.0, fw - panel), float(fh))
+
+    def _layout(self) -> Letterbox:
+        return self.model.view.box(self.image_size, self._canvas())
+
+    def zoom(self, factor: float, at: tuple[float, float] | None = None) -> None:
+        """Zoom by ``factor`` about window position ``at`` (default: the canvas's centre)."""
+        rx, ry = self.pixel_ratio
+        if at is None:
+            cx, cy, cw, ch = self._canvas()
+            fx, fy = cx + cw / 2, cy + ch / 2
+        else:
+            fx, fy = at[0] * rx, at[1] * ry
+        self.model.view.zoom_at(self.letterbox, fx, fy, factor)
+        self.letterbox = self._layout()
+
+    def fit_face(self) -> None:
+        """Frame the face's landmarks (F); without landmarks, the vectors."""
+        bounds = self.model.face_bounds()
+        if bounds is not None:
+            self.model.view.frame(bounds, self.image_size, self._canvas())
+            self.letterbox = self._layout()
+
+    def fit_image(self) -> None:
+        """Show the whole image again (0)."""
+        self.model.view.reset()
+        self.letterbox = self._layout()
 
     def window_to_image(self, x: float, y: float) -> tuple[float, float]:
         """A cursor position (window units) -> image pixels."""
@@ -321,8 +355,12 @@ class Window:
     def on_cursor_pos(self, x: float, y: float) -> None:
         """The cursor moved to (x, y) window units (glfw's cursor-position callback)."""
         self._last_event = self._clock()
-        self._cursor = (float(x), float(y))
+        (px, py), self._cursor = self._cursor, (float(x), float(y))
         imgui.get_io().add_mouse_pos_event(float(x), float(y))
+        if self._panning:
+            rx, ry = self.pixel_ratio
+            self.model.view.pan(self.letterbox, (x - px) * rx, (y - py) * ry)
+            self.letterbox = self._layout()
         if self.model.editor.drag is not None:
             self.model.editor.move(*self.window_to_image(x, y))
 
@@ -332,9 +370,11 @@ class Window:
         self._set_mods(mods)
         if button < imgui.MouseButton_.count:
             imgui.get_io().add_mouse_button_event(button, action == glfw.PRESS)
+        x, y = self._cursor
+        if button == glfw.MOUSE_BUTTON_MIDDLE:
+            self._panning = action == glfw.PRESS and self._on_canvas(x, y)
         if button != glfw.MOUSE_BUTTON_LEFT:
             return
-        x, y = self._cursor
         if action == glfw.RELEASE:
             if self.model.editor.drag is not None:
                 self.model.editor.release()
@@ -357,11 +397,15 @@ class Window:
             self.model.editor.add(ix, iy)
 
     def on_scroll(self, dx: float, dy: float) -> None:
-        """The wheel turned (glfw's scroll callback); Shift (held) scrolls d0."""
+        """The wheel turned (glfw's scroll callback): over a vector sigma, with Shift d0; with
+        Ctrl it zooms about the cursor."""
         self._last_event = self._clock()
         imgui.get_io().add_mouse_wheel_event(float(dx), float(dy))
         x, y = self._cursor
         if dy == 0 or not self._on_canvas(x, y):
+            return
+        if self._ctrl_held():
+            self.zoom(ZOOM_STEP ** float(dy), at=(x, y))
             return
         unit = self.image_per_unit()
         self.model.editor.scroll(
@@ -370,6 +414,13 @@ class Window:
             d0=bool(self._mods & glfw.MOD_SHIFT),
             tolerance=HIT_RADIUS * unit,
             min_length=MIN_HANDLE * unit,
+        )
+
+    def _ctrl_held(self) -> bool:
+        """Whether a Ctrl (or Cmd) key is down now: its own press and release events, or
+        glfw's key state (scroll events carry no modifiers)."""
+        return bool(self._ctrl_keys) or any(
+            glfw.get_key(self._win, k) == glfw.PRESS for k in _CTRL_KEYS
         )
 
     def _set_mods(self, mods: int) -> None:
@@ -383,6 +434,8 @@ class Window:
     def on_key(self, key: int, scancode: int, action: int, mods: int) -> None:
         """A key changed (glfw's key callback): ImGui gets it; shortcuts act on press."""
         self._last_event = self._clock()
+        if key in _CTRL_KEYS:
+            (self._ctrl_keys.discard if action == glfw.RELEASE else self._ctrl_keys.add)(key)
         if key in (glfw.KEY_LEFT_SHIFT, glfw.KEY_RIGHT_SHIFT):
             mods = (mods | glfw.MOD_SHIFT) if action != glfw.RELEASE else (mods & ~glfw.MOD_SHIFT)
         if key in (glfw.KEY_LEFT_CONTROL, glfw.KEY_RIGHT_CONTROL):
@@ -410,6 +463,11 @@ class Window:
                 model.save()
             elif key == glfw.KEY_Q:
                 glfw.set_window_should_close(self._win, True)
+            elif key in _ZOOM_KEYS:
+                self.zoom(_ZOOM_KEYS[key])
+            return
+        if key in _ZOOM_KEYS:  # + and - repeat while held
+            self.zoom(_ZOOM_KEYS[key])
             return
         if key in (glfw.KEY_DELETE, glfw.KEY_BACKSPACE):
             model.editor.delete()
@@ -423,6 +481,9 @@ class Window:
             glfw.KEY_B: lambda: setattr(model, "show_before", not model.show_before),
             glfw.KEY_O: lambda: setattr(model, "overlay", not model.overlay),
             glfw.KEY_ESCAPE: model.escape,
+            glfw.KEY_F: self.fit_face,
+            glfw.KEY_0: self.fit_image,
+            glfw.KEY_KP_0: self.fit_image,
         }
         if not repeat and key in actions:
             actions[key]()
@@ -549,7 +610,9 @@ class Window:
         ctx.clear(0.11, 0.11, 0.12, 1.0)
         texture = self.pipeline.source if self.model.show_before else self.pipeline.output
         assert texture is not None
-        self.present.render(texture, self.letterbox.gl_viewport(fh))
+        visible = self.letterbox.visible(fh)
+        if visible is not None:
+            self.present.render(texture, self.letterbox.gl_viewport(fh), visible=visible)
         self.gui.render(imgui.get_draw_data(), (fw, fh))
         if self._want_capture:
             self._want_capture = False
@@ -643,6 +706,20 @@ MODEL_FIELDS = (
 )
 for _name in MODEL_FIELDS:
     setattr(Window, _name, _ModelField(_name))
+
+_CTRL_KEYS = (
+    glfw.KEY_LEFT_CONTROL,
+    glfw.KEY_RIGHT_CONTROL,
+    glfw.KEY_LEFT_SUPER,
+    glfw.KEY_RIGHT_SUPER,
+)
+#: Zoom keys and their factors: + (= on US keyboards, so unshifted too) and -.
+_ZOOM_KEYS = {
+    glfw.KEY_EQUAL: ZOOM_STEP,
+    glfw.KEY_KP_ADD: ZOOM_STEP,
+    glfw.KEY_MINUS: 1 / ZOOM_STEP,
+    glfw.KEY_KP_SUBTRACT: 1 / ZOOM_STEP,
+}
 
 _KEYS: dict[int, Any] | None = None
 

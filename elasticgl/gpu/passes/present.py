@@ -42,9 +42,17 @@ class PresentPass:
         release(self.ctx, self.vao, self.program)
         self.program, self.vao = program, vao
 
-    def render(self, texture: moderngl.Texture, viewport: tuple[int, int, int, int]) -> None:
-        """Draw ``texture`` filling ``viewport`` (GL pixels, origin bottom-left)."""
-        self.ctx.viewport = viewport
+    def render(
+        self,
+        texture: moderngl.Texture,
+        viewport: tuple[int, int, int, int],
+        *,
+        visible: tuple[int, int, int, int] | None = None,
+    ) -> None:
+        """Draw ``texture`` filling ``viewport`` (GL pixels, origin bottom-left), of which only
+        the part ``visible`` (default: all of it) is drawn: a zoomed image is larger than the
+        window, and GL clamps viewports to GL_MAX_VIEWPORT_DIMS."""
+        self.ctx.viewport = viewport if visible is None else visible
         texture.use(location=0)
         for name, value in (("image", 0), ("viewport", tuple(float(v) for v in viewport))):
             member = self.program.get(name, None)
