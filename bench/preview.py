@@ -1,12 +1,14 @@
 """Benchmark of the preview window: median frame time while idle, dragging and playing.
 
-    python bench/preview.py [--size 512] [--frames 60] [--scene]
+    python bench/preview.py [--size 512] [--frames 60] [--scene] [--image PATH]
 
 Drives :class:`elasticgl.apps.preview.window.Window` (real glfw, vsync off) with
 synthetic events, the way a user would: a canvas of SIZE x SIZE window units beside the
 panel, showing the bundled portrait cropped to SIZE x SIZE with the happy preset
-(``--scene``: the bundled smile scene, which has no detail section). Without a display
-it re-runs itself under ``xvfb-run -a``.
+(``--scene``: the bundled smile scene, which has no detail section). ``--image PATH``
+shows that photo whole instead (fitted to the canvas), with the happy preset on its
+landmarks (bundled, or detected: needs ``elasticgl[landmarks]``). Without a display it
+re-runs itself under ``xvfb-run -a``.
 
 Scenarios, each after a warm-up, median over ``--frames`` frames of the wall time of one
 ``Window.frame()`` (events, panel, overlay, the pipeline when something changed, present,
@@ -16,7 +18,9 @@ swap):
               (the detail pass waits until the drag ends: "draft while moving")
   - play      the neutral -> expression animation: warp every frame (draft)
   - play+detail  the same with the detail pass every frame (draft off)
-The target on the 2-core llvmpipe machine is >= 15 fps for drag and play.
+The target on the 2-core llvmpipe machine is >= 15 fps for drag and play at 512 px; on a
+~900x1100 portrait (``--image``, ``--size 1024``) >= 30 fps for drag and play and >= 25 fps
+for play+detail.
 """
 
 from __future__ import annotations
@@ -46,21 +50,28 @@ def main() -> int:
     parser.add_argument("--size", type=int, default=512, help="canvas and image side (px)")
     parser.add_argument("--frames", type=int, default=60, help="frames per scenario")
     parser.add_argument("--scene", action="store_true", help="the bundled smile scene")
+    parser.add_argument("--image", help="a photo to show whole (default: the bundled portrait)")
     args = parser.parse_args()
+    if args.image and args.scene:
+        parser.error("--scene is the bundled portrait's: give --image or --scene")
     _reexec_under_xvfb()
 
     import glfw
 
+    from elasticgl.apps.preview.window import PANEL_WIDTH, Window
+    from elasticgl.face.landmarks import landmarks_for_image, sample_landmarks
     from elasticgl.gpu.gl import renderer_string
     from elasticgl.io.images import read_image
-    from elasticgl.face.landmarks import sample_landmarks
     from elasticgl.resources import data_dir
-    from elasticgl.apps.preview.window import PANEL_WIDTH, Window
 
     side = args.size
-    image = read_image(data_dir() / "hopper.jpg")  # 512x600
-    landmarks = sample_landmarks("hopper")
-    if side <= min(image.shape[:2]):
+    if args.image:
+        image = read_image(args.image)
+        landmarks = landmarks_for_image(args.image, image)
+    else:
+        image = read_image(data_dir() / "hopper.jpg")  # 512x600
+        landmarks = sample_landmarks("hopper")
+    if not args.image and side <= min(image.shape[:2]):
         top = (image.shape[0] - side) // 2 - 20  # keep the whole face
         left = (image.shape[1] - side) // 2
         image = image[top : top + side, left : left + side].copy()
@@ -68,6 +79,7 @@ def main() -> int:
     options = {"scene": data_dir() / "hopper_smile.toml"} if args.scene else {"preset": "happy"}
     window = Window(
         image,
+        image_path=args.image,
         landmarks=landmarks,
         size=(side + PANEL_WIDTH, side),
         visible=True,
