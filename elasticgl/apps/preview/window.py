@@ -209,9 +209,6 @@ class Window:
             raise
         self.model.shader_folder = _gl.shader_dir()
         self.model.reset_watch()
-        self._install_callbacks()
-        self._query_sizes()
-
         self.panel = Panel()
         self._cursor = (0.0, 0.0)  # window units
         self._mods = 0
@@ -228,7 +225,9 @@ class Window:
         self.renders = 0  # pipeline renders (a frame with no change renders nothing)
         self._capture: np.ndarray | None = None
         self._want_capture = False
+        self._query_sizes()
         self.letterbox = self._layout()
+        self._install_callbacks()
 
     # -- setup --------------------------------------------------------------------------------
     def _create_window(self, size: tuple[int, int], visible: bool, title: str) -> Any:
@@ -548,7 +547,8 @@ class Window:
     # -- drawing -----------------------------------------------------------------------------
     def _render_pipeline(self) -> bool:
         """Render the model's :meth:`~PreviewModel.frame_request` if it differs from what the
-        output shows; True if it rendered. The window's only calls into the pipeline."""
+        output shows; True if it rendered. Every per-frame call into the pipeline (detail,
+        controls, strength, render) is here; the image is set once, in ``__init__``."""
         request = self.model.frame_request()
         if request.detail is not None and request.detail is not self._detail_loaded:
             spec = request.detail
