@@ -449,3 +449,46 @@ def test_face_bounds_are_the_landmarks_or_else_the_vectors(files, tmp_path, no_d
     model.editor.replace_all(())
     assert model.face_bounds() is None
     assert model.messages[-1] == ("info", "no face to frame: no landmarks and no vectors")
+
+
+class _FakeVideo:
+    def __init__(self, path, fps):
+        self.path, self.fps, self.frames_written, self.closed = Path(path), fps, 0, None
+
+    def write(self, frame):
+        self.frames_written += 1
+
+    def close(self):
+        self.closed = "closed"
+
+    def abort(self):
+        self.closed = "aborted"
+
+
+def test_recording_keeps_pace_with_the_clock_and_stops_on_a_resize(files, monkeypatch):
+    import elasticgl.io.video
+    from elasticgl.apps.preview.model import RECORD_CATCH_UP, RECORD_FPS
+
+    made = []
+    monkeypatch.setattr(
+        elasticgl.io.video, "open_video", lambda p, fps: made.append(_FakeVideo(p, fps)) or made[-1]
+    )
+    image_path, _ = files
+    model = scene_model(image_path)
+    frame = np.zeros((8, 10, 3), np.uint8)
+    assert model.frames_due(0.0, (10, 8)) == 0  # not recording
+    target = model.start_recording(10.0, (10, 8))
+    assert target == image_path.parent / "face-preview-001.mp4" and model.recording
+    assert made[0].fps == RECORD_FPS
+    assert model.frames_due(10.0, (10, 8)) == 1  # the first frame at once
+    model.record(frame, 1)
+    assert model.frames_due(10.01, (10, 8)) == 0  # ahead of the clock
+    assert model.frames_due(10.0 + 3.5 / RECORD_FPS, (10, 8)) == 3  # off a frame edge
+    assert model.frames_due(20.0, (10, 8)) == RECORD_CATCH_UP  # a long stall: a few copies
+    model.record(frame, 2)
+    assert model.frames_due(20.0, (12, 8)) == 0  # resized: a video has one size
+    assert not model.recording and made[0].closed == "closed"
+    assert model.messages[-1][1].endswith("(stopped: the window was resized)")
+    assert "recorded 3 frames" in model.messages[-1][1]
+    model.start_recording(0.0, (10, 8))
+    assert model.stop_recording() is None and made[1].closed == "aborted"  # nothing recorded
