@@ -28,6 +28,7 @@ from elasticgl.core import grid
 from elasticgl.core import reference
 from elasticgl.core.controls import CUTOFF_SIGMAS, ControlVector
 from elasticgl.core.folds import find_folds
+from elasticgl.core.tiles import TILE
 from elasticgl.io.images import read_image
 from elasticgl.resources import data_dir
 from elasticgl.io.scene import load_scene
@@ -187,6 +188,33 @@ def test_far_pixels_unchanged(gl, rng):
     far = np.hypot(centres[..., 0] - c.x, centres[..., 1] - c.y) > 5 * c.sigma
     np.testing.assert_array_equal(out[far], image[far])
     assert (out[~far] != image[~far]).any()
+
+
+@pytest.mark.parametrize("tile", [32, 2])
+@pytest.mark.parametrize("field_step", ["auto", 3.0, "exact"])
+def test_tiles_beyond_reach_are_a_copy_of_the_full_warp(gl, rng, field_step, tile):
+    # docs/method.md 4.2: the warp runs only on tiles within the vectors' reach and copies
+    # the rest; the result must be the warp over the whole target, bit for bit (2-px
+    # tiles follow the reach closely, so a reach too small would show)
+    gl.pipeline.warp_pass.tile = tile
+    image = rng.integers(0, 256, (200, 260, 3), dtype=np.uint8)  # noise: any shift shows
+    controls = [
+        ControlVector(40, 40, 6, 5, angle=20),
+        ControlVector(44, 42, 5, 4, angle=80),  # stacked on the first
+        ControlVector(160, 110, 4, 3, angle=250, sigma_q=7),
+    ]
+    tiled = gl.warp(image, controls, field_step=field_step)
+    moving = gl.pipeline.warp_pass.moving
+    assert moving is not None and 0 < moving.mean() < 0.6  # most tiles were copies
+    gl.pipeline.warp_pass.tiles = False
+    try:
+        full = gl.warp(image, controls, field_step=field_step)
+        assert gl.pipeline.warp_pass.moving.all()
+    finally:
+        gl.pipeline.warp_pass.tiles = True
+        gl.pipeline.warp_pass.tile = TILE
+    np.testing.assert_array_equal(tiled, full)
+    assert (tiled != image).any()
 
 
 def test_superposition_of_fields_on_gpu(gl):

@@ -4,6 +4,10 @@ Two programs: ``field.frag`` evaluates the force sum and its Jacobian on a coars
 into two float textures; ``warp.frag`` inverts ``T(y) = y + d(y)`` per output pixel by
 Newton steps on that field (sampled bilinearly) and samples the neutral image. With
 ``field_step=None`` the force sum is evaluated per pixel instead (the exact path).
+
+Only the tiles within the vectors' reach run the warp; the others are a copy
+(:mod:`elasticgl.core.tiles`, docs/method.md 4.2): both draw rectangles from a small
+texture, so nothing but the rectangles depends on the vectors.
 """
 
 from __future__ import annotations
@@ -13,8 +17,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import moderngl
+import numpy as np
 
 from elasticgl.core.controls import STD140_BYTES_PER_CONTROL, ControlVector, pack_std140
+from elasticgl.core.tiles import TILE, moving_tiles, reach_margin, tile_rects
 from elasticgl.gpu.gl import (
     ProgramSet,
     ProgramSource,
@@ -25,15 +31,22 @@ from elasticgl.gpu.gl import (
 from elasticgl.gpu.gl import set_uniform as _set
 
 _BINDING = 0
+#: Rectangles per row of the rectangle texture (rects.vert's RECTS_PER_ROW).
+RECTS_PER_ROW = 256
+# texture units: the image, the field's two textures, the rectangles
+_UNIT_RECTS = 3
 
-#: A program variant: (``"field"`` or ``"warp"``, FIELD_FROM_TEXTURE, OUTPUT_POSITIONS).
+#: A program variant: (``"field"``, ``"warp"`` or ``"copy"``, FIELD_FROM_TEXTURE,
+#: OUTPUT_POSITIONS). Colour warps and the copy draw rectangles (rects.vert); the
+#: positions output (for tests) covers the whole target.
 Variant = tuple[str, bool, bool]
 
-#: Every variant the pass can use (for tests/test_gl.py); the first two compile eagerly.
+#: Every variant the pass can use (for tests/test_gl.py); the first four compile eagerly.
 VARIANTS: tuple[Variant, ...] = (
     ("field", False, False),
     ("warp", True, False),
     ("warp", False, False),
+    ("copy", False, False),
     ("warp", True, True),
     ("warp", False, True),
 )
@@ -44,12 +57,16 @@ def variant_source(key: Variant, capacity: int) -> ProgramSource:
     kind, from_texture, positions = key
     if kind == "field":
         return "field_splat.vert", "field.frag", {"MAX_CONTROLS": capacity}
-    defines = {
+    if kind == "copy":
+        return "rects.vert", "warp_copy.frag", {"RECTS_PER_ROW": RECTS_PER_ROW}
+    defines: dict[str, int] = {
         "MAX_CONTROLS": capacity,
         "FIELD_FROM_TEXTURE": int(from_texture),
         "OUTPUT_POSITIONS": int(positions),
     }
-    return "fullscreen.vert", "warp.frag", defines
+    if positions:
+        return "fullscreen.vert", "warp.frag", defines
+    return "rects.vert", "warp.frag", defines | {"RECTS_PER_ROW": RECTS_PER_ROW}
 
 
 @dataclass(frozen=True)
@@ -91,6 +108,16 @@ class WarpPass:
         self._grid_controls: tuple[ControlVector, ...] | None = None
         #: statistic: how many times the uniform buffer was written (tests count it)
         self.uploads = 0
+        #: draw only the tiles within the vectors' reach, the rest as a copy (tests turn
+        #: it off to compare with the warp over the whole target)
+        self.tiles = True
+        #: the side of a tile in pixels (tests make it small to check the margin tightly)
+        self.tile = TILE
+        self._rects: moderngl.Texture | None = None
+        self._rects_key: tuple[object, ...] | None = None
+        self._rect_counts = (0, 0)  # (moving, still) rectangles in the texture
+        #: the last colour render's tiles: bool (rows, columns), True where the warp ran
+        self.moving: np.ndarray | None = None
         self.ubo = ctx.buffer(reserve=self.capacity * STD140_BYTES_PER_CONTROL)
         try:
             # the default programs compile now, so errors surface at construction
@@ -98,14 +125,15 @@ class WarpPass:
                 ctx,
                 lambda key: variant_source(key, self.capacity),
                 make_vertex_array=self._vertex_array,
-                keys=VARIANTS[:2],
+                keys=VARIANTS[:4],
             )
         except BaseException:
             release(ctx, self.ubo)
             raise
 
     def _vertex_array(self, program: moderngl.Program) -> moderngl.VertexArray:
-        program["Controls"].binding = _BINDING  # type: ignore[union-attr]
+        if "Controls" in program:  # the copy has no Controls block
+            program["Controls"].binding = _BINDING  # type: ignore[union-attr]
         return self.ctx.vertex_array(program, [])
 
     def _program(self, kind: str, from_texture: bool, positions: bool) -> moderngl.VertexArray:
@@ -208,6 +236,8 @@ class WarpPass:
         from_texture = field_step is not None
         if from_texture:
             grid = self._ensure_field(width, height, float(field_step))  # type: ignore[arg-type]
+        if not output_positions:
+            moving, still = self._ensure_rects(width, height, field_step)
         vao = self._program("warp", from_texture, output_positions)
         program = vao.program
         target.use()
@@ -226,7 +256,51 @@ class WarpPass:
             _set(program, "field_origin", (grid.origin, grid.origin))
             _set(program, "field_step", grid.step)
             _set(program, "field_size", (float(grid.columns), float(grid.rows)))
-        vao.render(moderngl.TRIANGLES, vertices=3)
+        if output_positions:
+            vao.render(moderngl.TRIANGLES, vertices=3)
+            return
+        self._draw_rects(vao, 0, moving, (width, height))
+        copy = self._program("copy", False, False)
+        _set(copy.program, "neutral", 0)
+        self._draw_rects(copy, moving, still, (width, height))
+
+    def _ensure_rects(self, width: int, height: int, field_step: float | None) -> tuple[int, int]:
+        """Classify the tiles for the current vectors and upload their rectangles."""
+        key = (self.controls, width, height, field_step, self.tiles, self.tile)
+        if key != self._rects_key or self._rects is None:
+            if self.tiles:
+                margin = reach_margin(field_step)
+                mask = moving_tiles(self.controls, width, height, margin=margin, tile=self.tile)
+            else:
+                mask = np.ones((-(-height // self.tile), -(-width // self.tile)), dtype=bool)
+            rects = tile_rects(mask, width, height, self.tile)
+            count = len(rects)
+            rows = -(-count // RECTS_PER_ROW)
+            data = np.zeros((rows * RECTS_PER_ROW, 4), dtype=np.float32)
+            data[:count] = rects[:, :4]
+            if self._rects is None or self._rects.size[1] < rows:
+                release(self.ctx, self._rects)
+                self._rects = None
+                self._rects = self.ctx.texture((RECTS_PER_ROW, rows), 4, dtype="f4")
+                self._rects.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            self._rects.write(data.tobytes(), viewport=(0, 0, RECTS_PER_ROW, rows))
+            moving = int(rects[:, 4].sum())
+            self._rect_counts = (moving, count - moving)
+            self._rects_key = key
+            self.moving = mask
+        return self._rect_counts
+
+    def _draw_rects(
+        self, vao: moderngl.VertexArray, first: int, count: int, size: tuple[int, int]
+    ) -> None:
+        if count == 0:
+            return
+        assert self._rects is not None
+        self._rects.use(location=_UNIT_RECTS)
+        _set(vao.program, "rects", _UNIT_RECTS)
+        _set(vao.program, "rect_first", first)
+        _set(vao.program, "target_size", (float(size[0]), float(size[1])))
+        vao.render(moderngl.TRIANGLE_STRIP, vertices=4, instances=count)
 
     def read_field(self) -> tuple[FieldGrid, bytes, bytes]:
         """The last evaluated field grid and its two float textures' bytes (for tests)."""
@@ -247,5 +321,8 @@ class WarpPass:
     def release(self) -> None:
         """Release every GL object this pass made."""
         self._release_field()
+        release(self.ctx, self._rects)
+        self._rects = None
+        self._rects_key = None
         self.programs.release()
         release(self.ctx, self.ubo)
