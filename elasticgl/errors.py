@@ -17,3 +17,13 @@ class UserError(ValueError):
 
     def __init__(self, message: str) -> None:
         super().__init__(" ".join(str(message).split()))
+
+
+class ConvergenceWarning(UserWarning):
+    """Some pixels' inverse warp did not converge: the render may be wrong there.
+
+    The Newton solve of ``y + d(y) = x`` (docs/method.md 4.2) ran out of steps before its
+    residual fell below 1e-3 px, which happens near folds and where a vector is almost
+    strong enough to fold (``d0`` close to ``sqrt(e) sigma``). Raise ``iterations``, or
+    weaken or widen the vectors.
+    """

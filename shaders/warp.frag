@@ -1,8 +1,10 @@
 #version 330 core
 // The exact inverse warp of docs/method.md E2, 4.2: out(x) = in(T^-1(x)), T(y) = y + d(y).
 // Newton's method on F(y) = y + d(y) - x with the analytic Jacobian of d, started from
-// the first-order guess y0 = x - d(x), until |F| < 1e-3 px or newton_steps steps; then
-// the neutral image is sampled bilinearly.
+// the first-order guess y0 = x - d(x), damped by backtracking (a step that does not
+// reduce |F| is halved), until |F| < 1e-3 px or newton_steps evaluations; then the neutral
+// image is sampled bilinearly. A pixel that stops short of the tolerance is flagged in
+// the status output, which the pass counts when asked (4.2).
 //
 // Defines from Python:
 //   MAX_CONTROLS        capacity of the Controls block (controls.glsl)
@@ -52,26 +54,54 @@ vec2 displacement_at(vec2 p) {
 }
 #endif
 
-out vec4 frag;
+layout(location = 0) out vec4 frag;
+#if !OUTPUT_POSITIONS
+layout(location = 1) out vec4 status;  // .r = 1 where the solve stopped short (R8 target)
+#endif
+
+const float ARMIJO = 1e-4;   // a step must cut |F| by at least this fraction of itself
+const float MIN_DAMPING = 1.0 / 64.0;  // backtracking halves the step at most 6 times
 
 void main() {
     vec2 x = gl_FragCoord.xy;  // pixel centre, image coordinates (row 0 = top)
     vec2 d;
     mat2 J;
     vec2 y = x - displacement_at(x);  // the first-order guess needs no Jacobian
+    vec2 accepted = y;  // the last point whose |F| went down, ...
+    float accepted_r = 3.0e38;  // ... its |F|, ...
+    vec2 step = vec2(0.0);  // ... the Newton step from it ...
+    float t = 1.0;  // ... and how much of it y takes
+    bool converged = false;
     for (int k = 0; k < newton_steps; ++k) {
         field_at(y, d, J);
-        vec2 F = y + d - x;
-        if (dot(F, F) < NEWTON_TOLERANCE * NEWTON_TOLERANCE) break;  // converged
+        vec2 F = (y - x) + d;  // y - x first: exact for nearby y, even at large coordinates
+        float r = length(F);
+        if (r < NEWTON_TOLERANCE) {
+            converged = true;
+            break;
+        }
+        if (r > (1.0 - ARMIJO * t) * accepted_r && t > MIN_DAMPING) {
+            t *= 0.5;  // not enough decrease: back off towards the accepted point
+            y = accepted + t * step;
+            continue;
+        }
+        accepted = y;
+        accepted_r = r;
+        t = 1.0;
         mat2 A = mat2(1.0) + J;
         float det = determinant(A);
         // Newton step; where I + J is singular (a fold) fall back to fixed-point.
-        y -= abs(det) > 1e-6 ? inverse(A) * F : F;
+        step = abs(det) > 1e-6 ? -(inverse(A) * F) : -F;
+        y = accepted + step;
     }
+    // out of steps: keep a pending full Newton step (as undamped Newton would), but never
+    // a point that backtracking already found worse than the accepted one
+    if (!converged && t < 1.0) y = accepted;
 #if OUTPUT_POSITIONS
     field_at(y, d, J);
-    frag = vec4(y, length(y + d - x), 0.0);
+    frag = vec4(y, length((y - x) + d), 0.0);
 #else
     frag = texture(neutral, y / image_size);
+    status = vec4(converged ? 0.0 : 1.0, 0.0, 0.0, 0.0);
 #endif
 }

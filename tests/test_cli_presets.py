@@ -124,6 +124,17 @@ def test_fold_warning_at_a_high_intensity(face, capsys):
     assert "warning:" in err and "happy.toml: the warp folds" in err
 
 
+def test_pixels_that_do_not_converge_are_one_warning_line(face, capsys):
+    # the folded warp of the test above also leaves pixels unconverged (docs/method.md 4.2)
+    tmp, _ = face
+    args = ["animate", str(tmp / "face.png"), "--preset", "happy", "--intensity", "4"]
+    args += ["--landmarks", str(tmp / "face.json"), "--no-detail", "--duration", "0.25"]
+    args += ["--fps", "8", "-o", str(tmp / "o.gif")]
+    assert main(args) == 0
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if "did not converge" in ln]
+    assert len(lines) == 1 and lines[0].startswith("elasticgl: warning: the inverse warp")
+
+
 @pytest.mark.skipif(not detector_available(), reason="the elasticgl[landmarks] extra is absent")
 def test_render_a_new_photo_with_detected_landmarks(face, capsys):
     tmp, image = face

@@ -89,6 +89,16 @@ def test_inverse_map_inverts_the_forward_map():
     np.testing.assert_allclose(forward, x, atol=1e-9)
 
 
+def test_inverse_map_converges_next_to_a_fold():
+    # d0 = 1.65 sigma: just past sqrt(e) sigma, yet the 2-px fold grid sees no fold; 12
+    # undamped Newton steps left residuals of 7 px here, the damped solve converges
+    controls = [ControlVector(40, 40, 10, 16.5, angle=30)]
+    y = reference.inverse_map((80, 80), controls)
+    x = grid.pixel_centres((80, 80))
+    forward = y + reference.displacement(y.reshape(-1, 2), controls).reshape(y.shape)
+    assert np.abs(forward - x).max() < 1e-9
+
+
 def test_bilinear_sample_at_centres_and_between():
     image = np.arange(12, dtype=np.float64).reshape(3, 4, 1)
     centres = grid.pixel_centres((3, 4))

@@ -26,7 +26,8 @@ import pytest
 
 from elasticgl.core import grid
 from elasticgl.core import reference
-from elasticgl.core.controls import CUTOFF_SIGMAS, ControlVector
+from elasticgl.core.controls import CUTOFF_SIGMAS, DEFAULT_NEWTON_STEPS, ControlVector
+from elasticgl.errors import ConvergenceWarning
 from elasticgl.core.folds import find_folds
 from elasticgl.core.tiles import TILE
 from elasticgl.io.images import read_image
@@ -339,6 +340,42 @@ def test_default_newton_steps_converge_for_d0_equal_sigma(gl):
     assert fixed_point > 0.05  # what Newton avoids
 
 
+@pytest.mark.parametrize(
+    ("sigma", "ratio"),
+    [(10.0, 1.65), (20.0, 1.5), (40.0, 1.6)],  # near-fold, yet fold-free on the 2-px grid
+)
+def test_damped_newton_converges_next_to_a_fold(gl, sigma, ratio):
+    # issue 13: 8 undamped Newton steps left pixels with residuals up to 10 px next to a
+    # fold; the damped solve (docs/method.md 4.2) meets the float64 reference's inverse
+    size = int(8 * sigma)
+    shape = (size, size)
+    controls = [ControlVector(size / 2, size / 2, sigma, ratio * sigma, angle=30)]
+    assert not find_folds(controls, shape, margin=8).folds
+    expected = reference.inverse_map(shape, controls)
+    positions = gl.inverse_map(shape, controls, field_step="exact")
+    assert positions[..., 2].max() < 1.5e-3  # the shader's own residual (float32)
+    # a residual r moves y by at most r / sigma_min(I + J), which is ~0.03 here
+    np.testing.assert_allclose(positions[..., :2], expected, atol=0.1)
+    image = np.zeros((size, size, 3), np.uint8)
+    gl.render(image, controls)  # no ConvergenceWarning (pytest turns warnings into errors)
+    gl.render(image, controls, field_step="exact")
+    assert gl.pipeline.unconverged() == (0, DEFAULT_NEWTON_STEPS)
+
+
+def test_pixels_that_do_not_converge_are_counted_and_warned(gl):
+    controls = [ControlVector(40, 40, 10, 16.5, angle=30)]
+    image = np.zeros((80, 80, 3), np.uint8)
+    with pytest.warns(ConvergenceWarning, match=r"at \d+ of 6400 pixels in 4 Newton steps"):
+        gl.render(image, controls, iterations=4, field_step="exact")
+    failed, steps = gl.pipeline.unconverged()
+    positions = gl.inverse_map((80, 80), controls, iterations=4, field_step="exact")
+    # the flag marks pixels that never evaluated |F| < 1e-3: at least those still above it
+    assert steps == 4 and failed >= (positions[..., 2] >= 1e-3).sum() > 0
+    assert failed < 0.1 * 6400  # only the near-fold ring
+    gl.render(image, controls[:0], iterations=4)  # nothing moves: nothing to warn about
+    assert gl.pipeline.unconverged() == (0, 4)
+
+
 def within_reach(x: np.ndarray, controls) -> np.ndarray:
     """Which points (N, 2) lie inside some vector's cutoff radius (docs/method.md 4.1)."""
     near = np.zeros(len(x), dtype=bool)
@@ -406,6 +443,8 @@ def test_missing_egl_is_a_clear_runtime_error(monkeypatch):
         Renderer()
 
 
+# its two vectors fold (find_folds: min det -0.18), so some pixels rightly do not converge
+@pytest.mark.filterwarnings("ignore::elasticgl.errors.ConvergenceWarning")
 def test_field_grid_fits_the_texture_limit(gl, monkeypatch):
     import elasticgl.gpu.passes.warp as warp_module
 

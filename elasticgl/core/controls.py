@@ -249,9 +249,10 @@ def auto_field_step(
     return float(min(hi, max(lo, step)))
 
 
-#: At most this many Newton steps of the inverse warp (docs/method.md 4.2); each pixel stops as
-#: soon as its residual is below 1e-3 px, most after one to three (tests/test_renderer.py).
-DEFAULT_NEWTON_STEPS = 8
+#: At most this many evaluations of the damped Newton solve of the inverse warp
+#: (docs/method.md 4.2); each pixel stops as soon as its residual is below 1e-3 px, most
+#: after one to three steps; near-fold pixels need up to about 12 (tests/test_renderer.py).
+DEFAULT_NEWTON_STEPS = 16
 
 #: A field-grid spacing: pixels, ``"auto"`` (docs/method.md 4.3), or ``"exact"``/None (per pixel).
 FieldStep: TypeAlias = float | Literal["auto", "exact"] | None

@@ -75,13 +75,16 @@ def jacobian(points: np.ndarray, controls: Sequence[ControlVector]) -> np.ndarra
 
 
 def inverse_map(
-    shape: tuple[int, int], controls: Sequence[ControlVector], *, iterations: int = 12
+    shape: tuple[int, int], controls: Sequence[ControlVector], *, iterations: int = 60
 ) -> np.ndarray:
     """For each output pixel centre ``x``, the source position ``y`` with ``y + d(y) = x``.
 
     Newton's method on ``F(y) = y + d(y) - x`` with the analytic Jacobian, started from
-    the first-order guess ``y_0 = x - d(x)`` (E2). Where ``I + J`` is singular (a fold) the
-    step falls back to the fixed-point step ``y <- x - d(y)``.
+    the first-order guess ``y_0 = x - d(x)`` (E2) and damped as the shader does
+    (docs/method.md 4.2): a step that does not cut ``|F|`` by a fraction ``1e-4 t`` of
+    itself is halved (``t``), up to six times; where ``I + J`` is singular (a fold) the
+    step falls back to the fixed-point step ``y <- x - d(y)``. Each point stops once
+    ``|F| < 1e-12`` px, after at most ``iterations`` evaluations of ``F``.
 
     Returns
     -------
@@ -89,19 +92,44 @@ def inverse_map(
     """
     x = pixel_centres(shape).reshape(-1, 2)
     y = x - displacement(x, controls)
+    accepted = y.copy()
+    accepted_r = np.full(len(x), np.inf)
+    step = np.zeros_like(x)
+    t = np.ones(len(x))
+    active = np.arange(len(x))
     for _ in range(iterations):
-        residual = y + displacement(y, controls) - x
-        jac = jacobian(y, controls)
-        a = 1 + jac[:, 0, 0]
-        b = jac[:, 0, 1]
-        c = jac[:, 1, 0]
-        d = 1 + jac[:, 1, 1]
-        det = a * d - b * c
+        if not len(active):
+            break
+        ya, xa = y[active], x[active]
+        residual = (ya - xa) + displacement(ya, controls)
+        r = np.linalg.norm(residual, axis=1)
+        keep = r >= 1e-12
+        active, ya, residual, r = active[keep], ya[keep], residual[keep], r[keep]
+        back = (r > (1.0 - 1e-4 * t[active]) * accepted_r[active]) & (t[active] > 1.0 / 64.0)
+        b = active[back]
+        t[b] *= 0.5
+        y[b] = accepted[b] + t[b, None] * step[b]
+        ok_points = ~back
+        a = active[ok_points]
+        ya, residual = ya[ok_points], residual[ok_points]
+        accepted[a] = ya
+        accepted_r[a] = r[ok_points]
+        t[a] = 1.0
+        jac = jacobian(ya, controls)
+        a11 = 1 + jac[:, 0, 0]
+        a12 = jac[:, 0, 1]
+        a21 = jac[:, 1, 0]
+        a22 = 1 + jac[:, 1, 1]
+        det = a11 * a22 - a12 * a21
         ok = np.abs(det) > 1e-6
         safe = np.where(ok, det, 1.0)
-        step_x = np.where(ok, (d * residual[:, 0] - b * residual[:, 1]) / safe, residual[:, 0])
-        step_y = np.where(ok, (-c * residual[:, 0] + a * residual[:, 1]) / safe, residual[:, 1])
-        y = y - np.stack([step_x, step_y], axis=1)
+        step_x = np.where(ok, (a22 * residual[:, 0] - a12 * residual[:, 1]) / safe, residual[:, 0])
+        step_y = np.where(ok, (-a21 * residual[:, 0] + a11 * residual[:, 1]) / safe, residual[:, 1])
+        step[a] = -np.stack([step_x, step_y], axis=1)
+        y[a] = ya + step[a]
+    # a point left mid-backtrack keeps the best point it evaluated
+    unfinished = active[t[active] < 1.0]
+    y[unfinished] = accepted[unfinished]
     return y.reshape(*shape, 2)
 
 
@@ -132,7 +160,7 @@ def bilinear_sample(image: np.ndarray, positions: np.ndarray) -> np.ndarray:
 
 
 def warp(
-    image: np.ndarray, controls: Sequence[ControlVector], *, iterations: int = 12
+    image: np.ndarray, controls: Sequence[ControlVector], *, iterations: int = 60
 ) -> np.ndarray:
     """The exact inverse warp ``out(x) = in(T^-1(x))`` (E2, 4.2), bilinear, edge-clamped.
 
@@ -143,7 +171,7 @@ def warp(
     controls
         The control vectors in pixels.
     iterations
-        Newton steps for the inverse (12 reaches float64 precision where fold-free).
+        At most this many evaluations of the damped Newton solve (:func:`inverse_map`).
 
     Returns
     -------

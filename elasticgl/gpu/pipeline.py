@@ -63,6 +63,7 @@ class Pipeline:
         self._detail_key: tuple[DetailSpec, tuple[int, int]] | None = None
         #: statistic: how many times a detail source was uploaded (:meth:`set_detail`)
         self.detail_uploads = 0
+        self._last_iterations: int | None = None  # Newton steps of the last warp, if any
 
     @property
     def size(self) -> tuple[int, int]:
@@ -289,16 +290,19 @@ class Pipeline:
             raise ValueError("render(warp=False) needs a detail source: call set_detail()")
         self.reset_state()
         image = self.source
+        self._last_iterations = None
         if warp:
             target = self.output_fbo
             if use_detail:
                 image, target = self._ensure_warped(self.source.size)
+            steps = DEFAULT_NEWTON_STEPS if iterations is None else int(iterations)
             self.warp_pass.render(
                 self.source,
                 target,
-                iterations=DEFAULT_NEWTON_STEPS if iterations is None else int(iterations),
+                iterations=steps,
                 field_step=resolve_field_step(field_step, self.warp_pass.controls),
             )
+            self._last_iterations = steps
         if use_detail:
             assert self.detail_pass is not None
             self.detail_pass.render(
@@ -309,6 +313,14 @@ class Pipeline:
                 first_level=self.detail_first_level,
             )
         return self.output
+
+    def unconverged(self) -> tuple[int, int]:
+        """``(pixels, iterations)`` of the last :meth:`render`: how many pixels' inverse
+        solve stopped short of its tolerance (docs/method.md 4.2), and the Newton steps it
+        had; ``(0, 0)`` when that render did not warp. Waits for the render."""
+        if self._last_iterations is None:
+            return (0, 0)
+        return (self.warp_pass.unconverged(), self._last_iterations)
 
     def read(self) -> np.ndarray:
         """Read the output back: uint8 (H, W, C) with the input's channel count."""

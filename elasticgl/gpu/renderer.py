@@ -29,6 +29,7 @@ import moderngl
 import numpy as np
 
 from elasticgl.core.controls import ControlVector, FieldStep
+from elasticgl.errors import ConvergenceWarning
 from elasticgl.gpu.gl import ContextUse, renderer_string
 from elasticgl.gpu.pipeline import Pipeline
 
@@ -301,11 +302,26 @@ class Renderer:
 
     def read(self, frame: Frame) -> np.ndarray:
         """Wait for ``frame`` (from :meth:`submit`) and read it back: a new uint8 array
-        of its image's shape. If another call rendered since, it is rendered again."""
+        of its image's shape. If another call rendered since, it is rendered again.
+
+        Warns with :class:`~elasticgl.errors.ConvergenceWarning` when some pixels' inverse
+        warp ran out of Newton steps short of its tolerance (docs/method.md 4.2).
+        """
         with self.current():
             if frame is not self._last:
                 self._draw(frame)
-            return self.pipeline.read()
+            out = self.pipeline.read()
+            failed, steps = self.pipeline.unconverged()
+        if failed:
+            height, width = out.shape[:2]
+            warnings.warn(
+                f"the inverse warp did not converge at {failed} of {width * height} pixels "
+                f"in {steps} Newton steps (residual above 1e-3 px): the picture may be wrong "
+                "there; raise iterations, or weaken or widen the vectors near a fold",
+                ConvergenceWarning,
+                stacklevel=2,
+            )
+        return out
 
     def inverse_map(
         self,

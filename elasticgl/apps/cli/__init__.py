@@ -11,11 +11,14 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+import warnings
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from typing import TextIO
 
 from elasticgl import __version__
 from elasticgl.apps.cli import animate, batch, fit, landmarks, presets, preview, render
-from elasticgl.errors import UserError
+from elasticgl.errors import ConvergenceWarning, UserError
 from elasticgl.io.interrupts import stop_signals_unwind
 
 #: The subcommands, in the order ``elasticgl --help`` lists them.
@@ -36,6 +39,35 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+@contextmanager
+def convergence_warnings_once() -> Iterator[None]:
+    """Print a command's first :class:`ConvergenceWarning` as one ``elasticgl: warning:``
+    line and drop the rest (an animation would repeat it every frame); other warnings
+    are shown as before."""
+    shown = False
+    with warnings.catch_warnings():  # restores the filters and showwarning on exit
+        original = warnings.showwarning
+
+        def show(
+            message: Warning | str,
+            category: type[Warning],
+            filename: str,
+            lineno: int,
+            file: TextIO | None = None,
+            line: str | None = None,
+        ) -> None:
+            nonlocal shown
+            if not issubclass(category, ConvergenceWarning):
+                original(message, category, filename, lineno, file, line)
+            elif not shown:
+                shown = True
+                print(f"elasticgl: warning: {message}", file=sys.stderr)
+
+        warnings.simplefilter("always", ConvergenceWarning)
+        warnings.showwarning = show
+        yield
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status.
 
@@ -46,7 +78,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        with stop_signals_unwind():
+        with stop_signals_unwind(), convergence_warnings_once():
             return int(args.func(args) or 0)
     except UserError as exc:
         print(f"elasticgl: error: {exc}", file=sys.stderr)

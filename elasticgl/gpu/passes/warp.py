@@ -35,10 +35,12 @@ _BINDING = 0
 RECTS_PER_ROW = 256
 # texture units: the image, the field's two textures, the rectangles
 _UNIT_RECTS = 3
+_UNIT_STATUS = 4
 
-#: A program variant: (``"field"``, ``"warp"`` or ``"copy"``, FIELD_FROM_TEXTURE,
-#: OUTPUT_POSITIONS). Colour warps and the copy draw rectangles (rects.vert); the
-#: positions output (for tests) covers the whole target.
+#: A program variant: (``"field"``, ``"warp"``, ``"copy"`` or ``"count"``,
+#: FIELD_FROM_TEXTURE, OUTPUT_POSITIONS). Colour warps, the copy and the count of pixels
+#: that did not converge draw rectangles (rects.vert); the positions output (for tests)
+#: covers the whole target.
 Variant = tuple[str, bool, bool]
 
 #: Every variant the pass can use (for tests/test_gl.py); the first four compile eagerly.
@@ -47,6 +49,7 @@ VARIANTS: tuple[Variant, ...] = (
     ("warp", True, False),
     ("warp", False, False),
     ("copy", False, False),
+    ("count", False, False),
     ("warp", True, True),
     ("warp", False, True),
 )
@@ -59,6 +62,8 @@ def variant_source(key: Variant, capacity: int) -> ProgramSource:
         return "field_splat.vert", "field.frag", {"MAX_CONTROLS": capacity}
     if kind == "copy":
         return "rects.vert", "warp_copy.frag", {"RECTS_PER_ROW": RECTS_PER_ROW}
+    if kind == "count":
+        return "rects.vert", "status_count.frag", {"RECTS_PER_ROW": RECTS_PER_ROW}
     defines: dict[str, int] = {
         "MAX_CONTROLS": capacity,
         "FIELD_FROM_TEXTURE": int(from_texture),
@@ -118,6 +123,13 @@ class WarpPass:
         self._rect_counts = (0, 0)  # (moving, still) rectangles in the texture
         #: the last colour render's tiles: bool (rows, columns), True where the warp ran
         self.moving: np.ndarray | None = None
+        # the colour warp also writes a status texture (1 where the solve stopped short);
+        # one framebuffer (target's colour, status) per target texture, two at most
+        self._status: moderngl.Texture | None = None
+        self._status_fbos: dict[moderngl.Texture, moderngl.Framebuffer] = {}
+        self._query: moderngl.Query | None = None
+        self._counted: int | None = 0  # the last colour render's count, None: not yet
+        self._count_fbo: moderngl.Framebuffer | None = None  # where that render drew
         self.ubo = ctx.buffer(reserve=self.capacity * STD140_BYTES_PER_CONTROL)
         try:
             # the default programs compile now, so errors surface at construction
@@ -259,10 +271,59 @@ class WarpPass:
         if output_positions:
             vao.render(moderngl.TRIANGLES, vertices=3)
             return
-        self._draw_rects(vao, 0, moving, (width, height))
         copy = self._program("copy", False, False)
         _set(copy.program, "neutral", 0)
         self._draw_rects(copy, moving, still, (width, height))
+        self._count_fbo = self._status_target(target)
+        self._count_fbo.use()
+        self._draw_rects(vao, 0, moving, (width, height))
+        target.use()
+        self._counted = None if moving else 0
+
+    def _status_target(self, target: moderngl.Framebuffer) -> moderngl.Framebuffer:
+        """A framebuffer of ``target``'s colour texture and the status texture."""
+        colour = target.color_attachments[0]
+        assert isinstance(colour, moderngl.Texture)
+        if self._status is None or self._status.size != colour.size:
+            self._release_status()
+            self._status = self.ctx.texture(colour.size, 1)
+        fbo = self._status_fbos.get(colour)
+        if fbo is None:
+            if len(self._status_fbos) >= 2:  # the pipeline has two targets at most
+                release(self.ctx, *self._status_fbos.values())
+                self._status_fbos.clear()
+            fbo = self._status_fbos[colour] = self.ctx.framebuffer(
+                color_attachments=[colour, self._status]
+            )
+        return fbo
+
+    def unconverged(self) -> int:
+        """How many pixels of the last colour render stopped short of ``|F| < 1e-3`` px.
+
+        Those pixels ran out of Newton steps (``iterations``) before the residual met the
+        tolerance, even with the damped step (docs/method.md 4.2). Counted on the GPU when
+        first asked (an occlusion query over the moving tiles: it waits for the render).
+        """
+        if self._counted is not None:
+            return self._counted
+        fbo = self._count_fbo
+        assert self._status is not None and fbo is not None
+        if self._query is None:
+            self._query = self.ctx.query(samples=True)
+        vao = self._program("count", False, False)
+        self._status.use(location=_UNIT_STATUS)
+        _set(vao.program, "status", _UNIT_STATUS)
+        mask = fbo.color_mask
+        fbo.color_mask = ((False,) * 4,) * 2  # type: ignore[assignment]  # count, no writes
+        fbo.use()
+        try:
+            with self._query:
+                self._draw_rects(vao, 0, self._rect_counts[0], self._status.size)
+        finally:
+            fbo.color_mask = mask
+            fbo.use()
+        self._counted = int(self._query.samples)
+        return self._counted
 
     def _ensure_rects(self, width: int, height: int, field_step: float | None) -> tuple[int, int]:
         """Classify the tiles for the current vectors and upload their rectangles."""
@@ -322,7 +383,16 @@ class WarpPass:
         """Release every GL object this pass made."""
         self._release_field()
         release(self.ctx, self._rects)
-        self._rects = None
+        # moderngl 5 has no Query.release(): its one query object goes with the context
+        self._rects = self._query = None
         self._rects_key = None
+        self._release_status()
         self.programs.release()
         release(self.ctx, self.ubo)
+
+    def _release_status(self) -> None:
+        release(self.ctx, *self._status_fbos.values(), self._status)
+        self._status_fbos.clear()
+        self._status = None
+        self._count_fbo = None
+        self._counted = 0
