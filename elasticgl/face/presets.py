@@ -50,7 +50,9 @@ Detail levels are counted at the detail photo's own scale: when the alignment ma
 photo by ``m`` (a small face put on a large one), both ``levels`` and ``first_level`` are
 shifted by ``round(log2(m))`` on the target (first_level clamped at 0), so the same bands of
 skin detail are taken whatever the two faces' sizes, and a magnified photo's empty finest
-bands never wipe out the target's own skin texture.
+bands never wipe out the target's own skin texture. Bands coarser than 1/16 IOD on the
+target are never blended (:data:`elasticgl.face.detail.MAX_BAND_IOD`): they carry shading,
+not folds, and a photo of another face, lit otherwise, would leave a blotch there.
 
 A ``goal`` makes a vector adapt to the face it is placed on: on a photo that already
 smiles, "mouth corners to 0.1 IOD below the lips' middle" moves the corners further than on
@@ -63,8 +65,9 @@ angle ``a`` becomes ``180 - a``.
 
 Detail regions are placed on the landmarks *after* the global warp (each landmark moved
 by ``T(y) = y + d(y)``), so a region follows the skin it covers, and the detail photo is
-aligned to those warped landmarks by a similarity over the stable points (eyes, nose,
-brows, upper jaw).
+aligned to those warped landmarks piecewise-affinely over the face mesh
+(:mod:`elasticgl.face.mesh`; docs/method.md E5b); the similarity over the stable points
+(eyes, nose, brows, upper jaw) only sets the level shift below.
 """
 
 from __future__ import annotations
@@ -898,6 +901,8 @@ class Preset:
             image=image,
             source_points=source_pts[list(ALIGN_INDICES)],
             target_points=moved[list(ALIGN_INDICES)],
+            source_landmarks=source_pts,
+            target_landmarks=moved,
             polygons=polygons,
             feather=spec.feather * frame.s,
             levels=spec.levels,
@@ -1042,6 +1047,8 @@ def _make_detail_spec(
     image: np.ndarray,
     source_points: np.ndarray,
     target_points: np.ndarray,
+    source_landmarks: np.ndarray | None = None,
+    target_landmarks: np.ndarray | None = None,
     polygons: list[list[tuple[float, float]]],
     feather: float,
     levels: int,
@@ -1053,7 +1060,9 @@ def _make_detail_spec(
     """The :class:`elasticgl.face.detail.DetailSpec` for placed regions and alignment pairs.
 
     ``levels`` and ``first_level`` are at the source's scale; they are shifted here by
-    ``round(log2(m))``, ``m`` the alignment's magnification (see the module docstring).
+    ``round(log2(m))``, ``m`` the alignment's magnification (see the module docstring),
+    and with the target's landmarks ``levels`` is capped so that no band coarser than
+    :data:`elasticgl.face.detail.MAX_BAND_IOD` is blended (a fold, not a shade).
     """
     from elasticgl.face.detail import DetailSpec, Region
     from elasticgl.face.frame import fit_similarity
@@ -1061,6 +1070,11 @@ def _make_detail_spec(
     magnification = fit_similarity(source_points, target_points).s
     shift = round(math.log2(magnification)) if magnification > 0 else 0
     first_level, levels = max(0, first_level + shift), max(1, levels + shift)
+    if target_landmarks is not None:
+        from elasticgl.face.detail import finest_levels_limit
+        from elasticgl.face.frame import interocular_distance
+
+        levels = min(levels, finest_levels_limit(interocular_distance(target_landmarks)))
     first_level = min(first_level, levels - 1)
 
     regions = []
@@ -1078,6 +1092,8 @@ def _make_detail_spec(
         mode=mode,
         strength=strength,
         first_level=first_level,
+        landmarks_source=source_landmarks,
+        landmarks_target=target_landmarks,
         origin=origin,
     )
 

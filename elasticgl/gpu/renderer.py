@@ -47,7 +47,7 @@ class Renderer:
             raise
         self._closed = False
         # the DetailSpec and image shape whose aligned source and mask the pipeline holds
-        self._detail_key: tuple[DetailSpec, tuple[int, int]] | None = None
+        self._detail_key: tuple[DetailSpec, tuple[int, int], np.ndarray] | None = None
 
     @property
     def gl_renderer(self) -> str:
@@ -179,9 +179,16 @@ class Renderer:
         self.pipeline.set_image(image)
         shape = (int(image.shape[0]), int(image.shape[1]))
         key = self._detail_key
-        if key is None or key[0] is not detail or key[1] != shape:
+        rgb = np.asarray(image)[..., :3]
+        if (
+            key is None
+            or key[0] is not detail
+            or key[1] != shape
+            or not (key[2] is image or np.array_equal(key[2], rgb))
+        ):
             self._detail_key = None
-            aligned, mask = detail.prepare(shape)
+            # the gain is measured on this image: prepare again for another one
+            aligned, mask = detail.prepare(shape, target=rgb)
             self.pipeline.set_detail(
                 aligned,
                 mask,
@@ -189,7 +196,7 @@ class Renderer:
                 mode=detail.mode,
                 first_level=detail.first_level,
             )
-            self._detail_key = (detail, shape)
+            self._detail_key = (detail, shape, rgb.copy())
         self.pipeline.detail_mode = detail.mode
         self.pipeline.detail_first_level = detail.first_level
         self.pipeline.detail_strength = detail.strength * intensity

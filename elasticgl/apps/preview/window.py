@@ -1129,7 +1129,7 @@ class Window:
             use_detail = False  # the detail pass costs several warps on software GL
         if use_detail and self._detail_loaded is not self.detail:
             try:
-                aligned, mask = self.detail.prepare(self.image.shape[:2])
+                aligned, mask = self.detail.prepare(self.image.shape[:2], target=self.image)
                 self.pipeline.set_detail(
                     aligned,
                     mask,
