@@ -157,7 +157,7 @@ def test_from_table_reads_every_key(scene_file):
     assert (defaults.levels, defaults.first_level, defaults.mode, defaults.strength) == (
         1,
         0,
-        "rgb",
+        "luma",  # the default: the detail photo is of another person (docs/method.md E5b)
         1.0,
     )
     assert defaults.regions[0].feather == DEFAULT_FEATHER

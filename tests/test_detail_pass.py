@@ -223,7 +223,7 @@ def face_pair():
     scene = load_scene(data_dir() / "hopper_smile_detail.toml")
     image = read_image(data_dir() / "hopper.jpg")
     spec = scene.detail()
-    aligned, mask = spec.prepare(image.shape[:2])
+    aligned, mask = spec.prepare(image.shape[:2])  # the aligned photo itself (no gain)
     return scene, spec, image, aligned, mask
 
 
@@ -238,7 +238,8 @@ def test_face_pair_matches_the_reference(gl, face_pair, levels, first, mode):
 
 
 def test_render_is_warp_then_detail_and_caches_the_source_pyramids(gl, face_pair):
-    scene, spec, image, aligned, mask = face_pair
+    scene, spec, image, _, _ = face_pair
+    aligned, mask = spec.prepare(image.shape[:2], target=image)  # what render() prepares
     warped = gl.warp(image, scene.controls)
     uploads = gl.pipeline.detail_uploads
     first = gl.render(image, scene.controls, detail=spec)

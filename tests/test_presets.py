@@ -187,8 +187,10 @@ def test_happy_detail_from_the_astronaut_and_skipped_on_herself():
     spec = placed.detail
     assert spec is not None and placed.notes == ()
     assert spec.source.shape == (512, 512, 3)
-    # the astronaut's face is magnified about 1.9x: levels move one band coarser
-    assert (spec.first_level, spec.levels) == (2, 5)
+    # the astronaut's face is magnified about 1.9x: levels move one band coarser (2, 5),
+    # then no band coarser than 1/16 IOD (5.1 px on Hopper's 82 px) is blended
+    assert (spec.first_level, spec.levels) == (2, 3)
+    assert spec.landmarks_source is not None and spec.landmarks_target is not None
     assert len(spec.regions) == 2  # the cheek region and its mirror twin
     assert spec.mode == "luma"
     aligned, mask = spec.prepare(image.shape[:2])

@@ -15,8 +15,9 @@ in :meth:`DetailSpec.prepare` (docs/method.md E5b):
   band energy of the target over its own (:func:`band_gains`), so a lighter, darker,
   softer or harder photo adds its folds at the target's contrast;
 - *validity*: the mask is faded out where the aligned photo is not skin (outside its face
-  outline, inside its eyes and mouth), where mesh triangles fold or stretch too far, and
-  where its band energy is far above the target's (:func:`validity`).
+  outline, inside its eyes and mouth), where mesh triangles fold or stretch too far
+  (:func:`validity`), and where its band energy is far above the target's, or far below
+  (:data:`ENERGY_FADE`).
 
 The prepared source is the target with the photo's gain-equalised bands put in place of
 its own (levels ``first_level .. levels - 1``), so the GPU pass, unchanged, stays a pure
@@ -88,7 +89,9 @@ ENERGY_SIGMA_IOD = 0.3
 
 #: Where the photo's local band energy is this many times the target's (first number)
 #: the transfer starts to fade, and at the second it is off: hair, glasses, a shadow edge
-#: or teeth are far stronger than anything skin has.
+#: or teeth are far stronger than anything skin has. The same holds the other way round
+#: (the target's energy that many times the photo's): there the target has something
+#: the photo has not (a hat, a fringe, glasses), which the transfer would wipe out.
 ENERGY_FADE = (4.0, 8.0)
 
 #: A mesh triangle stretched or squashed by more than the first factor (against the
@@ -771,7 +774,8 @@ class DetailSpec:
         for l in range(self.first_level, self.levels):
             gain, ratio = gains[l], ratios[l]
             assert gain is not None and ratio is not None
-            fade *= _upsample(1.0 - _smoothstep(*ENERGY_FADE, ratio), shape, l)
+            far = np.maximum(ratio, 1.0 / ratio)  # either way round
+            fade *= _upsample(1.0 - _smoothstep(*ENERGY_FADE, far), shape, l)
             if self.mode == "rgb":
                 gain = gain[..., None]
             change[l] = gain * bands_a[l] - bands_t[l]
@@ -821,9 +825,9 @@ def gaussian_blur(image: np.ndarray, sigma: float) -> np.ndarray:
         return a.copy()
 
     def matrix(n: int) -> np.ndarray:
-        offsets = np.arange(n)[:, None] - np.arange(n)[None, :]
-        with np.errstate(under="ignore"):
-            k = np.exp(-0.5 * (offsets / sigma) ** 2)
+        offsets = (np.arange(n)[:, None] - np.arange(n)[None, :]) / sigma
+        near = np.abs(offsets) < 8.0  # beyond 8 sigma the weight is below 1e-14: 0
+        k = np.where(near, np.exp(-0.5 * np.where(near, offsets, 0.0) ** 2), 0.0)
         return k / k.sum(axis=1, keepdims=True)
 
     return matrix(a.shape[0]) @ a @ matrix(a.shape[1]).T
