@@ -294,3 +294,32 @@ def test_coarse_bands_are_capped_by_the_iod():
     assert finest_levels_limit(64.0) == 3  # level 2 is 4 px = 1/16 IOD
     assert finest_levels_limit(128.0) == 4
     assert finest_levels_limit(5.0) == 1
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+@pytest.mark.gl
+def test_cli_detail_landmarks_gives_the_photo_its_own_points(tmp_path, capsys):
+    import json
+
+    from elasticgl.apps.cli import main
+    from elasticgl.face.landmarks import bundled_faces
+    from elasticgl.io.images import read_image
+
+    photo, points_file = bundled_faces()["astronaut"]
+    base = ["render", "--preset", "fear", "--detail", str(photo)]
+    assert main([*base, "-o", str(tmp_path / "bundled.png")]) == 0
+    assert main([*base, "--detail-landmarks", str(points_file), "-o", str(tmp_path / "given.png")]) == 0
+    np.testing.assert_array_equal(read_image(tmp_path / "given.png"), read_image(tmp_path / "bundled.png"))
+    moved = json.loads(points_file.read_text())
+    moved["landmarks"] = [[x + 6.0, y] for x, y in moved["landmarks"]]
+    (tmp_path / "moved.json").write_text(json.dumps(moved))
+    assert main([*base, "--detail-landmarks", str(tmp_path / "moved.json"), "-o", str(tmp_path / "m.png")]) == 0
+    assert not np.array_equal(read_image(tmp_path / "m.png"), read_image(tmp_path / "bundled.png"))
+
+    capsys.readouterr()
+    status = main(["render", "--preset", "fear", "--detail-landmarks", str(points_file),
+                   "-o", str(tmp_path / "x.png")])
+    err = capsys.readouterr().err
+    assert status == 2 and err.count("\n") == 1 and "--detail-landmarks" in err

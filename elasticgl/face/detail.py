@@ -16,8 +16,9 @@ in :meth:`DetailSpec.prepare` (docs/method.md E5b):
   softer or harder photo adds its folds at the target's contrast;
 - *validity*: the mask is faded out where the aligned photo is not skin (outside its face
   outline, inside its eyes and mouth), where mesh triangles fold or stretch too far
-  (:func:`validity`), and where its band energy is far above the target's, or far below
-  (:data:`ENERGY_FADE`).
+  (:func:`validity`), where its band energy is far above the target's, or far below
+  (:data:`ENERGY_FADE`), and where the target's is far above its own skin's
+  (:data:`SKIN_FADE`: a hat, hair, glasses).
 
 The prepared source is the target with the photo's gain-equalised bands put in place of
 its own (levels ``first_level .. levels - 1``), so the GPU pass, unchanged, stays a pure
@@ -93,6 +94,14 @@ ENERGY_SIGMA_IOD = 0.3
 #: (the target's energy that many times the photo's): there the target has something
 #: the photo has not (a hat, a fringe, glasses), which the transfer would wipe out.
 ENERGY_FADE = (4.0, 8.0)
+
+#: Where the target's local band energy is this many times its typical skin's (the median
+#: over the valid face) the transfer starts to fade, at the second it is off: the target
+#: has something there that is not skin at that band (a hat, hair, glasses, the
+#: background), which replacing the band would wipe out. Measured on the development
+#: faces: skin in the detail regions stays below 2 (99th percentile), a knitted hat with
+#: coins on the forehead is at 2.2-3.4.
+SKIN_FADE = (2.0, 3.0)
 
 #: A mesh triangle stretched or squashed by more than the first factor (against the
 #: faces' overall scale) starts to fade, at the second it is off; folded ones are off.
@@ -731,18 +740,20 @@ class DetailSpec:
                 image, self.landmarks_source, self.landmarks_target - offset, sub_shape
             )
             feather = VALIDITY_FEATHER_IOD * scale
-            sub_mask = sub_mask * validity(
+            skin = validity(
                 self.landmarks_source, self.landmarks_target - offset, index, feather=feather
             )
+            sub_mask = sub_mask * skin
         else:
             aligned = align_source(
                 image, self.points_source, self.points_target - offset, sub_shape, rounded=False
             )
+            skin = sub_mask  # no landmarks: the regions stand for the face's skin
         if target is None:
             source = np.zeros((*target_shape, 3), np.uint8)
             source[box] = _to_uint8(aligned)
         else:
-            prepared, fade = self._equalise(aligned, target[box].astype(np.float64))
+            prepared, fade = self._equalise(aligned, target[box].astype(np.float64), skin)
             source = target.copy()
             source[box] = _to_uint8(prepared)
             sub_mask = sub_mask * fade
@@ -751,18 +762,22 @@ class DetailSpec:
         return source, mask
 
     def _equalise(
-        self, aligned: np.ndarray, target: np.ndarray
+        self, aligned: np.ndarray, target: np.ndarray, skin: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """(target with the aligned photo's gain-equalised bands in place, energy fade)."""
+        """(target with the aligned photo's gain-equalised bands in place, energy fade).
+
+        ``skin`` (H, W) in [0, 1] says where the target's typical skin energy is taken.
+        """
+        from elasticgl.core.reference import gaussian_pyramid
+
         shape = target.shape[:2]
         luma_t, luma_a = target @ LUMA_WEIGHTS, aligned @ LUMA_WEIGHTS
+        sigma = ENERGY_SIGMA_IOD * self.face_scale()
         gains, ratios = band_gains(
-            luma_a,
-            luma_t,
-            levels=self.levels,
-            first_level=self.first_level,
-            sigma=ENERGY_SIGMA_IOD * self.face_scale(),
+            luma_a, luma_t, levels=self.levels, first_level=self.first_level, sigma=sigma
         )
+        bands_ty = laplacian_pyramid(luma_t, self.levels)
+        skin_levels = gaussian_pyramid(skin, self.levels)
         fade = np.ones(shape)
         if self.mode == "luma":
             bands_a = laplacian_pyramid(luma_a, self.levels)
@@ -775,7 +790,13 @@ class DetailSpec:
             gain, ratio = gains[l], ratios[l]
             assert gain is not None and ratio is not None
             far = np.maximum(ratio, 1.0 / ratio)  # either way round
-            fade *= _upsample(1.0 - _smoothstep(*ENERGY_FADE, far), shape, l)
+            keep = 1.0 - _smoothstep(*ENERGY_FADE, far)
+            sure = skin_levels[l] > 0.9
+            if sure.any():
+                e_t = band_energy(bands_ty[l], max(sigma / 2**l, 3.0))
+                typical = max(float(np.median(e_t[sure])), ENERGY_FLOOR)
+                keep = keep * (1.0 - _smoothstep(*SKIN_FADE, e_t / typical))
+            fade *= _upsample(keep, shape, l)
             if self.mode == "rgb":
                 gain = gain[..., None]
             change[l] = gain * bands_a[l] - bands_t[l]

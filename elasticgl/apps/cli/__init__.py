@@ -168,6 +168,13 @@ def _add_expression_options(p: argparse.ArgumentParser) -> None:
         "(its landmarks bundled or detected) instead of the preset's own",
     )
     p.add_argument(
+        "--detail-landmarks",
+        type=Path,
+        metavar="FILE",
+        help="with --detail: the detail photo's own 68 landmarks (JSON or CK+ text) instead "
+        "of bundled or detected ones",
+    )
+    p.add_argument(
         "--iterations",
         type=_steps,
         default=None,
@@ -211,7 +218,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
         scene_image = load_scene(scene_path).image  # the photo the scene was made for
         if scene_image is not None:
             image_path = scene_image
-    inputs = (image_path, scene_path, args.landmarks, args.detail)
+    inputs = (image_path, scene_path, args.landmarks, args.detail, args.detail_landmarks)
     overlay_path: Path | None = args.overlay_to
     check_output(args.output)
     check_not_input(args.output, *inputs)
@@ -247,6 +254,8 @@ def _check_expression_options(args: argparse.Namespace) -> None:
                 raise UserError(f"--{flag} needs --preset")
         if args.face != 0:
             raise UserError("--face needs --preset")
+    if args.detail_landmarks is not None and args.detail is None:
+        raise UserError("--detail-landmarks gives the --detail photo's points: it needs --detail")
 
 
 def _expression_for(args: argparse.Namespace, image_path: Path, image):  # type: ignore[no-untyped-def]
@@ -358,7 +367,9 @@ def _cmd_batch(args: argparse.Namespace) -> int:
                 "rename one or render them separately"
             )
         check_output(out)
-        check_not_input(out, image_path, args.controls, args.landmarks, args.detail)
+        check_not_input(
+            out, image_path, args.controls, args.landmarks, args.detail, args.detail_landmarks
+        )
         outputs[out] = image_path
     failures = 0
     with (
@@ -397,6 +408,7 @@ def _place_preset(args: argparse.Namespace, image_path: Path, image):  # type: i
         points,
         intensity=args.intensity,
         detail_photo=args.detail,
+        detail_landmarks=args.detail_landmarks,
         image_path=image_path,
         use_detail=not args.no_detail,
     )
