@@ -33,6 +33,7 @@ from elasticgl.face.landmarks import bundled_faces, landmarks_for_image
 from elasticgl.face.presets import list_presets
 from elasticgl.io.images import read_image, write_image
 
+
 def _dev_faces() -> Path:
     """``shared/faces`` beside the checkout (or beside the folder of its worktrees)."""
     root = Path(__file__).resolve().parents[1]

@@ -37,10 +37,10 @@ FOLD_FROM = LANDMARKS[31] + np.array([-0.12, 0.02]) * IOD
 FOLD_TO = LANDMARKS[48] + np.array([-0.1, 0.06]) * IOD
 CHEEK = np.array(
     [
-        FOLD_FROM + [-0.25 * IOD, -0.1 * IOD],
-        FOLD_FROM + [0.12 * IOD, -0.1 * IOD],
-        FOLD_TO + [0.12 * IOD, 0.1 * IOD],
-        FOLD_TO + [-0.25 * IOD, 0.1 * IOD],
+        FOLD_FROM + np.array([-0.25 * IOD, -0.1 * IOD]),
+        FOLD_FROM + np.array([0.12 * IOD, -0.1 * IOD]),
+        FOLD_TO + np.array([0.12 * IOD, 0.1 * IOD]),
+        FOLD_TO + np.array([-0.25 * IOD, 0.1 * IOD]),
     ]
 )
 
@@ -98,7 +98,11 @@ def transfer(target: np.ndarray, detail: DetailSpec, *, gain: bool = True) -> np
     """The reference transfer of a prepared detail onto ``target``: float64 luma (H, W)."""
     source, mask = detail.prepare(target.shape[:2], target=target if gain else None)
     out = ref.transfer_detail(
-        target, source, mask, levels=detail.levels, mode=detail.mode,
+        target,
+        source,
+        mask,
+        levels=detail.levels,
+        mode=detail.mode,
         first_level=detail.first_level,
     )
     return out @ ref.LUMA_WEIGHTS
@@ -128,8 +132,12 @@ def test_mesh_triangulates_the_canonical_face_without_folds():
     for i, j, k in tri[:40]:
         (ax, ay), (bx, by), (cx, cy) = nodes[[i, j, k]]
         d = 2 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by))
-        ux = ((ax**2 + ay**2) * (by - cy) + (bx**2 + by**2) * (cy - ay) + (cx**2 + cy**2) * (ay - by)) / d
-        uy = ((ax**2 + ay**2) * (cx - bx) + (bx**2 + by**2) * (ax - cx) + (cx**2 + cy**2) * (bx - ax)) / d
+        ux = (
+            (ax**2 + ay**2) * (by - cy) + (bx**2 + by**2) * (cy - ay) + (cx**2 + cy**2) * (ay - by)
+        ) / d
+        uy = (
+            (ax**2 + ay**2) * (cx - bx) + (bx**2 + by**2) * (ax - cx) + (cx**2 + cy**2) * (bx - ax)
+        ) / d
         r2 = (ax - ux) ** 2 + (ay - uy) ** 2
         inside = (nodes[:, 0] - ux) ** 2 + (nodes[:, 1] - uy) ** 2 < r2 * (1 - 1e-9)
         assert not inside.any()
@@ -141,7 +149,9 @@ def test_piecewise_map_is_exact_at_the_nodes_and_for_an_affine_map():
     affine = np.array([[1.1, 0.2], [-0.1, 0.9]])
     nodes_t = mesh.face_nodes(LANDMARKS)
     nodes_s = nodes_t @ affine.T + np.array([5.0, -3.0])
-    positions, index = mesh.piecewise_affine_map(nodes_s, nodes_t, mesh.face_triangles(), (SIZE, SIZE))
+    positions, index = mesh.piecewise_affine_map(
+        nodes_s, nodes_t, mesh.face_triangles(), (SIZE, SIZE)
+    )
     covered = index >= 0
     assert covered.mean() > 0.5
     centres = np.stack(np.meshgrid(np.arange(SIZE) + 0.5, np.arange(SIZE) + 0.5), axis=-1)
@@ -150,18 +160,20 @@ def test_piecewise_map_is_exact_at_the_nodes_and_for_an_affine_map():
 
 
 def test_validity_is_off_outside_the_face_in_the_eyes_and_for_folded_triangles():
-    _, index = align_source_mesh(rgb(skin(np.random.default_rng(1))), LANDMARKS, LANDMARKS, (SIZE, SIZE))
+    _, index = align_source_mesh(
+        rgb(skin(np.random.default_rng(1))), LANDMARKS, LANDMARKS, (SIZE, SIZE)
+    )
     v = validity(LANDMARKS, LANDMARKS, index, feather=3.0)
-    cheek = np.round(FOLD_FROM + [-0.1 * IOD, 0.1 * IOD]).astype(int)
+    cheek = np.round(FOLD_FROM + np.array([-0.1 * IOD, 0.1 * IOD])).astype(int)
     eye = np.round(LANDMARKS[36:42].mean(axis=0)).astype(int)
     assert v[cheek[1], cheek[0]] > 0.99
     assert v[eye[1], eye[0]] == 0.0
     assert v[2, 2] == 0.0 and v[SIZE - 3, SIZE - 3] == 0.0
     # the source's mouth corner pulled across the nose folds its triangles: off there
     bent = LANDMARKS.copy()
-    bent[48] = LANDMARKS[31] + [0.0, -0.1 * IOD]
+    bent[48] = LANDMARKS[31] + np.array([0.0, -0.1 * IOD])
     v_bent = validity(bent, LANDMARKS, index, feather=3.0)
-    corner = np.round(LANDMARKS[48] + [-0.05 * IOD, -0.1 * IOD]).astype(int)
+    corner = np.round(LANDMARKS[48] + np.array([-0.05 * IOD, -0.1 * IOD])).astype(int)
     assert v_bent[corner[1], corner[0]] < 0.05 < v[corner[1], corner[0]]
 
 
@@ -265,10 +277,18 @@ def test_a_source_turned_30_degrees_lands_its_fold_on_the_nasolabial_line(rng):
 
     # one similarity (the scene path) misses the line
     pick = [36, 45, 30, 48, 54]
-    similar = DetailSpec(source, landmarks_source[pick], LANDMARKS[pick], (Region(CHEEK, 4.0),),
-                         levels=3, mode="luma")
+    similar = DetailSpec(
+        source,
+        landmarks_source[pick],
+        LANDMARKS[pick],
+        (Region(CHEEK, 4.0),),
+        levels=3,
+        mode="luma",
+    )
     src_sim, mask_sim = similar.prepare(target.shape[:2], target=target)
-    missed = ref.transfer_detail(target, src_sim, mask_sim, levels=3, mode="luma") @ ref.LUMA_WEIGHTS
+    missed = (
+        ref.transfer_detail(target, src_sim, mask_sim, levels=3, mode="luma") @ ref.LUMA_WEIGHTS
+    )
     assert depth_on(missed - target_y, FOLD_FROM, FOLD_TO) < 0.6 * on_line
 
 
@@ -310,16 +330,41 @@ def test_cli_detail_landmarks_gives_the_photo_its_own_points(tmp_path, capsys):
     photo, points_file = bundled_faces()["astronaut"]
     base = ["render", "--preset", "fear", "--detail", str(photo)]
     assert main([*base, "-o", str(tmp_path / "bundled.png")]) == 0
-    assert main([*base, "--detail-landmarks", str(points_file), "-o", str(tmp_path / "given.png")]) == 0
-    np.testing.assert_array_equal(read_image(tmp_path / "given.png"), read_image(tmp_path / "bundled.png"))
+    assert (
+        main([*base, "--detail-landmarks", str(points_file), "-o", str(tmp_path / "given.png")])
+        == 0
+    )
+    np.testing.assert_array_equal(
+        read_image(tmp_path / "given.png"), read_image(tmp_path / "bundled.png")
+    )
     moved = json.loads(points_file.read_text())
     moved["landmarks"] = [[x + 6.0, y] for x, y in moved["landmarks"]]
     (tmp_path / "moved.json").write_text(json.dumps(moved))
-    assert main([*base, "--detail-landmarks", str(tmp_path / "moved.json"), "-o", str(tmp_path / "m.png")]) == 0
+    assert (
+        main(
+            [
+                *base,
+                "--detail-landmarks",
+                str(tmp_path / "moved.json"),
+                "-o",
+                str(tmp_path / "m.png"),
+            ]
+        )
+        == 0
+    )
     assert not np.array_equal(read_image(tmp_path / "m.png"), read_image(tmp_path / "bundled.png"))
 
     capsys.readouterr()
-    status = main(["render", "--preset", "fear", "--detail-landmarks", str(points_file),
-                   "-o", str(tmp_path / "x.png")])
+    status = main(
+        [
+            "render",
+            "--preset",
+            "fear",
+            "--detail-landmarks",
+            str(points_file),
+            "-o",
+            str(tmp_path / "x.png"),
+        ]
+    )
     err = capsys.readouterr().err
     assert status == 2 and err.count("\n") == 1 and "--detail-landmarks" in err

@@ -725,7 +725,7 @@ class DetailSpec:
         # there fall where they fall on the whole image; outside it the source is the
         # target (with one) or 0 (without), under a zero mask.
         scale = self.face_scale()
-        margin = 2 ** (self.levels + 2) + 2 + int(math.ceil(ENERGY_SIGMA_IOD * scale))
+        margin = 2 ** (self.levels + 2) + 2 + math.ceil(ENERGY_SIGMA_IOD * scale)
         box = _support_box(mask, margin=margin, grid=2**self.levels)
         if box is None:
             empty = target.copy() if target is not None else np.zeros((*target_shape, 3), np.uint8)
@@ -810,9 +810,7 @@ def _to_uint8(image: np.ndarray) -> np.ndarray:
     return np.clip(np.round(image), 0, 255).astype(np.uint8)
 
 
-def _support_box(
-    mask: np.ndarray, *, margin: int, grid: int = 1
-) -> tuple[slice, slice] | None:
+def _support_box(mask: np.ndarray, *, margin: int, grid: int = 1) -> tuple[slice, slice] | None:
     """(rows, columns) of the nonzero pixels of ``mask`` grown by ``margin``, its start on
     multiples of ``grid``, clipped to the mask; None if the mask is all 0."""
     rows = np.flatnonzero(np.any(mask > 0, axis=1))
@@ -918,7 +916,7 @@ def detail_change(
     sigma = interocular_distance(landmarks) / 8.0
     rows, cols = face_box(landmarks, diff.shape)
     # blur a window 3 sigma wider than the box: the box's values are then exact
-    pad = int(math.ceil(3 * sigma))
+    pad = math.ceil(3 * sigma)
     r0, r1 = max(rows.start - pad, 0), min(rows.stop + pad, diff.shape[0])
     c0, c1 = max(cols.start - pad, 0), min(cols.stop + pad, diff.shape[1])
     window = diff[r0:r1, c0:c1]

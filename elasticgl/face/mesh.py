@@ -66,7 +66,9 @@ def signed_areas(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     on screen (counter-clockwise in x-right, y-up terms, the usual positive orientation
     with y flipped)."""
     a, b, c = (points[triangles[:, k]] for k in range(3))
-    return 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+    return 0.5 * (
+        (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+    )
 
 
 def delaunay(points: np.ndarray) -> np.ndarray:
@@ -81,7 +83,11 @@ def delaunay(points: np.ndarray) -> np.ndarray:
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     centre, span = (lo + hi) / 2, float(np.max(hi - lo)) or 1.0
     big = np.array(
-        [centre + [-20 * span, -20 * span], centre + [20 * span, -20 * span], centre + [0, 20 * span]]
+        [
+            centre + np.array([-20 * span, -20 * span]),
+            centre + np.array([20 * span, -20 * span]),
+            centre + np.array([0, 20 * span]),
+        ]
     )
     all_pts = np.concatenate([pts, big])
     triangles: list[tuple[int, int, int]] = [(n, n + 1, n + 2)]
@@ -89,8 +95,16 @@ def delaunay(points: np.ndarray) -> np.ndarray:
     def circle(t: tuple[int, int, int]) -> tuple[float, float, float]:
         (ax, ay), (bx, by), (cx, cy) = all_pts[list(t)]
         d = 2 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by))
-        ux = ((ax * ax + ay * ay) * (by - cy) + (bx * bx + by * by) * (cy - ay) + (cx * cx + cy * cy) * (ay - by)) / d
-        uy = ((ax * ax + ay * ay) * (cx - bx) + (bx * bx + by * by) * (ax - cx) + (cx * cx + cy * cy) * (bx - ax)) / d
+        ux = (
+            (ax * ax + ay * ay) * (by - cy)
+            + (bx * bx + by * by) * (cy - ay)
+            + (cx * cx + cy * cy) * (ay - by)
+        ) / d
+        uy = (
+            (ax * ax + ay * ay) * (cx - bx)
+            + (bx * bx + by * by) * (ax - cx)
+            + (cx * cx + cy * cy) * (bx - ax)
+        ) / d
         return ux, uy, (ax - ux) ** 2 + (ay - uy) ** 2
 
     circles = {triangles[0]: circle(triangles[0])}
