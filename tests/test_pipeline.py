@@ -64,7 +64,7 @@ def test_use_detail_prepares_once_per_spec_and_shape(gl, scene_and_image, monkey
     monkeypatch.setattr(
         type(spec),
         "prepare",
-        lambda self, shape: prepared.append(shape) or real_prepare(self, shape),
+        lambda self, shape, **kw: prepared.append(shape) or real_prepare(self, shape, **kw),
     )
     pipeline.set_image(image)
     shape = image.shape[:2]
@@ -86,6 +86,10 @@ def test_use_detail_prepares_once_per_spec_and_shape(gl, scene_and_image, monkey
     pipeline.set_detail(aligned, mask, levels=1)
     pipeline.use_detail(spec, shape)
     assert pipeline.detail_pass.builds == builds + 5
+    # another image of the same shape: the gain is measured on it, so prepared again
+    pipeline.set_image(255 - image)
+    pipeline.use_detail(spec, shape)
+    assert pipeline.detail_pass.builds == builds + 6 and len(prepared) == 6
 
 
 def test_render_frame_is_the_still_render(gl, scene_and_image):

@@ -52,6 +52,7 @@ class Pipeline:
         self._image: np.ndarray | None = None  # a read-only copy of what `source` holds
         #: statistic: how many times image data went to the GPU (tests and benches count it)
         self.uploads = 0
+        self._image_version = 0  # which upload `source` holds (the detail's gain depends on it)
         self.detail_pass: DetailPass | None = None  # made on the first set_detail()
         self.detail_mode = "rgb"
         self.detail_first_level = 0
@@ -60,7 +61,8 @@ class Pipeline:
         self._warped_fbo: moderngl.Framebuffer | None = None
         # the (spec, (H, W)) whose aligned source and mask the detail pass holds, if any;
         # the spec is kept (not only its id) so that its id cannot be reused meanwhile
-        self._detail_key: tuple[DetailSpec, tuple[int, int]] | None = None
+        # the spec, image shape and image upload the prepared detail source was made for
+        self._detail_key: tuple[DetailSpec, tuple[int, int], int] | None = None
         #: statistic: how many times a detail source was uploaded (:meth:`set_detail`)
         self.detail_uploads = 0
 
@@ -130,6 +132,7 @@ class Pipeline:
         self._image = kept
         self.components = components
         self.uploads += 1
+        self._image_version += 1
 
     def set_controls(self, controls: Sequence[ControlVector]) -> None:
         """Set the control vectors (uploaded only when they change)."""
@@ -199,8 +202,9 @@ class Pipeline:
     def use_detail(self, spec: DetailSpec, shape: tuple[int, int]) -> None:
         """Make ``spec``, prepared for an image of ``shape = (H, W)``, the detail source.
 
-        ``spec.prepare(shape)`` (align the source, draw the mask) and the pyramids run only
-        when ``(spec, shape)`` differs from the last call: specs are compared by identity
+        ``spec.prepare(shape, target=image)`` (align the source, even out its bands against
+        the current image's, draw the mask) and the pyramids run only when ``(spec, shape,
+        image)`` differs from the last call: specs are compared by identity
         (a :class:`~elasticgl.face.detail.DetailSpec` is frozen; a new spec, e.g. from
         ``with_strength()``, is prepared again). The mode and first level are the spec's;
         the strength is set per frame (:attr:`detail_strength`, :meth:`render_frame`).
@@ -212,8 +216,18 @@ class Pipeline:
         """
         shape = (int(shape[0]), int(shape[1]))
         key = self._detail_key
-        if key is None or key[0] is not spec or key[1] != shape or not self.has_detail:
-            aligned, mask = spec.prepare(shape)
+        image = self._image if self._image is not None and self._image.shape[:2] == shape else None
+        version = self._image_version if image is not None else -1
+        if (
+            key is None
+            or key[0] is not spec
+            or key[1] != shape
+            or key[2] != version
+            or not self.has_detail
+        ):
+            # the gain is measured on the image the detail goes onto
+            target = None if image is None else image[..., :3]
+            aligned, mask = spec.prepare(shape, target=target)
             self.set_detail(
                 aligned,
                 mask,
@@ -222,7 +236,7 @@ class Pipeline:
                 strength=spec.strength,
                 first_level=spec.first_level,
             )
-            self._detail_key = (spec, shape)
+            self._detail_key = (spec, shape, version)
         self.detail_mode = spec.mode
         self.detail_first_level = spec.first_level
 

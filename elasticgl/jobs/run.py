@@ -81,7 +81,15 @@ def _check_outputs(spec: JobSpec, items: list[Item]) -> None:
             seen[name] = item
         inp = spec.inputs[item.input]
         path = spec.output / out
-        check_not_input(path, inp.path, spec.controls, inp.landmarks, spec.detail, *protected)
+        check_not_input(
+            path,
+            inp.path,
+            spec.controls,
+            inp.landmarks,
+            spec.detail,
+            spec.detail_landmarks,
+            *protected,
+        )
     for item in items:  # only once every name is known to be good: the folders
         folder = (spec.output / item.output).parent
         if not folder.is_dir():

@@ -56,6 +56,7 @@ JOB_KEYS = (
     "landmarks",
     "face",
     "detail",
+    "detail_landmarks",
     "no_detail",
     "detail_strength",
     "iterations",
@@ -114,6 +115,7 @@ class JobSpec:
     flo: bool = False
     manifest: bool | None = None
     detail: Path | None = None
+    detail_landmarks: Path | None = None
     no_detail: bool = False
     detail_strength: float | None = None
     iterations: int | None = None
@@ -497,7 +499,7 @@ def load_job(
         table = dict(load_toml(path, what="job file"))
         check_keys(table, JOB_KEYS, where=str(path))
         base = path.parent
-        for key in ("output", "controls", "detail", "landmarks"):
+        for key in ("output", "controls", "detail", "detail_landmarks", "landmarks"):
             if isinstance(table.get(key), str):
                 table[key] = base / table[key]
         if isinstance(table.get("presets"), str):
@@ -561,6 +563,7 @@ def load_job(
         if table.get("manifest") is None
         else _bool(table["manifest"], "manifest", where),
         detail=_path(table.get("detail")),
+        detail_landmarks=_path(table.get("detail_landmarks")),
         no_detail=_bool(table.get("no_detail", False), "no_detail", where),
         detail_strength=table.get("detail_strength"),
         iterations=table.get("iterations"),
@@ -584,6 +587,8 @@ def _check(spec: JobSpec, where: str) -> None:
         raise UserError(
             f"{where}: --variants {spec.variants} needs --jitter SPREAD (or they are equal)"
         )
+    if spec.detail_landmarks is not None and spec.detail is None:
+        raise UserError("--detail-landmarks gives the --detail photo's points: it needs --detail")
     if spec.flo and not spec.export_field:
         raise UserError("--flo needs --export-field")
     if spec.address is not None and spec.engine != "ray":

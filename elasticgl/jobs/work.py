@@ -208,6 +208,7 @@ class Worker:
                     points,
                     intensity=s * weight if len(parts) > 1 else s,
                     detail_photo=spec.detail,
+                    detail_landmarks=spec.detail_landmarks,
                     image_path=task.input_path,
                     use_detail=not spec.no_detail,
                 )

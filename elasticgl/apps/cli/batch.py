@@ -145,6 +145,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument(
         "--detail", type=Path, metavar="PHOTO", help="with --preset: the detail photo to use"
     )
+    p.add_argument(
+        "--detail-landmarks",
+        type=Path,
+        metavar="FILE",
+        help="with --detail: the detail photo's own 68 landmarks (JSON or CK+ text)",
+    )
     p.add_argument("--iterations", type=steps, default=None, help="at most this many Newton steps")
     p.add_argument(
         "--field-step",
@@ -192,6 +198,7 @@ _KEYS = (
     "landmarks",
     "face",
     "detail",
+    "detail_landmarks",
     "no_detail",
     "detail_strength",
     "iterations",

@@ -166,6 +166,13 @@ def add_expression_options(p: argparse.ArgumentParser) -> None:
         "(its landmarks bundled or detected) instead of the preset's own",
     )
     p.add_argument(
+        "--detail-landmarks",
+        type=Path,
+        metavar="FILE",
+        help="with --detail: the detail photo's own 68 landmarks (JSON or CK+ text) instead "
+        "of bundled or detected ones",
+    )
+    p.add_argument(
         "--iterations",
         type=steps,
         default=None,
@@ -204,6 +211,8 @@ def check_expression_options(args: argparse.Namespace) -> None:
                 raise UserError(f"--{flag} needs --preset")
         if args.face != 0:
             raise UserError("--face needs --preset")
+    if getattr(args, "detail_landmarks", None) is not None and args.detail is None:
+        raise UserError("--detail-landmarks gives the --detail photo's points: it needs --detail")
 
 
 def expression_for(
@@ -305,6 +314,7 @@ def place_preset(
         points,
         intensity=args.intensity,
         detail_photo=args.detail,
+        detail_landmarks=args.detail_landmarks,
         image_path=image_path,
         use_detail=not args.no_detail,
     )

@@ -79,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
         scene_path,
         args.landmarks,
         args.detail,
+        args.detail_landmarks,
         *preset_input_files(args.preset, detail=args.detail),
     )
     overlay_path: Path | None = args.overlay_to
