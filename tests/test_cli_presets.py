@@ -102,8 +102,12 @@ def test_happy_on_the_astronaut_skips_her_own_detail(tmp_path, capsys):
     astronaut = str(bundled_faces()["astronaut"][0])
     assert main(["render", astronaut, "--preset", "happy", "-o", str(tmp_path / "a.png")]) == 0
     err = capsys.readouterr().err
-    assert err.startswith("elasticgl: warning: happy: detail skipped: the detail photo")
-    assert "is the image itself" in err
+    lines = err.splitlines()
+    assert len(lines) == 2  # she smiles (one line), and her own detail is skipped (one line)
+    assert lines[0].startswith("elasticgl: warning: happy: the face does not start neutral")
+    assert "mouth corners raised" in lines[0]
+    assert lines[1].startswith("elasticgl: warning: happy: detail skipped: the detail photo")
+    assert "is the image itself" in lines[1]
 
 
 def test_neutral_ignores_a_detail_photo_with_a_warning(face, capsys):

@@ -198,7 +198,8 @@ def test_happy_detail_from_the_astronaut_and_skipped_on_herself():
     for kwargs in ({"image_path": astro_path}, {}):  # by path, or by equal landmarks
         on_her = ps.load_preset("happy").place(astro_points, **kwargs)
         assert on_her.detail is None
-        assert len(on_her.notes) == 1 and "detail skipped" in on_her.notes[0]
+        assert len([n for n in on_her.notes if "detail skipped" in n]) == 1
+        assert any("does not start neutral" in n for n in on_her.notes)  # she smiles
     assert ps.load_preset("happy").place(points, use_detail=False).detail is None
 
 

@@ -31,6 +31,11 @@ The file format (TOML, UTF-8)::
     mirror = true                        # also place the left-right twin
     # label = "mouth corner"             # optional, for people and editors
 
+    [check]                              # optional: what `elasticgl check` asks of a render
+    mouth_corner_rise = 0.03             # both corners up by >= 0.03 IOD (a pair name);
+    mouth_width = "+"                    #   "+" / "-": a change of >= 0.008 IOD that way;
+    # nose_lip_distance = -0.02          #   negative: down by >= 0.02 (elasticgl.face.measures)
+
     [detail]                             # optional: the Laplacian-pyramid detail pass
     photo = "astronaut"                  # a bundled face name, or a path relative to the file;
                                          # optional: without it only --detail PHOTO gives one
@@ -65,6 +70,13 @@ Detail regions are placed on the landmarks *after* the global warp (each landmar
 by ``T(y) = y + d(y)``), so a region follows the skin it covers, and the detail photo is
 aligned to those warped landmarks by a similarity over the stable points (eyes, nose,
 brows, upper jaw).
+
+Pose: on a turned face each vector's horizontal lengths (its offset, its push and its sigma,
+across the face in the canonical frame) are scaled by its side's
+:meth:`elasticgl.face.measures.Pose.scale_at`, so the far half of the face gets a
+foreshortened push; a frontal face (estimated yaw under 5 degrees) is not changed at all.
+Placement notes a yaw over 30 degrees, and a face that does not start neutral (smiling,
+mouth open, brows raised: :func:`elasticgl.face.measures.expression_state`).
 """
 
 from __future__ import annotations
@@ -82,12 +94,21 @@ from elasticgl.core.controls import ControlVector
 from elasticgl.errors import UserError
 from elasticgl.face.frame import FIT_WEIGHTS, Similarity, canonical_to_image
 from elasticgl.face.landmarks import MIRROR_INDEX, N_LANDMARKS, bundled_faces
+from elasticgl.face.measures import (
+    YAW_WARN_DEGREES,
+    Pose,
+    Requirement,
+    check_to_table,
+    estimate_pose,
+    expression_state,
+    parse_check,
+)
 from elasticgl.resources import preset_dir
 from elasticgl.io.tomlfile import check_keys, get_number, load_toml
 
 #: The preset file format version this module reads and writes.
 PRESET_VERSION = 1
-TOP_KEYS = ("version", "name", "description", "vector", "detail")
+TOP_KEYS = ("version", "name", "description", "vector", "detail", "check")
 VECTOR_KEYS = (
     "anchor",
     "offset",
@@ -312,14 +333,31 @@ class PresetVector:
         return (replace(self, mirror=False), self.mirrored())
 
     def place(
-        self, points: np.ndarray, frame: Similarity, *, intensity: float = 1.0
+        self,
+        points: np.ndarray,
+        frame: Similarity,
+        *,
+        intensity: float = 1.0,
+        pose: Pose | None = None,
     ) -> ControlVector:
         """This vector (not its twin) in pixels on a face with landmarks ``points``.
 
         ``frame`` is the face's :func:`~elasticgl.face.frame.canonical_to_image`;
-        ``intensity`` scales ``d0``.
+        ``intensity`` scales ``d0``; ``pose`` (:func:`~elasticgl.face.measures.estimate_pose`)
+        foreshortens the horizontal lengths on a turned face's sides (None: none).
         """
-        p1 = self.anchor.position(points) + frame.apply_vectors(np.array(self.offset))
+        from elasticgl.face.frame import CANONICAL_SHAPE
+
+        stretch = np.eye(2)
+        if pose is not None:
+            x = float((self.anchor.position(CANONICAL_SHAPE) + np.array(self.offset))[0])
+            r = pose.scale_at(x)
+            if r != 1.0:
+                c, d = math.cos(frame.angle), math.sin(frame.angle)
+                rot = np.array([[c, -d], [d, c]])
+                stretch = rot @ np.diag([r, 1.0]) @ rot.T
+        anchor = self.anchor.position(points)
+        p1 = anchor + stretch @ frame.apply_vectors(np.array(self.offset))
         goal = None
         if self.goal is not None:
             goal = self.goal.position(points) + frame.apply_vectors(np.array(self.goal_offset))
@@ -344,22 +382,38 @@ class PresetVector:
                         "coincides with its anchor on this face, so it has no direction"
                     )
             angle = math.degrees(math.atan2(-dy, dx))
+        gain = gain_q = 1.0
+        if stretch[0, 1] != 0.0 or stretch[0, 0] != 1.0 or stretch[1, 1] != 1.0:
+            # an angle is a canonical direction: foreshorten it; a 'toward' or 'goal'
+            # direction comes from this face's landmarks, already foreshortened
+            theta = math.radians(angle)
+            if self.angle is not None:
+                u = stretch @ np.array([math.cos(theta), -math.sin(theta)])
+                angle = math.degrees(math.atan2(-u[1], u[0]))
+                theta = math.radians(angle)
+            # lengths along and across the (foreshortened) direction shrink as the
+            # stretch shrinks those directions: 1 / |stretch^-1 u|
+            inverse = np.linalg.inv(stretch)
+            u = np.array([math.cos(theta), -math.sin(theta)])
+            q = np.array([math.sin(theta), math.cos(theta)])
+            gain = 1.0 / float(math.hypot(*(inverse @ u)))
+            gain_q = 1.0 / float(math.hypot(*(inverse @ q)))
         if goal is None:
             assert self.d0 is not None
-            d0 = self.d0 * frame.s
+            d0 = self.d0 * frame.s * gain
         else:
             theta = math.radians(angle)
             along = float((goal - p1) @ np.array([math.cos(theta), -math.sin(theta)]))
             d0 = self.reach * max(0.0, along)
             if self.max_d0 is not None:
-                d0 = min(d0, self.max_d0 * frame.s)
+                d0 = min(d0, self.max_d0 * frame.s * gain)
         return ControlVector(
             float(p1[0]),
             float(p1[1]),
-            self.sigma * frame.s,
+            self.sigma * frame.s * gain,
             d0 * intensity,
             angle=angle,
-            sigma_q=None if self.sigma_q is None else self.sigma_q * frame.s,
+            sigma_q=None if self.sigma_q is None else self.sigma_q * frame.s * gain_q,
         )
 
     def to_table(self) -> dict[str, Any]:
@@ -778,6 +832,7 @@ class Preset:
     vectors : the vectors as written (``mirror`` not yet expanded)
     detail : the ``[detail]`` table, or None
     path : the file it was read from, or None
+    check : the ``[check]`` table's requirements (:func:`elasticgl.face.measures.parse_check`)
     """
 
     name: str
@@ -785,6 +840,7 @@ class Preset:
     vectors: tuple[PresetVector, ...] = ()
     detail: PresetDetail | None = None
     path: Path | None = None
+    check: tuple[Requirement, ...] = ()
 
     @property
     def expanded_vectors(self) -> tuple[PresetVector, ...]:
@@ -800,6 +856,7 @@ class Preset:
         detail_landmarks: np.ndarray | str | os.PathLike[str] | None = None,
         image_path: str | os.PathLike[str] | None = None,
         use_detail: bool = True,
+        pose: bool = True,
     ) -> PlacedExpression:
         """Place the preset on a face.
 
@@ -818,21 +875,44 @@ class Preset:
             (or has the same landmarks) the detail is skipped, with a note.
         use_detail
             False: no detail at all (the CLI's ``--no-detail``).
+        pose
+            Foreshorten the far half's vectors on a turned face (see the module docstring);
+            False places them as on a frontal face.
 
         Returns
         -------
         PlacedExpression
+            Its notes say when the face is turned by more than 30 degrees or does not
+            start neutral (smiling, mouth open, brows raised).
         """
         s = _intensity(intensity)
         pts = np.asarray(landmarks, dtype=np.float64)
         if pts.shape != (N_LANDMARKS, 2) or not np.all(np.isfinite(pts)):
             raise ValueError(f"landmarks must be a finite ({N_LANDMARKS}, 2) array")
         frame = canonical_to_image(pts)
-        controls = tuple(v.place(pts, frame, intensity=s) for v in self.expanded_vectors)
+        face_pose = estimate_pose(pts)
+        controls = tuple(
+            v.place(pts, frame, intensity=s, pose=face_pose if pose else None)
+            for v in self.expanded_vectors
+        )
         sources = tuple(
             (k, twin) for k, vector in enumerate(self.vectors) for twin in range(1 + vector.mirror)
         )
         notes: list[str] = []
+        if self.vectors:
+            if abs(face_pose.yaw) > YAW_WARN_DEGREES:
+                side = "right" if face_pose.yaw > 0 else "left"
+                notes.append(
+                    f"the face is turned about {abs(face_pose.yaw):.0f} degrees (its {side} "
+                    f"half toward the camera), more than {YAW_WARN_DEGREES:.0f}: the far "
+                    "half's pushes are foreshortened, but the expression may read less well"
+                )
+            state = expression_state(pts)
+            if state:
+                notes.append(
+                    f"the face does not start neutral ({', '.join(state)}); this preset is "
+                    "made for a neutral face (its goal vectors move toward its shape)"
+                )
         detail = None
         if use_detail:
             detail = self._place_detail(
@@ -1018,6 +1098,8 @@ class Preset:
             data["vector"] = [v.to_table() for v in self.vectors]
         if self.detail is not None:
             data["detail"] = self.detail.to_table()
+        if self.check:
+            data["check"] = check_to_table(self.check)
         return data
 
 
@@ -1118,7 +1200,8 @@ def parse_preset(data: Mapping[str, Any], *, path: Path) -> Preset:
     detail = None
     if "detail" in data:
         detail = _parse_detail(data["detail"], where=f"{path}: [detail]", base=path.parent)
-    return Preset(name, description, vectors, detail, path)
+    check = parse_check(data["check"], where=f"{path}: [check]") if "check" in data else ()
+    return Preset(name, description, vectors, detail, path, check)
 
 
 def bundled_preset_names() -> list[str]:
@@ -1215,6 +1298,10 @@ def dumps_preset(preset: Preset, *, base: Path | None = None) -> str:
             lines.append("")
             lines.append("[[detail.region]]")
             lines.extend(f"{k} = {_toml_value(v)}" for k, v in region.items())
+    if "check" in data:
+        lines.append("")
+        lines.append("[check]")
+        lines.extend(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in data["check"].items())
     return "\n".join(lines) + "\n"
 
 

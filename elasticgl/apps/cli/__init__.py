@@ -194,6 +194,12 @@ def _add_expression_options(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help="override the detail strength of the scene or preset (0 = none, 1 = full)",
     )
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="with --preset: run 'elasticgl check' on each input and its render (landmarks "
+        "detected on both) and report it; a failed check makes the exit status 1",
+    )
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
@@ -235,6 +241,12 @@ def _cmd_render(args: argparse.Namespace) -> int:
     write_image(args.output, result)
     if overlay_path is not None:
         write_image(overlay_path, draw_controls(image, controls))
+    if args.check:
+        from elasticgl.apps.cli import check
+
+        report = check.check_images(image_path, args.output, preset=args.preset)
+        check.print_report(report)
+        return 0 if report.passed else check.FAIL_STATUS
     return 0
 
 
@@ -242,6 +254,8 @@ def _check_expression_options(args: argparse.Namespace) -> None:
     if args.preset is not None and args.controls is not None:
         raise UserError("give --controls SCENE or --preset NAME|FILE, not both")
     if args.preset is None:
+        if args.check:
+            raise UserError("--check needs --preset (its [check] table says what must move)")
         for flag in ("landmarks", "detail"):
             if getattr(args, flag) is not None:
                 raise UserError(f"--{flag} needs --preset")
@@ -361,6 +375,7 @@ def _cmd_batch(args: argparse.Namespace) -> int:
         check_not_input(out, image_path, args.controls, args.landmarks, args.detail)
         outputs[out] = image_path
     failures = 0
+    checked: list = []  # (image, output, CheckReport or None) with --check
     with (
         open_renderer() as renderer,
         ProgressBar(len(outputs), label="batch", unit="images") as bar,
@@ -370,11 +385,32 @@ def _cmd_batch(args: argparse.Namespace) -> int:
                 image = read_image(image_path)
                 controls, detail = _expression_for(args, image_path, image)
                 check_not_input(out, *_detail_inputs(detail))
-                write_image(out, _render_still(renderer, args, image_path, image, controls, detail))
+                result = _render_still(renderer, args, image_path, image, controls, detail)
+                write_image(out, result)
+                if args.check:
+                    from elasticgl.apps.cli import check
+
+                    report = check.check_images(image_path, out, preset=args.preset)
+                    checked.append((image_path, out, report))
             except UserError as exc:
                 failures += 1
                 print(f"elasticgl: error: {exc}", file=sys.stderr)
+                if args.check:
+                    checked.append((image_path, out, None))
             bar.update()
+    if args.check:
+        from elasticgl.apps.cli import check
+
+        check.write_listing(outdir / check.BATCH_LISTING, checked)
+        failed = [str(i) for i, _, r in checked if r is not None and not r.passed]
+        print(
+            f"elasticgl: check: {len(checked) - failures - len(failed)} of {len(checked)} "
+            f"passed{' (failed: ' + ', '.join(failed) + ')' if failed else ''}; "
+            f"listing in {outdir / check.BATCH_LISTING}",
+            file=sys.stderr,
+        )
+        if failed and not failures:
+            return check.FAIL_STATUS
     if failures:
         print(
             f"elasticgl: {failures} of {len(outputs)} images failed; the others are in {outdir}",
@@ -890,6 +926,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_preview(sub)
     _add_animate(sub)
     _add_fit(sub)
+    from elasticgl.apps.cli import check
+
+    check.add_parser(sub)
     return parser
 
 

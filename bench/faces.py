@@ -1,0 +1,243 @@
+"""Every preset on every face: the manipulation check, the blotch figure, fold margins and a
+contact sheet.
+
+    python bench/faces.py [--out DIR] [--faces king,hopper,...] [--presets happy,sad,...]
+                          [--zoom 2]
+
+Faces: the development portraits in ../shared/faces/*.jpg (beside the checkout) and the two
+bundled faces (hopper, astronaut, with their landmark files). For each face and preset it
+renders what ``elasticgl render FACE --preset NAME`` writes (landmarks detected with dlib,
+bundled for the two sample faces) and prints:
+
+- the ``elasticgl check`` verdict (landmarks re-detected on the input and on the render) and
+  the key changes in IOD: mean corner rise, mouth width, opening, mean inner and outer brow
+  height, mean eye aperture, nose-to-lip distance;
+- the blotch figure of the detail pass, for presets that carry detail: the render with
+  detail minus the render without (luma), blurred with a Gaussian of sigma = IOD / 8, its
+  99th percentile of |.| inside the face box (the landmarks' bounding box), in grey levels
+  of 255; and the fine-band change beside it (the same percentile of the unblurred
+  difference minus the blurred one), which a wrinkle transfer should keep visible;
+- the fold margin: the first intensity, in steps of 0.1 from 1.1 up to 2.0, at which the
+  warp folds (``>2.0``: none up to 2.0); intensity 1 must not fold.
+
+It writes DIR/contact_sheet.png (faces x presets, labelled face crops) and, per face,
+DIR/<face>_zoom.png (the same crops at --zoom times the size) to judge by eye, and
+DIR/check.json with every report. Needs the landmarks and bench extras (dlib, OpenCV).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+
+from elasticgl import Renderer, find_folds
+from elasticgl.face.frame import canonical_to_image, interocular_distance
+from elasticgl.face.landmarks import bundled_faces, detect_landmarks, load_landmarks
+from elasticgl.face.measures import check_expression
+from elasticgl.face.presets import bundled_preset_names, load_preset
+from elasticgl.io.images import read_image, write_image
+
+ROOT = Path(__file__).resolve().parents[1]
+#: The development portraits: ../shared/faces beside the checkout (a worktree one level
+#: deeper finds them one folder further up).
+DEV_FACES = next(
+    (
+        p
+        for p in (ROOT.parent / "shared" / "faces", ROOT.parents[1] / "shared" / "faces")
+        if p.is_dir()
+    ),
+    ROOT.parent / "shared" / "faces",
+)
+PRESETS = ("neutral", "happy", "sad", "surprise", "anger", "fear", "disgust")
+#: Face crop of the sheet (width, height), and its box in canonical IOD units.
+TILE = (180, 216)
+CROP_X, CROP_Y = (-1.5, 1.5), (-1.25, 2.35)
+
+
+def faces() -> dict[str, tuple[Path, np.ndarray]]:
+    """name -> (image path, landmarks): development faces (detected), then the bundled."""
+    out: dict[str, tuple[Path, np.ndarray]] = {}
+    for path in sorted(DEV_FACES.glob("*.jpg")):
+        out[path.stem] = (path, detect_landmarks(read_image(path)))
+    for name, (image, points) in bundled_faces().items():
+        out[name] = (image, load_landmarks(points))
+    return out
+
+
+def blotch_figure(with_detail: np.ndarray, without: np.ndarray, points: np.ndarray) -> tuple:
+    """(blotch, fine) in grey levels: see the module docstring.
+
+    Uses ``elasticgl.face.detail.blotch_figure`` when the detail module has one.
+    """
+    try:
+        from elasticgl.face.detail import blotch_figure as theirs  # type: ignore[attr-defined]
+    except ImportError:
+        theirs = None
+    if theirs is not None:
+        return theirs(with_detail, without, points)
+    weights = np.array([0.299, 0.587, 0.114])
+    diff = (with_detail[..., :3].astype(np.float64) - without[..., :3]) @ weights
+    sigma = interocular_distance(points) / 8
+    low = cv2.GaussianBlur(diff, (0, 0), sigmaX=sigma, sigmaY=sigma)
+    (x0, y0), (x1, y1) = np.floor(points.min(axis=0)), np.ceil(points.max(axis=0))
+    h, w = diff.shape
+    box = (slice(max(0, int(y0)), min(h, int(y1))), slice(max(0, int(x0)), min(w, int(x1))))
+    blotch = float(np.percentile(np.abs(low[box]), 99))
+    fine = float(np.percentile(np.abs((diff - low)[box]), 99))
+    return blotch, fine
+
+
+def fold_margin(preset, points: np.ndarray, shape: tuple[int, int], image_path: Path) -> str:
+    """The first intensity (steps of 0.1) that folds, as text; '1.0!' when 1 folds."""
+    for k in range(10, 21):
+        s = k / 10
+        placed = preset.place(points, intensity=s, use_detail=False, image_path=image_path)
+        if find_folds(placed.controls, shape, step=2.0).folds:
+            return f"{s:.1f}" + ("!" if k == 10 else "")
+    return ">2.0"
+
+
+def face_crop(image: np.ndarray, points: np.ndarray, tile: tuple[int, int]) -> Image.Image:
+    """The face, upright, scaled to ``tile``: the canonical crop box mapped by the frame."""
+    frame = canonical_to_image(points)
+    corners = np.array([[CROP_X[0], CROP_Y[0]], [CROP_X[1], CROP_Y[0]], [CROP_X[1], CROP_Y[1]]])
+    (x0, y0), (x1, y1), (x2, y2) = frame.apply(corners)
+    w, h = tile
+    factor = 3
+    coeffs = ((x1 - x0) / w, (x2 - x1) / h, x0, (y1 - y0) / w, (y2 - y1) / h, y0)
+    fine = Image.fromarray(np.ascontiguousarray(image[..., :3])).transform(
+        (w * factor, h * factor),
+        Image.Transform.AFFINE,
+        tuple(c / factor if k in (0, 1, 3, 4) else c for k, c in enumerate(coeffs)),
+        resample=Image.Resampling.BICUBIC,
+    )
+    return fine.resize(tile, Image.Resampling.LANCZOS)
+
+
+def sheet(rows: list[tuple[str, list[Image.Image]]], presets: list[str], tile) -> Image.Image:
+    """A labelled grid: one row per face, one column per preset."""
+    label_h, side_w, gap = 24, 150, 3
+    width = side_w + len(presets) * (tile[0] + gap)
+    height = label_h + len(rows) * (tile[1] + gap)
+    out = Image.new("RGB", (width, height), (255, 255, 255))
+    draw = ImageDraw.Draw(out)
+    try:
+        font = ImageFont.load_default(size=15)
+    except TypeError:  # Pillow < 10.1
+        font = ImageFont.load_default()
+    for col, name in enumerate(presets):
+        x = side_w + col * (tile[0] + gap) + tile[0] // 2
+        draw.text((x, label_h // 2), name, fill=(0, 0, 0), font=font, anchor="mm")
+    for row, (face, crops) in enumerate(rows):
+        y = label_h + row * (tile[1] + gap)
+        draw.text((6, y + tile[1] // 2), face, fill=(0, 0, 0), font=font, anchor="lm")
+        for col, crop in enumerate(crops):
+            out.paste(crop, (side_w + col * (tile[0] + gap), y))
+    return out
+
+
+def key_changes(report) -> str:
+    """The changes that say most about an expression, in IOD, one short line."""
+
+    def ch(name: str) -> float:
+        return report.row(name).change
+
+    def pair(base: str) -> float:
+        return (ch(f"{base}_right") + ch(f"{base}_left")) / 2
+
+    return (
+        f"rise {pair('mouth_corner_rise'):+.3f} width {ch('mouth_width'):+.3f} "
+        f"open {ch('mouth_opening'):+.3f} brow-in {pair('brow_inner_height'):+.3f} "
+        f"brow-out {pair('brow_outer_height'):+.3f} eye {pair('eye_aperture'):+.3f} "
+        f"nose-lip {ch('nose_lip_distance'):+.3f}"
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=Path, default=Path("bench_faces"))
+    parser.add_argument("--faces", help="comma-separated face names (default: all)")
+    parser.add_argument("--presets", help="comma-separated presets (default: all)")
+    parser.add_argument("--zoom", type=int, default=2, help="zoom of the per-face crops")
+    args = parser.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    presets = args.presets.split(",") if args.presets else list(PRESETS)
+    unknown = set(presets) - set(bundled_preset_names())
+    if unknown:
+        parser.error(f"unknown presets: {', '.join(sorted(unknown))}")
+    all_faces = faces()
+    names = args.faces.split(",") if args.faces else list(all_faces)
+    rows: list[tuple[str, list[Image.Image]]] = []
+    results: dict[str, dict] = {}
+    failed = 0
+    print(f"{'face':<22} {'preset':<9} {'check':<5} {'fold':>5} {'blotch':>6} {'fine':>5}  changes")
+    with Renderer() as renderer:
+        for face in names:
+            image_path, points = all_faces[face]
+            image = read_image(image_path)
+            neutral_pts = detect_landmarks(image)  # the check measures both with dlib
+            crops, zoomed = [], []
+            for name in presets:
+                preset = load_preset(name)
+                placed = preset.place(points, image_path=image_path)
+                result = renderer.render(image, placed.controls, detail=placed.detail)
+                blotch = fine = None
+                if placed.detail is not None:
+                    plain = renderer.warp(image, placed.controls)
+                    blotch, fine = blotch_figure(result, plain, points)
+                try:
+                    report = check_expression(
+                        neutral_pts, detect_landmarks(result), preset.check, preset=name
+                    )
+                    verdict = "pass" if report.passed else "FAIL"
+                    changes = key_changes(report)
+                    data = report.to_dict()
+                except Exception as exc:  # no face found on the render: a failure too
+                    report, verdict, changes, data = None, "FAIL", f"({exc})", None
+                if verdict == "FAIL":
+                    failed += 1
+                margin = fold_margin(preset, points, image.shape[:2], image_path)
+                b = "-" if blotch is None else f"{blotch:.1f}"
+                f = "-" if fine is None else f"{fine:.1f}"
+                print(f"{face:<22} {name:<9} {verdict:<5} {margin:>5} {b:>6} {f:>5}  {changes}")
+                if report is not None and not report.passed:
+                    for row in report.failures:
+                        print(
+                            f"{'':<22}   needs {row.measure} {row.requirement.wanted}, "
+                            f"got {row.change:+.3f}"
+                        )
+                for note in placed.notes:
+                    if "detail skipped" not in note:
+                        print(f"{'':<22}   note: {note[:110]}")
+                results.setdefault(face, {})[name] = {
+                    "check": data,
+                    "fold_margin": margin,
+                    "blotch": blotch,
+                    "fine": fine,
+                    "notes": list(placed.notes),
+                }
+                crops.append(face_crop(result, points, TILE))
+                zoomed.append(face_crop(result, points, (TILE[0] * args.zoom, TILE[1] * args.zoom)))
+            rows.append((face, crops))
+            write_image(
+                args.out / f"{face}_zoom.png",
+                np.asarray(
+                    sheet([(face, zoomed)], presets, (TILE[0] * args.zoom, TILE[1] * args.zoom))
+                ),
+            )
+            sys.stdout.flush()
+    write_image(args.out / "contact_sheet.png", np.asarray(sheet(rows, presets, TILE)))
+    (args.out / "check.json").write_text(json.dumps(results, indent=1), encoding="utf-8")
+    total = len(names) * len(presets)
+    print(f"check: {total - failed} of {total} pass; sheet in {args.out / 'contact_sheet.png'}")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,159 @@
+"""``elasticgl check``: the manipulation check of a rendered expression.
+
+Re-detects the 68 landmarks on a neutral photo and on its render, computes the expression
+measures of :mod:`elasticgl.face.measures` (IOD units) on both, and compares their change
+with what the preset's ``[check]`` table asks for. Exit status 0 when every requirement
+passes (or there are none), 1 when one fails, 2 on a user error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from elasticgl.errors import UserError
+from elasticgl.face.measures import MEASURES, CheckReport, check_expression
+
+#: Exit status of a check that fails.
+FAIL_STATUS = 1
+#: The file ``elasticgl batch --check`` writes into its output folder.
+BATCH_LISTING = "check.csv"
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add the ``check`` subcommand to ``subparsers``; returns its parser."""
+    p = subparsers.add_parser(
+        "check",
+        help="measure what an expression changed between a neutral photo and its render",
+        description=(
+            "Detect the 68 landmarks on NEUTRAL and on RENDERED (or read them from files), "
+            "and print expression measures in interocular distances (IOD) for both: each "
+            "mouth corner's rise above the lips' centre, mouth width and opening, inner and "
+            "outer brow height above the eye, eye aperture, nose-to-upper-lip distance. With "
+            "--preset, the changes are checked against the preset's [check] table: the exit "
+            "status is 1 when a requirement fails. Detection needs pip install "
+            "'elasticgl[landmarks]'."
+        ),
+    )
+    p.add_argument("neutral", type=Path, metavar="NEUTRAL", help="the input (neutral) photo")
+    p.add_argument("rendered", type=Path, metavar="RENDERED", help="its rendered expression")
+    p.add_argument(
+        "--preset",
+        metavar="NAME|FILE",
+        help="check the changes against this preset's [check] table (a bundled name or a "
+        ".toml file); without it the measures are only reported",
+    )
+    p.add_argument(
+        "--landmarks-neutral",
+        type=Path,
+        metavar="FILE",
+        help="NEUTRAL's 68 landmarks (JSON or CK+ text) instead of detecting them",
+    )
+    p.add_argument(
+        "--landmarks-rendered",
+        type=Path,
+        metavar="FILE",
+        help="RENDERED's 68 landmarks (JSON or CK+ text) instead of detecting them",
+    )
+    p.add_argument(
+        "--json", action="store_true", help="print the report as JSON instead of a table"
+    )
+    p.set_defaults(func=run)
+    return p
+
+
+def _points(
+    image_path: Path, landmarks: Path | None, image: np.ndarray | None = None
+) -> np.ndarray:
+    """Landmarks from a file, else detected on the image (never the bundled files: both
+    images of a check are measured by the same detector)."""
+    from elasticgl.face.landmarks import detect_landmarks, landmarks_for_image
+    from elasticgl.io.images import read_image
+
+    if image is None:
+        image = read_image(image_path)
+    if landmarks is not None:
+        return landmarks_for_image(image_path, image, landmarks=landmarks)
+    try:
+        return detect_landmarks(image)
+    except UserError as exc:
+        raise UserError(f"{image_path}: {exc}") from None
+
+
+def check_images(
+    neutral: str | os.PathLike[str],
+    rendered: str | os.PathLike[str],
+    *,
+    preset: str | os.PathLike[str] | None = None,
+    landmarks_neutral: str | os.PathLike[str] | None = None,
+    landmarks_rendered: str | os.PathLike[str] | None = None,
+    rendered_image: np.ndarray | None = None,
+) -> CheckReport:
+    """The check of one render: landmarks of both images (files or detection), measures,
+    and the requirements of ``preset`` (a name or a file; None: measures only).
+
+    ``rendered_image`` is the render as an array when it is not (yet) a file.
+    """
+    from elasticgl.face.presets import load_preset
+
+    requirements: tuple = ()
+    name = None
+    if preset is not None:
+        loaded = load_preset(preset)
+        requirements, name = loaded.check, loaded.name
+    before = _points(Path(neutral), None if landmarks_neutral is None else Path(landmarks_neutral))
+    after = _points(
+        Path(rendered),
+        None if landmarks_rendered is None else Path(landmarks_rendered),
+        rendered_image,
+    )
+    return check_expression(before, after, requirements, preset=name)
+
+
+def print_report(report: CheckReport, *, as_json: bool = False) -> None:
+    """Print a report as its table, or as JSON."""
+    if as_json:
+        print(json.dumps(report.to_dict(), indent=2))
+    else:
+        print(report.format_table())
+
+
+def run(args: argparse.Namespace) -> int:
+    """``elasticgl check``: print the report; 1 when a requirement fails, else 0."""
+    report = check_images(
+        args.neutral,
+        args.rendered,
+        preset=args.preset,
+        landmarks_neutral=args.landmarks_neutral,
+        landmarks_rendered=args.landmarks_rendered,
+    )
+    print_report(report, as_json=args.json)
+    return 0 if report.passed else FAIL_STATUS
+
+
+def write_listing(path: Path, entries: Sequence[tuple[Path, Path, CheckReport | None]]) -> None:
+    """Write ``batch --check``'s listing: one CSV row per image (atomically).
+
+    Columns: ``image``, ``output``, ``preset``, ``passed`` (``yes``/``no``, empty when the
+    image failed to render), then each measure's change (rendered minus neutral, IOD).
+    """
+    from elasticgl.io.images import atomic_output
+
+    with atomic_output(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as f:
+        writer = csv.writer(f)
+        writer.writerow(["image", "output", "preset", "passed", *MEASURES])
+        for image, output, report in entries:
+            row: list[Any] = [str(image), str(output)]
+            if report is None:
+                row += ["", "", *([""] * len(MEASURES))]
+            else:
+                row += [report.preset or "", "yes" if report.passed else "no"]
+                row += [f"{r.change:+.4f}" for r in report.rows]
+            writer.writerow(row)
