@@ -165,6 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--faces", help="comma-separated face names (default: all)")
     parser.add_argument("--presets", help="comma-separated presets (default: all)")
     parser.add_argument("--zoom", type=int, default=2, help="zoom of the per-face crops")
+    parser.add_argument("--no-margins", action="store_true", help="skip the fold margins")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     presets = args.presets.split(",") if args.presets else list(PRESETS)
@@ -202,7 +203,9 @@ def main(argv: list[str] | None = None) -> int:
                     report, verdict, changes, data = None, "FAIL", f"({exc})", None
                 if verdict == "FAIL":
                     failed += 1
-                margin = fold_margin(preset, points, image.shape[:2], image_path)
+                margin = (
+                    "-" if args.no_margins else fold_margin(preset, points, image.shape[:2], image_path)
+                )
                 b = "-" if blotch is None else f"{blotch:.1f}"
                 f = "-" if fine is None else f"{fine:.1f}"
                 print(f"{face:<22} {name:<9} {verdict:<5} {margin:>5} {b:>6} {f:>5}  {changes}")
