@@ -204,7 +204,9 @@ def main(argv: list[str] | None = None) -> int:
                 if verdict == "FAIL":
                     failed += 1
                 margin = (
-                    "-" if args.no_margins else fold_margin(preset, points, image.shape[:2], image_path)
+                    "-"
+                    if args.no_margins
+                    else fold_margin(preset, points, image.shape[:2], image_path)
                 )
                 b = "-" if blotch is None else f"{blotch:.1f}"
                 f = "-" if fine is None else f"{fine:.1f}"

@@ -23,7 +23,10 @@ from elasticgl.face.presets import (
 HEADER = 'version = 1\nname = "t"\ndescription = "a test"\n'
 
 
-def _face(sim: Similarity = Similarity(80.0, 0.0, (300.0, 250.0))) -> np.ndarray:
+FRAME = Similarity(80.0, 0.0, (300.0, 250.0))
+
+
+def _face(sim: Similarity = FRAME) -> np.ndarray:
     return sim.apply(CANONICAL_SHAPE)
 
 
@@ -220,8 +223,8 @@ def test_the_far_half_gets_a_foreshortened_push_and_a_note():
     down = np.array([-d, c])  # the frame's y axis in the image
     across = np.array([c, d])
     push, plain = (
-        right.d0 * right.direction,
-        flat.controls[k_right].d0 * flat.controls[k_right].direction,
+        right.d0 * np.array(right.direction),
+        flat.controls[k_right].d0 * np.array(flat.controls[k_right].direction),
     )
     assert push @ down == pytest.approx(plain @ down)
     assert push @ across == pytest.approx(ms.estimate_pose(points).scale_right * (plain @ across))

@@ -1,0 +1,116 @@
+"""`elasticgl check`, `render --check` and `batch --check` (elasticgl.apps.cli.check)."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from elasticgl.apps.cli import main
+from elasticgl.face.landmarks import bundled_faces, detector_available, load_landmarks
+from elasticgl.face.presets import load_preset, warped_landmarks
+
+HERE = Path(__file__).resolve()
+#: The development portraits (../shared/faces beside the checkout; a git worktree one level
+#: deeper finds them one folder further up). They always exist where the tests run.
+DEV_FACES = next(
+    (
+        p
+        for p in (
+            HERE.parents[1].parent / "shared" / "faces",
+            HERE.parents[2].parent / "shared" / "faces",
+        )
+        if p.is_dir()
+    ),
+    HERE.parents[1].parent / "shared" / "faces",
+)
+
+
+@pytest.fixture(autouse=True)
+def _underflow_is_harmless():
+    """The fold check's far-field terms underflow to 0 (harmless) in these in-process runs."""
+    with np.errstate(under="ignore"):
+        yield
+
+
+def _points_file(path: Path, points: np.ndarray) -> Path:
+    path.write_text(json.dumps({"landmarks": np.asarray(points).tolist()}), encoding="utf-8")
+    return path
+
+
+@pytest.fixture
+def happy_points(tmp_path):
+    """Hopper's landmarks and those the happy warp moves them to, as files."""
+    image, points_path = bundled_faces()["hopper"]
+    points = load_landmarks(points_path)
+    placed = load_preset("happy").place(points, use_detail=False)
+    moved = warped_landmarks(points, placed.controls)
+    return (
+        image,
+        _points_file(tmp_path / "n.json", points),
+        _points_file(tmp_path / "r.json", moved),
+    )
+
+
+def test_check_from_landmark_files_passes_and_fails(happy_points, capsys):
+    image, neutral, rendered = happy_points
+    args = ["check", str(image), str(image), "--landmarks-neutral", str(neutral)]
+    args += ["--landmarks-rendered", str(rendered)]
+    assert main([*args, "--preset", "happy"]) == 0
+    out = capsys.readouterr().out
+    assert "mouth_corner_rise_right" in out and "pass" in out
+    assert out.strip().splitlines()[-1].startswith("preset happy: PASS")
+    assert main([*args, "--preset", "sad"]) == 1  # a smile does not pass for sad
+    out = capsys.readouterr().out
+    assert "FAIL" in out.strip().splitlines()[-1]
+    assert main([*args, "--preset", "happy", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["passed"] is True and report["units"] == "IOD"
+    assert report["measures"]["mouth_corner_rise_left"]["change"] >= 0.03
+    assert main(args) == 0  # no preset: measures only
+    assert "no requirements" in capsys.readouterr().out
+
+
+def test_check_errors_are_one_line(happy_points, tmp_path, capsys):
+    image, neutral, rendered = happy_points
+    base = ["check", str(image), str(image), "--landmarks-neutral", str(neutral)]
+    base += ["--landmarks-rendered", str(rendered)]
+    assert main([*base, "--preset", "smirk"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("elasticgl: error: unknown preset 'smirk'") and "\n" not in err
+    bad = tmp_path / "bad.toml"
+    bad.write_text('version = 1\nname = "b"\ndescription = "d"\n[check]\nsmile = 1\n')
+    assert main([*base, "--preset", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "bad.toml: [check]: unknown measure 'smile'" in err and "\n" not in err
+    assert main(["check", str(tmp_path / "none.png"), str(image)]) == 2
+    assert "none.png" in capsys.readouterr().err
+
+
+def test_render_check_needs_a_preset(tmp_path, capsys):
+    assert main(["render", "--check", "-o", str(tmp_path / "o.png")]) == 2
+    assert "--check needs --preset" in capsys.readouterr().err
+
+
+@pytest.mark.gl
+@pytest.mark.skipif(not detector_available(), reason="the elasticgl[landmarks] extra is absent")
+def test_check_with_the_detector_on_a_development_face(tmp_path, capsys):
+    """A face the presets were not made on: render with --check (detected landmarks on
+    both images), batch --check's listing, and check against another preset failing."""
+    face = DEV_FACES / "portrait_neutral.jpg"
+    out = tmp_path / "surprise.png"
+    assert main(["render", str(face), "--preset", "surprise", "-o", str(out), "--check"]) == 0
+    text = capsys.readouterr().out
+    assert "preset surprise: PASS" in text and "brow_inner_height_left" in text
+    assert main(["check", str(face), str(out), "--preset", "sad"]) == 1  # no frown there
+    capsys.readouterr()
+    folder = tmp_path / "batch"
+    assert main(["batch", str(face), "--preset", "sad", "-o", str(folder), "--check"]) == 0
+    with open(folder / "check.csv", newline="", encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 1 and rows[0]["preset"] == "sad" and rows[0]["passed"] == "yes"
+    assert float(rows[0]["mouth_corner_rise_right"]) <= -0.02
+    assert (folder / "portrait_neutral.png").is_file()
