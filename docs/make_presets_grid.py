@@ -2,7 +2,10 @@
 
 docs/images/presets_grid.png: the seven bundled presets (neutral, happy, sad, surprise,
 anger, fear, disgust) at intensity 1 on the two bundled faces (hopper.jpg, astronaut.png,
-with their bundled landmarks), face crops of equal size, labelled. Each render is what
+with their bundled landmarks) and two development portraits (../shared/faces:
+portrait_neutral.jpg, Pexels licence, and obama3_neutral.jpg, US government, public
+domain; landmarks detected with dlib), face crops of equal size, labelled; only these small
+crops are in the picture. Each render is what
 ``elasticgl render FACE --preset NAME`` writes: the warp, plus the preset's detail pass
 where it has one (happy on hopper takes the astronaut's smile detail; on the astronaut
 herself it is skipped, since the detail photo is the image itself).
@@ -19,14 +22,24 @@ from PIL import Image, ImageDraw, ImageFont
 from elasticgl import Renderer, find_folds
 from elasticgl.face.frame import canonical_to_image
 from elasticgl.io.images import read_image, write_image
-from elasticgl.face.landmarks import bundled_faces, load_landmarks
+from elasticgl.face.landmarks import bundled_faces, detect_landmarks, load_landmarks
 from elasticgl.face.presets import load_preset
 
 OUT = Path(__file__).resolve().parent / "images" / "presets_grid.png"
 PRESETS = ("neutral", "happy", "sad", "surprise", "anger", "fear", "disgust")
-FACES = ("hopper", "astronaut")
+FACES = ("hopper", "astronaut", "portrait_neutral", "obama3_neutral")
+ROOT = Path(__file__).resolve().parents[1]
+#: The development portraits beside the checkout (or one folder further up, for a worktree).
+DEV_FACES = next(
+    (
+        p
+        for p in (ROOT.parent / "shared" / "faces", ROOT.parents[1] / "shared" / "faces")
+        if p.is_dir()
+    ),
+    ROOT.parent / "shared" / "faces",
+)
 #: Size of each face crop in the grid, pixels (width, height).
-TILE = (200, 240)
+TILE = (180, 216)
 #: The crop around a face, in IOD units of the canonical frame: x from -1.5 to 1.5, y from
 #: -1.25 (above the brows, room for raised brows) to 2.35 (below the chin, room for a
 #: dropped jaw), i.e. the aspect of TILE.
@@ -70,6 +83,7 @@ def face_crop(image: np.ndarray, points: np.ndarray) -> Image.Image:
 def main() -> int:
     OUT.parent.mkdir(parents=True, exist_ok=True)
     label_h, side_w, gap = 26, 92, 4
+    labels = {"portrait_neutral": "portrait", "obama3_neutral": "obama"}
     width = side_w + len(PRESETS) * (TILE[0] + gap)
     height = label_h + len(FACES) * (TILE[1] + gap)
     sheet = Image.new("RGB", (width, height), (255, 255, 255))
@@ -82,11 +96,22 @@ def main() -> int:
     faces = bundled_faces()
     with Renderer() as renderer:
         for row, face in enumerate(FACES):
-            image_path, points_path = faces[face]
-            image = read_image(image_path)
-            points = load_landmarks(points_path)
+            if face in faces:
+                image_path, points_path = faces[face]
+                image = read_image(image_path)
+                points = load_landmarks(points_path)
+            else:
+                image_path = DEV_FACES / f"{face}.jpg"
+                image = read_image(image_path)
+                points = detect_landmarks(image)
             y = label_h + row * (TILE[1] + gap)
-            draw.text((side_w // 2, y + TILE[1] // 2), face, fill=(0, 0, 0), font=font, anchor="mm")
+            draw.text(
+                (side_w // 2, y + TILE[1] // 2),
+                labels.get(face, face),
+                fill=(0, 0, 0),
+                font=font,
+                anchor="mm",
+            )
             for col, name in enumerate(PRESETS):
                 placed = load_preset(name).place(points, image_path=image_path)
                 report = find_folds(placed.controls, image.shape[:2], step=2.0)
