@@ -1,6 +1,6 @@
 """Regenerate the README's grid of expression presets: `python docs/make_presets_grid.py`.
 
-docs/images/presets_grid.png: the seven bundled presets (neutral, happy, sad, surprise,
+docs/images/presets_grid.jpg: the seven bundled presets (neutral, happy, sad, surprise,
 anger, fear, disgust) at intensity 1 on the two bundled faces (hopper.jpg, astronaut.png,
 with their bundled landmarks) and two development portraits (../shared/faces:
 portrait_neutral.jpg, Pexels licence, and obama3_neutral.jpg, US government, public
@@ -25,7 +25,7 @@ from elasticgl.io.images import read_image, write_image
 from elasticgl.face.landmarks import bundled_faces, detect_landmarks, load_landmarks
 from elasticgl.face.presets import load_preset
 
-OUT = Path(__file__).resolve().parent / "images" / "presets_grid.png"
+OUT = Path(__file__).resolve().parent / "images" / "presets_grid.jpg"
 PRESETS = ("neutral", "happy", "sad", "surprise", "anger", "fear", "disgust")
 FACES = ("hopper", "astronaut", "portrait_neutral", "obama3_neutral")
 ROOT = Path(__file__).resolve().parents[1]
@@ -122,7 +122,7 @@ def main() -> int:
                 detail = "detail" if placed.detail is not None else "warp only"
                 print(f"{name} on {face}: {len(placed.controls)} vectors, {detail}")
                 sheet.paste(face_crop(result, points), (side_w + col * (TILE[0] + gap), y))
-    write_image(OUT, np.asarray(sheet))
+    write_image(OUT, np.asarray(sheet), quality=90)  # JPEG: a PNG of four faces is > 1 MB
     print(OUT)
     return status
 
