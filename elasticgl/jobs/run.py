@@ -37,6 +37,8 @@ class JobSummary:
     cached_landmarks: int = 0
     errors: list[str] = field(default_factory=list)
     manifest: Path | None = None
+    #: (input photo, output file, expression) of every item rendered by this run
+    rendered_items: list[tuple[Path, Path, str]] = field(default_factory=list)
 
 
 def prepare_folder(outdir: Path) -> None:
@@ -236,6 +238,13 @@ def run_job(
                 if result.fields["status"] == "ok":
                     _write_files(outdir, result.files)
                     summary.rendered += 1
+                    summary.rendered_items.append(
+                        (
+                            Path(result.fields["input"]),
+                            outdir / result.fields["output"],
+                            str(result.fields["preset"]),
+                        )
+                    )
                 else:
                     summary.failed += 1
                     summary.errors.append(result.fields["error"])

@@ -14,12 +14,12 @@ import sys
 from collections.abc import Sequence
 
 from elasticgl import __version__
-from elasticgl.apps.cli import animate, batch, fit, landmarks, presets, preview, render
+from elasticgl.apps.cli import animate, batch, check, fit, landmarks, presets, preview, render
 from elasticgl.errors import UserError
 from elasticgl.io.interrupts import stop_signals_unwind
 
 #: The subcommands, in the order ``elasticgl --help`` lists them.
-COMMANDS = (render, batch, presets, landmarks, preview, animate, fit)
+COMMANDS = (render, batch, presets, landmarks, preview, animate, fit, check)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -173,6 +173,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         metavar="S",
         help="override the detail strength (0 = none, 1 = full)",
     )
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="with --preset: run 'elasticgl check' on every input and its render and write "
+        "OUTDIR/check.csv; a failed check makes the exit status 1",
+    )
     p.set_defaults(func=run)
     return p
 
@@ -216,7 +222,10 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("give the output folder: -o OUTDIR")
     overrides = {key: getattr(args, key) for key in _KEYS}
     spec = load_job(args.job, overrides, inputs=args.images)
+    if args.check and not spec.presets:
+        raise UserError("--check needs --preset (its [check] table says what must move)")
     summary = run_job(spec)
+    check_failed = _check_renders(spec.output, summary.rendered_items) if args.check else False
     per_image = summary.total == len(spec.inputs)
     if summary.skipped:
         print(
@@ -232,4 +241,27 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return UserError.exit_status
-    return 0
+    return 1 if check_failed else 0
+
+
+def _check_renders(outdir: Path, rendered: list[tuple[Path, Path, str]]) -> bool:
+    """``--check`` every render of this run into OUTDIR/check.csv; True if one failed."""
+    from elasticgl.apps.cli import check
+
+    entries: list[tuple[Path, Path, check.CheckReport | None]] = []
+    for image, output, expression in rendered:
+        preset = None if "+" in expression else expression  # a blend has no [check] table
+        try:
+            entries.append((image, output, check.check_images(image, output, preset=preset)))
+        except UserError as exc:
+            print(f"elasticgl: error: {output.name}: check: {exc}", file=sys.stderr)
+            entries.append((image, output, None))
+    check.write_listing(outdir / check.BATCH_LISTING, entries)
+    failed = [str(o.name) for _, o, r in entries if r is not None and not r.passed]
+    print(
+        f"elasticgl: check: {len(entries) - len(failed)} of {len(entries)} passed"
+        + (f" (failed: {', '.join(failed)})" if failed else "")
+        + f"; listing in {outdir / check.BATCH_LISTING}",
+        file=sys.stderr,
+    )
+    return bool(failed) or any(r is None for _, _, r in entries)

@@ -199,6 +199,12 @@ def add_expression_options(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help="override the detail strength of the scene or preset (0 = none, 1 = full)",
     )
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="with --preset: run 'elasticgl check' on the input and its render (landmarks "
+        "detected on both) and report it; a failed check makes the exit status 1",
+    )
 
 
 def check_expression_options(args: argparse.Namespace) -> None:
@@ -206,6 +212,8 @@ def check_expression_options(args: argparse.Namespace) -> None:
     if args.preset is not None and args.controls is not None:
         raise UserError("give --controls SCENE or --preset NAME|FILE, not both")
     if args.preset is None:
+        if getattr(args, "check", False):
+            raise UserError("--check needs --preset (its [check] table says what must move)")
         for flag in ("landmarks", "detail"):
             if getattr(args, flag) is not None:
                 raise UserError(f"--{flag} needs --preset")

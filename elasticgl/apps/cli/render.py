@@ -105,4 +105,10 @@ def run(args: argparse.Namespace) -> int:
     write_image(args.output, result)
     if overlay_path is not None:
         write_image(overlay_path, draw_controls(image, controls))
+    if args.check:
+        from elasticgl.apps.cli import check
+
+        report = check.check_images(image_path, args.output, preset=args.preset)
+        check.print_report(report)
+        return 0 if report.passed else check.FAIL_STATUS
     return 0
