@@ -12,7 +12,7 @@ from elasticgl.apps import cli
 from elasticgl.core.folds import find_folds
 from elasticgl.errors import UserError
 from elasticgl.face.frame import Similarity, interocular_distance
-from elasticgl.face.fit import MIN_JACOBIAN_DET, SIGMA_SET, STABLE_WEIGHTS, FitResult, fit
+from elasticgl.face.fit import MIN_JACOBIAN_DET, SIGMA_SET, FitResult, fit
 from elasticgl.io.images import read_image, write_image
 from elasticgl.face.landmarks import (
     JAW,
@@ -33,6 +33,9 @@ HOPPER = data_dir() / "hopper.jpg"
 #: head motion; see docs/fit.md.)
 MOVING_SITES = (*MOUTH_OUTER, *JAW[5:12])
 BROW_SITES = (*RIGHT_BROW, *LEFT_BROW)
+#: Eye corners, nose bridge, upper jaw: the random presets of the round-trip tests leave them
+#: (nearly) still; the robust head motion copes without that, see the head-motion tests.
+STABLE = [36, 39, 42, 45, 27, 28, 29, 30, 0, 1, 15, 16]
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +58,7 @@ def random_preset(
     until the placed warp is fold-free and moves the head-motion points by < 0.3% IOD.
     """
     iod = interocular_distance(points)
-    stable = STABLE_WEIGHTS > 0
+    stable = STABLE
     while True:
         vectors = []
         for site in rng.choice([*MOVING_SITES, *BROW_SITES], count, replace=False):

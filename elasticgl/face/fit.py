@@ -62,17 +62,21 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from elasticgl.core.controls import ControlVector
 from elasticgl.errors import UserError
-from elasticgl.face.frame import CANONICAL_SHAPE, Similarity, canonical_to_image, fit_similarity
+from elasticgl.face.frame import CANONICAL_SHAPE, Similarity, canonical_to_image
 from elasticgl.face.frame import interocular_distance as _iod
+from elasticgl.face.head_motion import HeadMotion, estimate_head_motion, identity_motion
 from elasticgl.face.landmarks import GROUPS, MIRROR_INDEX, N_LANDMARKS
 from elasticgl.face.presets import Anchor, Preset, PresetVector
+
+if TYPE_CHECKING:
+    from elasticgl.face.flow import FaceFlow, FlowSamples
 
 #: Radii of the candidate vectors, in IOD (geometric, x1.5): from the lids' and lips' own
 #: scale (0.08 IOD, about 6 px on an 80 px IOD) to whole-cheek and jaw motion (0.4 IOD).
@@ -88,7 +92,7 @@ CV_TOLERANCE = 0.05
 MAX_AUTO_VECTORS = 30
 #: An automatic fit that leaves more than this landmark RMS (% IOD) says so in its notes.
 AUTO_NOTE_PCT = 1.0
-#: Most vectors ``vectors=N`` may ask for.
+#: Most vectors ``--vectors N`` (``vectors=N``) may ask for.
 MAX_VECTORS = 128
 #: Selection stops when the RMS landmark residual is below this (IOD): 0.05% of the IOD.
 RESIDUAL_FLOOR = 5e-4
@@ -112,21 +116,13 @@ STARTS = 8
 REFINED = 2
 #: Rounds of raising the ridge weight of the vectors that fold before uniform shrinking.
 MAX_SHRINK_ROUNDS = 16
+#: The dense fit: one landmark weighs as much as this many flow samples of confidence 1.
+LANDMARK_WEIGHT = 8.0
+#: The dense fit's candidate sites: the landmarks plus a canonical grid this far apart (IOD) ...
+GRID_SPACING = 0.15
+#: ... within this distance (IOD) of the landmarks' convex hull.
+GRID_MARGIN = 0.1
 
-
-def _stable_weights() -> np.ndarray:
-    w = np.zeros(N_LANDMARKS)
-    w[[36, 39, 42, 45]] = 1.0  # eye corners (the lids move, the corners hardly)
-    w[[27, 28, 29, 30]] = 1.0  # nose bridge and tip
-    w[[0, 1, 15, 16]] = 0.5  # the jaw line beside the ears
-    return w
-
-
-#: Weights of the landmarks in the head-motion similarity (step 1): eye corners and nose
-#: bridge at 1, the upper jaw near the ears at 0.5; brows, lids, nose base, mouth and the
-#: lower jaw, which expressions move, at 0.
-STABLE_WEIGHTS: np.ndarray = _stable_weights()
-STABLE_WEIGHTS.setflags(write=False)
 
 _GROUP_OF = {i: name for name, idx in GROUPS.items() for i in idx}
 
@@ -153,6 +149,10 @@ class FitResult:
     min_det : smallest Jacobian determinant of the fitted warp on the check grid
     notes : one-line remarks: what the fold check changed, an empty automatic fit
     seconds : the time :func:`fit` took
+    head : the robust head-motion estimate (its weights; ``aligned`` for ``--aligned``)
+    samples : the optical-flow samples of a dense fit (None: landmarks only)
+    sample_fit : (N, 2) the fitted warp's displacement at the samples, pixels (or None)
+    flow : the flow the samples came from (:func:`fit_photos`; None otherwise)
     """
 
     preset: Preset
@@ -168,6 +168,10 @@ class FitResult:
     min_det: float
     notes: tuple[str, ...]
     seconds: float
+    head: HeadMotion | None = None
+    samples: FlowSamples | None = None
+    sample_fit: np.ndarray | None = None
+    flow: FaceFlow | None = None
 
     @property
     def residuals(self) -> np.ndarray:
@@ -195,6 +199,25 @@ class FitResult:
         return 100.0 * self.rms_after_px / self.iod_px
 
     @property
+    def dense(self) -> bool:
+        """True for a dense fit (optical-flow samples and landmarks)."""
+        return self.samples is not None
+
+    @property
+    def dense_before_pct(self) -> float:
+        """Mean end-point error of no warp against the flow (used samples), % IOD; NaN: none."""
+        if self.samples is None:
+            return float("nan")
+        return 100.0 * self.samples.mean_error() / self.iod_px
+
+    @property
+    def dense_after_pct(self) -> float:
+        """Mean end-point error of the fitted warp against the flow, % IOD; NaN: none."""
+        if self.samples is None:
+            return float("nan")
+        return 100.0 * self.samples.mean_error(self.sample_fit) / self.iod_px
+
+    @property
     def vector_count(self) -> int:
         """Placed control vectors (mirrored twins counted)."""
         return len(self.controls)
@@ -211,8 +234,24 @@ class FitResult:
             f"{mirrored} mirrored); lambda {self.lam:g}; held-out RMS {_pct(self.cv_rms)}; "
             f"min det {self.min_det:.2f}",
         ]
+        if self.samples is not None:
+            lines.insert(
+                2,
+                f"dense residual (mean flow EPE over the face, {int(self.samples.used.sum())} "
+                f"samples): before {self.dense_before_pct:.2f}% IOD, after "
+                f"{self.dense_after_pct:.2f}% IOD",
+            )
+        head = self.head.describe() if self.head is not None else _describe(self.head_motion)
+        lines.append(f"head motion removed: {head}")
         lines += [f"note: {note}" for note in self.notes]
         return lines
+
+
+def _describe(sim: Similarity) -> str:
+    return (
+        f"scale {sim.s:.3f}, rotation {math.degrees(sim.angle):.2f} deg, "
+        f"shift ({sim.t[0]:.1f}, {sim.t[1]:.1f}) px"
+    )
 
 
 def _pct(fraction: float) -> str:
@@ -281,29 +320,93 @@ def _check_vectors(vectors: Any) -> int | None:
 
 
 @dataclass(frozen=True)
+class _Sites:
+    """Where candidate vectors may sit: a landmark plus an offset (canonical frame, IOD).
+
+    The 68 landmarks (offset 0) and, for the dense fit, the points of a grid over the face
+    anchored at their nearest landmark. ``twin`` is the site's left-right mirror (-1: on
+    the midline); ``left`` marks the member of a pair that names it (canonical x < 0).
+    """
+
+    anchor: np.ndarray  # (S,) landmark index
+    offset: np.ndarray  # (S, 2) from that landmark, canonical frame (IOD)
+    twin: np.ndarray  # (S,) the mirror site or -1
+    left: np.ndarray  # (S,) bool
+
+    @classmethod
+    def landmarks(cls) -> _Sites:
+        """The 68 landmarks, paired by ``MIRROR_INDEX``."""
+        index = np.arange(N_LANDMARKS)
+        twin = np.array([MIRROR_INDEX[i] if MIRROR_INDEX[i] != i else -1 for i in index])
+        left = (twin >= 0) & (CANONICAL_SHAPE[:, 0] < 0)
+        return cls(index, np.zeros((N_LANDMARKS, 2)), twin, left)
+
+    @classmethod
+    def with_grid(cls, q: np.ndarray, spacing: float, margin: float) -> _Sites:
+        """The landmarks plus a grid ``spacing`` apart (symmetric about x = 0) over the face.
+
+        Grid points within ``margin`` of the canonical landmarks' ``q`` convex hull, whose
+        mirror point is too, each anchored at its nearest landmark.
+        """
+        from elasticgl.face.flow import inside_region
+
+        base = cls.landmarks()
+        m = int(np.ceil(np.max(np.abs(q[:, 0])) / spacing)) + 1
+        xs = spacing * np.arange(-m, m + 1)
+        ys = spacing * np.arange(np.floor(q[:, 1].min() / spacing) - 1, q[:, 1].max() / spacing + 2)
+        grid = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
+        keep = inside_region(grid, q, margin) & inside_region(grid * (-1.0, 1.0), q, margin)
+        grid = grid[keep]
+        nearest = np.argmin(np.sum((grid[:, None, :] - q[None, :, :]) ** 2, axis=-1), axis=1)
+        key = {(round(x / spacing), round(y / spacing)): k for k, (x, y) in enumerate(grid)}
+        twin = np.array(
+            [
+                key.get((-round(x / spacing), round(y / spacing)), -1) if round(x / spacing) else -1
+                for x, y in grid
+            ]
+        )
+        twin = np.where(twin >= 0, twin + N_LANDMARKS, -1)
+        return cls(
+            np.concatenate([base.anchor, nearest]),
+            np.vstack([base.offset, grid - q[nearest]]),
+            np.concatenate([base.twin, twin]),
+            np.concatenate([base.left, (twin >= 0) & (grid[:, 0] < 0)]),
+        )
+
+    def __len__(self) -> int:
+        return len(self.anchor)
+
+    def position(self, q: np.ndarray) -> np.ndarray:
+        """(S, 2) the sites on the canonical landmarks ``q``."""
+        return q[self.anchor] + self.offset
+
+    def twin_position(self, q: np.ndarray) -> np.ndarray:
+        """(S, 2) where a mirrored vector's twin goes: the mirrored anchor and offset."""
+        mirror = np.array(MIRROR_INDEX)[self.anchor]
+        return q[mirror] + self.offset * (-1.0, 1.0)
+
+
+@dataclass(frozen=True)
 class _Atoms:
-    """The candidate vectors: a landmark, its twin (-1: none) and a sigma (IOD)."""
+    """The candidate vectors: a site, its twin site (-1: none) and a sigma (IOD)."""
 
     site: np.ndarray
     twin: np.ndarray
     sigma: np.ndarray
     cost: np.ndarray  # placed vectors: 1, or 2 for a mirrored atom (also the ridge weight)
     bias: np.ndarray  # selection bonus: 1, or 1 / MIRROR_PREFERENCE for a mirrored atom
-    conflicts: np.ndarray  # (C, C) bool: atoms that share a landmark and a sigma
+    conflicts: np.ndarray  # (C, C) bool: atoms that share a site and a sigma
+    sites: _Sites
+    p1: np.ndarray  # (C, 2) the vector's point, canonical frame
+    p2: np.ndarray  # (C, 2) its mirrored twin's point (the site's for single atoms)
 
     @classmethod
-    def make(cls, sigmas: Sequence[float]) -> _Atoms:
+    def make(cls, sigmas: Sequence[float], sites: _Sites, q: np.ndarray) -> _Atoms:
         site, twin, sig = [], [], []
-        # the twin pairs, named by the member on the image's left (canonical x < 0)
-        pairs = sorted(
-            {
-                (i, MIRROR_INDEX[i]) if CANONICAL_SHAPE[i, 0] < 0 else (MIRROR_INDEX[i], i)
-                for i in range(N_LANDMARKS)
-                if MIRROR_INDEX[i] != i
-            }
-        )
+        pairs = [(int(i), int(sites.twin[i])) for i in np.nonzero(sites.left)[0]]
+        n_sites = len(sites)
         for s in sigmas:
-            for i in range(N_LANDMARKS):
+            for i in range(n_sites):
                 site.append(i)
                 twin.append(-1)
                 sig.append(s)
@@ -315,12 +418,14 @@ class _Atoms:
         paired = twin_a >= 0
         cost = np.where(paired, 2.0, 1.0)
         bias = np.where(paired, 1.0 / MIRROR_PREFERENCE, 1.0)
-        uses = np.zeros((len(site_a), N_LANDMARKS), dtype=bool)
+        uses = np.zeros((len(site_a), n_sites), dtype=bool)
         uses[np.arange(len(site_a)), site_a] = True
         uses[np.nonzero(paired)[0], twin_a[paired]] = True
         same_sigma = sig_a[:, None] == sig_a[None, :]
         conflicts = same_sigma & ((uses.astype(np.int32) @ uses.T.astype(np.int32)) > 0)
-        return cls(site_a, twin_a, sig_a, cost, bias, conflicts)
+        p1 = sites.position(q)[site_a]
+        p2 = np.where(paired[:, None], sites.twin_position(q)[site_a], p1)
+        return cls(site_a, twin_a, sig_a, cost, bias, conflicts, sites, p1, p2)
 
     def __len__(self) -> int:
         return len(self.site)
@@ -330,13 +435,13 @@ class _Atoms:
         hits = np.nonzero((self.site == site) & (self.twin >= 0) & (self.sigma == sigma))[0]
         return int(hits[0])
 
-    def columns(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The design matrices ``(gx, gy)`` of shape (68, C) at canonical positions ``q``."""
-        d2 = np.sum((q[:, None, :] - q[None, :, :]) ** 2, axis=-1)  # (68 points, 68 sites)
+    def columns(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The design matrices ``(gx, gy)`` of shape (N, C) at canonical ``points`` (N, 2)."""
         with np.errstate(under="ignore"):
-            g_site = np.exp(-d2[:, self.site] / (2.0 * self.sigma**2))
-            twin = np.where(self.twin >= 0, self.twin, 0)
-            g_twin = np.exp(-d2[:, twin] / (2.0 * self.sigma**2)) * (self.twin >= 0)
+            d1 = np.sum((points[:, None, :] - self.p1[None, :, :]) ** 2, axis=-1)
+            g_site = np.exp(-d1 / (2.0 * self.sigma**2))
+            d2 = np.sum((points[:, None, :] - self.p2[None, :, :]) ** 2, axis=-1)
+            g_twin = np.exp(-d2 / (2.0 * self.sigma**2)) * (self.twin >= 0)
         return g_site - g_twin, g_site + g_twin
 
 
@@ -606,8 +711,8 @@ def _merge_mirrors(pursuit: _Pursuit, chosen: list[int]) -> list[int]:
             if not (
                 atoms.twin[a] < 0
                 and atoms.twin[b] < 0
-                and MIRROR_INDEX[i] == j
-                and CANONICAL_SHAPE[i, 0] < 0
+                and atoms.sites.twin[i] == j
+                and atoms.sites.left[i]
                 and atoms.sigma[a] == atoms.sigma[b]
             ):
                 continue
@@ -724,7 +829,7 @@ def _cv_curves(
 ) -> np.ndarray:
     """Held-out RMS (IOD) for each lambda and each placed-vector count 0..budget."""
     out = np.zeros((len(lams), budget + 1))
-    index = np.arange(N_LANDMARKS)
+    index = np.arange(len(mx))
     kx_all, ky_all = _gram(gx), _gram(gy)
     for f in range(CV_FOLDS):
         train, test = index % CV_FOLDS != f, index % CV_FOLDS == f
@@ -758,14 +863,12 @@ def _canonical_controls(
         if d0 <= 0:
             continue
         s = float(atoms.sigma[c])
-        i = int(atoms.site[c])
-        controls.append(ControlVector(q[i, 0], q[i, 1], s, d0, toward=(q[i, 0] + wx, q[i, 1] + wy)))
+        x, y = atoms.p1[c]
+        controls.append(ControlVector(x, y, s, d0, toward=(x + wx, y + wy)))
         owner.append(k)
-        j = int(atoms.twin[c])
-        if j >= 0:
-            controls.append(
-                ControlVector(q[j, 0], q[j, 1], s, d0, toward=(q[j, 0] - wx, q[j, 1] + wy))
-            )
+        if atoms.twin[c] >= 0:
+            x, y = atoms.p2[c]
+            controls.append(ControlVector(x, y, s, d0, toward=(x - wx, y + wy)))
             owner.append(k)
     return controls, owner
 
@@ -854,9 +957,19 @@ def _make_fold_free(
 def align_expressive(neutral: np.ndarray, expressive: np.ndarray) -> Similarity:
     """The head-motion similarity from ``expressive`` onto ``neutral`` (step 1).
 
-    Fitted on :data:`STABLE_WEIGHTS`; both are (68, 2) landmark arrays in pixels.
+    The robust estimate of :func:`elasticgl.face.head_motion.estimate_head_motion` over all
+    68 landmarks; both are (68, 2) landmark arrays in pixels.
     """
-    return fit_similarity(expressive, neutral, weights=STABLE_WEIGHTS)
+    return estimate_head_motion(neutral, expressive).similarity
+
+
+def _row_weights(samples: FlowSamples | None) -> np.ndarray:
+    """Weights of the rows (68 landmarks, then the used flow samples), summing to 68."""
+    if samples is None:
+        return np.ones(N_LANDMARKS)
+    conf = samples.confidence[samples.used]
+    w = np.concatenate([np.full(N_LANDMARKS, LANDMARK_WEIGHT), conf])
+    return w * (N_LANDMARKS / w.sum())
 
 
 def fit(
@@ -867,6 +980,9 @@ def fit(
     sigma: float | str | Sequence[float] | None = None,
     name: str = "fitted",
     description: str | None = None,
+    aligned: bool = False,
+    head_motion: HeadMotion | None = None,
+    samples: FlowSamples | None = None,
 ) -> FitResult:
     """Fit control vectors that warp a neutral face's landmarks onto an expressive one's.
 
@@ -883,6 +999,15 @@ def fit(
         sigma for every vector; a list: the set to choose from. In IOD units.
     name, description
         The preset's name and one-line description.
+    aligned
+        The photos are registered already (synthetic pairs, frames of a fixed camera): no
+        head motion is removed.
+    head_motion
+        The head motion to remove, when the caller estimated it already (ignored with
+        ``aligned``); default: :func:`~elasticgl.face.head_motion.estimate_head_motion`.
+    samples
+        Optical-flow samples of the aligned photos (:func:`elasticgl.face.flow.flow_samples`):
+        the dense fit. Default None: the landmarks only.
 
     Returns
     -------
@@ -905,18 +1030,32 @@ def fit(
 
     # Gaussians far from their centre underflow to 0, which is their exact value here.
     with np.errstate(under="ignore"):
-        head = align_expressive(neutral, expressive)
+        if aligned:
+            head_motion = identity_motion()
+        elif head_motion is None:
+            head_motion = estimate_head_motion(neutral, expressive)
+        head = head_motion.similarity
         target = head.apply(expressive)
         frame = canonical_to_image(neutral)
         to_canonical = frame.inverse()
         q = to_canonical.apply(neutral)
         motion = to_canonical.apply_vectors(target - neutral)
-        mx, my = motion[:, 0].copy(), motion[:, 1].copy()
+        points = q
+        if samples is not None:
+            used = samples.used
+            points = np.vstack([q, to_canonical.apply(samples.points[used])])
+            motion = np.vstack([motion, to_canonical.apply_vectors(samples.motion[used])])
+            sites = _Sites.with_grid(q, GRID_SPACING, GRID_MARGIN)
+        else:
+            sites = _Sites.landmarks()
+        root = np.sqrt(_row_weights(samples))
+        mx, my = motion[:, 0] * root, motion[:, 1] * root
 
-        atoms = _Atoms.make(sigmas)
-        gx, gy = atoms.columns(q)
+        atoms = _Atoms.make(sigmas, sites, q)
+        gx, gy = atoms.columns(points)
+        gx, gy = gx * root[:, None], gy * root[:, None]
         budget = MAX_AUTO_VECTORS if budget_given is None else budget_given
-        moving = _rms(motion) > RESIDUAL_FLOOR and budget > 0
+        moving = _rms(motion[:N_LANDMARKS]) > RESIDUAL_FLOOR and budget > 0
         lam, cv_rms = LAMBDA_GRID[len(LAMBDA_GRID) // 2], float("nan")
         if moving:
             curves = _cv_curves(gx, gy, mx, my, atoms, LAMBDA_GRID, budget)
@@ -938,7 +1077,7 @@ def fit(
             notes.insert(
                 0,
                 "cross-validation found no vector count that predicts held-out landmarks "
-                "better than no warp (the motion is not smooth); give vectors=N to fit anyway",
+                "better than no warp (the motion is not smooth); give --vectors N to fit anyway",
             )
 
         pvectors = []
@@ -946,14 +1085,19 @@ def fit(
             d0 = math.hypot(wx, wy)
             if d0 <= 1e-12:
                 continue
-            i = int(atoms.site[c])
+            s = int(atoms.site[c])
+            i = int(sites.anchor[s])
+            offset = (float(sites.offset[s, 0]), float(sites.offset[s, 1]))
             pair = atoms.twin[c] >= 0
-            label = f"{_GROUP_OF[i]} {i}" + (f" + {int(atoms.twin[c])}" if pair else "")
+            label = f"{_GROUP_OF[i]} {i}" + (f" + {MIRROR_INDEX[i]}" if pair else "")
+            if s >= N_LANDMARKS:
+                label = f"near {label}"
             pvectors.append(
                 PresetVector(
                     anchor=Anchor.of(i),
                     sigma=float(atoms.sigma[c]),
                     d0=float(d0),
+                    offset=offset,
                     angle=float(math.degrees(math.atan2(-wy, wx))),
                     mirror=bool(pair),
                     label=label,
@@ -964,16 +1108,21 @@ def fit(
         preset = Preset(name=name, description=description, vectors=tuple(pvectors))
         placed = preset.place(neutral, use_detail=False)
         fitted = neutral.copy()
+        sample_fit = None
+        if samples is not None:
+            sample_fit = np.zeros_like(samples.points)
         if placed.controls:
             from elasticgl.core.reference import displacement
 
             fitted = neutral + displacement(neutral, placed.controls)
+            if samples is not None:
+                sample_fit = displacement(samples.points, placed.controls)
         after = 100 * _rms(target - fitted) / iod_px
         if moving and budget_given is None and budget > 0 and after > AUTO_NOTE_PCT:
             notes.append(
-                f"the residual is {after:.2f}% IOD: more vectors did not predict held-out "
-                "landmarks better (a landmark moving without its neighbours looks like "
-                "landmark noise); give vectors=N to fit more"
+                f"the landmark residual is {after:.2f}% IOD: more vectors did not predict "
+                "held-out points better (a landmark moving without its neighbours looks like "
+                "landmark noise); give --vectors N to fit more"
             )
         return FitResult(
             preset=preset,
@@ -989,7 +1138,58 @@ def fit(
             min_det=min_det,
             notes=tuple(notes),
             seconds=time.perf_counter() - start,
+            head=head_motion,
+            samples=samples,
+            sample_fit=sample_fit,
         )
+
+
+def fit_photos(
+    neutral_image: np.ndarray,
+    expressive_image: np.ndarray,
+    neutral_landmarks: np.ndarray,
+    expressive_landmarks: np.ndarray,
+    *,
+    dense: bool | None = None,
+    aligned: bool = False,
+    **options: Any,
+) -> FitResult:
+    """:func:`fit` from the two photos: the landmarks and, with OpenCV, the dense flow.
+
+    The head motion is estimated from the landmarks (or none with ``aligned``), the
+    expressive photo is aligned to the neutral one, the optical flow between them inside
+    the face (:func:`elasticgl.face.flow.face_flow`) is sampled and fitted together with
+    the landmarks.
+
+    Parameters
+    ----------
+    neutral_image, expressive_image : uint8 (H, W, 3|4) and (H', W', 3|4)
+    neutral_landmarks, expressive_landmarks : (68, 2) pixels of their photos
+    dense : True: the dense fit (OpenCV needed, else a UserError); False: the landmarks
+        only; None (default): dense when OpenCV is installed, else the landmarks and a note
+    aligned : the photos are registered: no head motion
+    options : passed on to :func:`fit` (``vectors``, ``sigma``, ``name``, ``description``)
+    """
+    from elasticgl.face import flow as flow_module
+
+    neutral = _check_points(neutral_landmarks, "neutral landmarks")
+    expressive = _check_points(expressive_landmarks, "expressive landmarks")
+    head = identity_motion() if aligned else estimate_head_motion(neutral, expressive)
+    notes: list[str] = []
+    if dense is None:
+        dense = flow_module.flow_available()
+        if not dense:
+            notes.append(
+                f"landmarks only: the dense fit needs optical flow, {flow_module.INSTALL_HINT}"
+            )
+    flow = samples = None
+    if dense:
+        shape = neutral_image.shape[:2]
+        aligned_image = _warp_affine(expressive_image, head.similarity, (shape[1], shape[0]))
+        flow = flow_module.face_flow(neutral_image, aligned_image, neutral)
+        samples = flow_module.flow_samples(flow, neutral)
+    result = fit(neutral, expressive, head_motion=head, samples=samples, **options)
+    return replace(result, notes=(*notes, *result.notes), flow=flow)
 
 
 # --------------------------------------------------------------------------- report
