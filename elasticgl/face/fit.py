@@ -422,7 +422,7 @@ class _Atoms:
         uses[np.arange(len(site_a)), site_a] = True
         uses[np.nonzero(paired)[0], twin_a[paired]] = True
         same_sigma = sig_a[:, None] == sig_a[None, :]
-        conflicts = same_sigma & ((uses.astype(np.int32) @ uses.T.astype(np.int32)) > 0)
+        conflicts = same_sigma & ((uses.astype(np.float32) @ uses.T.astype(np.float32)) > 0)
         p1 = sites.position(q)[site_a]
         p2 = np.where(paired[:, None], sites.twin_position(q)[site_a], p1)
         return cls(site_a, twin_a, sig_a, cost, bias, conflicts, sites, p1, p2)
@@ -813,8 +813,11 @@ def _gram(g: np.ndarray) -> np.ndarray:
     The fit does a few dozen small products, then thousands of small NumPy steps; a
     multi-threaded BLAS leaves its threads spinning after each product, and on a busy
     machine they take the cores the steps need (3-4 times slower on 2 cores). A plain
-    einsum is slower per product but keeps the whole fit on one core.
+    einsum is slower per product but keeps the whole fit on one core. The dense fit's
+    products (a thousand flow samples, thousands of candidates) are large enough for BLAS.
     """
+    if g.shape[0] > N_LANDMARKS:
+        return g.T @ g
     return np.einsum("ij,ik->jk", g, g)
 
 
@@ -1036,6 +1039,7 @@ def fit(
             head_motion = estimate_head_motion(neutral, expressive)
         head = head_motion.similarity
         target = head.apply(expressive)
+        joint = samples is not None and not head_motion.aligned
         frame = canonical_to_image(neutral)
         to_canonical = frame.inverse()
         q = to_canonical.apply(neutral)
@@ -1054,6 +1058,13 @@ def fit(
         atoms = _Atoms.make(sigmas, sites, q)
         gx, gy = atoms.columns(points)
         gx, gy = gx * root[:, None], gy * root[:, None]
+        if joint:
+            # the head motion left after the robust similarity, an affine field, is fitted
+            # jointly with the vectors and not penalised: project it out (Frisch-Waugh)
+            nuisance = np.column_stack([np.ones(len(points)), points]) * root[:, None]
+            basis = np.linalg.qr(nuisance)[0]
+            raw = (gx, gy, mx, my)
+            gx, gy, mx, my = (a - basis @ (basis.T @ a) for a in raw)
         budget = MAX_AUTO_VECTORS if budget_given is None else budget_given
         moving = _rms(motion[:N_LANDMARKS]) > RESIDUAL_FLOOR and budget > 0
         lam, cv_rms = LAMBDA_GRID[len(LAMBDA_GRID) // 2], float("nan")
@@ -1073,6 +1084,10 @@ def fit(
             kx, ky = _gram(gx), _gram(gy)
             chosen = _search(kx, ky, gx.T @ mx, gy.T @ my, tt, atoms, lam, budget)
         w, min_det, notes = _make_fold_free(atoms, chosen, gx, gy, mx, my, q, lam)
+        if joint:
+            head_motion = _with_correction(head_motion, raw, nuisance, chosen, w, frame)
+            target = head_motion.apply(expressive)
+            samples = _corrected(samples, head_motion)
         if moving and budget_given is None and budget == 0:
             notes.insert(
                 0,
@@ -1142,6 +1157,32 @@ def fit(
             samples=samples,
             sample_fit=sample_fit,
         )
+
+
+def _with_correction(
+    head: HeadMotion,
+    raw: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    nuisance: np.ndarray,
+    chosen: Sequence[int],
+    w: np.ndarray,
+    frame: Similarity,
+) -> HeadMotion:
+    """``head`` with the affine field the joint fit left (canonical) turned into pixels."""
+    gx, gy, mx, my = raw
+    cx = np.linalg.lstsq(nuisance, mx - gx[:, list(chosen)] @ w[:, 0], rcond=None)[0]
+    cy = np.linalg.lstsq(nuisance, my - gy[:, list(chosen)] @ w[:, 1], rcond=None)[0]
+    b = np.array([[cx[1], cx[2]], [cy[1], cy[2]]])  # a_can(q) = b q + (cx0, cy0)
+    inv = frame.inverse()
+    lin_f, lin_i = frame.linear, inv.linear
+    a = lin_f @ b @ lin_i
+    a0 = lin_f @ (b @ np.array(inv.t) + np.array([cx[0], cy[0]]))
+    return replace(head, correction=np.hstack([a, a0[:, None]]))
+
+
+def _corrected(samples: FlowSamples, head: HeadMotion) -> FlowSamples:
+    """The flow samples with the joint fit's head-motion correction removed."""
+    moved = head.apply(head.similarity.inverse().apply(samples.points + samples.motion))
+    return replace(samples, motion=moved - samples.points)
 
 
 def fit_photos(

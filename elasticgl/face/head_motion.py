@@ -55,31 +55,67 @@ class HeadMotion:
 
     Attributes
     ----------
-    similarity : maps the expressive photo's pixels onto the neutral photo's
+    similarity : maps the expressive photo's pixels onto the neutral photo's (the robust
+        landmark estimate)
     weights : (68,) Tukey weights in [0, 1] of the final fit (0: moved by the expression)
     sigma_px : the residual scale used (per axis), neutral pixels
     aligned : True when nothing was estimated (``--aligned``: the identity)
+    correction : None, or the (2, 3) matrix ``[A | a0]`` of the affine displacement
+        ``a(y) = A y + a0`` (neutral pixels) that the dense fit found left after
+        ``similarity``, jointly with its vectors: content of the neutral photo at ``y``
+        lies at ``y + d(y) + a(y)`` in the aligned expressive photo
     """
 
     similarity: Similarity
     weights: np.ndarray
     sigma_px: float
     aligned: bool = False
+    correction: np.ndarray | None = None
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """(2, 3) the whole head motion removed, expressive pixels -> neutral pixels.
+
+        ``similarity`` followed by the inverse of ``y -> y + a(y)``.
+        """
+        m = self.similarity.matrix
+        if self.correction is None:
+            return m
+        inv = np.linalg.inv(np.eye(2) + self.correction[:, :2])
+        return np.hstack([inv @ m[:, :2], (inv @ (m[:, 2] - self.correction[:, 2]))[:, None]])
+
+    def apply(self, points: np.ndarray) -> np.ndarray:
+        """Map expressive points (..., 2) onto the neutral photo (:attr:`matrix`)."""
+        m = self.matrix
+        return np.asarray(points, dtype=np.float64) @ m[:, :2].T + m[:, 2]
+
+    def _parts(self) -> tuple[float, float, float]:
+        lin = self.matrix[:, :2]
+        a = 0.5 * (lin[0, 0] + lin[1, 1])
+        b = 0.5 * (lin[1, 0] - lin[0, 1])
+        rest = lin - np.array([[a, -b], [b, a]])
+        return math.hypot(a, b), math.atan2(b, a), float(np.linalg.norm(rest, 2))
 
     @property
     def scale(self) -> float:
-        """The zoom removed (1: none)."""
-        return self.similarity.s
+        """The zoom removed (1: none): of the similarity part of :attr:`matrix`."""
+        return self._parts()[0]
 
     @property
     def angle_degrees(self) -> float:
         """The rotation removed, degrees (positive: clockwise on screen)."""
-        return math.degrees(self.similarity.angle)
+        return math.degrees(self._parts()[1])
 
     @property
     def shift(self) -> tuple[float, float]:
-        """The shift removed, neutral pixels."""
-        return self.similarity.t
+        """The shift removed, neutral pixels (the image origin's)."""
+        tx, ty = self.matrix[:, 2]
+        return float(tx), float(ty)
+
+    @property
+    def anisotropy(self) -> float:
+        """The non-similar part of :attr:`matrix` (spectral norm; 0: a similarity)."""
+        return self._parts()[2]
 
     def describe(self) -> str:
         """One line: ``scale 0.961, rotation -3.01 deg, shift (12.1, -8.0) px``."""
@@ -87,11 +123,14 @@ class HeadMotion:
             return "none (--aligned: the photos are taken as registered)"
         tx, ty = self.shift
         used = int(np.count_nonzero(self.weights > 0.5))
-        return (
+        text = (
             f"scale {self.scale:.3f}, rotation {self.angle_degrees:.2f} deg, "
-            f"shift ({tx:.1f}, {ty:.1f}) px (robust fit: {used} of {N_LANDMARKS} landmarks "
-            "weighted over 0.5)"
+            f"shift ({tx:.1f}, {ty:.1f}) px (robust: {used} of {N_LANDMARKS} landmarks "
+            "weighted over 0.5"
         )
+        if self.correction is not None:
+            text += f"; joint with the dense fit, non-similar part {100 * self.anisotropy:.1f}%"
+        return text + ")"
 
 
 def identity_motion() -> HeadMotion:
