@@ -118,6 +118,10 @@ REFINED = 2
 MAX_SHRINK_ROUNDS = 16
 #: The dense fit: one landmark weighs as much as this many flow samples of confidence 1.
 LANDMARK_WEIGHT = 8.0
+#: The dense fit's joint head-motion correction (an affine field) is dropped when its linear
+#: part is larger than this (spectral norm): 3 %, more than the robust estimate's error on
+#: the bench's pairs (<= 1.3 %), less than a turned head's foreshortening.
+MAX_CORRECTION = 0.03
 #: The dense fit's candidate sites: the landmarks plus a canonical grid this far apart (IOD) ...
 GRID_SPACING = 0.15
 #: ... within this distance (IOD) of the landmarks' convex hull.
@@ -986,6 +990,7 @@ def fit(
     aligned: bool = False,
     head_motion: HeadMotion | None = None,
     samples: FlowSamples | None = None,
+    joint: bool = True,
 ) -> FitResult:
     """Fit control vectors that warp a neutral face's landmarks onto an expressive one's.
 
@@ -1011,6 +1016,9 @@ def fit(
     samples
         Optical-flow samples of the aligned photos (:func:`elasticgl.face.flow.flow_samples`):
         the dense fit. Default None: the landmarks only.
+    joint
+        With ``samples`` (and not ``aligned``): fit the head motion left after the robust
+        similarity, an affine field, jointly with the vectors (not penalised).
 
     Returns
     -------
@@ -1039,7 +1047,7 @@ def fit(
             head_motion = estimate_head_motion(neutral, expressive)
         head = head_motion.similarity
         target = head.apply(expressive)
-        joint = samples is not None and not head_motion.aligned
+        joint = joint and samples is not None and not head_motion.aligned
         frame = canonical_to_image(neutral)
         to_canonical = frame.inverse()
         q = to_canonical.apply(neutral)
@@ -1230,6 +1238,17 @@ def fit_photos(
         flow = flow_module.face_flow(neutral_image, aligned_image, neutral)
         samples = flow_module.flow_samples(flow, neutral)
     result = fit(neutral, expressive, head_motion=head, samples=samples, **options)
+    if result.head is not None and result.head.correction is not None:
+        size = float(np.linalg.norm(result.head.correction[:, :2], 2))
+        if size > MAX_CORRECTION:
+            notes.append(
+                f"the dense fit's head-motion correction ({100 * size:.1f}% non-rigid) is "
+                f"over {100 * MAX_CORRECTION:g}%: a turned head or an expression of the whole "
+                "face, not head motion; kept the landmarks' estimate"
+            )
+            result = fit(
+                neutral, expressive, head_motion=head, samples=samples, joint=False, **options
+            )
     return replace(result, notes=(*notes, *result.notes), flow=flow)
 
 
@@ -1250,11 +1269,20 @@ def _font(size: int) -> Any:
         return ImageFont.load_default()
 
 
-def _warp_affine(image: np.ndarray, sim: Similarity, size: tuple[int, int]) -> np.ndarray:
-    """``image`` resampled so that its point ``p`` lands at ``sim(p)``; ``size = (W, H)``."""
+def _warp_affine(
+    image: np.ndarray, sim: Similarity | np.ndarray, size: tuple[int, int]
+) -> np.ndarray:
+    """``image`` resampled so that its point ``p`` lands at ``sim(p)``; ``size = (W, H)``.
+
+    ``sim`` is a :class:`Similarity` or a (2, 3) affine matrix.
+    """
     from PIL import Image
 
-    inv = sim.inverse().matrix  # output -> input, the form Pillow's AFFINE takes
+    if isinstance(sim, Similarity):
+        inv = sim.inverse().matrix  # output -> input, the form Pillow's AFFINE takes
+    else:
+        lin = np.linalg.inv(np.asarray(sim, dtype=np.float64)[:, :2])
+        inv = np.hstack([lin, -(lin @ np.asarray(sim)[:, 2])[:, None]])
     img = Image.fromarray(np.ascontiguousarray(image[..., :3]))
     out = img.transform(
         size,
@@ -1286,7 +1314,7 @@ def draw_report(
     panel_height: int = 520,
     exaggerate: float | None = None,
 ) -> np.ndarray:
-    """The fit report: residuals and choices as text over four panels of the face.
+    """The fit report: residuals and choices as text over four (six) panels of the face.
 
     1. The neutral photo with the neutral landmarks (white), the expressive landmarks
        mapped onto it by the head motion (red) and the fitted motion (cyan arrows from
@@ -1296,6 +1324,11 @@ def draw_report(
     3. The neutral photo warped by the fitted preset (``warped``, rendered by the caller
        with :class:`elasticgl.Renderer`).
     4. The expressive photo, aligned to the neutral one by the head motion.
+    5. (A dense fit.) The optical flow used: arrows on the samples (a subset), drawn
+       ``exaggerate`` times their length, green to red by falling confidence; samples
+       that failed the forward-backward check as grey dots.
+    6. (A dense fit.) What the fit leaves: the flow minus the fitted warp at the samples,
+       at the same scale.
 
     Parameters
     ----------
@@ -1313,7 +1346,8 @@ def draw_report(
 
     shape = neutral_image.shape[:2]
     size = (shape[1], shape[0])
-    aligned = _warp_affine(expressive_image, result.head_motion, size)
+    head_matrix = result.head.matrix if result.head is not None else result.head_motion
+    aligned = _warp_affine(expressive_image, head_matrix, size)
     x0, y0, x1, y1 = _crop_box(result, shape)
     scale = panel_height / (y1 - y0)
     panel_w = max(1, round((x1 - x0) * scale))
@@ -1365,7 +1399,6 @@ def draw_report(
     big = _font(round(font_size * 1.3))
     gap = max(6, font_size // 2)
     line_h = round(font_size * 1.45)
-    head = result.head_motion
     mirrored = sum(1 for v in result.preset.vectors if v.mirror)
     white, grey, yellow = (255, 255, 255), (215, 215, 215), (255, 235, 150)
     lines = [
@@ -1387,12 +1420,24 @@ def draw_report(
             grey,
         ),
         (
-            f"head motion removed: scale {head.s:.3f}, "
-            f"rotation {math.degrees(head.angle):.2f} deg, "
-            f"shift ({head.t[0]:.1f}, {head.t[1]:.1f}) px",
+            "head motion removed: "
+            + (result.head.describe() if result.head else _describe(result.head_motion)),
             grey,
         ),
     ]
+    if result.samples is not None:
+        lines.insert(
+            1,
+            (
+                f"dense residual (mean flow end-point error over the face, "
+                f"{int(result.samples.used.sum())} samples):  before (no warp) "
+                f"{result.dense_before_pct:.2f}% IOD;  after the fit "
+                f"{result.dense_after_pct:.2f}% IOD",
+                yellow,
+            ),
+        )
+    else:
+        lines.insert(1, ("dense residual: n/a (landmarks only)", grey))
     grid = [
         (
             marks,
@@ -1407,10 +1452,20 @@ def draw_report(
         (panel(warped), [("neutral warped by the fit", white)]),
         (panel(aligned), [("expressive photo (head motion removed)", white)]),
     ]
+    if result.samples is not None and result.sample_fit is not None:
+        samples = result.samples
+        for name, motion in (
+            ("optical flow used", samples.motion),
+            ("flow minus the fitted warp", samples.motion - result.sample_fit),
+        ):
+            image = panel(neutral_image)
+            image = Image.blend(image, Image.new("RGB", image.size, (0, 0, 0)), 0.45)
+            _draw_samples(image, samples, motion, at, exaggerate, line, dot)
+            grid.append((image, [(f"{name} x{exaggerate:g}", white)]))
     text_h = gap + round(line_h * 1.3) + len(lines) * line_h + gap
     cell_h = panel_height + line_h + gap
     width = 2 * panel_w + 3 * gap
-    height = text_h + 2 * cell_h
+    height = text_h + math.ceil(len(grid) / 2) * cell_h
     canvas = Image.new("RGB", (width, height), (24, 24, 28))
     draw = ImageDraw.Draw(canvas)
     draw.text((gap, gap), title, fill=white, font=big)
@@ -1427,6 +1482,44 @@ def draw_report(
             draw.text((x, py + panel_height + gap // 3), text, fill=colour, font=small)
             x += round(draw.textlength(text, font=small))
     return np.asarray(canvas, dtype=np.uint8).copy()
+
+
+def _draw_samples(
+    image: Any,
+    samples: FlowSamples,
+    motion: np.ndarray,
+    at: Any,
+    exaggerate: float,
+    line: int,
+    dot: float,
+) -> None:
+    """Arrows of ``motion`` at every other flow sample, coloured by confidence."""
+    from PIL import ImageDraw
+
+    draw = ImageDraw.Draw(image, "RGBA")
+    step = max(1.0, 2.0 * samples.spacing_px)
+    keep = np.ones(len(samples), dtype=bool)
+    cells = np.floor(samples.points / step).astype(int)
+    _unique, first = np.unique(cells, axis=0, return_index=True)
+    keep[:] = False
+    keep[first] = True
+    for p, m, c in zip(samples.points[keep], motion[keep], samples.confidence[keep], strict=True):
+        start = at(p)
+        if c <= 0:
+            draw.ellipse(
+                [
+                    start[0] - 0.6 * dot,
+                    start[1] - 0.6 * dot,
+                    start[0] + 0.6 * dot,
+                    start[1] + 0.6 * dot,
+                ],
+                fill=(150, 150, 150, 200),
+            )
+            continue
+        colour = (round(255 * (1 - c)), round(80 + 175 * c), 60, 255)
+        tip = at(p + exaggerate * m)
+        draw.line([start, tip], fill=colour, width=line)
+        _arrow_head(draw, start, tip, size=2.5 * dot, fill=colour)
 
 
 def _arrow_head(

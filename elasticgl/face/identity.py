@@ -100,3 +100,28 @@ def face_distance(
     a = face_descriptor(image_a, landmarks_a)
     b = face_descriptor(image_b, landmarks_b)
     return float(np.linalg.norm(a - b))
+
+
+def same_person_warning(
+    name_a: str,
+    image_a: np.ndarray,
+    landmarks_a: np.ndarray,
+    name_b: str,
+    image_b: np.ndarray,
+    landmarks_b: np.ndarray,
+) -> str | None:
+    """``elasticgl fit``'s one-line warning when two photos look like two people, else None.
+
+    Without dlib or the model the check cannot run and says so (a line that starts with
+    ``same-person check skipped``).
+    """
+    if not recognition_available():
+        return "same-person check skipped: it needs pip install 'elasticgl[landmarks]'"
+    distance = face_distance(image_a, landmarks_a, image_b, landmarks_b)
+    if distance <= SAME_PERSON_DISTANCE:
+        return None
+    return (
+        f"{name_a} and {name_b} look like two different people (face distance "
+        f"{distance:.2f} > {SAME_PERSON_DISTANCE}): the preset will carry their identity "
+        "differences as expression (--force silences this)"
+    )

@@ -770,7 +770,8 @@ def _add_fit(sub: argparse._SubParsersAction) -> None:
         "first) and write them as a preset in canonical units, which 'elasticgl render "
         "--preset' then applies to any face (docs/method.md E4). Landmarks come from "
         "--landmarks-neutral/--landmarks-expressive (JSON or CK+ text), the bundled file of "
-        "a sample face, or dlib detection.",
+        "a sample face, or dlib detection. With OpenCV (pip install 'elasticgl[fit]') the "
+        "optical flow inside the face is fitted too (the dense fit).",
     )
     p.add_argument("neutral", type=Path, help="the neutral photo")
     p.add_argument("expressive", type=Path, help="the same face showing the expression")
@@ -806,8 +807,24 @@ def _add_fit(sub: argparse._SubParsersAction) -> None:
         "--report",
         type=Path,
         metavar="REPORT.png",
-        help="also write a picture: residuals, landmarks and motion, the warped neutral face "
-        "beside the expressive photo",
+        help="also write a picture: residuals, landmarks and motion, the flow used, the warped "
+        "neutral face beside the expressive photo",
+    )
+    p.add_argument(
+        "--aligned",
+        action="store_true",
+        help="the photos are registered already (synthetic pairs, frames of a fixed camera): "
+        "remove no head motion",
+    )
+    p.add_argument(
+        "--landmarks-only",
+        action="store_true",
+        help="fit the 68 landmarks only, not the optical flow (the default without OpenCV)",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="no warning when the two photos look like two different people",
     )
     p.set_defaults(func=_cmd_fit)
 
@@ -816,7 +833,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     import numpy as np
 
     from elasticgl.core.folds import find_folds
-    from elasticgl.face.fit import draw_report, fit
+    from elasticgl.face.fit import draw_report, fit_photos
     from elasticgl.io.images import check_not_input, check_output, read_image, write_image
     from elasticgl.face.landmarks import landmarks_for_image
     from elasticgl.face.presets import save_preset
@@ -835,9 +852,26 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     expressive = landmarks_for_image(
         args.expressive, expressive_image, landmarks=args.landmarks_expressive
     )
-    result = fit(
+    if not args.force:
+        from elasticgl.face.identity import same_person_warning
+
+        warning = same_person_warning(
+            args.neutral.name,
+            neutral_image,
+            neutral,
+            args.expressive.name,
+            expressive_image,
+            expressive,
+        )
+        if warning:
+            _warn(warning)
+    result = fit_photos(
+        neutral_image,
+        expressive_image,
         neutral,
         expressive,
+        dense=False if args.landmarks_only else None,
+        aligned=args.aligned,
         vectors=args.vectors,
         sigma=args.sigma,
         name=args.output.stem or "fitted",
