@@ -1,7 +1,25 @@
-"""Benchmark of `elasticgl.face.fit`: time to fit 68 landmarks, with the residuals.
+"""Benchmark of `elasticgl.face.fit`: held-out expressions, a real pair, fit times.
 
-    python bench/fit.py [--repeats 9] [--blas-threads N] [--write-pair DIR]
+    python bench/fit.py [--pairs 20] [--repeats 9] [--blas-threads N] [--write-pair DIR]
+                        [--only held-out|real|timing] [--real-out DIR]
 
+Held-out expressions (--only held-out; needs EGL for the renders): --pairs synthetic pairs on
+hopper.jpg whose hidden vectors are NOT from the fit's dictionary: 4-8 vectors at random
+points inside the landmarks' hull, sigma 0.08-0.35 IOD, any direction, d0 0.15-0.45 sigma
+(drawn again until det(I + grad d) > 0.3), rendered on the GPU; every other pair also gets a
+random head motion (zoom +-3 %, turn +-3 deg, shift +-8 px) on the photo and its landmarks.
+`fit_photos` (the dense fit) then fits each, and the fitted preset is rendered on the neutral
+photo. "pixels" is the share of the mean absolute pixel change in the face box (landmarks'
+box + 0.1 IOD) that the fit explains, ``1 - mean|fit - truth| / mean|neutral - truth|``,
+against the render of the hidden vectors without head motion; "landmarks" is
+``1 - RMS(fitted - true) / RMS(true motion)`` over the 68 landmarks. The issue's bar: median
+pixels >= 80 %, worst >= 60 %, landmarks >= 90 %.
+
+Real pair (--only real): ../shared/faces/obama3_neutral.jpg -> obama_smiling.jpg, and the
+two-person pair obama3_neutral.jpg -> biden_turned_smiling.jpg (face distance); with
+--real-out DIR also the report and the fitted preset rendered on the neutral photo.
+
+Timing (--only timing):
 Cases (all on the bundled hopper landmarks, 68 points, IOD 81.7 px):
   - smile scene     the bundled hopper_smile.toml (8 hand-placed vectors, not on landmarks,
                     sigmas 9-18 px) moves the landmarks; fitted with the automatic count
@@ -11,8 +29,8 @@ Cases (all on the bundled hopper landmarks, 68 points, IOD 81.7 px):
   - random + noise  the same with Gaussian landmark noise of RMS 1% IOD
   - other person    hopper -> astronaut: a *different* person smiling, so identity shape
                     and expression are mixed (not a use the method is meant for)
-For each: the median fit time over --repeats after one warm-up run, and the landmark
-residual RMS before (no warp) and after, in pixels and in percent of the IOD.
+For each: the median landmark-only fit time over --repeats after one warm-up run, and the
+landmark residual RMS before (no warp) and after, in pixels and in percent of the IOD.
 
 --blas-threads N sets OMP/OpenBLAS/MKL threads before NumPy is imported: the fit does many
 small products, which thread badly on a busy machine. --write-pair DIR writes the synthetic
@@ -136,15 +154,175 @@ def write_pair(folder: Path) -> None:
     print(f"wrote {folder / 'hopper_smile.png'} and {folder / 'hopper_smile.landmarks.json'}")
 
 
+def hidden_controls(rng: np.random.Generator, points: np.ndarray, shape: tuple[int, int]):
+    """4-8 random vectors (pixels) off the fit's dictionary, fold-free (det > 0.3)."""
+    from elasticgl.core.controls import ControlVector
+    from elasticgl.core.reference import jacobian
+    from elasticgl.face.flow import inside_region
+    from elasticgl.face.frame import canonical_to_image, interocular_distance
+
+    frame = canonical_to_image(points)
+    q = frame.inverse().apply(points)
+    iod = interocular_distance(points)
+    ys, xs = np.mgrid[0 : shape[0] : 2, 0 : shape[1] : 2]
+    grid = np.stack([xs + 0.5, ys + 0.5], -1).reshape(-1, 2).astype(np.float64)
+    while True:
+        controls = []
+        for _ in range(int(rng.integers(4, 9))):
+            while True:
+                p = rng.uniform(q.min(axis=0), q.max(axis=0))
+                if inside_region(p[None], q, 0.0)[0]:
+                    break
+            sigma = rng.uniform(0.08, 0.35)
+            d0 = rng.uniform(0.15, 0.45) * sigma
+            angle = rng.uniform(-180.0, 180.0) - math.degrees(frame.angle)
+            x, y = frame.apply(p)
+            controls.append(ControlVector(float(x), float(y), sigma * iod, d0 * iod, angle=angle))
+        with np.errstate(under="ignore"):
+            jac = jacobian(grid, controls)
+        det = (1 + jac[:, 0, 0]) * (1 + jac[:, 1, 1]) - jac[:, 0, 1] * jac[:, 1, 0]
+        if det.min() > 0.3:
+            return controls
+
+
+def held_out(pairs: int, seed: int = 0) -> bool:
+    """The held-out table; True when the issue's bar is met."""
+    from elasticgl import Renderer
+    from elasticgl.face.fit import _warp_affine, fit_photos
+    from elasticgl.face.frame import interocular_distance
+    from elasticgl.io.images import read_image
+
+    photo = read_image(data_dir() / "hopper.jpg")
+    points = sample_landmarks("hopper")
+    iod = interocular_distance(points)
+    x0, y0 = np.floor(points.min(axis=0) - 0.1 * iod).astype(int)
+    x1, y1 = np.ceil(points.max(axis=0) + 0.1 * iod).astype(int)
+    box = (slice(y0, y1), slice(x0, x1))
+    rng = np.random.default_rng(seed)
+    size = (photo.shape[1], photo.shape[0])
+    print(f"held-out expressions: {pairs} pairs on hopper.jpg (IOD {iod:.1f} px), dense fit")
+    print(
+        " pair  vectors  head motion               pixels  landmarks  fitted  "
+        "dense EPE % IOD   landmark RMS % IOD   time"
+    )
+    pixels, marks = [], []
+    with Renderer() as renderer:
+        for k in range(pairs):
+            controls = hidden_controls(rng, points, photo.shape[:2])
+            truth = renderer.warp(photo, controls)
+            with np.errstate(under="ignore"):
+                moved = points + displacement(points, controls)
+            head = Similarity()
+            if k % 2:
+                head = Similarity(
+                    1 + rng.uniform(-0.03, 0.03),
+                    math.radians(rng.uniform(-3.0, 3.0)),
+                    tuple(rng.uniform(-8.0, 8.0, 2)),
+                )
+            photo_e = truth if k % 2 == 0 else _warp_affine(truth, head, size)
+            start = time.perf_counter()
+            result = fit_photos(photo, photo_e, points, head.apply(moved), dense=True)
+            seconds = time.perf_counter() - start
+            out = renderer.warp(photo, result.controls)
+            base = np.abs(photo[box].astype(float) - truth[box]).mean()
+            err = np.abs(out[box].astype(float) - truth[box]).mean()
+            true_rms = np.sqrt(np.mean(np.sum((moved - points) ** 2, axis=1)))
+            fit_rms = np.sqrt(np.mean(np.sum((result.fitted - moved) ** 2, axis=1)))
+            pixels.append(1 - err / base)
+            marks.append(1 - fit_rms / true_rms)
+            motion = (
+                "none"
+                if k % 2 == 0
+                else f"x{head.s:.3f} {math.degrees(head.angle):+.1f}deg "
+                f"({head.t[0]:+.1f},{head.t[1]:+.1f})"
+            )
+            print(
+                f"{k:5d}  {len(controls):7d}  {motion:<24}  {100 * pixels[-1]:5.1f}%  "
+                f"{100 * marks[-1]:8.1f}%  {result.vector_count:6d}  "
+                f"{result.dense_before_pct:5.2f} -> {result.dense_after_pct:4.2f}    "
+                f"{result.rms_before_pct:5.2f} -> {result.rms_after_pct:4.2f}      "
+                f"{seconds:4.1f} s",
+                flush=True,
+            )
+    med_p, worst_p = statistics.median(pixels), min(pixels)
+    med_l, worst_l = statistics.median(marks), min(marks)
+    print(
+        f"pixel change explained: median {100 * med_p:.1f}%, worst {100 * worst_p:.1f}% "
+        f"(bar 80 / 60); landmark motion explained: median {100 * med_l:.1f}%, worst "
+        f"{100 * worst_l:.1f}% (bar 90)"
+    )
+    return med_p >= 0.8 and worst_p >= 0.6 and worst_l >= 0.9
+
+
+def real_pair(out: Path | None) -> None:
+    """The real same-person pair and the two-person pair of ../shared/faces."""
+    from elasticgl.face.fit import draw_report, fit_photos
+    from elasticgl.face.identity import face_distance
+    from elasticgl.face.landmarks import detect_landmarks
+    from elasticgl.io.images import read_image, write_image
+
+    faces = Path(__file__).resolve().parents[1].parent / "shared" / "faces"
+    images = {n: read_image(faces / f"{n}.jpg") for n in ("obama3_neutral", "obama_smiling")}
+    images["biden_turned_smiling"] = read_image(faces / "biden_turned_smiling.jpg")
+    marks = {n: detect_landmarks(image) for n, image in images.items()}
+    for other in ("obama_smiling", "biden_turned_smiling"):
+        distance = face_distance(
+            images["obama3_neutral"], marks["obama3_neutral"], images[other], marks[other]
+        )
+        print(f"obama3_neutral -> {other}: face distance {distance:.3f} (two people above 0.6)")
+    start = time.perf_counter()
+    result = fit_photos(
+        images["obama3_neutral"],
+        images["obama_smiling"],
+        marks["obama3_neutral"],
+        marks["obama_smiling"],
+        name="obama_smile",
+    )
+    print(f"obama3_neutral -> obama_smiling, dense fit in {time.perf_counter() - start:.1f} s:")
+    for line in result.summary():
+        print("  " + line)
+    for v in result.preset.vectors:
+        print(
+            f"    {v.label:<28} sigma {v.sigma:.3f}  d0 {v.d0:.3f}  angle {v.angle:7.1f}"
+            + ("  mirror" if v.mirror else "")
+        )
+    if out is not None:
+        from elasticgl import Renderer
+
+        out.mkdir(parents=True, exist_ok=True)
+        with Renderer() as renderer:
+            warped = renderer.warp(images["obama3_neutral"], result.controls)
+        write_image(out / "obama_fit_render.png", warped)
+        report = draw_report(
+            result,
+            images["obama3_neutral"],
+            images["obama_smiling"],
+            warped,
+            title="elasticgl fit obama3_neutral.jpg -> obama_smiling.jpg",
+        )
+        write_image(out / "obama_fit_report.png", report)
+        print(f"wrote {out / 'obama_fit_report.png'} and {out / 'obama_fit_render.png'}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=9)
+    parser.add_argument("--pairs", type=int, default=20)
     parser.add_argument("--blas-threads", type=int, default=None, help="see the docstring")
     parser.add_argument("--write-pair", type=Path, default=None, metavar="DIR")
+    parser.add_argument("--only", choices=("held-out", "real", "timing"), default=None)
+    parser.add_argument("--real-out", type=Path, default=None, metavar="DIR")
     args = parser.parse_args(argv)
     if args.write_pair is not None:
         write_pair(args.write_pair)
         return 0
+    status = 0
+    if args.only in (None, "held-out"):
+        status = 0 if held_out(args.pairs) else 1
+    if args.only in (None, "real"):
+        real_pair(args.real_out)
+    if args.only not in (None, "timing"):
+        return status
     threads = os.environ.get("OMP_NUM_THREADS", "default")
     print(f"elasticgl.face.fit, 68 landmarks, median of {args.repeats} (BLAS threads: {threads})")
     neutral, smile = smile_pair()
@@ -154,7 +332,7 @@ def main(argv: list[str] | None = None) -> int:
     run("random preset", *random_pair(0), args.repeats)
     run("random + noise", *random_pair(0, 1.0), args.repeats)
     run("other person", neutral, sample_landmarks("astronaut"), args.repeats)
-    return 0
+    return status
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -368,3 +369,211 @@ def test_cli_fit_report_and_transfer(gl, tmp_path, capsys, hopper, photo):
     status, _, err = _run(capsys, "render", astronaut, "--preset", preset_path, "-o", rendered)
     assert status == 0, err
     assert read_image(rendered).shape == read_image(astronaut).shape
+
+
+# --------------------------------------------------------------------------- head motion
+
+
+def _eye_corner_expression(points: np.ndarray) -> tuple[elasticgl.ControlVector, ...]:
+    """Lids and brows that pull the four eye corners outward and up by 6-9% IOD."""
+    vectors = (
+        PresetVector(anchor=Anchor.of(36), sigma=0.12, d0=0.09, angle=160.0, mirror=True),
+        PresetVector(anchor=Anchor.of(39), sigma=0.08, d0=0.05, angle=60.0, mirror=True),
+        PresetVector(anchor=Anchor.of(19), sigma=0.12, d0=0.06, angle=90.0, mirror=True),
+    )
+    return Preset("eyes", "eye corners", vectors).place(points, use_detail=False).controls
+
+
+def test_an_expression_that_moves_the_eye_corners_is_not_read_as_zoom(hopper):
+    """The robust head motion: the eye corners move outward, which a fit on them reads as zoom.
+
+    The old estimate (a similarity on the eye corners, nose bridge and upper jaw) reads a
+    zoom of over 2%; the robust one (LMedS + Tukey over all landmarks) finds the head
+    motion that was applied (here none, then a known one) within 0.1% and 0.05 degrees, and
+    gives the moved eye corners weight 0.
+    """
+    from elasticgl.face.frame import fit_similarity
+    from elasticgl.face.head_motion import estimate_head_motion
+
+    expressive = hopper + displacement(hopper, _eye_corner_expression(hopper))
+    corners = [36, 39, 42, 45]
+    old = np.zeros(68)
+    old[[*corners, 27, 28, 29, 30]] = 1.0
+    old[[0, 1, 15, 16]] = 0.5
+    assert abs(fit_similarity(expressive, hopper, weights=old).s - 1.0) > 0.02
+    for applied in (Similarity(), Similarity(1.06, math.radians(-4.0), (15.0, -9.0))):
+        head = estimate_head_motion(hopper, applied.apply(expressive))
+        removed = head.similarity.compose(applied)  # should be the identity
+        assert removed.s == pytest.approx(1.0, abs=1e-3)
+        assert math.degrees(removed.angle) == pytest.approx(0.0, abs=0.05)
+        np.testing.assert_allclose(removed.t, (0.0, 0.0), atol=0.3)
+        assert np.all(head.weights[corners] == 0.0)
+    result = fit(hopper, Similarity(1.06, 0.1, (4.0, 2.0)).apply(expressive))
+    assert result.rms_after_pct < 0.3 < result.rms_before_pct
+    assert "scale 0.943" in result.summary()[-1 - len(result.notes)]  # 1 / 1.06
+
+
+def test_aligned_removes_no_head_motion(hopper, tmp_path, capsys):
+    """``aligned=True`` / ``--aligned``: a pure zoom stays in the targets and is fitted."""
+    zoomed = Similarity(1.03, 0.0, (-0.03 * 256, -0.03 * 300)).apply(hopper)
+    assert fit(hopper, zoomed).preset.vectors == ()  # head motion: nothing to fit
+    result = fit(hopper, zoomed, aligned=True)
+    assert result.head is not None and result.head.aligned
+    assert result.head_motion == Similarity()
+    np.testing.assert_array_equal(result.target, zoomed)
+    assert result.preset.vectors and result.rms_after_pct < 0.5 * result.rms_before_pct
+    # the command line: landmark files, no photos needed beyond the sample
+    marks = tmp_path / "zoomed.json"
+    save_landmarks(marks, zoomed)
+    status, out, err = _run(
+        capsys, "fit", HOPPER, HOPPER, "--landmarks-expressive", marks, "--aligned",
+        "--landmarks-only", "--force", "-o", tmp_path / "zoom.toml",
+    )  # fmt: skip
+    assert status == 0, err
+    assert "head motion removed: none (--aligned" in out
+    assert load_preset(tmp_path / "zoom.toml").vectors
+
+
+# --------------------------------------------------------------------------- dense fit
+
+
+@pytest.fixture(scope="module")
+def small_pair():
+    """Hopper at half size and the same photo warped by vectors between the landmarks.
+
+    The hidden vectors sit on the cheeks and the forehead, off every landmark, so the
+    landmarks barely see them: the flow must.
+    """
+    from elasticgl.core.controls import ControlVector
+    from elasticgl.core.reference import warp
+
+    image = read_image(HOPPER)[::2, ::2].copy()
+    points = sample_landmarks("hopper") / 2.0
+    iod = interocular_distance(points)
+    cheek_r = 0.5 * (points[3] + points[48]) + (0.0, -0.1 * iod)
+    cheek_l = 0.5 * (points[13] + points[54]) + (0.0, -0.1 * iod)
+    controls = (
+        ControlVector(*cheek_r, 0.2 * iod, 0.06 * iod, angle=80.0),
+        ControlVector(*cheek_l, 0.2 * iod, 0.06 * iod, angle=100.0),
+        ControlVector(*(points[51] + (0.0, 0.15 * iod)), 0.15 * iod, 0.04 * iod, angle=-90.0),
+    )
+    with np.errstate(under="ignore"):
+        moved = np.clip(np.rint(warp(image, controls)), 0, 255).astype(np.uint8)
+        expressive = points + displacement(points, controls)
+    return image, moved, points, expressive, controls
+
+
+def test_dense_fit_follows_the_flow_between_the_landmarks(small_pair):
+    """With OpenCV the flow inside the face is fitted: the field between the landmarks is right.
+
+    One sigma keeps it fast. The dense fit's field at the flow samples is closer to the
+    hidden one than the landmark-only fit's, and its residual against the flow drops.
+    """
+    pytest.importorskip("cv2", reason="the fit extra (opencv-python-headless) is absent")
+    from elasticgl.face.fit import fit_photos
+
+    image, moved, points, expressive, controls = small_pair
+    dense = fit_photos(image, moved, points, expressive, aligned=True, sigma=0.18, vectors=8)
+    sparse = fit_photos(
+        image, moved, points, expressive, aligned=True, sigma=0.18, vectors=8, dense=False
+    )
+    assert dense.dense and not sparse.dense and dense.flow is not None
+    samples = dense.samples
+    assert samples is not None and samples.used.sum() > 300
+    assert dense.dense_after_pct < 0.4 * dense.dense_before_pct
+    with np.errstate(under="ignore"):
+        truth = displacement(samples.points, controls)
+        lonely = displacement(samples.points, sparse.controls)
+    err_dense = np.hypot(*(dense.sample_fit - truth).T).mean()
+    err_sparse = np.hypot(*(lonely - truth).T).mean()
+    assert err_dense < 0.6 * err_sparse, (err_dense, err_sparse)
+    assert any(v.offset != (0.0, 0.0) for v in dense.preset.vectors)  # grid sites are used
+    assert "dense residual" in dense.summary()[2]
+
+
+def test_without_the_fit_extra_the_landmark_fit_stays_and_says_so(
+    small_pair, monkeypatch, tmp_path, capsys
+):
+    """No OpenCV: landmarks only and one note line; asking for the dense fit is a UserError."""
+    import sys
+
+    from elasticgl.face import flow
+    from elasticgl.face.fit import fit_photos
+
+    monkeypatch.setitem(sys.modules, "cv2", None)  # `import cv2` raises ImportError
+    assert not flow.flow_available()
+    image, moved, points, expressive, _controls = small_pair
+    result = fit_photos(image, moved, points, expressive, sigma=0.18, vectors=4)
+    assert not result.dense
+    assert result.notes[0].startswith("landmarks only: the dense fit needs optical flow")
+    assert "elasticgl[fit]" in result.notes[0] and "\n" not in result.notes[0]
+    with pytest.raises(UserError, match=r"needs OpenCV: pip install 'elasticgl\[fit\]'"):
+        fit_photos(image, moved, points, expressive, dense=True)
+    # the command says it on one line and still writes the preset
+    photo, marks = tmp_path / "smile.png", tmp_path / "smile.json"
+    write_image(photo, moved)
+    save_landmarks(marks, expressive)
+    neutral, neutral_marks = tmp_path / "neutral.png", tmp_path / "neutral.json"
+    write_image(neutral, image)
+    save_landmarks(neutral_marks, points)
+    status, out, err = _run(
+        capsys, "fit", neutral, photo, "--landmarks-neutral", neutral_marks,
+        "--landmarks-expressive", marks, "--vectors", "4", "--sigma", "0.18", "-o",
+        tmp_path / "smile.toml",
+    )  # fmt: skip
+    assert status == 0, err
+    assert sum("landmarks only" in line for line in out.splitlines()) == 1
+    assert (tmp_path / "smile.toml").exists()
+
+
+# --------------------------------------------------------------------------- same person
+
+FACES = Path(__file__).parents[1].parent / "shared" / "faces"
+
+
+def _small_face(name: str) -> tuple[np.ndarray, np.ndarray]:
+    from PIL import Image
+
+    from elasticgl.face.landmarks import detect_landmarks
+
+    image = Image.open(FACES / f"{name}.jpg").convert("RGB")
+    image.thumbnail((280, 280))
+    array = np.asarray(image).copy()
+    return array, detect_landmarks(array)
+
+
+def test_two_people_get_the_same_person_warning():
+    """dlib's face distance: one person below 0.6 (no warning), two people above (warning).
+
+    The development faces at 280 px (the descriptor works on a 150 px face chip): measured
+    0.33 for obama3_neutral/obama_smiling and 0.85 for obama3_neutral/biden_turned_smiling
+    at full size.
+    """
+    pytest.importorskip("dlib", reason="the landmarks extra (dlib) is absent")
+    from elasticgl.face.identity import SAME_PERSON_DISTANCE, face_descriptor, same_person_warning
+
+    neutral = _small_face("obama3_neutral")
+    smiling = _small_face("obama_smiling")
+    other = _small_face("biden_turned_smiling")
+    a, b, c = (face_descriptor(*face) for face in (neutral, smiling, other))
+    assert np.linalg.norm(a - b) < SAME_PERSON_DISTANCE - 0.1
+    assert np.linalg.norm(a - c) > SAME_PERSON_DISTANCE + 0.1
+    assert same_person_warning("a.jpg", *neutral, "b.jpg", *smiling) is None
+    warning = same_person_warning("a.jpg", *neutral, "c.jpg", *other)
+    assert warning is not None and "\n" not in warning
+    assert "a.jpg and c.jpg look like two different people" in warning
+    assert "--force" in warning
+
+
+def test_cli_warns_about_two_people_unless_forced(tmp_path, capsys):
+    """The bundled hopper and astronaut are two people: one warning line; --force: none."""
+    pytest.importorskip("dlib", reason="the landmarks extra (dlib) is absent")
+    astronaut = data_dir() / "astronaut.png"
+    out = tmp_path / "two.toml"
+    status, _, err = _run(capsys, "fit", HOPPER, astronaut, "--landmarks-only", "-o", out)
+    assert status == 0
+    assert err.count("\n") == 1 and "look like two different people" in err
+    status, _, err = _run(
+        capsys, "fit", HOPPER, astronaut, "--landmarks-only", "--force", "-o", tmp_path / "f.toml"
+    )
+    assert status == 0 and err == ""

@@ -1462,9 +1462,15 @@ def draw_report(
             image = Image.blend(image, Image.new("RGB", image.size, (0, 0, 0)), 0.45)
             _draw_samples(image, samples, motion, at, exaggerate, line, dot)
             grid.append((image, [(f"{name} x{exaggerate:g}", white)]))
+    width = 2 * panel_w + 3 * gap
+    measure = ImageDraw.Draw(Image.new("RGB", (1, 1)))
+    lines = [
+        (part, colour)
+        for text, colour in lines
+        for part in _wrap(text, lambda t: measure.textlength(t, font=small), width - 2 * gap)
+    ]
     text_h = gap + round(line_h * 1.3) + len(lines) * line_h + gap
     cell_h = panel_height + line_h + gap
-    width = 2 * panel_w + 3 * gap
     height = text_h + math.ceil(len(grid) / 2) * cell_h
     canvas = Image.new("RGB", (width, height), (24, 24, 28))
     draw = ImageDraw.Draw(canvas)
@@ -1482,6 +1488,20 @@ def draw_report(
             draw.text((x, py + panel_height + gap // 3), text, fill=colour, font=small)
             x += round(draw.textlength(text, font=small))
     return np.asarray(canvas, dtype=np.uint8).copy()
+
+
+def _wrap(text: str, length: Any, width: float) -> list[str]:
+    """``text`` split at ``"; "`` or ``" ("`` into lines no longer than ``width`` (if it can)."""
+    out = []
+    while length(text) > width:
+        cuts = [i for i in range(len(text)) if text.startswith(("; ", " ("), i)]
+        fits = [i for i in cuts if length(text[:i]) <= width and i > 0]
+        if not fits:
+            break
+        cut = fits[-1]
+        out.append(text[: cut + (1 if text[cut] == ";" else 0)])
+        text = "    " + text[cut + 1 :].lstrip()
+    return [*out, text]
 
 
 def _draw_samples(

@@ -49,7 +49,10 @@ REGION_MARGIN_IOD = 0.15
 
 def flow_available() -> bool:
     """True when OpenCV (the ``fit`` extra) is installed: the dense fit can run."""
-    return importlib.util.find_spec("cv2") is not None
+    try:
+        return importlib.util.find_spec("cv2") is not None
+    except (ImportError, ValueError):
+        return False
 
 
 def _cv2():  # type: ignore[no-untyped-def]
