@@ -329,6 +329,7 @@ def test_cli_errors_exit_2_with_one_line(tmp_path, capsys, hopper):
 
 
 @pytest.mark.gl
+@pytest.mark.slow  # 3-5 s: a dense fit, the same-person check and two renders
 def test_cli_fit_report_and_transfer(gl, tmp_path, capsys, hopper, photo):
     """The whole user path: a pair of photos -> a preset and a report -> another face."""
     rng = np.random.default_rng(9)
@@ -356,9 +357,17 @@ def test_cli_fit_report_and_transfer(gl, tmp_path, capsys, hopper, photo):
         preset_path,
         "--report",
         report,
+        "--sigma",  # one sigma and a fixed count keep the dense fit quick
+        "0.18",
+        "--vectors",
+        "8",
     )
     assert status == 0, err
     assert "residual RMS after the fit" in out
+    from elasticgl.face.flow import flow_available
+
+    assert ("dense residual" in out) == flow_available()
+    assert err == ""  # the same person: no warning
     preset = load_preset(preset_path)
     assert preset.name == "mine" and preset.vectors
     picture = read_image(report)
@@ -542,6 +551,7 @@ def _small_face(name: str) -> tuple[np.ndarray, np.ndarray]:
     return array, detect_landmarks(array)
 
 
+@pytest.mark.slow  # 2-3 s: three detections, five descriptors
 def test_two_people_get_the_same_person_warning():
     """dlib's face distance: one person below 0.6 (no warning), two people above (warning).
 

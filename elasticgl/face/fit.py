@@ -8,10 +8,11 @@ so the expression transfers to any other face.
 The method, step by step (``docs/fit.md`` has the same in prose):
 
 1. **Head motion.** A similarity ``S`` from the expressive landmarks onto the neutral ones
-   is fitted on :data:`STABLE_WEIGHTS` (eye corners, nose bridge, the jaw beside the ears:
-   points expressions barely move). The targets are ``S(expressive) - neutral``: a turned,
+   is fitted robustly over all 68 landmarks (least median of squares, then Tukey's
+   biweight: :func:`elasticgl.face.head_motion.estimate_head_motion`), so the points the
+   expression moves do not drag it. The targets are ``S(expressive) - neutral``: a turned,
    moved or zoomed head is not "expression". Any similarity applied to the expressive
-   landmarks therefore gives exactly the same fit.
+   landmarks therefore gives the same fit. ``aligned=True`` removes nothing.
 2. **Canonical frame.** Everything is expressed in the neutral face's canonical frame,
    ``F = canonical_to_image(neutral)``: positions ``q_i = F^-1(neutral_i)``, motions
    ``m_i = F^-1(target_i - neutral_i)`` (vectors), lengths in IOD.
@@ -55,6 +56,16 @@ The method, step by step (``docs/fit.md`` has the same in prose):
 7. **Preset.** Each atom becomes a ``[[vector]]`` anchored at its landmark (no offset),
    with ``angle`` in the canonical frame, ``sigma`` and ``d0 = |w|`` in IOD and
    ``mirror = true`` for mirrored atoms.
+
+**The dense fit** (``samples`` given, :func:`fit_photos` with OpenCV): the rows of the least
+squares are the 68 landmarks (weight :data:`LANDMARK_WEIGHT` each) and the optical-flow
+samples of :mod:`elasticgl.face.flow` (weight: their forward-backward confidence), all
+rescaled to weigh 68 in total, so the floors and ``lambda`` keep their meaning; the sites
+are the landmarks plus a canonical grid (:data:`GRID_SPACING`), a grid site being its
+nearest landmark plus an offset. The head motion the robust similarity left is an affine
+field fitted jointly with the vectors: its columns are projected out of the ridge problem
+(Frisch-Waugh-Lovell; it is not penalised), and its coefficients are read back from the
+residual. :func:`fit_photos` drops a correction over :data:`MAX_CORRECTION`.
 """
 
 from __future__ import annotations
