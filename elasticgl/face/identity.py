@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from elasticgl.errors import UserError
-from elasticgl.face.landmarks import N_LANDMARKS
+from elasticgl.face.landmarks import N_LANDMARKS, model_file
 
 #: The face-recognition model file inside ``face_recognition_models/models``.
 RECOGNITION_MODEL = "dlib_face_recognition_resnet_model_v1.dat"
@@ -30,17 +30,7 @@ _CACHE: dict[str, Any] = {}
 
 def recognition_model_path() -> Path | None:
     """Where the face-recognition model is, or None (the package is found, never imported)."""
-    try:
-        spec = importlib.util.find_spec("face_recognition_models")
-    except (ImportError, ValueError):
-        return None
-    if spec is None or not spec.submodule_search_locations:
-        return None
-    for folder in spec.submodule_search_locations:
-        candidate = Path(folder) / "models" / RECOGNITION_MODEL
-        if candidate.is_file():
-            return candidate
-    return None
+    return model_file(RECOGNITION_MODEL)
 
 
 def recognition_available() -> bool:

@@ -271,8 +271,8 @@ def save_landmarks(
 # --------------------------------------------------------------------------- detection
 
 
-def predictor_path() -> Path | None:
-    """Where the ``face_recognition_models`` 68-point predictor is, or None.
+def model_file(name: str) -> Path | None:
+    """Where the ``face_recognition_models`` package keeps the model file ``name``, or None.
 
     The package is located with `importlib.util.find_spec`, never imported (its
     ``__init__`` imports ``pkg_resources``, which recent setuptools lacks).
@@ -284,10 +284,15 @@ def predictor_path() -> Path | None:
     if spec is None or not spec.submodule_search_locations:
         return None
     for folder in spec.submodule_search_locations:
-        candidate = Path(folder) / "models" / PREDICTOR_FILE
+        candidate = Path(folder) / "models" / name
         if candidate.is_file():
             return candidate
     return None
+
+
+def predictor_path() -> Path | None:
+    """Where the ``face_recognition_models`` 68-point predictor is, or None."""
+    return model_file(PREDICTOR_FILE)
 
 
 def detector_available() -> bool:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from elasticgl.apps.cli.common import detail_strength, field_step, steps
 from elasticgl.errors import UserError
+from elasticgl.jobs.spec import JOB_KEYS
 
 
 def _whole(minimum: int, maximum: int | None = None) -> Callable[[str], int]:
@@ -183,33 +184,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     return p
 
 
-_KEYS = (
-    "output",
-    "presets",
-    "controls",
-    "intensity",
-    "variants",
-    "jitter",
-    "seed",
-    "template",
-    "format",
-    "size",
-    "suffix",
-    "engine",
-    "workers",
-    "address",
-    "export_field",
-    "flo",
-    "manifest",
-    "landmarks",
-    "face",
-    "detail",
-    "detail_landmarks",
-    "no_detail",
-    "detail_strength",
-    "iterations",
-    "field_step",
-)
+#: The job keys the options give (the inputs come as IMAGE arguments).
+_KEYS = tuple(key for key in JOB_KEYS if key != "inputs")
 
 
 def run(args: argparse.Namespace) -> int:
