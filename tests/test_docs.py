@@ -69,9 +69,17 @@ def test_every_citation_names_an_existing_section(method_citations):
     assert not missing, "citations of sections docs/method.md does not have:\n" + "\n".join(missing)
 
 
+#: What users read: the package, its shaders and presets, the docs. The benches and tests
+#: are the developers' and may read the development photos that sit beside the checkout.
+USER_FACING = ("elasticgl/", "shaders/", "presets/", "docs/", "README.md", "pyproject.toml")
+
+
 @pytest.mark.parametrize("forbidden", FORBIDDEN)
 def test_no_file_cites_what_a_reader_does_not_have(forbidden):
     offenders = [
-        str(p.relative_to(ROOT)) for p in FILES if forbidden in p.read_text(encoding="utf-8")
+        str(p.relative_to(ROOT))
+        for p in FILES
+        if forbidden in p.read_text(encoding="utf-8")
+        and (forbidden.startswith("METHOD") or str(p.relative_to(ROOT)).startswith(USER_FACING))
     ]
     assert not offenders, f"{forbidden!r} is cited in: {', '.join(offenders)}"

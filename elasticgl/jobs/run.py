@@ -37,6 +37,8 @@ class JobSummary:
     cached_landmarks: int = 0
     errors: list[str] = field(default_factory=list)
     manifest: Path | None = None
+    #: (input photo, output file, expression) of every item rendered by this run
+    rendered_items: list[tuple[Path, Path, str]] = field(default_factory=list)
 
 
 def prepare_folder(outdir: Path) -> None:
@@ -81,7 +83,15 @@ def _check_outputs(spec: JobSpec, items: list[Item]) -> None:
             seen[name] = item
         inp = spec.inputs[item.input]
         path = spec.output / out
-        check_not_input(path, inp.path, spec.controls, inp.landmarks, spec.detail, *protected)
+        check_not_input(
+            path,
+            inp.path,
+            spec.controls,
+            inp.landmarks,
+            spec.detail,
+            spec.detail_landmarks,
+            *protected,
+        )
     for item in items:  # only once every name is known to be good: the folders
         folder = (spec.output / item.output).parent
         if not folder.is_dir():
@@ -228,6 +238,13 @@ def run_job(
                 if result.fields["status"] == "ok":
                     _write_files(outdir, result.files)
                     summary.rendered += 1
+                    summary.rendered_items.append(
+                        (
+                            Path(result.fields["input"]),
+                            outdir / result.fields["output"],
+                            str(result.fields["preset"]),
+                        )
+                    )
                 else:
                     summary.failed += 1
                     summary.errors.append(result.fields["error"])

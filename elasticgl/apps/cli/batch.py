@@ -13,6 +13,7 @@ from pathlib import Path
 
 from elasticgl.apps.cli.common import detail_strength, field_step, steps
 from elasticgl.errors import UserError
+from elasticgl.jobs.spec import JOB_KEYS
 
 
 def _whole(minimum: int, maximum: int | None = None) -> Callable[[str], int]:
@@ -145,6 +146,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument(
         "--detail", type=Path, metavar="PHOTO", help="with --preset: the detail photo to use"
     )
+    p.add_argument(
+        "--detail-landmarks",
+        type=Path,
+        metavar="FILE",
+        help="with --detail: the detail photo's own 68 landmarks (JSON or CK+ text)",
+    )
     p.add_argument("--iterations", type=steps, default=None, help="at most this many Newton steps")
     p.add_argument(
         "--field-step",
@@ -167,36 +174,18 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         metavar="S",
         help="override the detail strength (0 = none, 1 = full)",
     )
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="with --preset: run 'elasticgl check' on every input and its render and write "
+        "OUTDIR/check.csv; a failed check makes the exit status 1",
+    )
     p.set_defaults(func=run)
     return p
 
 
-_KEYS = (
-    "output",
-    "presets",
-    "controls",
-    "intensity",
-    "variants",
-    "jitter",
-    "seed",
-    "template",
-    "format",
-    "size",
-    "suffix",
-    "engine",
-    "workers",
-    "address",
-    "export_field",
-    "flo",
-    "manifest",
-    "landmarks",
-    "face",
-    "detail",
-    "no_detail",
-    "detail_strength",
-    "iterations",
-    "field_step",
-)
+#: The job keys the options give (the inputs come as IMAGE arguments).
+_KEYS = tuple(key for key in JOB_KEYS if key != "inputs")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -209,7 +198,10 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("give the output folder: -o OUTDIR")
     overrides = {key: getattr(args, key) for key in _KEYS}
     spec = load_job(args.job, overrides, inputs=args.images)
+    if args.check and not spec.presets:
+        raise UserError("--check needs --preset (its [check] table says what must move)")
     summary = run_job(spec)
+    check_failed = _check_renders(spec.output, summary.rendered_items) if args.check else False
     per_image = summary.total == len(spec.inputs)
     if summary.skipped:
         print(
@@ -225,4 +217,27 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return UserError.exit_status
-    return 0
+    return 1 if check_failed else 0
+
+
+def _check_renders(outdir: Path, rendered: list[tuple[Path, Path, str]]) -> bool:
+    """``--check`` every render of this run into OUTDIR/check.csv; True if one failed."""
+    from elasticgl.apps.cli import check
+
+    entries: list[tuple[Path, Path, check.CheckReport | None]] = []
+    for image, output, expression in rendered:
+        preset = None if "+" in expression else expression  # a blend has no [check] table
+        try:
+            entries.append((image, output, check.check_images(image, output, preset=preset)))
+        except UserError as exc:
+            print(f"elasticgl: error: {output.name}: check: {exc}", file=sys.stderr)
+            entries.append((image, output, None))
+    check.write_listing(outdir / check.BATCH_LISTING, entries)
+    failed = [str(o.name) for _, o, r in entries if r is not None and not r.passed]
+    print(
+        f"elasticgl: check: {len(entries) - len(failed)} of {len(entries)} passed"
+        + (f" (failed: {', '.join(failed)})" if failed else "")
+        + f"; listing in {outdir / check.BATCH_LISTING}",
+        file=sys.stderr,
+    )
+    return bool(failed) or any(r is None for _, _, r in entries)

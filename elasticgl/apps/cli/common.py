@@ -166,6 +166,13 @@ def add_expression_options(p: argparse.ArgumentParser) -> None:
         "(its landmarks bundled or detected) instead of the preset's own",
     )
     p.add_argument(
+        "--detail-landmarks",
+        type=Path,
+        metavar="FILE",
+        help="with --detail: the detail photo's own 68 landmarks (JSON or CK+ text) instead "
+        "of bundled or detected ones",
+    )
+    p.add_argument(
         "--iterations",
         type=steps,
         default=None,
@@ -192,6 +199,12 @@ def add_expression_options(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help="override the detail strength of the scene or preset (0 = none, 1 = full)",
     )
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="with --preset: run 'elasticgl check' on the input and its render (landmarks "
+        "detected on both) and report it; a failed check makes the exit status 1",
+    )
 
 
 def check_expression_options(args: argparse.Namespace) -> None:
@@ -199,11 +212,15 @@ def check_expression_options(args: argparse.Namespace) -> None:
     if args.preset is not None and args.controls is not None:
         raise UserError("give --controls SCENE or --preset NAME|FILE, not both")
     if args.preset is None:
+        if getattr(args, "check", False):
+            raise UserError("--check needs --preset (its [check] table says what must move)")
         for flag in ("landmarks", "detail"):
             if getattr(args, flag) is not None:
                 raise UserError(f"--{flag} needs --preset")
         if args.face != 0:
             raise UserError("--face needs --preset")
+    if getattr(args, "detail_landmarks", None) is not None and args.detail is None:
+        raise UserError("--detail-landmarks gives the --detail photo's points: it needs --detail")
 
 
 def expression_for(
@@ -305,6 +322,7 @@ def place_preset(
         points,
         intensity=args.intensity,
         detail_photo=args.detail,
+        detail_landmarks=args.detail_landmarks,
         image_path=image_path,
         use_detail=not args.no_detail,
     )
