@@ -229,6 +229,21 @@ def test_superposition_of_fields_on_gpu(gl):
     np.testing.assert_allclose(nodes.reshape(-1, 2), summed, atol=1e-3)
 
 
+def test_a_new_field_keeps_no_trace_of_the_last(gl):
+    # the field pass clears only the texels its last evaluation wrote (warp.py)
+    first = [ControlVector(20, 20, 6, 5, angle=0), ControlVector(70, 60, 4, 3, angle=90)]
+    second = [ControlVector(60, 20, 5, 4, angle=45)]
+    for controls in (first, second, []):
+        gl.inverse_map((80, 96), controls, field_step=2.0)
+        grid, t0, t1 = gl.pipeline.warp_pass.read_field()
+        nodes = np.frombuffer(t0, dtype=np.float32).reshape(grid.rows, grid.columns, 4)
+        jac = np.frombuffer(t1, dtype=np.float32).reshape(grid.rows, grid.columns, 4)
+        expected = reference.displacement(grid_nodes(grid), controls)
+        np.testing.assert_allclose(nodes[..., :2].reshape(-1, 2), expected, atol=1e-3)
+        if not controls:
+            assert not nodes.any() and not jac.any()
+
+
 def checkerboard(size: int, square: int) -> np.ndarray:
     ys, xs = np.mgrid[0:size, 0:size]
     board = ((xs // square + ys // square) % 2 * 255).astype(np.uint8)

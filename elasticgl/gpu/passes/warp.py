@@ -19,7 +19,12 @@ from dataclasses import dataclass
 import moderngl
 import numpy as np
 
-from elasticgl.core.controls import STD140_BYTES_PER_CONTROL, ControlVector, pack_std140
+from elasticgl.core.controls import (
+    CUTOFF_SIGMAS,
+    STD140_BYTES_PER_CONTROL,
+    ControlVector,
+    pack_std140,
+)
 from elasticgl.core.tiles import TILE, moving_tiles, reach_margin, tile_rects
 from elasticgl.gpu.gl import (
     ProgramSet,
@@ -110,6 +115,7 @@ class WarpPass:
         self._field_textures: tuple[moderngl.Texture, moderngl.Texture] | None = None
         self._field_fbo: moderngl.Framebuffer | None = None
         self.grid: FieldGrid | None = None
+        self._written: tuple[int, int, int, int] | None = None  # field texels not zero
         self._grid_controls: tuple[ControlVector, ...] | None = None
         #: statistic: how many times the uniform buffer was written (tests count it)
         self.uploads = 0
@@ -204,16 +210,50 @@ class WarpPass:
             tex.repeat_x = tex.repeat_y = False
         self._field_textures = textures
         self._field_fbo = self.ctx.framebuffer(color_attachments=list(textures))
+        self._field_fbo.clear(0.0, 0.0, 0.0, 0.0)  # new textures hold whatever memory had
+        self._written = None
         self.grid = grid
         self._evaluate_field()
         return grid
+
+    def _splat_box(self) -> tuple[int, int, int, int] | None:
+        """The texels the field pass's quads cover, as a viewport (x, y, w, h); None: none.
+
+        The same rectangle as field_splat.vert draws for each vector (its cutoff radius
+        plus one texel), one texel wider for rounding, clamped to the grid.
+        """
+        grid = self.grid
+        assert grid is not None
+        box: tuple[int, int, int, int] | None = None
+        for c in self.controls:
+            reach = CUTOFF_SIGMAS * max(c.sigma, c.sigma_q or c.sigma)
+            half = reach / grid.step + 2.0
+            cx = (c.x - grid.origin) / grid.step + 0.5
+            cy = (c.y - grid.origin) / grid.step + 0.5
+            x0 = max(0, math.floor(cx - half))
+            y0 = max(0, math.floor(cy - half))
+            x1 = min(grid.columns, math.ceil(cx + half))
+            y1 = min(grid.rows, math.ceil(cy + half))
+            if x0 >= x1 or y0 >= y1:
+                continue
+            if box is not None:
+                x0, y0 = min(x0, box[0]), min(y0, box[1])
+                x1, y1 = max(x1, box[2]), max(y1, box[3])
+            box = (x0, y0, x1, y1)
+        if box is None:
+            return None
+        return (box[0], box[1], box[2] - box[0], box[3] - box[1])
 
     def _evaluate_field(self) -> None:
         assert self._field_fbo is not None and self.grid is not None
         vao = self._program("field", False, False)
         program = vao.program
         self._field_fbo.use()
-        self._field_fbo.clear(0.0, 0.0, 0.0, 0.0)
+        # only the texels the last evaluation wrote are non-zero: clear those alone (the
+        # whole grid is several times the image's bytes; the moving part is often small)
+        if self._written is not None:
+            self._field_fbo.clear(0.0, 0.0, 0.0, 0.0, viewport=self._written)
+        self._written = self._splat_box()
         self.ubo.bind_to_uniform_block(_BINDING)
         _set(program, "field_origin", (self.grid.origin, self.grid.origin))
         _set(program, "field_step", self.grid.step)
