@@ -218,6 +218,30 @@ def test_tiles_beyond_reach_are_a_copy_of_the_full_warp(gl, rng, field_step, til
     assert (tiled != image).any()
 
 
+def test_tiles_copy_by_a_pass_where_a_blit_cannot(gl, rng):
+    # the pipeline keeps RGB images as RGBA, so still tiles are a blit; a caller's RGB
+    # texture is copied by warp_copy.frag instead, with the same result
+    import moderngl
+
+    image = rng.integers(0, 256, (100, 140, 3), dtype=np.uint8)
+    controls = [ControlVector(30, 30, 5, 4, angle=10)]
+    expected = gl.warp(image, controls)
+    pipe = gl.pipeline
+    rgb = gl.ctx.texture((140, 100), 3, image.tobytes(), alignment=1)
+    rgb.filter = (moderngl.LINEAR, moderngl.LINEAR)
+    rgb.repeat_x = rgb.repeat_y = False
+    try:
+        pipe.output_fbo.clear()
+        pipe.warp_pass.render(rgb, pipe.output_fbo, iterations=16, field_step=None)
+        got = pipe.read()
+        pipe.warp_pass.render(pipe.source, pipe.output_fbo, iterations=16, field_step=None)
+        np.testing.assert_array_equal(got, pipe.read())
+        assert 0 < pipe.warp_pass.moving.mean() < 0.5
+        assert (expected != image).any()
+    finally:
+        rgb.release()
+
+
 def test_superposition_of_fields_on_gpu(gl):
     a = ControlVector(30, 30, 10, 6, angle=0)
     b = ControlVector(40, 36, 14, 7, angle=120, sigma_q=8)

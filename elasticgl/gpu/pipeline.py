@@ -50,6 +50,7 @@ class Pipeline:
         self._positions_fbo: moderngl.Framebuffer | None = None
         self.components = 4
         self._image: np.ndarray | None = None  # a read-only copy of what `source` holds
+        self._rgba: np.ndarray | None = None  # scratch: an RGB image with alpha 255 added
         #: statistic: how many times image data went to the GPU (tests and benches count it)
         self.uploads = 0
         self._image_version = 0  # which upload `source` holds (the detail's gain depends on it)
@@ -109,14 +110,20 @@ class Pipeline:
         ):
             return
         height, width, components = image.shape
-        data = np.ascontiguousarray(image)
-        if (
-            self.source is None
-            or self.source.size != (width, height)
-            or (self.source.components != components)
-        ):
+        if components == 3:
+            # RGB goes up as RGBA (alpha 255, what sampling RGB gives): the warp pass then
+            # copies the tiles no vector reaches by a framebuffer blit, a memcpy on llvmpipe
+            # (RGB to RGBA blits convert texel by texel, as slow as a copy pass)
+            if self._rgba is None or self._rgba.shape[:2] != (height, width):
+                self._rgba = np.empty((height, width, 4), np.uint8)
+                self._rgba[..., 3] = 255
+            self._rgba[..., :3] = image
+            data = self._rgba
+        else:
+            data = np.ascontiguousarray(image)
+        if self.source is None or self.source.size != (width, height):
             self._release_image()
-            self.source = self.ctx.texture((width, height), components, data, alignment=1)
+            self.source = self.ctx.texture((width, height), 4, data, alignment=1)
             self.source.filter = (moderngl.LINEAR, moderngl.LINEAR)
             self.source.repeat_x = self.source.repeat_y = False
             self.output = self.ctx.texture((width, height), 4)
@@ -370,6 +377,7 @@ class Pipeline:
         self.source = self.output = None
         self.output_fbo = None
         self._image = None
+        self._rgba = None
 
     def _release_warped(self) -> None:
         release(self.ctx, self._warped_fbo, self._warped)

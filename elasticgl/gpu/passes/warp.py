@@ -6,8 +6,10 @@ Newton steps on that field (sampled bilinearly) and samples the neutral image. W
 ``field_step=None`` the force sum is evaluated per pixel instead (the exact path).
 
 Only the tiles within the vectors' reach run the warp; the others are a copy
-(:mod:`elasticgl.core.tiles`, docs/method.md 4.2): both draw rectangles from a small
-texture, so nothing but the rectangles depends on the vectors.
+(:mod:`elasticgl.core.tiles`, docs/method.md 4.2): a framebuffer blit of the whole image
+when the source is RGBA8 (a memcpy on llvmpipe; the pipeline keeps RGB images as RGBA for
+this), else ``warp_copy.frag`` on the still rectangles; the warp draws the moving
+rectangles (instanced, from a small texture) over it.
 """
 
 from __future__ import annotations
@@ -136,6 +138,7 @@ class WarpPass:
         self._query: moderngl.Query | None = None
         self._counted: int | None = 0  # the last colour render's count, None: not yet
         self._count_fbo: moderngl.Framebuffer | None = None  # where that render drew
+        self._source_fbo: tuple[moderngl.Texture, moderngl.Framebuffer] | None = None
         self.ubo = ctx.buffer(reserve=self.capacity * STD140_BYTES_PER_CONTROL)
         try:
             # the default programs compile now, so errors surface at construction
@@ -311,14 +314,27 @@ class WarpPass:
         if output_positions:
             vao.render(moderngl.TRIANGLES, vertices=3)
             return
-        copy = self._program("copy", False, False)
-        _set(copy.program, "neutral", 0)
-        self._draw_rects(copy, moving, still, (width, height))
+        if still and source.components == 4 and source.dtype == "f1":
+            # the whole image by a blit (a memcpy for RGBA8 to RGBA8), the moving tiles
+            # drawn over it
+            self.ctx.copy_framebuffer(target, self._source_framebuffer(source))
+        elif still:
+            copy = self._program("copy", False, False)
+            _set(copy.program, "neutral", 0)
+            self._draw_rects(copy, moving, still, (width, height))
         self._count_fbo = self._status_target(target)
         self._count_fbo.use()
         self._draw_rects(vao, 0, moving, (width, height))
         target.use()
         self._counted = None if moving else 0
+
+    def _source_framebuffer(self, source: moderngl.Texture) -> moderngl.Framebuffer:
+        """A framebuffer around ``source`` to blit from (kept while the texture is)."""
+        if self._source_fbo is None or self._source_fbo[0] is not source:
+            if self._source_fbo is not None:
+                release(self.ctx, self._source_fbo[1])
+            self._source_fbo = (source, self.ctx.framebuffer(color_attachments=[source]))
+        return self._source_fbo[1]
 
     def _status_target(self, target: moderngl.Framebuffer) -> moderngl.Framebuffer:
         """A framebuffer of ``target``'s colour texture and the status texture."""
@@ -427,6 +443,9 @@ class WarpPass:
         self._rects = self._query = None
         self._rects_key = None
         self._release_status()
+        if self._source_fbo is not None:
+            release(self.ctx, self._source_fbo[1])
+            self._source_fbo = None
         self.programs.release()
         release(self.ctx, self.ubo)
 
