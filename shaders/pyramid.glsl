@@ -9,11 +9,13 @@
 
 const float W5[5] = float[5](0.0625, 0.25, 0.375, 0.25, 0.0625);
 
+// Every tap lies in [-2, n + 1], where reflecting once (twice for n = 2) gives the same
+// index as folding by the period 2n - 2; selects, not an integer modulo, which SIMD
+// software renderers (llvmpipe) run lane by lane.
 int reflect101(int i, int n) {
-    if (n == 1) return 0;
-    int period = 2 * n - 2;
-    int folded = abs(i) % period;
-    return folded < n ? folded : period - folded;
+    int r = abs(i);
+    r = r < n ? r : 2 * n - 2 - r;
+    return n == 1 ? 0 : abs(r);
 }
 
 // reduce(fine) at coarse texel j

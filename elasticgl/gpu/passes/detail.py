@@ -42,7 +42,8 @@ LEVEL_DTYPES = {"f2": np.float16, "f4": np.float32}
 Box = tuple[int, int, int, int]  # (x, y, width, height) in pixels of one level
 
 #: Every program the pass uses (all compile at construction), for tests/test_gl.py:
-#: ``reduce`` and ``band`` build pyramids, ``blend<HAS_COARSER><FINAL>`` blends a level.
+#: ``reduce`` and ``band`` build pyramids, ``blend<HAS_COARSER><FINAL>`` blends a level,
+#: ``carry<FINAL>`` a level below ``first_level`` (strength 0: only the change carries down).
 VARIANTS: dict[str, ProgramSource] = {
     "reduce": ("fullscreen.vert", "pyramid_reduce.frag", {}),
     "band": ("fullscreen.vert", "pyramid_expand.frag", {}),
@@ -53,6 +54,10 @@ VARIANTS: dict[str, ProgramSource] = {
             {"HAS_COARSER": coarser, "FINAL": final},
         )
         for coarser in (0, 1)
+        for final in (0, 1)
+    },
+    **{
+        f"carry{final}": ("fullscreen.vert", "detail_carry.frag", {"FINAL": final})
         for final in (0, 1)
     },
 }
@@ -297,9 +302,13 @@ class DetailPass:
             if coarser:
                 samplers["detail_coarser"] = self._detail_levels[l][0]
             out = target if final else self._detail_levels[l - 1][1]
-            key = f"blend{coarser}{final}"
-            self.programs.set_uniform(key, "strength", float(strength) if l >= first_level else 0.0)
-            self.programs.set_uniform(key, "luma", int(mode == "luma"))
+            if l >= first_level:
+                key = f"blend{coarser}{final}"
+                self.programs.set_uniform(key, "strength", float(strength))
+                self.programs.set_uniform(key, "luma", int(mode == "luma"))
+            else:  # strength 0 (a level below the coarsest blended one has a coarser)
+                key = f"carry{final}"
+                samplers = {k: samplers[k] for k in ("target_level", "detail_coarser")}
             self._draw(key, out, self._blend_boxes[l], **samplers)
 
     def read_level(self, kind: str, level: int) -> np.ndarray:
