@@ -15,7 +15,8 @@ neutral (ping-pong). For each size and format it prints medians over --repeats r
     encode      VideoWriter.write (MP4: RGB -> YUV + libx264; GIF: quantize + LZW)
     and each stage's share of render + readback + encode
   end to end (frames per second, whole file, temp + rename included)
-    sequential  render_animation, what the package does: render, read, encode in turn
+    sequential  render_animation, what the package does: render and read in turn, each
+                frame encoded on a worker thread while the next renders (write_frames)
     overlap     frame i+1 is submitted and flushed to the GPU (glFlush, through ctypes:
                 moderngl has no flush) before frame i is encoded, so they can overlap
     overlap+pbo the overlap loop with the readback through two PBOs

@@ -30,6 +30,7 @@ where llvmpipe's threads already use every core.
 from __future__ import annotations
 
 import dataclasses
+from concurrent.futures import CancelledError, Future, ThreadPoolExecutor
 import os
 from collections.abc import Generator, Iterable, Mapping
 from pathlib import Path
@@ -353,21 +354,50 @@ def write_frames(
     ``progress``: None draws the bar only on a terminal (stderr), True / False force it.
     The writer is not closed here. Returns the number of frames written. The iterator is
     closed at the end (also on an error), which releases a renderer it made.
+
+    Frames are encoded on a worker thread, one behind: frame ``k`` is encoded while the
+    next is rendered and read back (the encoders, PyAV's and Pillow's, release the GIL
+    while they work). At most two frames are alive. An error in either stops both; the
+    frame being encoded is finished before the error propagates, so the writer's abort
+    never races a write.
     """
     bar = ProgressBar(total, label=label or writer.path.name, unit="frames", enabled=progress)
     count = 0
-    try:
-        with bar:
-            for frame in frames_iter:
-                writer.write(frame)
-                del frame
-                count += 1
-                bar.update()
-    finally:
-        close = getattr(frames_iter, "close", None)
-        if close is not None:
-            close()
+    pending: Future[None] | None = None
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="elasticgl-encode") as pool:
+        try:
+            with bar:
+                for frame in frames_iter:
+                    if pending is not None:
+                        pending.result()  # the previous frame is written (or its error)
+                        count += 1
+                        bar.update()
+                    pending = pool.submit(writer.write, frame)
+                    del frame
+                if pending is not None:
+                    done, pending = pending, None
+                    done.result()
+                    count += 1
+                    bar.update()
+        finally:
+            if pending is not None:
+                _wait_quietly(pending)
+            close = getattr(frames_iter, "close", None)
+            if close is not None:
+                close()
     return count
+
+
+def _wait_quietly(pending: Future[None]) -> None:
+    """Let a write in flight finish while an error propagates (one frame's encode)."""
+    while True:
+        try:
+            pending.exception()  # waits; a write's own error is dropped for the first one
+            return
+        except KeyboardInterrupt:  # a second Ctrl-C: the first is on its way already
+            continue
+        except CancelledError:
+            return
 
 
 def render_animation(

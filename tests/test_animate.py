@@ -15,6 +15,7 @@ import tempfile
 import time
 import tracemalloc
 import weakref
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -458,3 +459,61 @@ def test_output_file_is_complete_or_absent(face_files):
         main([*args, "--duration", "0.25", "--fps", "8", "-o", str(image.parent / "o.apng")]) == 0
     )
     assert set(os.listdir(image.parent)) - before == {"o.apng"}
+
+
+class _SlowWriter:
+    """A writer stub: records each frame and the thread that wrote it, slowly."""
+
+    def __init__(self, fail_at: int | None = None) -> None:
+        import threading
+
+        self.path = Path("stub.mp4")
+        self.frames: list[int] = []
+        self.threads: set[str] = set()
+        self.in_flight = 0
+        self.fail_at = fail_at
+        self._threading = threading
+
+    def write(self, frame: np.ndarray) -> None:
+        import time
+
+        self.in_flight += 1
+        time.sleep(0.01)
+        self.threads.add(self._threading.current_thread().name)
+        if self.fail_at is not None and int(frame[0, 0, 0]) == self.fail_at:
+            self.in_flight -= 1
+            raise OSError(28, "No space left on device")
+        self.frames.append(int(frame[0, 0, 0]))
+        self.in_flight -= 1
+
+
+def _numbered(n: int, log: list[str] | None = None):
+    for k in range(n):
+        if log is not None:
+            log.append(f"render {k}")
+        yield np.full((4, 4, 3), k, np.uint8)
+
+
+def test_write_frames_encodes_on_a_worker_thread_in_order():
+    writer = _SlowWriter()
+    assert write_frames(writer, _numbered(6), progress=False) == 6
+    assert writer.frames == list(range(6))
+    assert writer.threads and all(t.startswith("elasticgl-encode") for t in writer.threads)
+
+
+def test_write_frames_stops_on_a_write_error_and_on_a_render_error():
+    writer = _SlowWriter(fail_at=2)
+    stream = _numbered(6)
+    with pytest.raises(OSError, match="No space"):
+        write_frames(writer, stream, progress=False)
+    assert writer.frames == [0, 1]
+    assert stream.gi_frame is None  # the iterator was closed
+
+    def broken():
+        yield np.zeros((4, 4, 3), np.uint8)
+        raise RuntimeError("render failed")
+
+    writer = _SlowWriter()
+    with pytest.raises(RuntimeError, match="render failed"):
+        write_frames(writer, broken(), progress=False)
+    assert writer.in_flight == 0 and writer.frames == [0]  # the write in flight finished
