@@ -12,7 +12,7 @@ uniform float field_step;
 flat in int vector_index;
 
 layout(location = 0) out vec4 field_d_j0;  // (d.x, d.y, J[0].x, J[0].y)
-layout(location = 1) out vec4 field_j1;    // (J[1].x, J[1].y, 0, 0)
+layout(location = 1) out vec2 field_j1;    // J[1] (an RG32F target)
 
 void main() {
     vec2 p = field_origin + (gl_FragCoord.xy - 0.5) * field_step;
@@ -20,5 +20,5 @@ void main() {
     mat2 J = mat2(0.0);
     add_elastic_term(vector_index, p, d, J);
     field_d_j0 = vec4(d, J[0]);
-    field_j1 = vec4(J[1], 0.0, 0.0);
+    field_j1 = J[1];
 }

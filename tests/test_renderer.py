@@ -261,7 +261,7 @@ def test_a_new_field_keeps_no_trace_of_the_last(gl):
         gl.inverse_map((80, 96), controls, field_step=2.0)
         grid, t0, t1 = gl.pipeline.warp_pass.read_field()
         nodes = np.frombuffer(t0, dtype=np.float32).reshape(grid.rows, grid.columns, 4)
-        jac = np.frombuffer(t1, dtype=np.float32).reshape(grid.rows, grid.columns, 4)
+        jac = np.frombuffer(t1, dtype=np.float32).reshape(grid.rows, grid.columns, -1)
         expected = reference.displacement(grid_nodes(grid), controls)
         np.testing.assert_allclose(nodes[..., :2].reshape(-1, 2), expected, atol=1e-3)
         if not controls:

@@ -206,7 +206,7 @@ class WarpPass:
         size = (grid.columns, grid.rows)
         textures = (
             self.ctx.texture(size, 4, dtype="f4"),
-            self.ctx.texture(size, 4, dtype="f4"),
+            self.ctx.texture(size, 2, dtype="f4"),  # J[1]: two floats, less to blend
         )
         for tex in textures:
             tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
