@@ -1,23 +1,39 @@
-"""Benchmark of the warp: GPU (render, readback) against CPU baselines, same run.
+"""Benchmark of the warp: GPU (render, readback) against the copy floor and a CPU baseline.
 
     python bench/warp.py [--sizes 512x512,1024x1024,1920x1080] [--vectors 8,32,128]
-                         [--repeats 15] [--quick]
+                         [--repeats 15] [--portrait PHOTO] [--quick]
 
 For each size and vector count it prints the median ms per frame of
-  - gpu render    Renderer's warp pass with its defaults (coarse field + 3 Newton steps),
-                  glFinish included, no readback
-  - gpu readback  reading the RGBA8 result back to NumPy
-  - gpu exact     the per-pixel force-sum path (field_step="exact"), render only
-  - copy          a plain textured copy pass (the memory floor), render only
-  - numpy+cv2     the baseline a user would write: NumPy field summed by a loop over
-                  vectors, first-order backward map x - d(x), cv2.remap (bilinear)
-and the ratio baseline / (gpu render + readback). Medians over --repeats after warm-up;
-this machine is noisy, so trust ratios over absolute numbers.
+  - render    Renderer's warp pass with its defaults (auto field grid, damped Newton to
+              1e-3 px), a new field each frame (as when the vectors move), glFinish
+              included, no readback
+  - readback  reading the RGBA8 result back to NumPy
+  - exact     the per-pixel force-sum path (field_step="exact"), render only
+  - copy      a plain textured copy pass of the same size: the memory floor
+  - moving    the share of 32-px tiles the Newton solve ran on (the rest are a copy)
+  - numpy+cv2 the baseline a user would write: NumPy field summed by a loop over
+              vectors, first-order backward map x - d(x), cv2.remap (bilinear)
+and the ratios render / copy and numpy+cv2 / (render + readback). The scene is random
+face-scale vectors spread over the middle of the image (sigma 2-8 % of the short side,
+reach 5 sigma): most tiles move, the worst case for the tiles.
+
+Then the realistic case, a portrait with the bundled happy preset (landmarks detected,
+which needs the ``elasticgl[landmarks]`` extra; skipped with a note otherwise): warp
+alone, warp + detail, the detail pass alone, and the copy round trip of the same image
+(upload, copy pass, readback) with the warp's and warp + detail's round trips
+(upload, render, readback) beside it, as ratios.
+
+Columns run interleaved, frame by frame, so drift on this noisy machine hits them alike;
+medians over --repeats after warm-up. Trust the same-run ratios over absolute numbers.
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
+import time
+from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
@@ -25,7 +41,24 @@ import elasticgl
 from elasticgl import ControlVector
 from elasticgl.gpu.passes import CopyPass
 from elasticgl.core.controls import resolve_field_step
+import timing
 from timing import median_ms
+
+PORTRAIT = Path(__file__).resolve().parents[2] / "shared" / "faces" / "obama3_neutral.jpg"
+
+
+def interleaved_ms(fns: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
+    """Median ms of each function, run in turn ``repeats`` times after two warm-ups."""
+    for fn in fns.values():
+        fn()
+        fn()
+    times: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(repeats):
+        for key, fn in fns.items():
+            start = timing.CLOCK()
+            fn()
+            times[key].append((timing.CLOCK() - start) * 1000)
+    return {k: statistics.median(v) for k, v in times.items()}
 
 
 def scene(rng: np.random.Generator, count: int, width: int, height: int) -> list[ControlVector]:
@@ -61,13 +94,172 @@ def numpy_cv2_baseline(image: np.ndarray, controls: list[ControlVector]) -> np.n
     return cv2.remap(image, xs - dx, ys - dy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 
+def moving_share(pipe: object) -> float:
+    """The share of tiles the last warp ran Newton on (1.0 before the tiles existed)."""
+    moving = getattr(pipe.warp_pass, "moving", None)  # type: ignore[attr-defined]
+    return 1.0 if moving is None else float(moving.mean())
+
+
+def synthetic_table(renderer, sizes, counts, repeats, rng, with_baseline=True) -> None:
+    """The random-vector table (see the module docstring)."""
+    ctx = renderer.ctx
+    pipe = renderer.pipeline
+    copy = CopyPass(ctx)
+    print(
+        f"{'size':>10} {'N':>4} {'step':>5} {'render':>8} {'readback':>8} {'exact':>8} "
+        f"{'copy':>7} {'r/copy':>6} {'moving':>6} {'numpy+cv2':>10} {'speedup':>7}"
+        "  (median ms per frame)"
+    )
+    for width, height in sizes:
+        image = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
+        pipe.set_image(image)
+        for count in counts:
+            controls = scene(rng, count, width, height)
+            pipe.set_controls(controls)
+            step = resolve_field_step("auto", controls)
+
+            def render(field_step: object = "auto") -> None:
+                # a new field each frame, as when the vectors move (worst case)
+                pipe.warp_pass._grid_controls = None
+                pipe.render(field_step=field_step)  # type: ignore[arg-type]
+                ctx.finish()
+
+            def copy_frame() -> None:
+                copy.render(pipe.source, pipe.output_fbo)
+                ctx.finish()
+
+            med = interleaved_ms({"render": render, "copy": copy_frame}, repeats)
+            t_render, t_copy = med["render"], med["copy"]
+            share = moving_share(pipe)
+            t_read = median_ms(pipe.read, repeats)
+            t_exact = median_ms(lambda: render("exact"), max(3, repeats // 3))
+            base = "-"
+            speedup = "-"
+            if with_baseline:
+                t_base = median_ms(
+                    lambda image=image, controls=controls: numpy_cv2_baseline(image, controls),
+                    max(3, repeats // 3),
+                    1,
+                )
+                base = f"{t_base:.2f}"
+                speedup = f"{t_base / (t_render + t_read):.2f}x"
+            print(
+                f"{width:>5}x{height:<4} {count:>4} {step:5.2f} {t_render:8.2f} "
+                f"{t_read:8.2f} {t_exact:8.2f} {t_copy:7.2f} {t_render / t_copy:5.2f}x "
+                f"{share:6.2f} {base:>10} {speedup:>7}"
+            )
+    copy.release()
+
+
+def portrait_table(renderer, photo: Path, repeats: int, detail_levels: int | None = None) -> None:
+    """The happy preset on a portrait: warp, warp + detail, against the copy round trip."""
+    from elasticgl import load_preset
+    from elasticgl.face.landmarks import landmarks_for_image
+    from elasticgl.io.images import read_image
+
+    image = read_image(photo)
+    try:
+        points = landmarks_for_image(photo, image)
+    except Exception as exc:  # no detector: the extra is missing
+        print(f"portrait: skipped ({exc})")
+        return
+    placed = load_preset("happy").place(points, image_path=photo)
+    detail = placed.detail
+    if detail is not None and detail_levels is not None:
+        from dataclasses import replace
+
+        detail = replace(detail, levels=detail_levels, first_level=0)
+    ctx = renderer.ctx
+    pipe = renderer.pipeline
+    copy = CopyPass(ctx)
+    height, width = image.shape[:2]
+    pipe.render_frame(image, placed.controls, detail=detail)
+    ctx.finish()
+
+    def warp() -> None:
+        pipe.warp_pass._grid_controls = None
+        pipe.render(detail=False)
+        ctx.finish()
+
+    def both() -> None:
+        pipe.warp_pass._grid_controls = None
+        pipe.render(detail=True)
+        ctx.finish()
+
+    def detail_only() -> None:
+        pipe.render(warp=False, detail=True)
+        ctx.finish()
+
+    def copy_frame() -> None:
+        copy.render(pipe.source, pipe.output_fbo)
+        ctx.finish()
+
+    other = image.copy()
+    other[-1, -1] ^= 1  # a changed image: set_image uploads it (change test included)
+    pair = [image, other]
+
+    def upload() -> None:
+        pair.reverse()
+        pipe.set_image(pair[0])
+        ctx.finish()
+
+    med = interleaved_ms(
+        {
+            "copy": copy_frame,
+            "warp": warp,
+            "warp+detail": both,
+            "detail": detail_only,
+            "upload": upload,
+            "readback": pipe.read,
+        },
+        repeats,
+    )
+    share = moving_share(pipe)
+    trip = med["upload"] + med["copy"] + med["readback"]
+    levels = detail.levels if detail is not None else 0
+    print(
+        f"portrait {photo.name} {width}x{height}, happy preset: {len(placed.controls)} vectors, "
+        f"detail {levels} levels; warp Newton on {share:.0%} of the tiles"
+    )
+    print(
+        f"{'':>12} {'ms':>8} {'/copy':>7} {'round trip ms':>14} {'/copy trip':>10}"
+        "  (round trip = upload + pass + readback)"
+    )
+    rows = [
+        ("copy", med["copy"]),
+        ("warp", med["warp"]),
+        ("warp+detail", med["warp+detail"]),
+        ("detail", med["detail"]),
+    ]
+    for name, ms in rows:
+        round_trip = med["upload"] + ms + med["readback"]
+        print(
+            f"{name:>12} {ms:8.2f} {ms / med['copy']:6.2f}x {round_trip:14.2f} "
+            f"{round_trip / trip:9.2f}x"
+        )
+    print(f"{'upload':>12} {med['upload']:8.2f}   {'readback':>10} {med['readback']:6.2f}")
+    pipe.set_image(image)
+    copy.release()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sizes", default="512x512,1024x1024,1920x1080")
     parser.add_argument("--vectors", default="8,32,128")
     parser.add_argument("--repeats", type=int, default=15)
+    parser.add_argument(
+        "--portrait", type=Path, default=PORTRAIT, help="photo (default %(default)s)"
+    )
     parser.add_argument("--quick", action="store_true", help="sizes 512,1024; vectors 32")
+    parser.add_argument(
+        "--cpu-time",
+        action="store_true",
+        help="time CPU seconds of the process (all threads) instead of wall time: steadier "
+        "on a shared machine, and the same thing on llvmpipe, which renders on the CPU",
+    )
     args = parser.parse_args()
+    if args.cpu_time:
+        timing.CLOCK = time.process_time
     if args.quick:
         args.sizes, args.vectors, args.repeats = "512x512,1024x1024", "32", 7
     sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
@@ -75,48 +267,12 @@ def main() -> None:
     rng = np.random.default_rng(7)
 
     with elasticgl.Renderer() as renderer, renderer.current():  # ctx is used directly
-        ctx = renderer.ctx
-        pipe = renderer.pipeline
-        copy = CopyPass(ctx)
-        print(f"GL: {renderer.gl_renderer}")
-        print(
-            f"{'size':>10} {'N':>4} {'step':>5} {'render':>8} {'readback':>8} {'exact':>8} "
-            f"{'copy':>7} {'numpy+cv2':>10} {'ratio':>6}  (median ms per frame)"
-        )
-        for width, height in sizes:
-            image = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
-            pipe.set_image(image)
-            for count in counts:
-                controls = scene(rng, count, width, height)
-                pipe.set_controls(controls)
-                step = resolve_field_step("auto", controls)
-
-                def render(field_step: object = "auto") -> None:
-                    # a new field each frame, as when the vectors move (worst case)
-                    pipe.warp_pass._grid_controls = None
-                    pipe.render(field_step=field_step)  # type: ignore[arg-type]
-                    ctx.finish()
-
-                t_render = median_ms(render, args.repeats)
-                t_read = median_ms(pipe.read, args.repeats)
-                t_exact = median_ms(lambda: render("exact"), max(3, args.repeats // 3))
-
-                def copy_frame() -> None:
-                    copy.render(pipe.source, pipe.output_fbo)
-                    ctx.finish()
-
-                t_copy = median_ms(copy_frame, args.repeats)
-                t_base = median_ms(
-                    lambda image=image, controls=controls: numpy_cv2_baseline(image, controls),
-                    max(3, args.repeats // 3),
-                    1,
-                )
-                ratio = t_base / (t_render + t_read)
-                print(
-                    f"{width:>5}x{height:<4} {count:>4} {step:5.2f} {t_render:8.2f} "
-                    f"{t_read:8.2f} {t_exact:8.2f} {t_copy:7.2f} {t_base:10.2f} {ratio:6.2f}x"
-                )
-        copy.release()
+        print(f"GL: {renderer.gl_renderer}; clock: {timing.CLOCK.__name__}")
+        synthetic_table(renderer, sizes, counts, args.repeats, rng)
+        if args.portrait.exists():
+            portrait_table(renderer, args.portrait, args.repeats)
+        else:
+            print(f"portrait: skipped ({args.portrait} not found)")
 
 
 if __name__ == "__main__":
