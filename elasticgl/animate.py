@@ -356,8 +356,8 @@ def write_frames(
     closed at the end (also on an error), which releases a renderer it made.
 
     Frames are encoded on a worker thread, one behind: frame ``k`` is encoded while the
-    next is rendered and read back (the encoders, PyAV's and Pillow's, release the GIL
-    while they work). At most two frames are alive. An error in either stops both; the
+    next is rendered and read back (PyAV releases the GIL while it encodes; on 2-core
+    llvmpipe this measured no gain, docs/animate.md). At most two frames are alive. An error in either stops both; the
     frame being encoded is finished before the error propagates, so the writer's abort
     never races a write.
     """
