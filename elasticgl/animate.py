@@ -357,9 +357,9 @@ def write_frames(
 
     Frames are encoded on a worker thread, one behind: frame ``k`` is encoded while the
     next is rendered and read back (PyAV releases the GIL while it encodes; on 2-core
-    llvmpipe this measured no gain, docs/animate.md). At most two frames are alive. An error in either stops both; the
-    frame being encoded is finished before the error propagates, so the writer's abort
-    never races a write.
+    llvmpipe this measured no gain, docs/animate.md). At most two frames are alive. An
+    error in either stops both; the frame being encoded is finished before the error
+    propagates, so the writer's abort never races a write.
     """
     bar = ProgressBar(total, label=label or writer.path.name, unit="frames", enabled=progress)
     count = 0
