@@ -824,10 +824,16 @@ def combine(
 
 
 def _same_path(a: str | os.PathLike[str] | None, b: str | os.PathLike[str] | None) -> bool:
+    """Whether two paths hold the same photo: one file, or two copies byte for byte."""
     if a is None or b is None:
         return False
     try:
-        return Path(a).resolve() == Path(b).resolve()
+        first, second = Path(a).resolve(), Path(b).resolve()
+        if first == second:
+            return True
+        if first.stat().st_size != second.stat().st_size:
+            return False
+        return first.read_bytes() == second.read_bytes()
     except OSError:
         return False
 

@@ -175,10 +175,15 @@ class RayEngine:
             options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
             if address is None:
                 options["num_cpus"] = max(workers, os.cpu_count() or 1)
-                # the workers import elasticgl from where this process does
+                # the workers import elasticgl from where this process does: Ray starts them
+                # in this process's working folder, where a source checkout would otherwise
+                # shadow the installed package (other bundled files, other results)
+                import elasticgl
+
+                package_root = str(Path(elasticgl.__file__).resolve().parents[1])
                 paths = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
-                if paths:
-                    options["runtime_env"] = {"env_vars": {"PYTHONPATH": os.pathsep.join(paths)}}
+                paths = [package_root, *(p for p in paths if p != package_root)]
+                options["runtime_env"] = {"env_vars": {"PYTHONPATH": os.pathsep.join(paths)}}
             try:
                 ray.init(address=address, **options)
             except (ConnectionError, RuntimeError, ValueError) as exc:
