@@ -23,6 +23,10 @@ STD140_BYTES_PER_CONTROL = 4 * STD140_FLOATS_PER_CONTROL
 #: the sigmas (and largest d0) a vector may have, in pixels: float32 packs 1/(2 sigma^2)
 #: without overflow or underflow far beyond both ends.
 SIGMA_RANGE = (1e-3, 1e6)
+#: the largest |coordinate| of a control point or direction point, in pixels: far beyond any
+#: image GL can hold (GL_MAX_TEXTURE_SIZE is at most 32768) and below 2^24, where float32
+#: (the uniform block's type) still holds every whole pixel.
+COORD_LIMIT = 1e7
 #: influence is cut off beyond this many sigmas (exp(-CUTOFF^2 / 2) ~ 3.7e-6 of d0).
 CUTOFF_SIGMAS = 5.0
 
@@ -30,10 +34,17 @@ CUTOFF_SIGMAS = 5.0
 def _finite(name: str, value: float) -> float:
     try:
         number = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"{name} must be a number, got {value!r:.40}") from None
     if not math.isfinite(number):
-        raise ValueError(f"{name} must be finite, got {value!r}")
+        raise ValueError(f"{name} must be finite, got {value!r:.40}")
+    return number
+
+
+def _coordinate(name: str, value: float) -> float:
+    number = _finite(name, value)
+    if abs(number) > COORD_LIMIT:
+        raise ValueError(f"{name} must be within +-{COORD_LIMIT:g} pixels, got {value!r}")
     return number
 
 
@@ -69,8 +80,8 @@ class ControlVector:
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
-        set_(self, "x", _finite("x", self.x))
-        set_(self, "y", _finite("y", self.y))
+        set_(self, "x", _coordinate("x", self.x))
+        set_(self, "y", _coordinate("y", self.y))
         set_(self, "sigma", _finite("sigma", self.sigma))
         set_(self, "d0", _finite("d0", self.d0))
         if not SIGMA_RANGE[0] <= self.sigma <= SIGMA_RANGE[1]:
@@ -99,7 +110,7 @@ class ControlVector:
                 tx, ty = self.toward
             except (TypeError, ValueError):
                 raise ValueError(f"toward must be a point (x2, y2), got {self.toward!r}") from None
-            tx, ty = _finite("toward x", tx), _finite("toward y", ty)
+            tx, ty = _coordinate("toward x", tx), _coordinate("toward y", ty)
             if tx == self.x and ty == self.y:
                 raise ValueError(
                     f"toward {(tx, ty)!r} equals the control point; it must give a direction"
@@ -252,6 +263,9 @@ def auto_field_step(
 #: At most this many Newton steps of the inverse warp (docs/method.md 4.2); each pixel stops as
 #: soon as its residual is below 1e-3 px, most after one to three (tests/test_renderer.py).
 DEFAULT_NEWTON_STEPS = 8
+#: The most Newton steps a render may take (the CLI's ``--iterations`` and the API's bound):
+#: a pixel that has not converged in 64 steps will not (docs/method.md 4.2).
+MAX_NEWTON_STEPS = 64
 
 #: A field-grid spacing: pixels, ``"auto"`` (docs/method.md 4.3), or ``"exact"``/None (per pixel).
 FieldStep: TypeAlias = float | Literal["auto", "exact"] | None

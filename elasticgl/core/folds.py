@@ -1,27 +1,56 @@
 """The fold check (docs/method.md E2, 4.4): where ``T(y) = y + d(y)`` stops being invertible.
 
 The analytic Jacobian comes from :mod:`elasticgl.core.reference`, the float64 statement of
-the same maths (this module only samples it on a grid and names the vectors to blame).
+the same maths (this module only bounds and samples it and names the vectors to blame).
+
+Two tools, used together by :func:`find_folds`:
+
+* A sufficient analytic test. One vector's ``grad d = d0 u (grad g)^T`` has spectral norm
+  ``d0 |grad g| <= d0 / s e^{-1/2}`` (``s`` its smaller sigma), and outside the disc of
+  ``rho S`` around its point (``S`` its larger sigma, ``rho >= 1``) at most
+  ``d0 / s rho e^{-rho^2 / 2}``. ``det(I + J) > 0`` wherever ``|J| < 1`` (every real
+  eigenvalue of ``J`` is then above -1), and the norms of overlapping vectors add, so a
+  region where the vectors that reach it sum to less than 1 cannot fold.
+  :func:`fold_bound` is the whole-scene sum (O(N)); :func:`find_folds` applies it per
+  group of vectors whose discs overlap.
+* Sampling the determinant where the bound cannot decide: on the image grid of ``step``
+  inside those vectors' discs, and on a local grid at a quarter of each thin vector's own
+  sigmas around it (a vector thinner than the grid would otherwise fall between its points).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from elasticgl.core import reference
-from elasticgl.core.controls import ControlVector
+from elasticgl.core.controls import ControlVector, as_arrays
+
+#: ``e^{-1/2}``: the peak of ``rho exp(-rho^2 / 2)``, so ``max |grad d| = d0 / s * E_HALF``.
+E_HALF = math.exp(-0.5)
+#: the part of ``|grad d|`` the fold check may neglect from vectors far away.
+TAIL = 1e-2
+#: tiles whose bound is below this are not sampled: their determinant is above
+#: ``(1 - SAMPLE_BOUND)^2 = 0.25``, so a ``min_det`` below 0.25 is always a sampled one.
+SAMPLE_BOUND = 0.5
+#: the image grid is bounded in tiles of this many points a side.
+TILE = 16
+#: local grids sample a thin vector at this fraction of its sigmas.
+FINE_FRACTION = 0.25
 
 
 @dataclass(frozen=True)
 class FoldReport:
     """Result of :func:`find_folds`.
 
-    ``min_det`` is the smallest Jacobian determinant of ``T(y) = y + d(y)`` on the grid;
-    the warp folds where it is <= 0. ``where`` holds up to a few grid points (x, y) with the
-    smallest determinants, ``culprits`` the indices of vectors that dominate there.
+    ``min_det`` is the smallest Jacobian determinant of ``T(y) = y + d(y)`` sampled (where
+    the analytic test decided everywhere, its lower bound ``(1 - bound)^2``); regions the
+    bound keeps above 0.25 are not sampled, so a value above 0.25 may be a little high.
+    The warp folds where it is <= 0. ``where`` holds up to a few points (x, y) with the smallest
+    determinants, ``culprits`` the indices of vectors that dominate there.
     """
 
     folds: bool
@@ -39,7 +68,8 @@ class FoldReport:
             parts.append(
                 f"#{k} at ({c.x:.1f}, {c.y:.1f}) d0={c.d0:g} sigma={c.sigma:g}"
                 + (f" sigma_q={c.sigma_q:g}" if c.sigma_q != c.sigma else "")
-                + f" (d0/sigma={c.d0 / min(c.sigma, c.sigma_q or c.sigma):.2f}, fold-free < 1.65)"
+                + f" (d0/sigma={c.d0 / min(c.sigma, c.sigma_q or c.sigma):.3g}, "
+                "fold-free < 1.65)"
             )
         x, y = self.where[0]
         return (
@@ -49,6 +79,33 @@ class FoldReport:
         )
 
 
+def fold_bound(controls: Sequence[ControlVector]) -> float:
+    """An upper bound on ``|grad d|`` anywhere: the sum of ``d0 / min(sigma) e^{-1/2}``, O(N).
+
+    Below 1 the warp cannot fold (module docstring); above 1 it may or may not.
+    """
+    total = 0.0
+    for c in controls:
+        total += c.d0 / min(c.sigma, c.sigma_q or c.sigma) * E_HALF
+    return total
+
+
+def _tail_radius(total: float) -> float:
+    """The smallest ``rho >= 1`` with ``total rho e^{-rho^2 / 2} <= TAIL e^{-1/2}``."""
+    if total <= TAIL:
+        return 1.0
+    lo, hi = 1.0, 1.0
+    while total * hi * math.exp(-0.5 * hi * hi) > TAIL * E_HALF:
+        lo, hi = hi, hi * 2.0
+    for _ in range(40):  # bisection to a relative 1e-12
+        mid = 0.5 * (lo + hi)
+        if total * mid * math.exp(-0.5 * mid * mid) > TAIL * E_HALF:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
 def find_folds(
     controls: Sequence[ControlVector],
     shape: tuple[int, int],
@@ -56,7 +113,13 @@ def find_folds(
     step: float = 1.0,
     margin: float = 0.0,
 ) -> FoldReport:
-    """Check whether the forward map ``T(y) = y + d(y)`` folds anywhere on a grid.
+    """Check whether the forward map ``T(y) = y + d(y)`` folds anywhere over the image.
+
+    Where the analytic bound (module docstring) proves a region fold-free it is not
+    sampled; elsewhere the determinant is sampled on the image grid of ``step`` and, around
+    every vector thinner than ``4 step``, on a grid aligned with it at a quarter of its
+    sigmas, so thin vectors are never missed. A normal scene costs a fraction of sampling
+    every ``step`` (bench/folds.py).
 
     Parameters
     ----------
@@ -65,42 +128,144 @@ def find_folds(
     shape
         ``(height, width)`` of the image in pixels.
     step
-        Grid spacing in pixels (default 1: every pixel centre).
+        The coarsest grid spacing in pixels (default 1: every pixel centre).
     margin
         Extra pixels checked outside the image on each side.
 
     Returns
     -------
     FoldReport
-        ``folds`` is True when ``det(I + grad d) <= 0`` at some grid point.
+        ``folds`` is True when ``det(I + grad d) <= 0`` at some sampled point.
     """
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        # far-apart points overflow distances to inf (never neighbours) and forces to 0
+        return _find_folds(controls, shape, step=float(step), margin=float(margin))
+
+
+def _find_folds(
+    controls: Sequence[ControlVector], shape: tuple[int, int], *, step: float, margin: float
+) -> FoldReport:
     height, width = shape
-    if not controls:
+    if not (math.isfinite(step) and step > 0):
+        raise ValueError(f"step must be a finite number of pixels > 0, got {step!r}")
+    index = [k for k, c in enumerate(controls) if c.d0 > 0]
+    if not index:
         return FoldReport(False, 1.0, (), ())
+    active = [controls[k] for k in index]
+    arrays = as_arrays(active)
+    small = np.minimum(arrays["sigma_i"], arrays["sigma_q"])
+    large = np.maximum(arrays["sigma_i"], arrays["sigma_q"])
+    peak = arrays["d0"] / small * E_HALF  # max |grad d| of each vector
+    total = float(peak.sum())
+    if total < 1.0:
+        return FoldReport(False, (1.0 - total) ** 2, (), ())  # fold-free, O(N)
+    rho_tail = _tail_radius(total / E_HALF)
+    radius = rho_tail * large  # beyond its disc a vector adds < TAIL * peak / total
+    points = arrays["p"]
+    lo_x, hi_x = -margin, width + margin
+    lo_y, hi_y = -margin, height + margin
+    min_det = floor = np.inf  # the smallest determinant sampled; the bound where none was
+    samples: list[tuple[np.ndarray, np.ndarray]] = []  # (points, the vectors that reach them)
+
+    # The image grid of `step`, in tiles of TILE x TILE points; a tile is sampled only where
+    # the bound over it (each vector's peak at its nearest point of the tile) reaches 1.
     xs = np.arange(0.5 - margin, width + margin, step)
     ys = np.arange(0.5 - margin, height + margin, step)
-    grid = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
-    min_det = np.inf
+    tx = np.arange(0, len(xs), TILE)
+    ty = np.arange(0, len(ys), TILE)
+    boxes = np.array(
+        [
+            (xs[i], xs[min(i + TILE, len(xs)) - 1], ys[j], ys[min(j + TILE, len(ys)) - 1])
+            for j in ty
+            for i in tx
+        ]
+    ).reshape(-1, 4)
+    scale = arrays["d0"] / small
+    for start in range(0, len(boxes), 4096):
+        box = boxes[start : start + 4096]
+        dx = np.maximum(
+            0.0,
+            np.maximum(box[:, None, 0] - points[None, :, 0], points[None, :, 0] - box[:, None, 1]),
+        )
+        dy = np.maximum(
+            0.0,
+            np.maximum(box[:, None, 2] - points[None, :, 1], points[None, :, 1] - box[:, None, 3]),
+        )
+        rho = np.maximum(1.0, np.hypot(dx, dy) / large[None, :])
+        part = scale[None, :] * rho * np.exp(-0.5 * rho * rho)  # |grad d_k| over the tile
+        bound = part.sum(axis=1)
+        safe = bound < SAMPLE_BOUND
+        if safe.any():
+            floor = min(floor, (1.0 - float(bound[safe].max())) ** 2)
+        for t in np.nonzero(~safe)[0]:
+            x0, x1, y0, y1 = box[t]
+            gx, gy = np.meshgrid(xs[(xs >= x0) & (xs <= x1)], ys[(ys >= y0) & (ys <= y1)])
+            grid = np.stack([gx.ravel(), gy.ravel()], axis=1)
+            samples.append((grid, _reaching(part[t])))
+
+    # Around each thin vector, a grid aligned with it at a quarter of its sigmas, where the
+    # vectors whose discs meet its disc can reach 1 together.
+    thin = np.nonzero(small < 4.0 * step)[0]
+    for j in thin:
+        gap = np.hypot(points[:, 0] - points[j, 0], points[:, 1] - points[j, 1])
+        near = np.nonzero(gap <= radius[j] + radius)[0]
+        if scale[near].sum() * E_HALF + TAIL < 1.0:
+            continue
+        c = active[j]
+        sigma_i, sigma_q = float(arrays["sigma_i"][j]), float(arrays["sigma_q"][j])
+        # no further along it than the far corner of the checked area
+        reach = math.hypot(
+            max(abs(c.x - lo_x), abs(c.x - hi_x)), max(abs(c.y - lo_y), abs(c.y - hi_y))
+        )
+        along = _axis(min(rho_tail * sigma_i, reach), min(step, FINE_FRACTION * sigma_i))
+        across = _axis(min(rho_tail * sigma_q, reach), min(step, FINE_FRACTION * sigma_q))
+        u = np.array(c.direction)
+        nrm = np.array([-u[1], u[0]])
+        ga, gq = np.meshgrid(along, across)
+        grid = points[j] + ga.ravel()[:, None] * u + gq.ravel()[:, None] * nrm
+        keep = (
+            (grid[:, 0] >= lo_x)
+            & (grid[:, 0] <= hi_x)
+            & (grid[:, 1] >= lo_y)
+            & (grid[:, 1] <= hi_y)
+        )
+        if keep.any():
+            samples.append((grid[keep], near))
+
     worst: list[tuple[float, np.ndarray]] = []
-    for start in range(0, len(grid), 1 << 16):
-        chunk = grid[start : start + (1 << 16)]
-        jac = reference.jacobian(chunk, controls)
-        with np.errstate(under="ignore"):  # products of vanishing terms are exact zeros
+    for grid, near in samples:
+        subset = [active[k] for k in near]
+        for start in range(0, len(grid), 1 << 15):
+            chunk = grid[start : start + (1 << 15)]
+            jac = reference.jacobian(chunk, subset)
             det = (1 + jac[:, 0, 0]) * (1 + jac[:, 1, 1]) - jac[:, 0, 1] * jac[:, 1, 0]
-        k = int(np.argmin(det))
-        min_det = min(min_det, float(det[k]))
-        bad = np.nonzero(det <= 0)[0]
-        if bad.size:
-            order = bad[np.argsort(det[bad])][:5]
-            worst.extend((float(det[i]), chunk[i]) for i in order)
-    if min_det > 0:
-        return FoldReport(False, float(min_det), (), ())
+            det = np.where(np.isnan(det), 1.0, det)  # only from forces that vanish there
+            k = int(np.argmin(det))
+            min_det = min(min_det, float(det[k]))
+            if det[k] <= 0:  # one point per tile: the worst points come from apart
+                worst.append((float(det[k]), chunk[k]))
+    if not worst:
+        return FoldReport(False, float(min_det if samples else floor), (), ())
     worst.sort(key=lambda item: item[0])
     where = tuple((float(pt[0]), float(pt[1])) for _, pt in worst[:5])
     culprits: set[int] = set()
     for _, pt in worst[:5]:
         strengths = np.array(
-            [np.linalg.norm(reference.jacobian(pt[None], [c])[0], ord=2) for c in controls]
+            [np.linalg.norm(reference.jacobian(pt[None], [c])[0], ord=2) for c in active]
         )
-        culprits.update(int(i) for i in np.nonzero(strengths >= 0.25 * strengths.max())[0])
+        strengths = np.nan_to_num(strengths, nan=0.0)
+        culprits.update(index[i] for i in np.nonzero(strengths >= 0.25 * strengths.max())[0])
     return FoldReport(True, float(min_det), where, tuple(sorted(culprits)))
+
+
+def _reaching(part: np.ndarray) -> np.ndarray:
+    """The vectors whose bounds ``part`` add up to all but at most TAIL of the total."""
+    order = np.argsort(part)
+    dropped = np.cumsum(part[order]) <= TAIL
+    return np.sort(order[~dropped])
+
+
+def _axis(extent: float, spacing: float) -> np.ndarray:
+    """Offsets ``-extent .. extent`` at ``spacing`` or coarser (at most 4,097), 0 included."""
+    count = max(1, min(2048, math.ceil(extent / spacing)))
+    return np.linspace(-extent, extent, 2 * count + 1)

@@ -498,7 +498,9 @@ def load_job(
         check_keys(table, JOB_KEYS, where=str(path))
         base = path.parent
         for key in ("output", "controls", "detail", "landmarks"):
-            if isinstance(table.get(key), str):
+            if key in table:
+                if not isinstance(table[key], str) or not table[key]:
+                    raise UserError(f"{path}: {key} must be a path, got {table[key]!r:.60}")
                 table[key] = base / table[key]
         if isinstance(table.get("presets"), str):
             table["presets"] = [table["presets"]]
@@ -562,9 +564,9 @@ def load_job(
         else _bool(table["manifest"], "manifest", where),
         detail=_path(table.get("detail")),
         no_detail=_bool(table.get("no_detail", False), "no_detail", where),
-        detail_strength=table.get("detail_strength"),
-        iterations=table.get("iterations"),
-        field_step=table.get("field_step", "auto"),
+        detail_strength=_detail_strength(table.get("detail_strength"), where),
+        iterations=_iterations(table.get("iterations"), where),
+        field_step=_field_step(table.get("field_step", "auto"), where),
     )
     _check(spec, where)
     return spec
@@ -588,6 +590,52 @@ def _check(spec: JobSpec, where: str) -> None:
         raise UserError("--flo needs --export-field")
     if spec.address is not None and spec.engine != "ray":
         raise UserError("--address needs --engine ray")
+
+
+def _iterations(value: Any, where: str) -> int | None:
+    from elasticgl.core.controls import MAX_NEWTON_STEPS
+
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_NEWTON_STEPS:
+        raise UserError(
+            f"{where}: iterations must be a whole number 0-{MAX_NEWTON_STEPS}, got {value!r:.40}"
+        )
+    return value
+
+
+def _field_step(value: Any, where: str) -> float | str:
+    from elasticgl.core.controls import FIELD_STEP_MIN
+
+    if value in ("auto", "exact"):
+        return str(value)
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not (math.isfinite(value) and value >= FIELD_STEP_MIN)
+    ):
+        raise UserError(
+            f"{where}: field_step must be 'auto', 'exact' or a number of pixels >= "
+            f"{FIELD_STEP_MIN:g}, got {value!r:.40}"
+        )
+    return float(value)
+
+
+def _detail_strength(value: Any, where: str) -> float | None:
+    from elasticgl.apps.cli.common import MAX_DETAIL_STRENGTH
+
+    if value is None:
+        return None
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not 0 <= value <= MAX_DETAIL_STRENGTH
+    ):
+        raise UserError(
+            f"{where}: detail_strength must be a number in [0, {MAX_DETAIL_STRENGTH:g}], "
+            f"got {value!r:.40}"
+        )
+    return float(value)
 
 
 def _path(value: Any) -> Path | None:

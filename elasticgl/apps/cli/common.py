@@ -54,13 +54,15 @@ nonnegative_float = number(minimum=0.0, inclusive=True)
 
 
 def steps(text: str) -> int:
-    """An argparse type: a Newton step count, 0 to 64."""
+    """An argparse type: a Newton step count, 0 to ``MAX_NEWTON_STEPS`` (64)."""
+    from elasticgl.core.controls import MAX_NEWTON_STEPS
+
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
-    if not 0 <= value <= 64:
-        raise argparse.ArgumentTypeError(f"must be between 0 and 64, got {value}")
+    if not 0 <= value <= MAX_NEWTON_STEPS:
+        raise argparse.ArgumentTypeError(f"must be between 0 and {MAX_NEWTON_STEPS}, got {value}")
     return value
 
 
