@@ -25,6 +25,7 @@ _EXPORTS = {
     "FoldReport": "elasticgl.core.folds",
     "find_folds": "elasticgl.core.folds",
     "DetailMode": "elasticgl.core.grid",
+    "FoldWarning": "elasticgl.errors",
     "UserError": "elasticgl.errors",
     "DetailSpec": "elasticgl.face.detail",
     "FitResult": "elasticgl.face.fit",
@@ -51,6 +52,7 @@ __all__ = [
     "FieldStepMode",
     "FitResult",
     "FoldReport",
+    "FoldWarning",
     "LoopMode",
     "PlacedExpression",
     "Preset",
@@ -75,7 +77,7 @@ if TYPE_CHECKING:
     from elasticgl.core.controls import ControlVector
     from elasticgl.core.folds import FoldReport, find_folds
     from elasticgl.core.grid import DetailMode
-    from elasticgl.errors import UserError
+    from elasticgl.errors import FoldWarning, UserError
     from elasticgl.face.detail import DetailSpec
     from elasticgl.face.fit import FitResult, fit
     from elasticgl.face.landmarks import landmarks_for_image

@@ -40,6 +40,7 @@ import numpy as np
 from elasticgl.core.controls import ControlVector
 from elasticgl.errors import UserError
 from elasticgl.core.controls import FieldStep
+from elasticgl.core.folds import FoldReport, find_folds_scaled
 from elasticgl.face.presets import PlacedExpression, Preset, combine, load_preset
 from elasticgl.io.progress import ProgressBar
 from elasticgl.io.timeline import NEUTRAL, Timeline
@@ -176,6 +177,49 @@ def expression_at(
     gives exactly the frame :func:`frames` yields for those weights.
     """
     return combine(*_Union(placed).parts(weights))
+
+
+def key_folds(
+    timeline: Timeline,
+    placed: Mapping[str, PlacedExpression],
+    shape: tuple[int, int],
+    *,
+    step: float = 2.0,
+) -> list[tuple[float, str, FoldReport, tuple[ControlVector, ...]]]:
+    """The keys of ``timeline`` whose expression folds (docs/method.md 4.4), checked in bulk.
+
+    At a key's time the face shows that key's preset alone at the key's intensity, so its
+    vectors are the preset's scaled by one number: the keys of one preset (and sign) are
+    checked in one pass by :func:`elasticgl.core.folds.find_folds_scaled`, which samples
+    the Jacobian once. 1,600 keys of three presets cost three checks, not 1,600.
+
+    Returns
+    -------
+    list of (t, preset, report, controls) for each folding key, in time order.
+    """
+    groups: dict[tuple[str, bool], list[tuple[float, str, float]]] = {}
+    for key in timeline.keys:
+        weights = {k: w for k, w in timeline.weights(key.t).items() if w != 0.0}
+        if not weights:
+            continue
+        if len(weights) == 1:
+            ((name, w),) = weights.items()
+        else:  # not a key of one preset (never at a key's own time): alone
+            name, w = f"{key.t!r}", 1.0
+        groups.setdefault((name, w < 0), []).append((key.t, key.preset, abs(w)))
+    found = []
+    for (name, negative), members in groups.items():
+        if name in placed or name == NEUTRAL:
+            unit = expression_at(placed, {name: -1.0 if negative else 1.0}).controls
+        else:
+            unit = expression_at(placed, timeline.weights(members[0][0])).controls
+        if not unit:
+            continue
+        reports = find_folds_scaled(unit, shape, [m[2] for m in members], step=step)
+        for (t, preset, w), report in zip(members, reports, strict=True):
+            if report.folds:
+                found.append((t, preset, report, tuple(c.scaled(w) for c in unit)))
+    return sorted(found, key=lambda item: item[0])
 
 
 # --------------------------------------------------------------------------- rendering

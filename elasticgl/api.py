@@ -117,14 +117,20 @@ def warp(
     -------
     ndarray of the input's shape and dtype.
 
+    Warns
+    -----
+    FoldWarning
+        The controls fold the warp (the picture tears there); the message names the
+        offending vectors (:class:`~elasticgl.errors.FoldWarning`, docs/method.md 4.4).
+
     Raises
     ------
     TypeError
         ``image`` is not a uint8, float32 or float64 array.
     ValueError
-        A wrong shape, float values above 1, or too many vectors for the GPU; an image
-        larger than ``GL_MAX_TEXTURE_SIZE`` raises :class:`~elasticgl.errors.UserError`,
-        a ValueError too.
+        A wrong shape, float values above 1, too many vectors for the GPU, or
+        ``iterations`` not a whole number 0-64; an image larger than
+        ``GL_MAX_TEXTURE_SIZE`` raises :class:`~elasticgl.errors.UserError`, a ValueError too.
 
     Examples
     --------
@@ -167,7 +173,7 @@ def render(
         Expression intensity s >= 0 (docs/method.md E6): scales every ``d0`` and the detail
         strength; 0 gives the input back.
     iterations, field_step, renderer
-        As :func:`warp`.
+        As :func:`warp` (which says what it warns about and raises).
 
     Returns
     -------

@@ -17,3 +17,17 @@ class UserError(ValueError):
 
     def __init__(self, message: str) -> None:
         super().__init__(" ".join(str(message).split()))
+
+
+class FoldWarning(UserWarning):
+    """The controls fold the warp: ``T(y) = y + d(y)`` is not invertible somewhere.
+
+    :meth:`elasticgl.Renderer.render` (so :func:`elasticgl.warp` and :func:`elasticgl.render`)
+    warns with it, naming the offending vectors; the picture tears there (docs/method.md 4.4).
+    ``report`` is the :class:`~elasticgl.core.folds.FoldReport`. Turn it into an error with
+    ``warnings.simplefilter("error", FoldWarning)``.
+    """
+
+    def __init__(self, message: str, report: object = None) -> None:
+        super().__init__(message)
+        self.report = report

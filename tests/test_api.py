@@ -109,3 +109,49 @@ def test_shared_renderer_is_made_once_and_closed(monkeypatch):
     finally:
         api._close_shared()
     assert api._shared is None and first.closed
+
+
+# --------------------------------------------------------------------------- folds, iterations
+
+
+@pytest.mark.gl
+def test_folding_controls_warn_naming_the_vectors(gl):
+    image = np.full((40, 48, 3), 128, np.uint8)
+    fold = [ControlVector(10, 10, 4, 1, angle=0), ControlVector(30, 20, 5, 12, angle=90)]
+    with pytest.warns(elasticgl.FoldWarning, match=r"the warp folds .*#1 at \(30\.0, 20\.0\)"):
+        elasticgl.warp(image, fold, renderer=gl)
+    with pytest.warns(elasticgl.FoldWarning) as record:
+        elasticgl.render(image, fold, renderer=gl)
+    (warning,) = record
+    assert warning.message.report.culprits == (1,)
+    assert issubclass(elasticgl.FoldWarning, UserWarning)
+    # at half intensity d0/sigma = 1.2 < 1.65: no fold, no warning (filterwarnings=error)
+    elasticgl.render(image, fold, intensity=0.5, renderer=gl)
+    elasticgl.warp(image, CONTROLS, renderer=gl)
+
+
+@pytest.mark.gl
+def test_a_thin_vector_that_tears_warns(gl):
+    # the sigma_q = 1e-3, d0 = 1e6: between any two pixels, still a fold
+    image = np.full((32, 32, 3), 128, np.uint8)
+    thin = [ControlVector(16.2, 16.3, 6, 1e6, angle=0, sigma_q=1e-3)]
+    with pytest.warns(elasticgl.FoldWarning, match="sigma_q=0.001"):
+        gl.warp(image, thin)
+
+
+@pytest.mark.gl
+@pytest.mark.parametrize("iterations", [-1, 65, 2.0, True, "8"])
+def test_iterations_out_of_range_is_a_value_error_naming_it(gl, iterations):
+    image = np.zeros((8, 8, 3), np.uint8)
+    with pytest.raises(ValueError, match=r"iterations must be a whole number of Newton steps 0-64"):
+        elasticgl.warp(image, CONTROLS, iterations=iterations, renderer=gl)
+    with pytest.raises(ValueError, match="iterations"):
+        gl.field((8, 8), CONTROLS, iterations=iterations)
+
+
+@pytest.mark.gl
+def test_iterations_in_range_are_taken(gl):
+    image = np.zeros((8, 8, 3), np.uint8)
+    for iterations in (0, 64, np.int64(8), None):
+        out = elasticgl.warp(image, CONTROLS, iterations=iterations, renderer=gl)
+        assert out.shape == (8, 8, 3)

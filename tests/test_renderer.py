@@ -378,6 +378,7 @@ def test_missing_egl_is_a_clear_runtime_error(monkeypatch):
         Renderer()
 
 
+@pytest.mark.filterwarnings("ignore::elasticgl.errors.FoldWarning")  # a fold, on purpose
 def test_field_grid_fits_the_texture_limit(gl, monkeypatch):
     import elasticgl.gpu.passes.warp as warp_module
 

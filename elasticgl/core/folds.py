@@ -137,50 +137,82 @@ def find_folds(
     FoldReport
         ``folds`` is True when ``det(I + grad d) <= 0`` at some sampled point.
     """
+    return find_folds_scaled(controls, shape, (1.0,), step=step, margin=margin)[0]
+
+
+def find_folds_scaled(
+    controls: Sequence[ControlVector],
+    shape: tuple[int, int],
+    scales: Sequence[float],
+    *,
+    step: float = 1.0,
+    margin: float = 0.0,
+) -> list[FoldReport]:
+    """:func:`find_folds` of ``controls`` with every ``d0`` times each of ``scales``, at once.
+
+    ``grad d`` is linear in the scale ``s``, so ``det(I + s J) = 1 + s tr J + s^2 det J``:
+    the Jacobian is sampled once (where the largest scale needs it) and the determinant
+    of every scale follows from it. An animation's keys that show one preset at several
+    intensities are checked in one pass (elasticgl.animate.fold_reports).
+
+    Returns
+    -------
+    list of FoldReport, one per scale, in order.
+    """
+    scales = [float(v) for v in scales]
+    if not all(math.isfinite(v) and v >= 0 for v in scales):
+        raise ValueError(f"scales must be finite and >= 0, got {scales!r:.80}")
+    step, margin = float(step), float(margin)
+    if not (math.isfinite(step) and step > 0):
+        raise ValueError(f"step must be a finite number of pixels > 0, got {step!r}")
+    if not (math.isfinite(margin) and margin >= 0):
+        raise ValueError(f"margin must be a finite number of pixels >= 0, got {margin!r}")
     with np.errstate(over="ignore", under="ignore", invalid="ignore"):
         # far-apart points overflow distances to inf (never neighbours) and forces to 0
-        return _find_folds(controls, shape, step=float(step), margin=float(margin))
+        return _find_folds(controls, shape, scales, step=step, margin=margin)
 
 
 def _find_folds(
-    controls: Sequence[ControlVector], shape: tuple[int, int], *, step: float, margin: float
-) -> FoldReport:
+    controls: Sequence[ControlVector],
+    shape: tuple[int, int],
+    scales: list[float],
+    *,
+    step: float,
+    margin: float,
+) -> list[FoldReport]:
     height, width = shape
-    if not (math.isfinite(step) and step > 0):
-        raise ValueError(f"step must be a finite number of pixels > 0, got {step!r}")
     index = [k for k, c in enumerate(controls) if c.d0 > 0]
-    if not index:
-        return FoldReport(False, 1.0, (), ())
+    top = max(scales, default=0.0)
+    if not index or top == 0.0:
+        return [FoldReport(False, 1.0, (), ()) for _ in scales]
     active = [controls[k] for k in index]
     arrays = as_arrays(active)
     small = np.minimum(arrays["sigma_i"], arrays["sigma_q"])
     large = np.maximum(arrays["sigma_i"], arrays["sigma_q"])
-    peak = arrays["d0"] / small * E_HALF  # max |grad d| of each vector
-    total = float(peak.sum())
-    if total < 1.0:
-        return FoldReport(False, (1.0 - total) ** 2, (), ())  # fold-free, O(N)
-    rho_tail = _tail_radius(total / E_HALF)
-    radius = rho_tail * large  # beyond its disc a vector adds < TAIL * peak / total
+    scale = arrays["d0"] / small  # max |grad d| of each vector is scale * E_HALF
+    total = float(scale.sum()) * E_HALF
+    if top * total < 1.0:  # fold-free, O(N)
+        return [FoldReport(False, (1.0 - s * total) ** 2, (), ()) for s in scales]
+    rho_tail = _tail_radius(top * total / E_HALF)
+    radius = rho_tail * large  # beyond its disc a vector adds < TAIL * its share of the total
     points = arrays["p"]
     lo_x, hi_x = -margin, width + margin
     lo_y, hi_y = -margin, height + margin
-    min_det = floor = np.inf  # the smallest determinant sampled; the bound where none was
+    safe_bound = 0.0  # the largest bound (at scale 1) over the tiles left unsampled
     samples: list[tuple[np.ndarray, np.ndarray]] = []  # (points, the vectors that reach them)
 
     # The image grid of `step`, in tiles of TILE x TILE points; a tile is sampled only where
-    # the bound over it (each vector's peak at its nearest point of the tile) reaches 1.
+    # the bound over it (each vector's peak at its nearest point of the tile) reaches
+    # SAMPLE_BOUND at the largest scale.
     xs = np.arange(0.5 - margin, width + margin, step)
     ys = np.arange(0.5 - margin, height + margin, step)
-    tx = np.arange(0, len(xs), TILE)
-    ty = np.arange(0, len(ys), TILE)
     boxes = np.array(
         [
             (xs[i], xs[min(i + TILE, len(xs)) - 1], ys[j], ys[min(j + TILE, len(ys)) - 1])
-            for j in ty
-            for i in tx
+            for j in range(0, len(ys), TILE)
+            for i in range(0, len(xs), TILE)
         ]
     ).reshape(-1, 4)
-    scale = arrays["d0"] / small
     for start in range(0, len(boxes), 4096):
         box = boxes[start : start + 4096]
         dx = np.maximum(
@@ -192,24 +224,22 @@ def _find_folds(
             np.maximum(box[:, None, 2] - points[None, :, 1], points[None, :, 1] - box[:, None, 3]),
         )
         rho = np.maximum(1.0, np.hypot(dx, dy) / large[None, :])
-        part = scale[None, :] * rho * np.exp(-0.5 * rho * rho)  # |grad d_k| over the tile
+        part = top * scale[None, :] * rho * np.exp(-0.5 * rho * rho)  # |grad d_k| over a tile
         bound = part.sum(axis=1)
         safe = bound < SAMPLE_BOUND
         if safe.any():
-            floor = min(floor, (1.0 - float(bound[safe].max())) ** 2)
+            safe_bound = max(safe_bound, float(bound[safe].max()) / top)
         for t in np.nonzero(~safe)[0]:
             x0, x1, y0, y1 = box[t]
             gx, gy = np.meshgrid(xs[(xs >= x0) & (xs <= x1)], ys[(ys >= y0) & (ys <= y1)])
-            grid = np.stack([gx.ravel(), gy.ravel()], axis=1)
-            samples.append((grid, _reaching(part[t])))
+            samples.append((np.stack([gx.ravel(), gy.ravel()], axis=1), _reaching(part[t])))
 
     # Around each thin vector, a grid aligned with it at a quarter of its sigmas, where the
     # vectors whose discs meet its disc can reach 1 together.
-    thin = np.nonzero(small < 4.0 * step)[0]
-    for j in thin:
+    for j in np.nonzero(small < 4.0 * step)[0]:
         gap = np.hypot(points[:, 0] - points[j, 0], points[:, 1] - points[j, 1])
         near = np.nonzero(gap <= radius[j] + radius)[0]
-        if scale[near].sum() * E_HALF + TAIL < 1.0:
+        if top * scale[near].sum() * E_HALF + TAIL < 1.0:
             continue
         c = active[j]
         sigma_i, sigma_q = float(arrays["sigma_i"][j]), float(arrays["sigma_q"][j])
@@ -232,30 +262,43 @@ def _find_folds(
         if keep.any():
             samples.append((grid[keep], near))
 
-    worst: list[tuple[float, np.ndarray]] = []
+    # det(I + s J) = 1 + s tr J + s^2 det J at every sample, for every scale
+    s_all = np.array(scales)
+    min_det = np.full(len(scales), np.inf)
+    worst: list[list[tuple[float, np.ndarray]]] = [[] for _ in scales]
     for grid, near in samples:
         subset = [active[k] for k in near]
-        for start in range(0, len(grid), 1 << 15):
-            chunk = grid[start : start + (1 << 15)]
+        for start in range(0, len(grid), 1 << 14):
+            chunk = grid[start : start + (1 << 14)]
             jac = reference.jacobian(chunk, subset)
-            det = (1 + jac[:, 0, 0]) * (1 + jac[:, 1, 1]) - jac[:, 0, 1] * jac[:, 1, 0]
-            det = np.where(np.isnan(det), 1.0, det)  # only from forces that vanish there
-            k = int(np.argmin(det))
-            min_det = min(min_det, float(det[k]))
-            if det[k] <= 0:  # one point per tile: the worst points come from apart
-                worst.append((float(det[k]), chunk[k]))
-    if not worst:
-        return FoldReport(False, float(min_det if samples else floor), (), ())
-    worst.sort(key=lambda item: item[0])
-    where = tuple((float(pt[0]), float(pt[1])) for _, pt in worst[:5])
-    culprits: set[int] = set()
-    for _, pt in worst[:5]:
-        strengths = np.array(
-            [np.linalg.norm(reference.jacobian(pt[None], [c])[0], ord=2) for c in active]
-        )
-        strengths = np.nan_to_num(strengths, nan=0.0)
-        culprits.update(index[i] for i in np.nonzero(strengths >= 0.25 * strengths.max())[0])
-    return FoldReport(True, float(min_det), where, tuple(sorted(culprits)))
+            trace = jac[:, 0, 0] + jac[:, 1, 1]
+            det_j = jac[:, 0, 0] * jac[:, 1, 1] - jac[:, 0, 1] * jac[:, 1, 0]
+            for s0 in range(0, len(scales), 256):
+                s = s_all[None, s0 : s0 + 256]
+                det = 1.0 + s * trace[:, None] + s * s * det_j[:, None]
+                det = np.where(np.isnan(det), 1.0, det)  # only from forces that vanish there
+                at = np.argmin(det, axis=0)
+                low = det[at, np.arange(det.shape[1])]
+                for i in np.nonzero(low <= 0)[0]:  # one point per tile: apart from each other
+                    worst[s0 + int(i)].append((float(low[i]), chunk[at[i]]))
+                min_det[s0 : s0 + 256] = np.minimum(min_det[s0 : s0 + 256], low)
+    reports = []
+    for k, scale_k in enumerate(scales):
+        if not worst[k]:
+            value = min_det[k] if samples and scale_k > 0 else (1.0 - scale_k * safe_bound) ** 2
+            reports.append(FoldReport(False, float(value), (), ()))
+            continue
+        found = sorted(worst[k], key=lambda item: item[0])[:5]
+        culprits: set[int] = set()
+        for _, pt in found:  # the ranking of the vectors' norms does not depend on s
+            strengths = np.array(
+                [np.linalg.norm(reference.jacobian(pt[None], [c])[0], ord=2) for c in active]
+            )
+            strengths = np.nan_to_num(strengths, nan=0.0)
+            culprits.update(index[i] for i in np.nonzero(strengths >= 0.25 * strengths.max())[0])
+        where = tuple((float(pt[0]), float(pt[1])) for _, pt in found)
+        reports.append(FoldReport(True, float(min_det[k]), where, tuple(sorted(culprits))))
+    return reports
 
 
 def _reaching(part: np.ndarray) -> np.ndarray:

@@ -17,6 +17,7 @@ A renderer that is dropped without :meth:`close` is released when it is collecte
 
 from __future__ import annotations
 
+import math
 import warnings
 import weakref
 from collections.abc import Iterator, Sequence
@@ -28,11 +29,13 @@ from typing import TYPE_CHECKING
 import moderngl
 import numpy as np
 
-from elasticgl.core.controls import ControlVector, FieldStep
+from elasticgl.core.controls import MAX_NEWTON_STEPS, ControlVector, FieldStep
+from elasticgl.errors import FoldWarning
 from elasticgl.gpu.gl import ContextUse, renderer_string
 from elasticgl.gpu.pipeline import Pipeline
 
 if TYPE_CHECKING:
+    from elasticgl.core.folds import FoldReport
     from elasticgl.face.detail import DetailSpec
 
 
@@ -46,6 +49,22 @@ class Frame:
     detail_strength: float | None
     iterations: int | None
     field_step: FieldStep
+
+
+def check_iterations(iterations: object) -> int | None:
+    """``iterations`` if it is None or a whole number 0-MAX_NEWTON_STEPS, else a ValueError."""
+    if iterations is None:
+        return None
+    if (
+        isinstance(iterations, bool)
+        or not isinstance(iterations, (int, np.integer))
+        or not 0 <= iterations <= MAX_NEWTON_STEPS
+    ):
+        raise ValueError(
+            f"iterations must be a whole number of Newton steps 0-{MAX_NEWTON_STEPS} "
+            f"(None: the default), got {iterations!r:.40}"
+        )
+    return int(iterations)
 
 
 class _Owned:
@@ -103,6 +122,8 @@ class Renderer:
             self._owned.release()
             raise
         self._last: Frame | None = None  # the frame the pipeline's output holds
+        self._fold_key: object = None  # (controls, shape, intensity) last fold-checked
+        self._fold_report: FoldReport | None = None
         self._finalizer = weakref.finalize(
             self, _release_unclosed, self._owned, f"Renderer at {id(self):#x}"
         )
@@ -242,11 +263,22 @@ class Renderer:
         :meth:`~elasticgl.gpu.pipeline.Pipeline.use_detail`), so rendering the frames of
         one animation only warps and blends.
 
+        Warns
+        -----
+        FoldWarning
+            The controls (at ``intensity``) fold the warp; the message names the vectors
+            (:func:`elasticgl.core.folds.find_folds`: an O(N) analytic bound decides most
+            frames, and the same controls on the same size are checked once).
+
         Raises
         ------
         UserError
             The detail source cannot be read, or ``levels`` is more than the image allows.
+        ValueError
+            ``iterations`` is not a whole number 0-64, ``intensity`` is negative or not
+            finite.
         """
+        self._warn_folds(image, controls, intensity)
         with self.current():
             frame = self.submit(
                 image,
@@ -258,6 +290,26 @@ class Renderer:
                 field_step=field_step,
             )
             return self.read(frame)
+
+    def _warn_folds(
+        self, image: np.ndarray, controls: Sequence[ControlVector], intensity: float
+    ) -> None:
+        """Warn with a :class:`FoldWarning` when ``controls`` at ``intensity`` fold."""
+        from elasticgl.core.folds import find_folds_scaled
+
+        shape = getattr(image, "shape", None)
+        intensity = float(intensity)
+        if shape is None or len(shape) < 2 or not (math.isfinite(intensity) and intensity >= 0):
+            return  # submit() names what is wrong
+        controls = tuple(controls)
+        key = (controls, (int(shape[0]), int(shape[1])), intensity)
+        if key != self._fold_key:
+            self._fold_key = key
+            (self._fold_report,) = find_folds_scaled(controls, key[1], (intensity,), step=2.0)
+        report = self._fold_report
+        if report is not None and report.folds:
+            scaled = [c.scaled(intensity) for c in controls] if intensity != 1.0 else controls
+            warnings.warn(FoldWarning(report.describe(scaled), report), stacklevel=3)
 
     def submit(
         self,
@@ -274,6 +326,7 @@ class Renderer:
 
         Returns the :class:`Frame` to pass to :meth:`read`.
         """
+        iterations = check_iterations(iterations)
         intensity = float(intensity)
         if not (intensity >= 0.0 and intensity != float("inf")):
             raise ValueError(f"intensity must be finite and >= 0, got {intensity!r}")
@@ -320,6 +373,7 @@ class Renderer:
         Returns float32 (H, W, 3): the source position ``y`` sampled for each output pixel
         and the shader's own residual ``|y + d(y) - x|`` for the field it uses.
         """
+        iterations = check_iterations(iterations)
         with self.current():
             height, width = shape
             if self.pipeline.source is None or self.pipeline.size != (width, height):

@@ -144,8 +144,7 @@ def _animate_timeline(args: argparse.Namespace):  # -> Timeline (imported lazily
 
 
 def _animate(args: argparse.Namespace) -> int:
-    from elasticgl.animate import DEFAULT_FPS, expression_at, frames, place_presets, write_frames
-    from elasticgl.core.folds import find_folds
+    from elasticgl.animate import DEFAULT_FPS, frames, key_folds, place_presets, write_frames
     from elasticgl.face.landmarks import landmarks_for_image
     from elasticgl.io.images import check_not_input, read_image
     from elasticgl.io.timeline import NEUTRAL, check_fps
@@ -173,13 +172,22 @@ def _animate(args: argparse.Namespace) -> int:
         )
         for note in dict.fromkeys(n for p in placed.values() for n in p.notes):
             warn(note)
-        for key in timeline.keys:
-            controls = expression_at(placed, timeline.weights(key.t)).controls
-            if controls:
-                report = find_folds(controls, image.shape[:2], step=2.0)
-                if report.folds:
-                    warn(f"at t = {key.t:g} s ({key.preset}): {report.describe(controls)}")
         with open_renderer() as renderer:
+            # the cheap limit first: a frame renders the vectors of at most two keys' presets
+            counts = {name: len(p.controls) for name, p in placed.items()}
+            keys = timeline.keys
+            most = max(
+                counts.get(a.preset, 0) + (counts.get(b.preset, 0) if b.preset != a.preset else 0)
+                for a, b in zip(keys, keys[1:] + keys[-1:], strict=True)
+            )
+            if most > renderer.capacity:
+                raise UserError(
+                    f"{image_path}: a frame needs {most} control vectors; they do not fit this "
+                    f"GPU's uniform block ({renderer.capacity} at most, from "
+                    "GL_MAX_UNIFORM_BLOCK_SIZE)"
+                )
+            for t, preset, report, controls in key_folds(timeline, placed, image.shape[:2]):
+                warn(f"at t = {t:g} s ({preset}): {report.describe(controls)}")
             try:
                 stream = frames(
                     image,

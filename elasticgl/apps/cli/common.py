@@ -209,9 +209,12 @@ def check_expression_options(args: argparse.Namespace) -> None:
 
 
 def expression_for(
-    args: argparse.Namespace, image_path: Path, image: np.ndarray
+    args: argparse.Namespace, image_path: Path, image: np.ndarray, *, capacity: int | None = None
 ) -> tuple[Sequence[ControlVector], DetailSpec | None]:
-    """(controls, detail spec or None) that --controls or --preset give for this image."""
+    """(controls, detail spec or None) that --controls or --preset give for this image.
+
+    ``capacity`` (the renderer's) is checked before the fold check, the cheap limit first.
+    """
     from elasticgl.core.folds import find_folds
     from elasticgl.io.scene import load_scene
 
@@ -233,10 +236,21 @@ def expression_for(
                 detail = detail.with_strength(detail.strength * args.intensity)
     if detail is not None and args.detail_strength is not None:
         detail = detail.with_strength(args.detail_strength)
+    if capacity is not None:
+        check_capacity(image_path, controls, capacity)
     report = find_folds(controls, image.shape[:2], step=2.0)
     if report.folds:
         warn(f"{origin}: {report.describe(controls)}")
     return controls, detail
+
+
+def check_capacity(image_path: Path, controls: Sequence[ControlVector], capacity: int) -> None:
+    """A one-line error when ``controls`` do not fit the renderer's uniform block."""
+    if len(controls) > capacity:
+        raise UserError(
+            f"{image_path}: {len(controls)} control vectors do not fit this GPU's uniform "
+            f"block ({capacity} at most, from GL_MAX_UNIFORM_BLOCK_SIZE)"
+        )
 
 
 def _scaled(
@@ -271,25 +285,27 @@ def render_still(
     detail: DetailSpec | None,
 ) -> np.ndarray:
     """Warp (and detail) one image with the renderer; errors name the image."""
-    if len(controls) > renderer.capacity:
-        raise UserError(
-            f"{image_path}: {len(controls)} control vectors do not fit this GPU's uniform "
-            f"block ({renderer.capacity} at most, from GL_MAX_UNIFORM_BLOCK_SIZE)"
-        )
-    try:
-        if detail is not None:
-            return renderer.render(
-                image,
-                controls,
-                detail=detail,
-                iterations=args.iterations,
-                field_step=args.field_step,
+    import warnings
+
+    from elasticgl.errors import FoldWarning
+
+    check_capacity(image_path, controls, renderer.capacity)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FoldWarning)  # expression_for has said it, by name
+        try:
+            if detail is not None:
+                return renderer.render(
+                    image,
+                    controls,
+                    detail=detail,
+                    iterations=args.iterations,
+                    field_step=args.field_step,
+                )
+            return renderer.warp(
+                image, controls, iterations=args.iterations, field_step=args.field_step
             )
-        return renderer.warp(
-            image, controls, iterations=args.iterations, field_step=args.field_step
-        )
-    except UserError as exc:
-        raise UserError(f"{image_path}: {exc}") from None
+        except UserError as exc:
+            raise UserError(f"{image_path}: {exc}") from None
 
 
 def place_preset(

@@ -90,11 +90,11 @@ def run(args: argparse.Namespace) -> int:
         if overlay_path.resolve() == Path(args.output).resolve():
             raise UserError(f"{overlay_path}: --overlay-to and -o name the same file")
     image = read_image(image_path)
-    controls, detail = expression_for(args, image_path, image)
-    for path in (args.output, overlay_path):
-        if path is not None:
-            check_not_input(path, *detail_inputs(detail))
-    with open_renderer() as renderer:
+    with open_renderer() as renderer:  # before the fold check: its capacity is checked first
+        controls, detail = expression_for(args, image_path, image, capacity=renderer.capacity)
+        for path in (args.output, overlay_path):
+            if path is not None:
+                check_not_input(path, *detail_inputs(detail))
         result = render_still(renderer, args, image_path, image, controls, detail)
 
     from elasticgl.io.overlay import draw_controls

@@ -1,0 +1,116 @@
+"""The fold check (elasticgl.core.folds): the analytic bound, thin vectors, scaled batches."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from elasticgl.core import reference
+from elasticgl.core.controls import ControlVector
+from elasticgl.core.folds import fold_bound, find_folds, find_folds_scaled
+
+SQRT_E = math.sqrt(math.e)  # one isotropic vector folds from d0 / sigma = e^(1/2) on
+
+
+def dense_min_det(controls, shape, step):
+    """The determinant on every point of a dense grid: the plain definition."""
+    height, width = shape
+    xs = np.arange(0.5, width, step)
+    ys = np.arange(0.5, height, step)
+    grid = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
+    jac = reference.jacobian(grid, controls)
+    with np.errstate(under="ignore"):
+        det = (1 + jac[:, 0, 0]) * (1 + jac[:, 1, 1]) - jac[:, 0, 1] * jac[:, 1, 0]
+    return float(det.min())
+
+
+def test_the_bound_is_exact_for_one_vector():
+    # |grad d| peaks at d0 / sigma e^(-1/2): the bound is 1 exactly at the fold threshold
+    assert fold_bound([ControlVector(0, 0, 10, 10 * SQRT_E, angle=0)]) == pytest.approx(1.0)
+    aniso = ControlVector(0, 0, 10, 2, angle=30, sigma_q=4)  # the thinner sigma counts
+    assert fold_bound([aniso]) == pytest.approx(2 / 4 * math.exp(-0.5))
+
+
+def test_a_thin_vector_between_grid_points_is_found():
+    # the issue's case: sigma_q = 1e-3, d0 = 1e6 tears the face; a 2-px grid saw nothing
+    thin = [ControlVector(256.3, 300.7, 20, 1e6, angle=0, sigma_q=1e-3)]
+    assert dense_min_det(thin, (600, 512), 2.0) > 0.99  # what the old 2-px grid saw
+    report = find_folds(thin, (600, 512), step=2.0)
+    assert report.folds and report.culprits == (0,)
+    assert abs(report.where[0][1] - 300.7) < 0.01  # the fold is on the thin line
+    small = [ControlVector(31.1, 17.9, 0.3, 1.0, angle=45)]  # d0/sigma = 3.3, sigma < grid
+    assert find_folds(small, (40, 60), step=2.0).folds
+
+
+def test_thin_vectors_that_do_not_fold_are_not_reported():
+    gentle = [ControlVector(30.2, 20.6, 0.01, 0.015, angle=10, sigma_q=0.02)]  # d0/s = 1.5
+    assert not find_folds(gentle, (40, 60), step=2.0).folds
+
+
+def test_fold_free_scenes_cost_no_sampling():
+    controls = [ControlVector(10 * k, 20, 8, 1, angle=7 * k) for k in range(5)]
+    assert fold_bound(controls) < 1
+    report = find_folds(controls, (40, 60), step=1.0)
+    assert not report.folds
+    assert report.min_det == pytest.approx((1 - fold_bound(controls)) ** 2)
+    assert report.min_det <= dense_min_det(controls, (40, 60), 0.25)  # a lower bound
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_agrees_with_the_dense_grid_on_random_scenes(seed):
+    rng = np.random.default_rng(seed)
+    shape = (48, 64)
+    for _ in range(12):
+        controls = []
+        for _ in range(rng.integers(1, 6)):
+            sigma, sigma_q = rng.uniform(1.5, 10, 2)
+            d0 = min(sigma, sigma_q) * rng.uniform(0, 2.2)
+            x, y = rng.uniform(0, 64), rng.uniform(0, 48)
+            controls.append(
+                ControlVector(x, y, sigma, d0, angle=rng.uniform(0, 360), sigma_q=sigma_q)
+            )
+        dense = dense_min_det(controls, shape, 0.5)
+        report = find_folds(controls, shape, step=0.5)
+        if abs(dense) > 0.02:  # away from the threshold both must say the same
+            assert report.folds == (dense <= 0), (dense, report)
+        assert report.min_det <= dense + 0.03  # sampled, or a lower bound
+        if dense < 0.25 and fold_bound(controls) >= 1:  # below 0.25 a sampled minimum
+            assert report.min_det == pytest.approx(dense, abs=0.03)
+
+
+def test_culprits_are_indices_into_the_given_controls():
+    controls = [
+        ControlVector(5, 5, 3, 0, angle=0),  # inactive (d0 = 0): skipped, index kept
+        ControlVector(20, 20, 6, 2, angle=0),
+        ControlVector(60, 40, 8, 20, angle=45),  # d0/sigma = 2.5: folds
+    ]
+    report = find_folds(controls, (64, 96), step=1.0)
+    assert report.folds and report.culprits == (2,)
+
+
+def test_scaled_batch_equals_one_check_per_scale():
+    controls = [
+        ControlVector(30, 24, 7, 6, angle=20),
+        ControlVector(40, 22, 5, 4, angle=200, sigma_q=3),
+        ControlVector(12, 30, 2.5, 1, angle=90),
+    ]
+    scales = [0.0, 0.3, 0.8, 1.0, 1.4, 2.5]
+    batch = find_folds_scaled(controls, (48, 64), scales, step=1.0)
+    for s, report in zip(scales, batch, strict=True):
+        one = find_folds([c.scaled(s) for c in controls], (48, 64), step=1.0)
+        assert report.folds == one.folds, s
+        # the vectors neglected far away (TAIL of |grad d|) depend on the largest scale
+        if report.folds or one.min_det < 0.25:
+            assert report.min_det == pytest.approx(one.min_det, abs=0.02), s
+        assert report.culprits == one.culprits
+    assert [r.folds for r in batch] == [False, False, False, False, True, True]
+
+
+def test_bad_arguments_are_value_errors():
+    c = [ControlVector(1, 1, 1, 1, angle=0)]
+    with pytest.raises(ValueError, match="step"):
+        find_folds(c, (8, 8), step=0.0)
+    with pytest.raises(ValueError, match="scales"):
+        find_folds_scaled(c, (8, 8), [float("nan")])
