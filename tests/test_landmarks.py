@@ -248,13 +248,13 @@ def _json_with(tmp_path: Path, index: int, value: object) -> Path:
 @pytest.mark.parametrize(
     ("value", "match"),
     [
-        (["a", 2], "landmark 7 has a non-numeric value 'a'"),
-        ([True, 2], "landmark 7 has a non-numeric value True"),
-        ([None, 2], "landmark 7 has a non-numeric value None"),
-        ([float("nan"), 2], "landmark 7 has a non-finite value nan"),
-        ([1.0, float("inf")], "landmark 7 has a non-finite value inf"),
-        ([1.0, 2.0, 3.0], "landmark 7 must be a pair"),
-        (5, "landmark 7 must be a pair"),
+        (["a", 2], "landmark 7 has a string, not a number"),
+        ([True, 2], "landmark 7 has a boolean, not a number"),
+        ([None, 2], "landmark 7 has a null, not a number"),
+        ([float("nan"), 2], "landmark 7 has a non-finite value"),
+        ([1.0, float("inf")], "landmark 7 has a non-finite value"),
+        ([1.0, 2.0, 3.0], "landmark 7 must be a pair [x, y], not a list of 3"),
+        (5, "landmark 7 must be a pair [x, y], not a number"),
     ],
 )
 def test_json_value_errors(tmp_path, value, match):
@@ -279,13 +279,23 @@ def test_text_errors(tmp_path):
     _user_error(lm.load_landmarks, _text_with(tmp_path, [*good, "1 2"]), match="found 69")
     bad = list(good)
     bad[10] = "1.0 abc"
-    _user_error(lm.load_landmarks, _text_with(tmp_path, bad), match="line 11 (landmark 10): 'abc'")
+    _user_error(
+        lm.load_landmarks,
+        _text_with(tmp_path, bad),
+        match="line 11 (landmark 10) is not two numbers",
+    )
     bad[10] = "1.0 nan"
     _user_error(lm.load_landmarks, _text_with(tmp_path, bad), match="landmark 10) has a non-finite")
     bad[10] = "-inf 2"
-    _user_error(lm.load_landmarks, _text_with(tmp_path, bad), match="non-finite value '-inf'")
+    _user_error(
+        lm.load_landmarks,
+        _text_with(tmp_path, bad),
+        match="line 11 (landmark 10) has a non-finite value",
+    )
     bad[10] = "1 2 3"
-    _user_error(lm.load_landmarks, _text_with(tmp_path, bad), match="landmark 10) has 3 values")
+    _user_error(
+        lm.load_landmarks, _text_with(tmp_path, bad), match="landmark 10) is not two numbers 'x y'"
+    )
     # Blank lines are skipped, so a line number and an index can differ.
     bad = ["", *good]
     bad[5] = "x 1"
@@ -500,3 +510,22 @@ def test_landmarks_command_errors(tmp_path, monkeypatch):
     same = tmp_path / "same.png"
     _user_error(lm.landmarks_command, image_path, same, overlay=same, match="must differ")
     assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_a_file_that_is_not_landmarks_is_named_never_shown(tmp_path):
+    # `landmarks = "/etc/passwd"` told its line count (and a field) in the error
+    secret = tmp_path / "passwd"
+    lines = [f"user{i}:x:{i}:{i}:secret word {i}:/home/u{i}:/bin/sh" for i in range(40)]
+    secret.write_text("\n".join(lines) + "\n")
+    message = _user_error(lm.load_landmarks, secret, match="line 1 (landmark 0) is not two")
+    assert "not a landmark file" in message
+    for leak in ("40", "secret", "user0", "/bin/sh"):
+        assert leak not in message.replace(str(tmp_path), "")
+    numbers = tmp_path / "numbers.txt"
+    numbers.write_text("\n".join(f"{i} secret" for i in range(40)))
+    message = _user_error(lm.load_landmarks, numbers, match="line 1 (landmark 0) is not two")
+    assert "secret" not in message.replace(str(tmp_path), "") and "40" not in message
+    data = tmp_path / "other.json"
+    data.write_text(json.dumps({"landmarks": [["token-123", 1]] * 68}))
+    message = _user_error(lm.load_landmarks, data, match="landmark 0 has a string")
+    assert "token-123" not in message

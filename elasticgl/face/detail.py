@@ -39,6 +39,7 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from elasticgl.errors import UserError
+from elasticgl.io.files import MAX_IMAGE_BYTES, check_regular_file
 from elasticgl.face.frame import Similarity, fit_similarity
 from elasticgl.io.images import read_image
 from elasticgl.core.grid import DETAIL_MODES, DetailMode, max_levels, pixel_centres
@@ -347,9 +348,13 @@ class DetailSpec:
         source_value = table["source"]
         if not isinstance(source_value, str) or not source_value:
             raise UserError(f"{where}: 'source' must be an image path, got {source_value!r}")
-        source = (Path(file).parent / source_value).resolve()
-        if not source.is_file():
+        source = (Path(file).parent / source_value).resolve()  # relative to the scene file
+        if not source.exists():
             raise UserError(f"{where}: 'source': no such file {source}")
+        try:  # a folder, pipe or device: named, never opened
+            check_regular_file(source, what="detail source photo", limit=MAX_IMAGE_BYTES)
+        except UserError as exc:
+            raise UserError(f"{where}: 'source': {exc}") from None
 
         def parse(key: str, check: Any, default: Any) -> Any:
             try:

@@ -138,7 +138,13 @@ def _check_count(path: Path, count: int) -> None:
         )
 
 
+#: what a landmark file holds, for the message about a file that is not one
+_EXPECTED = f"expected JSON {{\"landmarks\": [[x, y], ...]}} or {N_LANDMARKS} lines of 'x y'"
+
+
 def _parse_json(path: Path, text: str) -> np.ndarray:
+    # Messages name the file, the place and the kind of problem, never the file's content:
+    # a path to some other file (a preset's `landmarks = "/etc/passwd"`) reveals nothing.
     check_nesting(path, text, what="landmark file")
     try:
         data = json.loads(text)
@@ -147,10 +153,7 @@ def _parse_json(path: Path, text: str) -> np.ndarray:
             f"{path}: invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}"
         ) from None
     if not isinstance(data, dict) or "landmarks" not in data:
-        raise UserError(
-            f'{path}: no "landmarks" key; expected {{"landmarks": [[x, y], ...]}} '
-            f"with {N_LANDMARKS} points"
-        )
+        raise UserError(f'{path}: no "landmarks" key; not a landmark file ({_EXPECTED})')
     items = data["landmarks"]
     if not isinstance(items, list):
         raise UserError(
@@ -160,15 +163,23 @@ def _parse_json(path: Path, text: str) -> np.ndarray:
     out = np.empty((N_LANDMARKS, 2), dtype=np.float64)
     for i, item in enumerate(items):
         if not isinstance(item, list) or len(item) != 2:
-            raise UserError(f"{path}: landmark {i} must be a pair [x, y], not {item!r}")
+            raise UserError(f"{path}: landmark {i} must be a pair [x, y], not a {_kind(item)}")
         for k, value in enumerate(item):
             # bool is an int subclass; true/false are not coordinates.
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise UserError(f"{path}: landmark {i} has a non-numeric value {value!r}")
+                raise UserError(f"{path}: landmark {i} has a {_kind(value)}, not a number")
             if not math.isfinite(value):
-                raise UserError(f"{path}: landmark {i} has a non-finite value {value!r}")
+                raise UserError(f"{path}: landmark {i} has a non-finite value")
             out[i, k] = float(value)
     return out
+
+
+def _kind(value: object) -> str:
+    """What a JSON value is, in words, without its content."""
+    if isinstance(value, list):
+        return f"list of {len(value)}"
+    names = {bool: "boolean", int: "number", float: "number", str: "string", dict: "table"}
+    return names.get(type(value), "null" if value is None else type(value).__name__)
 
 
 def _parse_text(path: Path, text: str) -> np.ndarray:
@@ -178,29 +189,24 @@ def _parse_text(path: Path, text: str) -> np.ndarray:
         if fields:
             rows.append((lineno, fields))
     if not rows:
-        raise UserError(
-            f'{path}: empty landmark file; expected JSON {{"landmarks": [[x, y], ...]}} '
-            f"or {N_LANDMARKS} lines of 'x y'"
-        )
-    _check_count(path, len(rows))
-    out = np.empty((N_LANDMARKS, 2), dtype=np.float64)
+        raise UserError(f"{path}: empty landmark file; {_EXPECTED}")
+    out = np.empty((len(rows), 2), dtype=np.float64)
     for i, (lineno, fields) in enumerate(rows):
-        if len(fields) != 2:
-            raise UserError(
-                f"{path}: line {lineno} (landmark {i}) has {len(fields)} values, expected 'x y'"
-            )
-        for k, field in enumerate(fields):
+        values = []
+        for field in fields if len(fields) == 2 else ():
             try:
-                value = float(field)
+                values.append(float(field))
             except ValueError:
-                raise UserError(
-                    f"{path}: line {lineno} (landmark {i}): {field!r} is not a number"
-                ) from None
-            if not math.isfinite(value):
-                raise UserError(
-                    f"{path}: line {lineno} (landmark {i}) has a non-finite value {field!r}"
-                )
-            out[i, k] = value
+                break
+        if len(values) != 2:  # the first line that is not 'x y': what the file is not
+            raise UserError(
+                f"{path}: line {lineno} (landmark {i}) is not two numbers 'x y'; "
+                f"not a landmark file ({_EXPECTED})"
+            )
+        if not all(math.isfinite(v) for v in values):
+            raise UserError(f"{path}: line {lineno} (landmark {i}) has a non-finite value")
+        out[i] = values
+    _check_count(path, len(rows))
     return out
 
 

@@ -434,7 +434,7 @@ def load_timeline(path: str | os.PathLike[str]) -> Timeline:
 
         [[key]]
         t = 1.0               # seconds, >= 0, increasing from key to key
-        preset = "happy"
+        preset = "happy"      # a bundled name, or a preset file relative to this file
         intensity = 1.0       # default 1.0
         ease = "ease-out"     # default smoothstep
 
@@ -450,12 +450,28 @@ def load_timeline(path: str | os.PathLike[str]) -> Timeline:
     except tomllib.TOMLDecodeError as exc:
         raise UserError(f"{path}: invalid TOML: {exc}") from None
     try:
-        return _timeline_from_dict(data)
+        return _timeline_from_dict(data, base=path.parent)
     except UserError as exc:
         raise UserError(f"{path}: {exc}") from None
 
 
-def _timeline_from_dict(data: dict[str, Any]) -> Timeline:
+def _preset_relative_to(value: Any, base: Path) -> Any:
+    """A key's ``preset`` that is a file path, taken relative to the timeline's folder.
+
+    A value is a path as :func:`elasticgl.face.presets.load_preset` decides (it ends in
+    ``.toml``, holds a path separator, or names a file), but looked up from ``base``.
+    """
+    if not isinstance(value, str) or not value or value == NEUTRAL:
+        return value
+    candidate = Path(value)
+    if candidate.is_absolute():
+        return value
+    if value.endswith(".toml") or "/" in value or os.sep in value or (base / value).is_file():
+        return str(base / candidate)
+    return value
+
+
+def _timeline_from_dict(data: dict[str, Any], *, base: Path | None = None) -> Timeline:
     _check_fields(data, FILE_FIELDS, "")
     if "version" not in data:
         raise UserError("missing version = 1 at the top")
@@ -492,6 +508,8 @@ def _timeline_from_dict(data: dict[str, Any]) -> Timeline:
                 raise UserError(
                     f"{where}: {name} must be a string (got {type(value).__name__} {value!r})"
                 )
+        if base is not None and "preset" in raw:
+            raw = {**raw, "preset": _preset_relative_to(raw["preset"], base)}
         try:
             key = Key(**raw)
         except UserError as exc:
