@@ -529,3 +529,33 @@ def test_a_file_that_is_not_landmarks_is_named_never_shown(tmp_path):
     data.write_text(json.dumps({"landmarks": [["token-123", 1]] * 68}))
     message = _user_error(lm.load_landmarks, data, match="landmark 0 has a string")
     assert "token-123" not in message
+
+
+def test_a_huge_photo_is_searched_on_a_reduced_copy(monkeypatch):
+    # 64 MP took 3.1 GB: the detector's pyramid grows with the photo. Above
+    # DETECT_FULL_PIXELS it sees a copy of DETECT_PIXELS, the predictor works at full size;
+    # scaled down here (the sample is 0.3 MP) so the test is quick.
+    _require_detector()
+    image = read_image(lm.bundled_faces()["hopper"][0])
+    full = lm.detect_landmarks(image)
+    detector, predictor = lm._load_models()
+    seen = []
+
+    class Spy:
+        def run(self, rgb, *args):
+            seen.append(rgb.shape)
+            return detector.run(rgb, *args)
+
+    monkeypatch.setattr(lm, "_load_models", lambda: (Spy(), predictor))
+    monkeypatch.setattr(lm, "DETECT_FULL_PIXELS", 200_000)
+    monkeypatch.setattr(lm, "DETECT_PIXELS", 150_000)
+    reduced = lm.detect_landmarks(image)
+    (shape,) = seen
+    assert abs(shape[0] * shape[1] - 150_000) < 1_500 and shape[2] == 3
+    iod = np.linalg.norm(full[36:42].mean(0) - full[42:48].mean(0))
+    error = np.linalg.norm(reduced - full, axis=1) / iod
+    # measured 1.4 % mean, 3.9 % max of the IOD on the inner points (brows, eyes, nose,
+    # mouth); the jaw line moves more (2.6 % mean), as between any two detection scales
+    assert error[17:].mean() < 0.02 and error[17:].max() < 0.05
+    monkeypatch.setattr(lm, "DETECT_FULL_PIXELS", 10**9)
+    np.testing.assert_array_equal(lm.detect_landmarks(image), full)  # below: unchanged

@@ -324,11 +324,22 @@ def _load_models() -> tuple[Any, Any]:
     return cached
 
 
+#: Photos up to this many pixels are searched for faces at full size (the sample and most
+#: camera photos); larger ones on a reduced copy of DETECT_PIXELS (bench/landmarks_memory.py).
+DETECT_FULL_PIXELS = 16_000_000
+#: The size of that reduced copy, in pixels: a face a tenth of the photo's width is still
+#: 200 px wide there, well above the detector's 40-px minimum.
+DETECT_PIXELS = 4_000_000
+
+
 def detect_landmarks(image: np.ndarray, *, face: int = 0) -> np.ndarray:
     """Detect the 68 landmarks of a face with dlib.
 
     Faces are found with dlib's frontal face detector (one upsampling), sorted by
-    detection score, highest first; ``face`` picks one (0: the best).
+    detection score, highest first; ``face`` picks one (0: the best). A photo of more than
+    :data:`DETECT_FULL_PIXELS` is searched on a copy reduced to :data:`DETECT_PIXELS`, so
+    memory does not grow with the photo's size; the shape predictor then places the points
+    at full size, on a crop around the face.
 
     Parameters
     ----------
@@ -351,7 +362,22 @@ def detect_landmarks(image: np.ndarray, *, face: int = 0) -> np.ndarray:
     if face < 0:
         raise UserError(f"--face {face}: must be 0 (the best face) or more")
     detector, predictor = _load_models()
-    rgb = np.ascontiguousarray(array[:, :, :3])
+    import dlib
+    from PIL import Image
+
+    height, width = array.shape[:2]
+    factor = 1.0
+    if height * width > DETECT_FULL_PIXELS:
+        # the detector's pyramid (one upsampling: 4x the pixels) grows with the photo: it
+        # looks at a copy of DETECT_PIXELS instead, and the shape predictor at full size
+        factor = math.sqrt(DETECT_PIXELS / (height * width))
+        size = (max(1, round(width * factor)), max(1, round(height * factor)))
+        small = Image.fromarray(np.ascontiguousarray(array[:, :, :3])).resize(
+            size, Image.Resampling.BOX
+        )
+        rgb = np.asarray(small)
+    else:
+        rgb = np.ascontiguousarray(array[:, :, :3])
     rects, scores, _kinds = detector.run(rgb, 1, 0)
     if len(rects) == 0:
         raise UserError("no face found in the image; give the 68 points with --landmarks FILE")
@@ -359,11 +385,28 @@ def detect_landmarks(image: np.ndarray, *, face: int = 0) -> np.ndarray:
     if face >= len(rects):
         found = f"{len(rects)} face" + ("" if len(rects) == 1 else "s")
         raise UserError(f"--face {face}: only {found} found (use 0 to {len(rects) - 1})")
-    shape = predictor(rgb, rects[order[face]])
+    rect = rects[order[face]]
+    if factor == 1.0:
+        shape = predictor(rgb, rect)
+        offset = (0, 0)
+    else:
+        # the face box at full size, and a crop of the photo around it (one box each side)
+        sx, sy = width / rgb.shape[1], height / rgb.shape[0]
+        left, top = rect.left() * sx, rect.top() * sy
+        right, bottom = (rect.right() + 1) * sx - 1, (rect.bottom() + 1) * sy - 1
+        pad_x, pad_y = right - left, bottom - top
+        x0, y0 = max(0, int(left - pad_x)), max(0, int(top - pad_y))
+        x1, y1 = min(width, int(right + pad_x) + 1), min(height, int(bottom + pad_y) + 1)
+        crop = np.ascontiguousarray(array[y0:y1, x0:x1, :3])
+        box = dlib.rectangle(
+            round(left) - x0, round(top) - y0, round(right) - x0, round(bottom) - y0
+        )
+        shape = predictor(crop, box)
+        offset = (x0, y0)
     if shape.num_parts != N_LANDMARKS:
         raise UserError(f"the landmark model gave {shape.num_parts} points, not {N_LANDMARKS}")
     pts = np.array([[shape.part(i).x, shape.part(i).y] for i in range(N_LANDMARKS)], float)
-    return pts + 0.5
+    return pts + np.array(offset, float) + 0.5
 
 
 # --------------------------------------------------------------------------- bundled faces
