@@ -267,8 +267,9 @@ class Renderer:
         -----
         FoldWarning
             The controls (at ``intensity``) fold the warp; the message names the vectors
-            (:func:`elasticgl.core.folds.find_folds`: an O(N) analytic bound decides most
-            frames, and the same controls on the same size are checked once).
+            (:func:`elasticgl.core.folds.find_folds`: an O(N) bound clears gentle
+            controls, others are sampled only where the bound cannot clear them; the same
+            controls on the same size are checked once).
 
         Raises
         ------
