@@ -56,6 +56,7 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from elasticgl.errors import UserError
+from elasticgl.io.files import MAX_IMAGE_BYTES, check_regular_file
 from elasticgl.face.frame import Similarity, fit_similarity
 from elasticgl.io.images import read_image
 from elasticgl.core.grid import DETAIL_MODES, DetailMode, max_levels, pixel_centres
@@ -75,6 +76,10 @@ DEFAULT_FEATHER = 12.0
 
 #: Polygons with less area than this (square pixels) are degenerate.
 MIN_POLYGON_AREA = 1.0
+
+#: The strongest detail: the pass adds ``strength x`` the source's bands in place of the
+#: target's; past 4x the added bands clip to black or white instead of adding folds.
+MAX_DETAIL_STRENGTH = 4.0
 
 #: Default detail mode: luminance only, so a photo of another person adds no skin colour.
 DEFAULT_MODE: DetailMode = "luma"
@@ -600,9 +605,13 @@ class DetailSpec:
         source_value = table["source"]
         if not isinstance(source_value, str) or not source_value:
             raise UserError(f"{where}: 'source' must be an image path, got {source_value!r}")
-        source = (Path(file).parent / source_value).resolve()
-        if not source.is_file():
+        source = (Path(file).parent / source_value).resolve()  # relative to the scene file
+        if not source.exists():
             raise UserError(f"{where}: 'source': no such file {source}")
+        try:  # a folder, pipe or device: named, never opened
+            check_regular_file(source, what="detail source photo", limit=MAX_IMAGE_BYTES)
+        except UserError as exc:
+            raise UserError(f"{where}: 'source': {exc}") from None
 
         def parse(key: str, check: Any, default: Any) -> Any:
             try:

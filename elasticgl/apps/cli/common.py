@@ -54,13 +54,15 @@ nonnegative_float = number(minimum=0.0, inclusive=True)
 
 
 def steps(text: str) -> int:
-    """An argparse type: a Newton step count, 0 to 64."""
+    """An argparse type: a Newton step count, 0 to ``MAX_NEWTON_STEPS`` (64)."""
+    from elasticgl.core.controls import MAX_NEWTON_STEPS
+
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
-    if not 0 <= value <= 64:
-        raise argparse.ArgumentTypeError(f"must be between 0 and 64, got {value}")
+    if not 0 <= value <= MAX_NEWTON_STEPS:
+        raise argparse.ArgumentTypeError(f"must be between 0 and {MAX_NEWTON_STEPS}, got {value}")
     return value
 
 
@@ -89,13 +91,10 @@ def field_step(text: str) -> float | str:
     return value
 
 
-#: The strongest detail: the pass adds ``strength x`` the source's bands in place of the
-#: target's; past 4x the added bands clip to black or white instead of adding folds.
-MAX_DETAIL_STRENGTH = 4.0
-
-
 def detail_strength(text: str) -> float:
     """An argparse type: a detail strength in [0, MAX_DETAIL_STRENGTH]."""
+    from elasticgl.face.detail import MAX_DETAIL_STRENGTH
+
     value = nonnegative_float(text)
     if value > MAX_DETAIL_STRENGTH:
         raise argparse.ArgumentTypeError(
@@ -224,9 +223,12 @@ def check_expression_options(args: argparse.Namespace) -> None:
 
 
 def expression_for(
-    args: argparse.Namespace, image_path: Path, image: np.ndarray
+    args: argparse.Namespace, image_path: Path, image: np.ndarray, *, capacity: int | None = None
 ) -> tuple[Sequence[ControlVector], DetailSpec | None]:
-    """(controls, detail spec or None) that --controls or --preset give for this image."""
+    """(controls, detail spec or None) that --controls or --preset give for this image.
+
+    ``capacity`` (the renderer's) is checked before the fold check, the cheap limit first.
+    """
     from elasticgl.core.folds import find_folds
     from elasticgl.io.scene import load_scene
 
@@ -248,10 +250,21 @@ def expression_for(
                 detail = detail.with_strength(detail.strength * args.intensity)
     if detail is not None and args.detail_strength is not None:
         detail = detail.with_strength(args.detail_strength)
+    if capacity is not None:
+        check_capacity(image_path, controls, capacity)
     report = find_folds(controls, image.shape[:2], step=2.0)
     if report.folds:
         warn(f"{origin}: {report.describe(controls)}")
     return controls, detail
+
+
+def check_capacity(image_path: Path, controls: Sequence[ControlVector], capacity: int) -> None:
+    """A one-line error when ``controls`` do not fit the renderer's uniform block."""
+    if len(controls) > capacity:
+        raise UserError(
+            f"{image_path}: {len(controls)} control vectors do not fit this GPU's uniform "
+            f"block ({capacity} at most, from GL_MAX_UNIFORM_BLOCK_SIZE)"
+        )
 
 
 def _scaled(
@@ -286,25 +299,27 @@ def render_still(
     detail: DetailSpec | None,
 ) -> np.ndarray:
     """Warp (and detail) one image with the renderer; errors name the image."""
-    if len(controls) > renderer.capacity:
-        raise UserError(
-            f"{image_path}: {len(controls)} control vectors do not fit this GPU's uniform "
-            f"block ({renderer.capacity} at most, from GL_MAX_UNIFORM_BLOCK_SIZE)"
-        )
-    try:
-        if detail is not None:
-            return renderer.render(
-                image,
-                controls,
-                detail=detail,
-                iterations=args.iterations,
-                field_step=args.field_step,
+    import warnings
+
+    from elasticgl.errors import FoldWarning
+
+    check_capacity(image_path, controls, renderer.capacity)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FoldWarning)  # expression_for has said it, by name
+        try:
+            if detail is not None:
+                return renderer.render(
+                    image,
+                    controls,
+                    detail=detail,
+                    iterations=args.iterations,
+                    field_step=args.field_step,
+                )
+            return renderer.warp(
+                image, controls, iterations=args.iterations, field_step=args.field_step
             )
-        return renderer.warp(
-            image, controls, iterations=args.iterations, field_step=args.field_step
-        )
-    except UserError as exc:
-        raise UserError(f"{image_path}: {exc}") from None
+        except UserError as exc:
+            raise UserError(f"{image_path}: {exc}") from None
 
 
 def place_preset(
