@@ -24,6 +24,11 @@ MAX_IMAGE_BYTES = 512 * 1024 * 1024  # compressed image files (decoded size: Pil
 MAX_NESTING = 64
 
 
+def _a(what: str) -> str:
+    """``what`` with its indefinite article: "an image file", "a scene file"."""
+    return f"{'an' if what[:1].lower() in 'aeiou' else 'a'} {what}"
+
+
 def check_regular_file(
     path: str | os.PathLike[str], *, what: str, limit: int, missing: str | None = None
 ) -> Path:
@@ -45,14 +50,14 @@ def check_regular_file(
     except OSError as exc:
         raise UserError(f"{path}: cannot read {what} ({exc.strerror or exc})") from None
     if stat.S_ISDIR(info.st_mode):
-        raise UserError(f"{path}: is a folder, not a {what}")
+        raise UserError(f"{path}: is a folder, not {_a(what)}")
     if not stat.S_ISREG(info.st_mode):
         raise UserError(
-            f"{path.name}: not a regular file (a pipe, device or socket); expected a {what}"
+            f"{path.name}: not a regular file (a pipe, device or socket); expected {_a(what)}"
         )
     if info.st_size > limit:
         raise UserError(
-            f"{path.name}: {info.st_size} bytes is too large for a {what} (at most {limit})"
+            f"{path.name}: {info.st_size} bytes is too large for {_a(what)} (at most {limit})"
         )
     return path
 
@@ -72,7 +77,7 @@ def read_bytes(
     except OSError as exc:
         raise UserError(f"{path}: cannot read {what} ({exc.strerror or exc})") from None
     if len(data) > limit:
-        raise UserError(f"{path.name}: too large for a {what} (at most {limit} bytes)")
+        raise UserError(f"{path.name}: too large for {_a(what)} (at most {limit} bytes)")
     return data
 
 
@@ -108,5 +113,5 @@ def check_nesting(path: str | os.PathLike[str], text: str, *, what: str) -> None
     """Raise a one-line :class:`UserError` when ``text`` nests deeper than :data:`MAX_NESTING`."""
     if nesting_depth(text) > MAX_NESTING:
         raise UserError(
-            f"{Path(path).name}: nested more than {MAX_NESTING} levels deep; not a {what}"
+            f"{Path(path).name}: nested more than {MAX_NESTING} levels deep; not {_a(what)}"
         )
