@@ -15,8 +15,9 @@ bundled for the two sample faces) and prints:
 - the blotch figure of the detail pass, for presets that carry detail: the render with
   detail minus the render without (luma), blurred with a Gaussian of sigma = IOD / 8, its
   99th percentile of |.| inside the face box (the landmarks' bounding box), in grey levels
-  of 255; and the fine-band change beside it (the same percentile of the unblurred
-  difference minus the blurred one), which a wrinkle transfer should keep visible;
+  of 255; and the fine-band change beside it (the RMS of the unblurred difference minus the
+  blurred one inside the detail regions), which a wrinkle transfer should keep visible
+  (both from ``elasticgl.face.detail.detail_change``);
 - the fold margin: the first intensity, in steps of 0.1 from 1.1 up to 2.0, at which the
   warp folds (``>2.0``: none up to 2.0); intensity 1 must not fold.
 
@@ -32,12 +33,12 @@ import json
 import sys
 from pathlib import Path
 
-import cv2
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from elasticgl import Renderer, find_folds
-from elasticgl.face.frame import canonical_to_image, interocular_distance
+from elasticgl.face.detail import detail_change, rasterize_mask
+from elasticgl.face.frame import canonical_to_image
 from elasticgl.face.landmarks import bundled_faces, detect_landmarks, load_landmarks
 from elasticgl.face.measures import check_expression
 from elasticgl.face.presets import bundled_preset_names, load_preset
@@ -70,27 +71,14 @@ def faces() -> dict[str, tuple[Path, np.ndarray]]:
     return out
 
 
-def blotch_figure(with_detail: np.ndarray, without: np.ndarray, points: np.ndarray) -> tuple:
-    """(blotch, fine) in grey levels: see the module docstring.
-
-    Uses ``elasticgl.face.detail.blotch_figure`` when the detail module has one.
-    """
-    try:
-        from elasticgl.face.detail import blotch_figure as theirs  # type: ignore[attr-defined]
-    except ImportError:
-        theirs = None
-    if theirs is not None:
-        return theirs(with_detail, without, points)
-    weights = np.array([0.299, 0.587, 0.114])
-    diff = (with_detail[..., :3].astype(np.float64) - without[..., :3]) @ weights
-    sigma = interocular_distance(points) / 8
-    low = cv2.GaussianBlur(diff, (0, 0), sigmaX=sigma, sigmaY=sigma)
-    (x0, y0), (x1, y1) = np.floor(points.min(axis=0)), np.ceil(points.max(axis=0))
-    h, w = diff.shape
-    box = (slice(max(0, int(y0)), min(h, int(y1))), slice(max(0, int(x0)), min(w, int(x1))))
-    blotch = float(np.percentile(np.abs(low[box]), 99))
-    fine = float(np.percentile(np.abs((diff - low)[box]), 99))
-    return blotch, fine
+def blotch_figure(
+    with_detail: np.ndarray, without: np.ndarray, points: np.ndarray, regions
+) -> tuple[float, float]:
+    """(blotch, fine) in grey levels: ``elasticgl.face.detail.detail_change`` (the blotch
+    figure over the face box; the fine-band RMS inside the detail regions)."""
+    region = rasterize_mask(without.shape[:2], regions)
+    change = detail_change(with_detail, without, points, region=region)
+    return change.blotch, change.fine
 
 
 def fold_margin(preset, points: np.ndarray, shape: tuple[int, int], image_path: Path) -> str:
@@ -191,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
                 blotch = fine = None
                 if placed.detail is not None:
                     plain = renderer.warp(image, placed.controls)
-                    blotch, fine = blotch_figure(result, plain, points)
+                    blotch, fine = blotch_figure(result, plain, points, placed.detail.regions)
                 try:
                     report = check_expression(
                         neutral_pts, detect_landmarks(result), preset.check, preset=name
