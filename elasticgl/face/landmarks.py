@@ -94,7 +94,17 @@ PREDICTOR_FILE = "shape_predictor_68_face_landmarks.dat"
 #: The ``source`` field written into detected landmark files.
 DLIB_SOURCE = "dlib shape_predictor_68_face_landmarks"
 
-_INSTALL_HINT = "pip install 'elasticgl[landmarks]', or give the points with --landmarks FILE"
+#: The flag that gives a face's landmarks by hand, named in detection errors (commands and
+#: photos with another flag pass theirs: ``--landmarks-neutral FILE``, ``--detail-landmarks FILE``).
+LANDMARKS_HINT = "--landmarks FILE"
+
+#: ``face=ALL_FACES`` (``--face all``): every detected face.
+ALL_FACES = "all"
+
+
+def _install_hint(hint: str) -> str:
+    return f"pip install 'elasticgl[landmarks]', or give the points with {hint}"
+
 
 #: Loaded dlib detector and predictor, keyed by the predictor's path.
 _MODEL_CACHE: dict[str, tuple[Any, Any]] = {}
@@ -295,17 +305,17 @@ def detector_available() -> bool:
     return importlib.util.find_spec("dlib") is not None and predictor_path() is not None
 
 
-def _load_models() -> tuple[Any, Any]:
+def _load_models(hint: str = LANDMARKS_HINT) -> tuple[Any, Any]:
     """The (cached) dlib frontal face detector and 68-point shape predictor."""
     try:
         import dlib
     except ImportError:
-        raise UserError(f"landmark detection needs dlib: {_INSTALL_HINT}") from None
+        raise UserError(f"landmark detection needs dlib: {_install_hint(hint)}") from None
     model = predictor_path()
     if model is None:
         raise UserError(
             f"landmark detection needs the face_recognition_models 68-point model "
-            f"({PREDICTOR_FILE}): {_INSTALL_HINT}"
+            f"({PREDICTOR_FILE}): {_install_hint(hint)}"
         )
     key = str(model)
     cached = _MODEL_CACHE.get(key)
@@ -318,16 +328,63 @@ def _load_models() -> tuple[Any, Any]:
     return cached
 
 
-def detect_landmarks(image: np.ndarray, *, face: int = 0) -> np.ndarray:
+def _check_detector_image(image: np.ndarray) -> np.ndarray:
+    array = np.asarray(image)
+    if array.dtype != np.uint8 or array.ndim != 3 or array.shape[2] not in (3, 4):
+        raise ValueError(f"image must be uint8 (H, W, 3|4), not {array.dtype} {array.shape}")
+    return np.ascontiguousarray(array[:, :, :3])
+
+
+def _find_faces(rgb: np.ndarray, hint: str) -> tuple[Any, list[Any]]:
+    """(predictor, face boxes largest first); UserError when there is none."""
+    detector, predictor = _load_models(hint)
+    rects, scores, _kinds = detector.run(rgb, 1, 0)
+    if len(rects) == 0:
+        raise UserError(f"no face found in the image; give the 68 points with {hint}")
+    # Largest box first (the subject of a portrait, the nearest face of a group); the
+    # detector's score breaks ties.
+    order = sorted(
+        range(len(rects)), key=lambda k: (-rects[k].width() * rects[k].height(), -scores[k])
+    )
+    return predictor, [rects[k] for k in order]
+
+
+def _predict(predictor: Any, rgb: np.ndarray, rect: Any) -> np.ndarray:
+    shape = predictor(rgb, rect)
+    if shape.num_parts != N_LANDMARKS:
+        raise UserError(f"the landmark model gave {shape.num_parts} points, not {N_LANDMARKS}")
+    pts = np.array([[shape.part(i).x, shape.part(i).y] for i in range(N_LANDMARKS)], float)
+    return pts + 0.5
+
+
+def faces_note(count: int, face: int) -> str:
+    """The one-line note when several faces were found: which one is used, how to pick."""
+    which = f"face {face}" + (" (largest)" if face == 0 else "")
+    return (
+        f"found {count} faces, using {which}; --face K picks another "
+        f"(0 to {count - 1}, largest first) and --face all renders every one"
+    )
+
+
+def detect_landmarks(
+    image: np.ndarray,
+    *,
+    face: int = 0,
+    hint: str = LANDMARKS_HINT,
+    notes: list[str] | None = None,
+) -> np.ndarray:
     """Detect the 68 landmarks of a face with dlib.
 
-    Faces are found with dlib's frontal face detector (one upsampling), sorted by
-    detection score, highest first; ``face`` picks one (0: the best).
+    Faces are found with dlib's frontal face detector (one upsampling) and ordered by the
+    size of their box, largest first (ties: by detection score); ``face`` picks one
+    (0: the largest).
 
     Parameters
     ----------
     image : uint8 (H, W, 3) or (H, W, 4) array (alpha is ignored)
-    face : index of the face, in descending score order
+    face : index of the face, largest first
+    hint : the option that gives the points by hand, named in the errors
+    notes : if given, :func:`faces_note` is appended to it when several faces are found
 
     Returns
     -------
@@ -339,25 +396,28 @@ def detect_landmarks(image: np.ndarray, *, face: int = 0) -> np.ndarray:
     UserError
         dlib or its model is not installed, no face was found, ``face`` is out of range.
     """
-    array = np.asarray(image)
-    if array.dtype != np.uint8 or array.ndim != 3 or array.shape[2] not in (3, 4):
-        raise ValueError(f"image must be uint8 (H, W, 3|4), not {array.dtype} {array.shape}")
+    rgb = _check_detector_image(image)
     if face < 0:
-        raise UserError(f"--face {face}: must be 0 (the best face) or more")
-    detector, predictor = _load_models()
-    rgb = np.ascontiguousarray(array[:, :, :3])
-    rects, scores, _kinds = detector.run(rgb, 1, 0)
-    if len(rects) == 0:
-        raise UserError("no face found in the image; give the 68 points with --landmarks FILE")
-    order = sorted(range(len(rects)), key=lambda k: -scores[k])
+        raise UserError(f"--face {face}: must be 0 (the largest face) or more")
+    predictor, rects = _find_faces(rgb, hint)
     if face >= len(rects):
         found = f"{len(rects)} face" + ("" if len(rects) == 1 else "s")
         raise UserError(f"--face {face}: only {found} found (use 0 to {len(rects) - 1})")
-    shape = predictor(rgb, rects[order[face]])
-    if shape.num_parts != N_LANDMARKS:
-        raise UserError(f"the landmark model gave {shape.num_parts} points, not {N_LANDMARKS}")
-    pts = np.array([[shape.part(i).x, shape.part(i).y] for i in range(N_LANDMARKS)], float)
-    return pts + 0.5
+    if notes is not None and len(rects) > 1:
+        notes.append(faces_note(len(rects), face))
+    return _predict(predictor, rgb, rects[face])
+
+
+def detect_faces(image: np.ndarray, *, hint: str = LANDMARKS_HINT) -> list[np.ndarray]:
+    """The 68 landmarks of every face dlib finds, largest face first (as `detect_landmarks`).
+
+    Returns
+    -------
+    list of (68, 2) float64 arrays, pixels; never empty (no face is a UserError).
+    """
+    rgb = _check_detector_image(image)
+    predictor, rects = _find_faces(rgb, hint)
+    return [_predict(predictor, rgb, rect) for rect in rects]
 
 
 # --------------------------------------------------------------------------- bundled faces
@@ -477,6 +537,8 @@ def _landmarks_and_source(
     *,
     landmarks: str | os.PathLike[str] | None,
     face: int,
+    hint: str = LANDMARKS_HINT,
+    notes: list[str] | None = None,
 ) -> tuple[np.ndarray, str]:
     height, width = np.asarray(image).shape[:2]
     if landmarks is not None:
@@ -488,7 +550,9 @@ def _landmarks_and_source(
         bundled = _bundled_landmark_file(image_path)
         if bundled is not None:
             return load_landmarks(bundled), f"bundled {bundled.name}"
-    return detect_landmarks(image, face=face), DLIB_SOURCE
+    if notes is None and hint == LANDMARKS_HINT:
+        return detect_landmarks(image, face=face), DLIB_SOURCE
+    return detect_landmarks(image, face=face, hint=hint, notes=notes), DLIB_SOURCE
 
 
 def landmarks_for_image(
@@ -497,20 +561,49 @@ def landmarks_for_image(
     *,
     landmarks: str | os.PathLike[str] | None = None,
     face: int = 0,
+    hint: str = LANDMARKS_HINT,
+    notes: list[str] | None = None,
 ) -> np.ndarray:
     """The 68 landmarks for ``image``, from the best source available.
 
     1. ``landmarks`` (a JSON or CK+ file) when given; its points must lie within the
        image, give or take 25% of its size.
     2. The bundled landmark file, when ``image_path`` is one of the bundled faces.
-    3. `detect_landmarks` (needs the ``elasticgl[landmarks]`` extra), face ``face``.
+    3. `detect_landmarks` (needs the ``elasticgl[landmarks]`` extra), face ``face`` (0:
+       the largest); ``hint`` names the option that gives the points by hand in its
+       errors, and ``notes`` (a list) gets :func:`faces_note` when several faces are found.
 
     Returns
     -------
     (68, 2) float64 array, pixels.
     """
-    pts, _source = _landmarks_and_source(image_path, image, landmarks=landmarks, face=face)
+    pts, _source = _landmarks_and_source(
+        image_path, image, landmarks=landmarks, face=face, hint=hint, notes=notes
+    )
     return pts
+
+
+def faces_for_image(
+    image_path: str | os.PathLike[str] | None,
+    image: np.ndarray,
+    *,
+    landmarks: str | os.PathLike[str] | None = None,
+    hint: str = LANDMARKS_HINT,
+) -> list[np.ndarray]:
+    """Every face's 68 landmarks for ``image`` (``--face all``), largest first.
+
+    A ``landmarks`` file or a bundled face's file gives its one face; otherwise every face
+    that `detect_faces` finds.
+
+    Returns
+    -------
+    list of (68, 2) float64 arrays, pixels.
+    """
+    if landmarks is not None or (
+        image_path is not None and _bundled_landmark_file(image_path) is not None
+    ):
+        return [landmarks_for_image(image_path, image, landmarks=landmarks, hint=hint)]
+    return detect_faces(image, hint=hint)
 
 
 def landmarks_command(

@@ -996,7 +996,10 @@ class Preset:
             return None
         image = read_image(photo)
         if given is None:
-            source_pts = landmarks_for_image(photo, image)
+            try:
+                source_pts = landmarks_for_image(photo, image, hint="--detail-landmarks FILE")
+            except UserError as exc:  # name the detail photo, not only "the image"
+                raise UserError(f"detail photo {photo}: {exc}") from None
         elif isinstance(given, (str, os.PathLike)):
             source_pts = load_landmarks(given)
         else:

@@ -130,6 +130,22 @@ class ProgressBar:
         if due or (self.total is not None and self.count >= self.total):
             self._draw(now)
 
+    def write(self, text: str) -> None:
+        """Print ``text`` on a line of its own, above the bar (which is redrawn after it).
+
+        A bar being drawn is cleared first, so a message never runs on from the bar's line;
+        with the bar off this is a plain ``print(text, file=stream)``.
+        """
+        drawn = self.enabled and self._last_draw is not None and not self._closed
+        if drawn:
+            self.stream.write("\r" + " " * self._last_len + "\r")
+        self.stream.write(text + "\n")
+        if drawn:
+            self._last_len = 0
+            self._draw(self._clock())
+        else:
+            self.stream.flush()
+
     def close(self) -> None:
         """Draw the final state (with the elapsed time) and end the line. Idempotent."""
         if self._closed:

@@ -172,3 +172,49 @@ def save_scene(
             )
         data["detail"] = detail_table
     write_toml(path, data, comments={"": "elasticgl scene: control vectors in pixels"})
+
+
+def scene_mismatch(
+    scene: Scene, image_path: str | os.PathLike[str] | None, shape: tuple[int, ...]
+) -> str | None:
+    """A one-line warning when a pixel scene does not look made for this image, else None.
+
+    A scene names the image it was made for (``image = ...``): another image of a different
+    size gets a warning (its vectors are in the other image's pixels). A scene without
+    ``image`` gets one when some control point lies outside this image.
+    """
+    height, width = int(shape[0]), int(shape[1])
+    where = scene.path if scene.path is not None else "<scene>"
+    if scene.image is not None:
+        same = False
+        if image_path is not None:
+            try:
+                same = Path(image_path).resolve() == scene.image.resolve()
+            except OSError:
+                same = False
+        if not same:
+            try:
+                from PIL import Image
+
+                with Image.open(scene.image) as img:
+                    made_for = img.size
+            except (OSError, ValueError):
+                made_for = None  # the scene's photo is not at hand: nothing to compare
+            if made_for is not None and made_for != (width, height):
+                return (
+                    f"{where} was made for {scene.image.name} ({made_for[0]}x{made_for[1]}), "
+                    f"not this {width}x{height} image: its vectors are in that image's pixels"
+                )
+    outside = [
+        k
+        for k, c in enumerate(scene.controls)
+        if not (0.0 <= c.x <= width and 0.0 <= c.y <= height)
+    ]
+    if outside:
+        first = scene.controls[outside[0]]
+        return (
+            f"{where}: {len(outside)} of {len(scene.controls)} control points lie outside the "
+            f"{width}x{height} image (vector {outside[0]} at ({first.x:g}, {first.y:g})); "
+            "was the scene made for another image?"
+        )
+    return None

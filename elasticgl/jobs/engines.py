@@ -24,24 +24,34 @@ from elasticgl.errors import UserError
 from elasticgl.jobs.spec import JobSpec
 from elasticgl.jobs.work import ItemResult, Task, Worker
 
-#: (input index, image path, face index) of a detection job.
-DetectJob = tuple[int, Path, int]
-#: (input index, landmarks as a list of pairs or None, the error or None).
-DetectResult = tuple[int, Any, str | None]
+#: (input index, image path, face index or "all") of a detection job.
+DetectJob = tuple[int, Path, int | str]
+#: (input index, landmarks as a list of pairs or None, the error or None, notes). With
+#: face "all" the landmarks are every face's 68 points, one face after the other.
+DetectResult = tuple[int, Any, str | None, tuple[str, ...]]
 
 
 def detect_one(job: DetectJob) -> DetectResult:
     """Detect the landmarks of one input (full resolution, dlib), errors as text."""
-    from elasticgl.face.landmarks import detect_landmarks
+    from elasticgl.face.landmarks import ALL_FACES, detect_faces, detect_landmarks
     from elasticgl.io.images import read_image
 
     index, path, face = job
+    notes: list[str] = []
     try:
-        points = detect_landmarks(read_image(path), face=face)
+        image = read_image(path)
+        if face == ALL_FACES:
+            faces = detect_faces(image)
+            if len(faces) > 1:
+                notes.append(f"found {len(faces)} faces; --face all renders every one")
+            points = [p for one in faces for p in one.tolist()]
+        else:
+            points = detect_landmarks(image, face=int(face), notes=notes).tolist()
     except UserError as exc:
         message = str(exc)
-        return index, None, message if message.startswith(str(path)) else f"{path}: {message}"
-    return index, points.tolist(), None
+        error = message if message.startswith(str(path)) else f"{path}: {message}"
+        return index, None, error, ()
+    return index, points, None, tuple(f"{path}: {n}" for n in notes)
 
 
 def chunks(tasks: Sequence[Task], size: int) -> list[list[Task]]:

@@ -202,17 +202,18 @@ def run_job(
     from elasticgl.jobs.engines import make_engine
 
     warned: set[str] = set()
+    say: Callable[[str], None] = lambda text: print(text, file=err)  # noqa: E731
 
     def warn(message: str) -> None:
         if message not in warned:
             warned.add(message)
-            print(f"elasticgl: warning: {message}", file=err)
+            say(f"elasticgl: warning: {message}")
 
     writer = ManifestWriter(outdir / MANIFEST) if spec.writes_manifest and todo else None
     engine = make_engine(spec, renderer=renderer) if todo else None
     try:
-        points, failed_inputs = (
-            _landmarks(spec, engine, todo, checksums, summary) if engine else ({}, {})
+        points, failed_inputs, pending_notes = (
+            _landmarks(spec, engine, todo, checksums, summary) if engine else ({}, {}, [])
         )
         tasks = []
         for item in todo:
@@ -233,6 +234,9 @@ def run_job(
         with ProgressBar(
             len(todo), label="batch", unit="images", stream=err, enabled=progress
         ) as bar:
+            say = bar.write  # messages start on their own line, above the bar
+            for message in pending_notes:
+                say(f"elasticgl: {message}")
 
             def record(result: ItemResult) -> None:
                 if result.fields["status"] == "ok":
@@ -247,8 +251,9 @@ def run_job(
                     )
                 else:
                     summary.failed += 1
-                    summary.errors.append(result.fields["error"])
-                    print(f"elasticgl: error: {result.fields['error']}", file=err)
+                    message = _named(result.fields["error"], result.fields["input"])
+                    summary.errors.append(message)
+                    say(f"elasticgl: error: {message}")
                 for note in result.notes:
                     warn(note)
                 if result.fold_warning:
@@ -276,18 +281,24 @@ def run_job(
     return summary
 
 
+def _named(message: str, path: str) -> str:
+    """``message`` starting with the input's path (every per-item message names its file)."""
+    return message if message.startswith(path) else f"{path}: {message}"
+
+
 def _landmarks(
     spec: JobSpec,
     engine: Any,
     todo: list[Item],
     checksums: list[str | None],
     summary: JobSummary,
-) -> tuple[dict[int, Any], dict[int, str]]:
-    """Landmarks of the inputs that need detection: cached, else detected (and cached)."""
-    from elasticgl.face.landmarks import DLIB_SOURCE, load_landmarks, save_landmarks
+) -> tuple[dict[int, Any], dict[int, str], list[str]]:
+    """Landmarks of the inputs that need detection: cached, else detected (and cached).
 
+    Returns (input -> points, input -> error, notes such as ``found 2 faces, ...``).
+    """
     if spec.controls is not None or not spec.presets:
-        return {}, {}
+        return {}, {}, []
     cache = spec.output / LANDMARK_CACHE
     points: dict[int, Any] = {}
     jobs = []
@@ -298,25 +309,61 @@ def _landmarks(
         cached = cache / f"{checksums[k]}-face{inp.face}.json"
         if cached.is_file():
             try:
-                points[k] = tuple(map(tuple, load_landmarks(cached).tolist()))
+                points[k] = _load_cached(cached)
                 summary.cached_landmarks += 1
                 continue
             except UserError:
                 pass  # a damaged cache entry: detect again
         jobs.append((k, inp.path, inp.face))
     failed: dict[int, str] = {}
+    notes: list[str] = []
     if jobs:
         cache.mkdir(exist_ok=True)
-        for k, found, error in engine.detect(jobs):
+        for k, found, error, found_notes in engine.detect(jobs):
+            notes.extend(found_notes)
             if error is not None:
                 failed[k] = error
                 continue
             summary.detected += 1
             points[k] = tuple(map(tuple, found))
-            save_landmarks(
+            _save_cached(
                 cache / f"{checksums[k]}-face{spec.inputs[k].face}.json",
                 found,
                 image=spec.inputs[k].path.name,
-                source=DLIB_SOURCE,
             )
-    return points, failed
+    return points, failed, notes
+
+
+def _save_cached(path: Path, found: Any, *, image: str) -> None:
+    """One face's landmarks as a landmark file; several faces (``all``) as one JSON list."""
+    import json
+
+    from elasticgl.face.landmarks import DLIB_SOURCE, N_LANDMARKS, save_landmarks
+    from elasticgl.io.images import atomic_output
+
+    if len(found) == N_LANDMARKS:
+        save_landmarks(path, found, image=image, source=DLIB_SOURCE)
+        return
+    with atomic_output(path) as tmp:
+        tmp.write_text(json.dumps({"image": image, "source": DLIB_SOURCE, "faces": found}))
+
+
+def _load_cached(path: Path) -> tuple[tuple[float, float], ...]:
+    import json
+
+    from elasticgl.face.landmarks import N_LANDMARKS, load_landmarks
+
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, ValueError):
+        raise UserError(f"{path}: unreadable landmark cache") from None
+    if '"faces"' not in text:
+        return tuple(map(tuple, load_landmarks(path).tolist()))
+    try:
+        rows = json.loads(text)["faces"]
+        pts = tuple((float(x), float(y)) for x, y in rows)
+    except (ValueError, KeyError, TypeError):
+        raise UserError(f"{path}: damaged landmark cache") from None
+    if not pts or len(pts) % N_LANDMARKS:
+        raise UserError(f"{path}: damaged landmark cache")
+    return pts

@@ -89,7 +89,7 @@ class InputSpec:
 
     path: Path
     landmarks: Path | None = None
-    face: int = 0
+    face: int | str = 0  # an index (0: the largest face) or "all"
 
 
 @dataclass(frozen=True)
@@ -348,14 +348,14 @@ def _read_input_csv(path: Path) -> list[InputSpec]:
         if not (row.get("path") or "").strip():
             raise UserError(f"{path}: line {lineno}: empty path")
         landmarks = (row.get("landmarks") or "").strip()
-        face_text = (row.get("face") or "").strip() or "0"
-        if not face_text.isdigit():
-            raise UserError(f"{path}: line {lineno}: face must be a whole number >= 0")
+        face_text = (row.get("face") or "").strip().lower() or "0"
+        if not face_text.isdigit() and face_text != "all":
+            raise UserError(f"{path}: line {lineno}: face must be a whole number >= 0 or all")
         out.append(
             InputSpec(
                 path.parent / row["path"].strip(),
                 path.parent / landmarks if landmarks else None,
-                int(face_text),
+                face_text if face_text == "all" else int(face_text),
             )
         )
     return out
@@ -527,7 +527,12 @@ def load_job(
         raise UserError(f"{where}: no output folder (-o OUTDIR or output = ...)")
     expanded = expand_inputs(entries, base=base_for_inputs)
     landmarks = table.get("landmarks")
-    face = _int(table.get("face", 0), "face", where, minimum=0)
+    face_value = table.get("face", 0)
+    face: int | str = (
+        "all"
+        if isinstance(face_value, str) and face_value.strip().lower() == "all"
+        else _int(face_value, "face", where, minimum=0)
+    )
     if landmarks is not None:
         if len(expanded) > 1:
             raise UserError("--landmarks gives one face's points; with several images leave it out")

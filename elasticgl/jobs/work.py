@@ -36,8 +36,8 @@ class Task:
     input_path: Path
     input_checksum: str | None
     landmarks_file: Path | None
-    face: int
-    points: tuple[tuple[float, float], ...] | None  # detected (or cached) landmarks
+    face: int | str  # an index, largest face first, or "all"
+    points: tuple[tuple[float, float], ...] | None  # detected (or cached); "all": 68 per face
     expression: str
 
 
@@ -155,12 +155,20 @@ class Worker:
         if task.points is not None:
             points = np.array(task.points, dtype=np.float64)
         else:
-            from elasticgl.face.landmarks import landmarks_for_image
+            from elasticgl.face.landmarks import ALL_FACES, faces_for_image, landmarks_for_image
 
             assert self._original is not None  # read by the caller before the landmarks
-            points = landmarks_for_image(
-                task.input_path, self._original, landmarks=task.landmarks_file, face=task.face
-            )
+            if task.face == ALL_FACES:
+                points = np.concatenate(
+                    faces_for_image(task.input_path, self._original, landmarks=task.landmarks_file)
+                )
+            else:
+                points = landmarks_for_image(
+                    task.input_path,
+                    self._original,
+                    landmarks=task.landmarks_file,
+                    face=int(task.face),
+                )
         if scale != (1.0, 1.0):  # pixel-centre coordinates scale with the image's edges
             points = points * np.array(scale)
         return points
@@ -195,33 +203,60 @@ class Worker:
                 if self._scene is None:
                     self._scene = load_scene(spec.controls)
                 controls = tuple(self._scene.controls)
+                from elasticgl.io.scene import scene_mismatch
+
+                assert self._original is not None
+                mismatch = scene_mismatch(self._scene, task.input_path, self._original.shape)
+                if mismatch is not None:
+                    notes = (f"{task.input_path}: {mismatch}",)
                 detail = None if spec.no_detail else self._scene.detail()
                 if s != 1.0:
                     controls = tuple(c.scaled(s) for c in controls)
                     if detail is not None:
                         detail = detail.with_strength(detail.strength * s)
         else:
+            from elasticgl.face.landmarks import N_LANDMARKS
+
             points = self._points(task, scale)
             parts = parse_expression(task.expression)
-            placed = [
-                self._preset(name).place(
-                    points,
-                    intensity=s * weight if len(parts) > 1 else s,
-                    detail_photo=spec.detail,
-                    detail_landmarks=spec.detail_landmarks,
-                    image_path=task.input_path,
-                    use_detail=not spec.no_detail,
-                )
-                for name, weight in parts
-            ]
-            if len(placed) == 1:
-                result = placed[0]
-            else:
+            faces = np.split(points, len(points) // N_LANDMARKS)  # several with face "all"
+            per_face = []
+            for face_points in faces:
+                placed = [
+                    self._preset(name).place(
+                        face_points,
+                        intensity=s * weight if len(parts) > 1 else s,
+                        detail_photo=spec.detail,
+                        detail_landmarks=spec.detail_landmarks,
+                        image_path=task.input_path,
+                        use_detail=not spec.no_detail,
+                    )
+                    for name, weight in parts
+                ]
+                if len(placed) == 1:
+                    per_face.append(placed[0])
+                else:
+                    from elasticgl.face.presets import combine
+
+                    per_face.append(combine(placed))
+            if len(per_face) == 1:
+                result = per_face[0]
+            else:  # every face's vectors in one render; the detail of the largest face
+                from dataclasses import replace
+
                 from elasticgl.face.presets import combine
 
-                result = combine(placed)
+                result = replace(combine(per_face), detail=per_face[0].detail)
             controls, detail = tuple(result.controls), result.detail
-            notes = tuple(f"{task.expression}: {n}" for n in result.notes)
+            notes = tuple(
+                dict.fromkeys(
+                    f"{task.input_path}: {task.expression}: "
+                    + (f"face {k}: " if len(per_face) > 1 else "")
+                    + n
+                    for k, one in enumerate(per_face)
+                    for n in one.notes
+                )
+            )
         if detail is not None and spec.detail_strength is not None:
             detail = detail.with_strength(spec.detail_strength)
         cached = self._placed[key] = (controls, detail, points, notes)

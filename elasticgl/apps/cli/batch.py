@@ -7,11 +7,18 @@ one-expression job; it keeps its output names and writes no manifest unless aske
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
-from elasticgl.apps.cli.common import detail_strength, field_step, steps
+from elasticgl.apps.cli.common import (
+    add_quiet,
+    detail_strength,
+    face_choice,
+    field_step,
+    human_size,
+    steps,
+)
 from elasticgl.errors import UserError
 
 
@@ -140,7 +147,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "--landmarks", type=Path, metavar="FILE", help="with --preset and one IMAGE: its landmarks"
     )
     p.add_argument(
-        "--face", type=_whole(0), default=None, metavar="N", help="which detected face (default 0)"
+        "--face",
+        type=face_choice,
+        default=None,
+        metavar="N|all",
+        help="which detected face, largest first (default 0), or all: every face of each "
+        "photo, each with its own landmarks and vectors, in one render",
     )
     p.add_argument(
         "--detail", type=Path, metavar="PHOTO", help="with --preset: the detail photo to use"
@@ -179,6 +191,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="with --preset: run 'elasticgl check' on every input and its render and write "
         "OUTDIR/check.csv; a failed check makes the exit status 1",
     )
+    add_quiet(p)
     p.set_defaults(func=run)
     return p
 
@@ -227,6 +240,14 @@ def run(args: argparse.Namespace) -> int:
     summary = run_job(spec)
     check_failed = _check_renders(spec.output, summary.rendered_items) if args.check else False
     per_image = summary.total == len(spec.inputs)
+    if not args.quiet and summary.rendered:
+        written = [output for _, output, _ in summary.rendered_items]
+        size = sum(p.stat().st_size for p in written if p.is_file())
+        plural = "" if len(written) == 1 else "s"
+        print(
+            f"wrote {len(written)} file{plural} in {spec.output} ({human_size(size)} in all)",
+            file=sys.stderr,
+        )
     if summary.skipped:
         print(
             f"elasticgl: {summary.skipped} of {summary.total} outputs were already done "

@@ -11,7 +11,7 @@ import math
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, TypeAlias
+from typing import TYPE_CHECKING, Any, TypeAlias
 
 from elasticgl.errors import UserError
 
@@ -65,14 +65,79 @@ def steps(text: str) -> int:
 
 
 def face_index(text: str) -> int:
-    """An argparse type: which detected face, 0 (the best-scoring) or more."""
+    """An argparse type: which detected face, 0 (the largest) or more."""
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
     if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0 (0 is the best-scoring face), got {value}")
+        raise argparse.ArgumentTypeError(f"must be >= 0 (0 is the largest face), got {value}")
     return value
+
+
+def face_choice(text: str) -> int | str:
+    """An argparse type: a face index (:func:`face_index`) or ``all`` (every detected face)."""
+    from elasticgl.face.landmarks import ALL_FACES
+
+    if text.strip().lower() == ALL_FACES:
+        return ALL_FACES
+    try:
+        return face_index(text)
+    except argparse.ArgumentTypeError as exc:
+        raise argparse.ArgumentTypeError(f"{exc} (or 'all')") from None
+
+
+def add_quiet(p: argparse.ArgumentParser) -> None:
+    """``--quiet``: no ``wrote ...`` line when the command finishes."""
+    p.add_argument(
+        "-q",
+        "--quiet",
+        action="store_true",
+        help="print no 'wrote OUT (...)' line at the end (warnings and errors still print)",
+    )
+
+
+def human_size(count: int) -> str:
+    """A byte count for people: ``812 B``, ``14.2 kB``, ``3.1 MB``, ``1.20 GB`` (powers of 1000)."""
+    if count < 1000:
+        return f"{count} B"
+    for unit, factor in (("kB", 1e3), ("MB", 1e6)):
+        if count < factor * 999.95:
+            return f"{count / factor:.1f} {unit}"
+    return f"{count / 1e9:.2f} GB"
+
+
+def path_size(path: Path) -> int:
+    """Bytes of a file, or of every file under a folder."""
+    if path.is_dir():
+        return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
+    return path.stat().st_size
+
+
+def wrote(
+    args: argparse.Namespace,
+    path: Path | str,
+    *,
+    shape: tuple[int, ...] | None = None,
+    frames: int | None = None,
+    what: str | None = None,
+) -> None:
+    """Print ``wrote OUT (W x H, N frames, size)`` on stderr unless ``--quiet``.
+
+    ``shape`` is an image's (H, W, ...); ``what`` replaces the size part (``68 points``).
+    """
+    if getattr(args, "quiet", False):
+        return
+    path = Path(path)
+    parts = []
+    if shape is not None:
+        parts.append(f"{shape[1]} x {shape[0]}")
+    if frames is not None:
+        parts.append(f"{frames} frame" + ("" if frames == 1 else "s"))
+    if what is not None:
+        parts.append(what)
+    parts.append(human_size(path_size(path)))
+    print(f"wrote {path} ({', '.join(parts)})", file=sys.stderr)
 
 
 def field_step(text: str) -> float | str:
@@ -153,10 +218,11 @@ def add_expression_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--face",
-        type=face_index,
+        type=face_choice,
         default=0,
-        metavar="N",
-        help="with --preset: which detected face, by detection score (default 0, the best)",
+        metavar="N|all",
+        help="with --preset: which detected face, largest first (default 0, the largest), "
+        "or 'all': every face, each with its own landmarks and vectors, in one render",
     )
     p.add_argument(
         "--detail",
@@ -214,33 +280,88 @@ def check_expression_options(args: argparse.Namespace) -> None:
     if args.preset is None:
         if getattr(args, "check", False):
             raise UserError("--check needs --preset (its [check] table says what must move)")
-        for flag in ("landmarks", "detail"):
-            if getattr(args, flag) is not None:
-                raise UserError(f"--{flag} needs --preset")
-        if args.face != 0:
-            raise UserError("--face needs --preset")
+        if args.detail is not None:
+            raise UserError("--detail needs --preset")
+        if getattr(args, "crop", None) is None:
+            if args.landmarks is not None:
+                raise UserError("--landmarks needs --preset (or --crop face)")
+            if args.face != 0:
+                raise UserError("--face needs --preset (or --crop face)")
     if getattr(args, "detail_landmarks", None) is not None and args.detail is None:
         raise UserError("--detail-landmarks gives the --detail photo's points: it needs --detail")
 
 
+def nothing_to_apply(image: Path) -> UserError:
+    """The error for ``render IMAGE`` with neither ``--preset`` nor ``--controls``."""
+    from elasticgl.face.presets import bundled_preset_names
+
+    return UserError(
+        f"{image}: nothing to apply: give --preset NAME (bundled: "
+        f"{', '.join(bundled_preset_names())}; or a preset .toml) or --controls SCENE.toml"
+    )
+
+
+def note(message: str) -> None:
+    """Print ``elasticgl: MESSAGE`` on stderr (information, not a warning)."""
+    print(f"elasticgl: {message}", file=sys.stderr)
+
+
+def face_landmarks(args: argparse.Namespace, image_path: Path, image: np.ndarray) -> list[Any]:
+    """The faces ``--face N|all`` and ``--landmarks`` pick: a list of (68, 2) landmarks.
+
+    With several faces detected and one used, says which and how to pick another.
+    """
+    from elasticgl.face.landmarks import ALL_FACES, faces_for_image, landmarks_for_image
+
+    if args.face != 0 and args.landmarks is not None:
+        raise UserError(f"--face {args.face} picks a detected face; not with --landmarks")
+    if args.face == ALL_FACES:
+        faces = faces_for_image(image_path, image, landmarks=args.landmarks)
+        if len(faces) > 1:
+            note(f"{image_path}: found {len(faces)} faces; --face all renders every one")
+        return faces
+    notes: list[str] = []
+    points = landmarks_for_image(
+        image_path, image, landmarks=args.landmarks, face=args.face, notes=notes
+    )
+    for text in notes:
+        note(f"{image_path}: {text}")
+    return [points]
+
+
 def expression_for(
-    args: argparse.Namespace, image_path: Path, image: np.ndarray
+    args: argparse.Namespace,
+    image_path: Path,
+    image: np.ndarray,
+    *,
+    faces: Sequence[Any] | None = None,
+    scene_controls: Sequence[ControlVector] | None = None,
 ) -> tuple[Sequence[ControlVector], DetailSpec | None]:
-    """(controls, detail spec or None) that --controls or --preset give for this image."""
+    """(controls, detail spec or None) that --controls or --preset give for this image.
+
+    ``faces``: the landmarks to place a preset on (default: :func:`face_landmarks`);
+    ``scene_controls``: the scene's vectors already moved into ``image`` (a framed input).
+    """
     from elasticgl.core.folds import find_folds
-    from elasticgl.io.scene import load_scene
+    from elasticgl.io.scene import load_scene, scene_mismatch
 
     detail: DetailSpec | None = None
     controls: Sequence[ControlVector]
     if args.preset is not None:
-        controls, detail, origin = place_preset(args, image_path, image)
+        if faces is None:
+            faces = face_landmarks(args, image_path, image)
+        controls, detail, origin = place_preset(args, image_path, faces)
     else:
-        scene = load_scene(args.controls) if args.controls is not None else None
-        controls = scene.controls if scene is not None else ()
+        if args.controls is None:
+            raise nothing_to_apply(image_path)
+        scene = load_scene(args.controls)
+        controls = scene.controls if scene_controls is None else tuple(scene_controls)
         origin = str(args.controls)
-        if scene is None:
-            warn("no --controls or --preset given: the output equals the input")
-        elif not args.no_detail:
+        if scene_controls is None:
+            mismatch = scene_mismatch(scene, image_path, image.shape)
+            if mismatch is not None:
+                warn(mismatch)
+        if not args.no_detail:
             detail = scene.detail()
         if args.intensity != 1.0:
             controls = _scaled(controls, args.intensity, origin)
@@ -308,24 +429,38 @@ def render_still(
 
 
 def place_preset(
-    args: argparse.Namespace, image_path: Path, image: np.ndarray
+    args: argparse.Namespace, image_path: Path, faces: Sequence[Any]
 ) -> tuple[Sequence[ControlVector], DetailSpec | None, str]:
-    """(controls, detail spec or None, preset file) of ``--preset`` on the image's face."""
-    from elasticgl.face.landmarks import landmarks_for_image
-    from elasticgl.face.presets import load_preset
+    """(controls, detail spec or None, preset file) of ``--preset`` on the faces.
+
+    Several faces (``--face all``) get the preset each on its own landmarks; the render
+    takes the union of their vectors (displacement is a sum, docs/method.md E6) and the
+    detail of the largest face only (the detail pass takes one photo per render).
+    """
+    from elasticgl.face.presets import combine, load_preset
 
     preset = load_preset(args.preset)
-    if args.face != 0 and args.landmarks is not None:
-        raise UserError(f"--face {args.face} picks a detected face; not with --landmarks")
-    points = landmarks_for_image(image_path, image, landmarks=args.landmarks, face=args.face)
-    placed = preset.place(
-        points,
-        intensity=args.intensity,
-        detail_photo=args.detail,
-        detail_landmarks=args.detail_landmarks,
-        image_path=image_path,
-        use_detail=not args.no_detail,
-    )
-    for note in placed.notes:
-        warn(f"{preset.name}: {note}")
-    return placed.controls, placed.detail, str(preset.path or preset.name)
+    placed = [
+        preset.place(
+            points,
+            intensity=args.intensity,
+            detail_photo=args.detail,
+            detail_landmarks=args.detail_landmarks,
+            image_path=image_path,
+            use_detail=not args.no_detail,
+        )
+        for points in faces
+    ]
+    for k, one in enumerate(placed):
+        prefix = f"face {k}: " if len(placed) > 1 else ""
+        for text in one.notes:
+            warn(f"{preset.name}: {prefix}{text}")
+    if len(placed) == 1:
+        result = placed[0]
+    else:
+        from dataclasses import replace
+
+        result = replace(combine(placed), detail=placed[0].detail)
+        if any(p.detail is not None for p in placed[1:]):
+            note(f"{preset.name}: the detail pass is applied to face 0 (the largest) only")
+    return result.controls, result.detail, str(preset.path or preset.name)

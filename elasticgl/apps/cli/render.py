@@ -10,11 +10,15 @@ from elasticgl.apps.cli.common import (
     SAMPLE_SCENE,
     Subparsers,
     add_expression_options,
+    add_quiet,
     check_expression_options,
     detail_inputs,
     expression_for,
+    face_landmarks,
+    nothing_to_apply,
     open_renderer,
     render_still,
+    wrote,
 )
 from elasticgl.errors import UserError
 from elasticgl.face.presets import preset_input_files
@@ -30,8 +34,8 @@ def add_parser(sub: Subparsers) -> None:
             "Warp IMAGE by the control vectors of a scene file (pixels) or of an expression "
             "preset placed on the face's landmarks, and write OUT. With no IMAGE: the bundled "
             "sample portrait (and, with neither --controls nor --preset, its example smile "
-            "scene). OUT is written to a temporary file and renamed when complete; an input "
-            "is never overwritten."
+            "scene); with an IMAGE, --preset or --controls is required. OUT is written to a "
+            "temporary file and renamed when complete; an input is never overwritten."
         ),
     )
     p.add_argument("image", nargs="?", type=Path, help="input photo (PNG, JPEG, WebP, TIFF)")
@@ -55,7 +59,15 @@ def add_parser(sub: Subparsers) -> None:
         metavar="PATH",
         help="draw the controls on the input photo and write that to PATH (OUT stays clean)",
     )
+    p.add_argument(
+        "--crop",
+        choices=("face",),
+        default=None,
+        help="face: write only a square around the face (its landmarks, with a margin; with "
+        "--face all, around every face)",
+    )
     add_expression_options(p)
+    add_quiet(p)
     p.set_defaults(func=run)
 
 
@@ -66,6 +78,8 @@ def run(args: argparse.Namespace) -> int:
 
     check_expression_options(args)
     scene_path: Path | None = args.controls
+    if args.image is not None and scene_path is None and args.preset is None:
+        raise nothing_to_apply(args.image)
     if scene_path is None and args.image is None and args.preset is None:
         scene_path = data_dir() / SAMPLE_SCENE
         args.controls = scene_path
@@ -91,7 +105,29 @@ def run(args: argparse.Namespace) -> int:
         if overlay_path.resolve() == Path(args.output).resolve():
             raise UserError(f"{overlay_path}: --overlay-to and -o name the same file")
     image = read_image(image_path)
-    controls, detail = expression_for(args, image_path, image)
+    faces = None
+    scene_controls = None
+    if args.preset is not None or args.crop is not None:
+        faces = face_landmarks(args, image_path, image)
+    if args.crop is not None:
+        from elasticgl.face.framing import framing
+        from elasticgl.io.scene import scene_mismatch
+
+        assert faces is not None
+        frame = framing(image.shape, faces=faces, crop=args.crop)
+        if scene_path is not None:  # warn about the scene against the photo it is put on
+            scene = load_scene(scene_path)
+            mismatch = scene_mismatch(scene, image_path, image.shape)
+            if mismatch is not None:
+                from elasticgl.apps.cli.common import warn
+
+                warn(mismatch)
+            scene_controls = frame.controls(scene.controls)
+        image = frame.image(image)
+        faces = [frame.points(points) for points in faces]
+    controls, detail = expression_for(
+        args, image_path, image, faces=faces, scene_controls=scene_controls
+    )
     for path in (args.output, overlay_path):
         if path is not None:
             check_not_input(path, *detail_inputs(detail))
@@ -103,8 +139,11 @@ def run(args: argparse.Namespace) -> int:
     if args.overlay:
         result = draw_controls(result, controls, scale=1)
     write_image(args.output, result)
+    wrote(args, args.output, shape=result.shape)
     if overlay_path is not None:
-        write_image(overlay_path, draw_controls(image, controls))
+        overlay = draw_controls(image, controls)
+        write_image(overlay_path, overlay)
+        wrote(args, overlay_path, shape=overlay.shape)
     if args.check:
         from elasticgl.apps.cli import check
 
