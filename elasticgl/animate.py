@@ -337,6 +337,42 @@ def _generate(
             renderer.close()
 
 
+#: Frames :func:`sample_frames` renders for a GIF's clip palette by default.
+PALETTE_SAMPLES = 8
+
+
+def sample_frames(
+    image: np.ndarray,
+    timeline: Timeline,
+    *,
+    fps: float,
+    count: int = PALETTE_SAMPLES,
+    landmarks: np.ndarray | None = None,
+    presets: Mapping[str, PresetLike] | None = None,
+    renderer: Renderer | None = None,
+    detail: bool = True,
+    iterations: int | None = None,
+    field_step: FieldStep = "auto",
+    image_path: str | os.PathLike[str] | None = None,
+) -> list[np.ndarray]:
+    """``count`` frames of the clip, evenly spread over it (first and last included).
+
+    A first pass for what needs the whole clip before its first frame is written: the
+    one palette of a GIF (:func:`elasticgl.io.video.clip_palette`). Arguments as
+    :func:`frames`; the frames are rendered again when the clip is written.
+    """
+    _check_image(image)
+    times = timeline.frame_times(fps)
+    pick = np.unique(np.linspace(0, len(times) - 1, max(1, min(count, len(times)))).round())
+    placed = place_presets(
+        timeline.presets, landmarks, presets=presets, detail=detail, image_path=image_path
+    )
+    stream = _generate(
+        image, timeline, times[pick.astype(int)], placed, renderer, iterations, field_step
+    )
+    return list(stream)
+
+
 # --------------------------------------------------------------------------- writing
 
 
@@ -386,6 +422,8 @@ def render_animation(
     iterations: int | None = None,
     field_step: FieldStep = "auto",
     image_path: str | os.PathLike[str] | None = None,
+    quality: int | None = None,
+    dither: str | None = None,
 ) -> int:
     """Render ``timeline`` over ``image`` into the video file (or folder) ``output``.
 
@@ -404,6 +442,9 @@ def render_animation(
         mode is ``once``.
     lossless
         WebP: lossless (default) or lossy quality 90.
+    quality, dither
+        As :func:`elasticgl.io.video.open_video`. A GIF gets one palette for the clip,
+        from :data:`PALETTE_SAMPLES` frames rendered first (:func:`sample_frames`).
     progress
         None: a progress bar on stderr when it is a terminal; True / False force it.
 
@@ -431,11 +472,30 @@ def render_animation(
     if loop is None:
         loop = timeline.loop != "once"
     try:
-        writer = open_video(output, fps=fps, loop=loop, lossless=lossless)
+        writer = open_video(
+            output, fps=fps, loop=loop, lossless=lossless, quality=quality, dither=dither
+        )
     except BaseException:
         gen.close()
         raise
     with writer:
+        if writer.format == "gif":  # one palette for the clip, from a first pass
+            from elasticgl.io.video import clip_palette
+
+            samples = sample_frames(
+                image,
+                timeline,
+                fps=fps,
+                landmarks=landmarks,
+                presets=presets,
+                renderer=renderer,
+                detail=detail,
+                iterations=iterations,
+                field_step=field_step,
+                image_path=image_path,
+            )
+            colors = min(255, writer.colors)  # type: ignore[attr-defined]
+            writer.set_palette(clip_palette(samples, colors=colors))  # type: ignore[attr-defined]
         return write_frames(
             writer, gen, total=timeline.frame_count(fps), progress=progress, label=Path(output).name
         )

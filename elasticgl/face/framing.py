@@ -37,13 +37,17 @@ CROP_MODES = ("face",)
 
 @dataclass(frozen=True)
 class Framing:
-    """Crop ``(x0, y0, width, height)`` of the input, resampled to ``size`` (w, h)."""
+    """Crop ``(x0, y0, width, height)`` of the input, resampled to ``size`` (w, h).
+
+    ``source`` is the input's (width, height).
+    """
 
     x0: int
     y0: int
     width: int
     height: int
     size: tuple[int, int]
+    source: tuple[int, int]
 
     @property
     def factors(self) -> tuple[float, float]:
@@ -53,7 +57,8 @@ class Framing:
     @property
     def identity(self) -> bool:
         """True when the framing leaves the image as it is."""
-        return (self.x0, self.y0) == (0, 0) and self.size == (self.width, self.height)
+        whole = (self.x0, self.y0, self.width, self.height) == (0, 0, *self.source)
+        return whole and self.size == self.source
 
     def image(self, image: np.ndarray) -> np.ndarray:
         """The framed image: cropped, then resampled (Lanczos) if the size differs."""
@@ -191,4 +196,4 @@ def framing(
             out_w, out_h = want_w, max(2, round(h * want_w / w))
         elif want_h is not None:
             out_w, out_h = max(2, round(w * want_h / h)), want_h
-    return Framing(x0, y0, w, h, (int(out_w), int(out_h)))
+    return Framing(x0, y0, w, h, (int(out_w), int(out_h)), (width, height))

@@ -613,11 +613,13 @@ def landmarks_command(
     overlay: str | os.PathLike[str] | None = None,
     face: int = 0,
     landmarks: str | os.PathLike[str] | None = None,
+    notes: list[str] | None = None,
 ) -> None:
     """``elasticgl landmarks IMAGE -o POINTS.json [--overlay OUT.png]``.
 
     Reads ``image_path``, gets its landmarks (`landmarks_for_image`), writes them as JSON
     to ``output`` and, with ``overlay``, a PNG/JPEG of the image with the points drawn.
+    ``notes`` (a list) gets the `faces_note` when several faces are found.
     """
     image_path = Path(image_path)
     check_not_input(output, image_path, landmarks)
@@ -634,7 +636,9 @@ def landmarks_command(
             raise UserError(f"{overlay}: the overlay and the points file must differ")
     check_output(output, allowed=(".json",))  # every output is checked before the first write
     image = read_image(image_path)
-    pts, source = _landmarks_and_source(image_path, image, landmarks=landmarks, face=face)
+    pts, source = _landmarks_and_source(
+        image_path, image, landmarks=landmarks, face=face, notes=notes
+    )
     save_landmarks(output, pts, image=image_path.name, source=source)
     if overlay is not None:
         write_image(overlay, draw_landmarks(image, pts))

@@ -4,12 +4,17 @@
 
 ========================  =================================================================
 ``.mp4``                  H.264 (``libx264``, else FFmpeg's default H.264 encoder), yuv420p,
-                          BT.709, crf 18, through PyAV (the ``elasticgl[video]`` extra)
-``.webm``                 VP9 (``libvpx-vp9``), yuv420p, BT.709, crf 24, through PyAV
-``.gif``                  GIF, 256 colours per frame (fast octree, no dithering), 1/100 s
-                          delays (playback is right up to 50 fps)
-``.webp``                 animated WebP, lossless by default (``lossless=False``: quality 90)
-``.apng``, ``.png``       animated PNG, lossless
+                          BT.709, crf 18 (or from ``quality``), through PyAV (the
+                          ``elasticgl[video]`` extra)
+``.webm``                 VP9 (``libvpx-vp9``), yuv420p, BT.709, crf 24 (or from ``quality``)
+``.gif``                  GIF: one palette for the whole clip when ``palette`` is given (else
+                          each frame's own), ordered dithering by default; each frame stores
+                          only the rectangle that changed, unchanged pixels transparent;
+                          1/100 s delays (playback is right up to 50 fps)
+``.webp``                 animated WebP, lossless by default; ``quality=Q`` (or
+                          ``lossless=False``: quality 90) is lossy
+``.apng``, ``.png``       animated PNG, lossless; each frame stores only the rectangle that
+                          changed
 a folder                  ``frame_00000.png``, ``frame_00001.png``, ... (a path ending in
                           ``/``, an existing folder, or a path without an extension)
 ========================  =================================================================
@@ -46,6 +51,7 @@ import struct
 import tempfile
 import weakref
 import zlib
+from collections.abc import Sequence
 from fractions import Fraction
 from pathlib import Path
 from types import TracebackType
@@ -82,6 +88,96 @@ AV_OPTIONS = {
 #: ``method`` 1 / ``quality`` 0 is libwebp's fast lossless effort (a few % larger than 4).
 WEBP_LOSSLESS = {"lossless": True, "exact": True, "method": 1, "quality": 0}
 WEBP_LOSSY = {"quality": 90, "method": 4}
+
+#: The quality ``elasticgl animate`` uses when ``--quality`` is not given (lossy WebP quality;
+#: the crf of MP4 / WebM it maps to is their default, 18 and 24).
+DEFAULT_QUALITY = 80
+
+#: ``dither`` choices for GIF: none, ordered (8x8 Bayer, stable from frame to frame, so the
+#: unchanged background stays byte-identical), fs (Floyd-Steinberg, Pillow's).
+DITHERS = ("none", "ordered", "fs")
+
+#: Ordered dithering's amplitude in levels for a 255-colour palette (peak to peak); measured
+#: on portrait clips: at 12 the skin shows no bands at 2x, at 20 the pattern starts to show.
+ORDERED_SPREAD = 12.0
+
+#: The 8x8 Bayer matrix, thresholds in (-0.5, 0.5).
+_BAYER8 = (
+    np.array(
+        [
+            [0, 32, 8, 40, 2, 34, 10, 42],
+            [48, 16, 56, 24, 50, 18, 58, 26],
+            [12, 44, 4, 36, 14, 46, 6, 38],
+            [60, 28, 52, 20, 62, 30, 54, 22],
+            [3, 35, 11, 43, 1, 33, 9, 41],
+            [51, 19, 59, 27, 49, 17, 57, 25],
+            [15, 47, 7, 39, 13, 45, 5, 37],
+            [63, 31, 55, 23, 61, 29, 53, 21],
+        ],
+        dtype=np.float32,
+    )
+    + 0.5
+) / 64.0 - 0.5
+
+
+def check_quality(quality: object) -> int:
+    """``quality`` as an int in 0..100 (UserError otherwise)."""
+    if isinstance(quality, bool) or not isinstance(quality, numbers.Real):
+        raise UserError(f"quality must be a number from 0 to 100, got {quality!r}")
+    if not (math.isfinite(float(quality)) and 0 <= float(quality) <= 100):
+        raise UserError(f"quality must be from 0 to 100, got {quality!r}")
+    return round(float(quality))
+
+
+def crf_for(fmt: str, quality: int) -> int:
+    """The constant-rate factor of ``mp4`` (0-51) or ``webm`` (0-63) for a quality 0-100.
+
+    Linear, through the defaults at :data:`DEFAULT_QUALITY` (18 and 24): quality 100 gives
+    crf 10 (H.264) / 14 (VP9), quality 0 gives 50 / 62.
+    """
+    if fmt == "mp4":
+        return int(min(51, max(0, round(18 + (DEFAULT_QUALITY - quality) * 0.4))))
+    return int(min(63, max(0, round(24 + (DEFAULT_QUALITY - quality) * 0.475))))
+
+
+def gif_colors(quality: int) -> int:
+    """Palette size of a GIF for a quality 0-100: 16 at 0, 207 at 80, 255 at 100."""
+    return int(min(255, max(16, round(16 + 239 * quality / 100))))
+
+
+def clip_palette(
+    frames: Sequence[np.ndarray], *, colors: int = 255, max_pixels: int = 1_500_000
+) -> np.ndarray:
+    """One adaptive palette for a whole clip from some of its frames (Pillow's quantizer).
+
+    The frames (uint8 (H, W, 3|4); alpha ignored) are stacked, subsampled to at most
+    ``max_pixels`` pixels and quantized by Pillow's fast octree, which keeps the rare but
+    salient colours (lips, the inside of a mouth) that median cut merges into the skin.
+
+    Returns
+    -------
+    (colors, 3) uint8 array (entries beyond what the frames need repeat the last one).
+    """
+    if not 2 <= colors <= 256:
+        raise ValueError(f"colors must be 2 to 256, got {colors}")
+    arrays = [to_uint8(np.asarray(f))[:, :, :3] for f in frames]
+    if not arrays:
+        raise ValueError("clip_palette needs at least one frame")
+    total = sum(a.shape[0] * a.shape[1] for a in arrays)
+    step = max(1, math.ceil(math.sqrt(total / max_pixels)))
+    parts = [a[::step, ::step] for a in arrays]
+    width = min(p.shape[1] for p in parts)
+    stack = np.ascontiguousarray(np.concatenate([p[:, :width] for p in parts]))
+    quantized = Image.fromarray(stack).quantize(
+        colors, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE
+    )
+    used = int(np.asarray(quantized).max()) + 1
+    flat = np.array((quantized.getpalette() or [])[: 3 * used], dtype=np.uint8).reshape(-1, 3)
+    out = np.empty((colors, 3), np.uint8)
+    out[:used] = flat[:colors]
+    out[used:] = flat[min(used, colors) - 1]
+    return out
+
 
 #: zlib level for PNG frames (folder and APNG): 3 is about as fast as 1 and a little smaller.
 PNG_COMPRESS_LEVEL = 3
@@ -300,8 +396,19 @@ def _import_av(path: Path, fmt: str) -> Any:
 class _AVWriter(VideoWriter):
     """MP4/WebM through PyAV: one frame in, packets out to the temporary file."""
 
-    def __init__(self, path: Path, *, fmt: str, fps: float, size: tuple[int, int] | None) -> None:
+    def __init__(
+        self,
+        path: Path,
+        *,
+        fmt: str,
+        fps: float,
+        size: tuple[int, int] | None,
+        quality: int | None = None,
+    ) -> None:
         self.format = fmt
+        self.options = dict(AV_OPTIONS[fmt])
+        if quality is not None:
+            self.options["crf"] = str(crf_for(fmt, quality))
         self._av = _import_av(path, fmt)
         self.codec = self._pick_codec(path)
         self._stream: Any = None
@@ -333,7 +440,7 @@ class _AVWriter(VideoWriter):
         stream = self._container.add_stream(self.codec, rate=rate)
         stream.width, stream.height = width, height
         stream.pix_fmt = "yuv420p"
-        stream.options = dict(AV_OPTIONS[self.format])
+        stream.options = dict(self.options)
         ctx = stream.codec_context
         ctx.time_base = 1 / rate
         self._time_base = 1 / rate
@@ -442,18 +549,31 @@ def _png_chunks(data: bytes) -> list[tuple[bytes, bytes]]:
 class _APNGWriter(_StreamFileWriter):
     """Animated PNG: each frame is a Pillow PNG whose IDAT data becomes IDAT / fdAT chunks.
 
-    Frames are full-size, ``dispose_op = NONE``, ``blend_op = SOURCE``, so every decoded frame
-    is exactly the frame written. ``acTL`` (the frame count) is patched at close.
+    The first frame is full-size; each later one is the rectangle of pixels that changed
+    since the frame before, at its offset, with ``dispose_op = NONE`` and ``blend_op =
+    SOURCE``, so every decoded frame is exactly the frame written (lossless) while a still
+    background is stored once. ``acTL`` (the frame count) is patched at close.
     """
 
     format = "apng"
+
+    _previous: np.ndarray | None = None
 
     def _write(self, frame: np.ndarray) -> None:
         assert self._fp is not None
         if self.frames_written == 0:
             self._alpha = frame.shape[2] == 4
+        pixels = np.asarray(self._pil(frame, alpha=self._alpha))
+        x0, y0 = 0, 0
+        w, h = self.size  # type: ignore[misc]
+        part = pixels
+        if self._previous is not None:  # only the rectangle that changed (blend SOURCE)
+            _changed, (x0, y0, x1, y1) = _changed_box(pixels, self._previous)
+            part = pixels[y0:y1, x0:x1]
+            w, h = x1 - x0, y1 - y0
+        self._previous = pixels
         buf = io.BytesIO()
-        self._pil(frame, alpha=self._alpha).save(
+        Image.fromarray(np.ascontiguousarray(part)).save(
             buf, format="PNG", compress_level=PNG_COMPRESS_LEVEL
         )
         chunks = _png_chunks(buf.getvalue())
@@ -465,10 +585,9 @@ class _APNGWriter(_StreamFileWriter):
             self._actl_offset = len(out[0])
             out.append(_png_chunk(b"acTL", struct.pack(">II", 1, 0 if self.loop else 1)))
             self._seq = 0
-        w, h = self.size  # type: ignore[misc]
         num, den = self._delay
         out.append(
-            _png_chunk(b"fcTL", struct.pack(">IIIIIHHBB", self._seq, w, h, 0, 0, num, den, 0, 0))
+            _png_chunk(b"fcTL", struct.pack(">IIIIIHHBB", self._seq, w, h, x0, y0, num, den, 0, 0))
         )
         self._seq += 1
         for data in idat:
@@ -503,7 +622,7 @@ def _gif_frame(img: Image.Image) -> tuple[bytes, bytes]:
     size, sub-blocks, terminator), ready to append to a multi-frame GIF.
     """
     buf = io.BytesIO()
-    img.save(buf, format="GIF", interlace=False)
+    img.save(buf, format="GIF", interlace=False, optimize=False)
     data = buf.getvalue()
     if data[:3] != b"GIF":
         raise ValueError("not a GIF stream")
@@ -542,12 +661,86 @@ def _gif_frame(img: Image.Image) -> tuple[bytes, bytes]:
             raise ValueError(f"unexpected GIF block 0x{block:02x}")
 
 
+def _changed_box(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, tuple[int, int, int, int]]:
+    """(mask of pixels where ``a`` and ``b`` differ, its box (x0, y0, x1, y1)); an empty
+    change gives the 1x1 box at the origin."""
+    changed = a != b
+    if changed.ndim == 3:
+        changed = changed.any(axis=2)
+    rows = np.flatnonzero(changed.any(axis=1))
+    if rows.size == 0:
+        return changed, (0, 0, 1, 1)
+    cols = np.flatnonzero(changed.any(axis=0))
+    return changed, (int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1)
+
+
 class _GIFWriter(_StreamFileWriter):
-    """GIF: each frame quantized to its own 256-colour palette (fast octree, no dither) and
-    written with a local colour table. Delays are in 1/100 s, rounded so the total is right.
+    """GIF: frames mapped to one clip palette (``palette``) or each to its own (fast octree),
+    with ordered, Floyd-Steinberg or no dithering, and written with a local colour table.
+
+    With a clip palette, a frame after the first stores only the rectangle of pixels whose
+    palette index changed, the unchanged ones in it set to a transparent index (disposal 1:
+    the previous frame stays under it), so a still background costs nothing. Delays are in
+    1/100 s, rounded so the total is right.
     """
 
     format = "gif"
+
+    def __init__(
+        self,
+        path: Path,
+        *,
+        fps: float,
+        size: tuple[int, int] | None,
+        loop: bool,
+        palette: np.ndarray | None = None,
+        dither: str = "ordered",
+        colors: int = 256,
+    ) -> None:
+        if dither not in DITHERS:
+            raise UserError(f"dither must be one of {', '.join(DITHERS)}, got {dither!r}")
+        self.dither = dither
+        self.colors = colors
+        self._palette_image: Image.Image | None = None
+        self._transparent = -1
+        self._previous: np.ndarray | None = None
+        super().__init__(path, fps=fps, size=size, loop=loop)
+        if palette is not None:
+            self.set_palette(palette)
+
+    def set_palette(self, palette: np.ndarray) -> None:
+        """Use one (N <= 255, 3) uint8 palette for every frame; before the first frame only."""
+        if self.frames_written:
+            raise ValueError(f"{self.path}: set_palette() after the first frame")
+        pal = np.asarray(palette, dtype=np.uint8).reshape(-1, 3)[:255]
+        if len(pal) < 2:
+            raise ValueError("a GIF palette needs at least 2 colours")
+        self._transparent = len(pal)  # one index past the colours: "unchanged"
+        table = np.zeros((256, 3), np.uint8)
+        table[: len(pal)] = pal
+        self._table = table.ravel().tolist()
+        self._palette_image = Image.new("P", (1, 1))
+        self._palette_image.putpalette(self._table)
+        self.colors = len(pal)
+
+    def _spread(self) -> float:
+        return ORDERED_SPREAD * (255.0 / max(2, self.colors)) ** (1.0 / 3.0)
+
+    def _dithered(self, rgb: np.ndarray) -> np.ndarray:
+        """The frame with the ordered-dither offsets added (uint8)."""
+        h, w = rgb.shape[:2]
+        threshold = np.tile(_BAYER8, (h // 8 + 1, w // 8 + 1))[:h, :w, None]
+        out = rgb.astype(np.float32) + self._spread() * threshold
+        return np.clip(out + 0.5, 0, 255).astype(np.uint8)
+
+    def _indices(self, rgb: np.ndarray) -> Image.Image:
+        """The frame as a palette image."""
+        dither = Image.Dither.FLOYDSTEINBERG if self.dither == "fs" else Image.Dither.NONE
+        source = self._dithered(rgb) if self.dither == "ordered" else rgb
+        img = Image.fromarray(np.ascontiguousarray(source))
+        if self._palette_image is not None:
+            return img.quantize(palette=self._palette_image, dither=dither)
+        return img.quantize(min(self.colors, 256), method=Image.Quantize.FASTOCTREE, dither=dither)
 
     def _write(self, frame: np.ndarray) -> None:
         assert self._fp is not None
@@ -559,13 +752,27 @@ class _GIFWriter(_StreamFileWriter):
             out.append(b"GIF89a" + struct.pack("<HHBBB", w, h, 0, 0, 0))
             if self.loop:
                 out.append(b"\x21\xff\x0bNETSCAPE2.0\x03\x01" + struct.pack("<H", 0) + b"\x00")
-        img = self._pil(frame, alpha=False).quantize(
-            256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE
-        )
+        img = self._indices(np.ascontiguousarray(frame[:, :, :3]))
+        left = top = 0
+        flags = 0x04  # disposal 1: leave in place
+        transparent = 0
+        if self._palette_image is not None:
+            index = np.asarray(img)
+            previous, self._previous = self._previous, index
+            if previous is not None:
+                changed, (x0, y0, x1, y1) = _changed_box(index, previous)
+                sub = index[y0:y1, x0:x1].copy()
+                sub[~changed[y0:y1, x0:x1]] = self._transparent
+                img = Image.fromarray(sub, "P")
+                img.putpalette(self._table)
+                left, top = x0, y0
+                flags |= 0x01
+                transparent = self._transparent
         descriptor, lzw = _gif_frame(img)
+        descriptor = struct.pack("<HH", left, top) + descriptor[4:]
         delay = _delays(self.fps, 100, self.frames_written)
-        # graphic control extension: disposal 1 (leave in place), delay, no transparency
-        out.append(b"\x21\xf9\x04" + struct.pack("<BHB", 0x04, delay, 0) + b"\x00")
+        # graphic control extension: disposal, delay, the transparent index if any
+        out.append(b"\x21\xf9\x04" + struct.pack("<BHB", flags, delay, transparent) + b"\x00")
         out.append(b"\x2c" + descriptor + lzw)
         self._append(b"".join(out))
 
@@ -600,7 +807,7 @@ def _u24(value: int) -> bytes:
 
 
 class _WebPWriter(_StreamFileWriter):
-    """Animated WebP: each frame a Pillow still (lossless, or lossy quality 90) put in an
+    """Animated WebP: each frame a Pillow still (lossless, or lossy at a quality) put in an
     ``ANMF`` chunk (full canvas, no blending, no disposal). Delays in ms, rounded so the
     total is right. The RIFF size is patched at close.
     """
@@ -608,8 +815,15 @@ class _WebPWriter(_StreamFileWriter):
     format = "webp"
     MAX_SIZE = 16383
 
-    def __init__(self, path: Path, *, fps: float, size, loop: bool, lossless: bool) -> None:
-        self.lossless = lossless
+    def __init__(
+        self, path: Path, *, fps: float, size, loop: bool, lossless: bool, quality: int | None
+    ) -> None:
+        self.lossless = lossless and quality is None
+        self.options = (
+            WEBP_LOSSLESS
+            if self.lossless
+            else {**WEBP_LOSSY, **({} if quality is None else {"quality": quality})}
+        )
         super().__init__(path, fps=fps, size=size, loop=loop)
 
     def _write(self, frame: np.ndarray) -> None:
@@ -630,8 +844,7 @@ class _WebPWriter(_StreamFileWriter):
             loops = 0 if self.loop else 1
             out.append(_riff_chunk(b"ANIM", struct.pack("<IH", 0, loops)))
         buf = io.BytesIO()
-        options = WEBP_LOSSLESS if self.lossless else WEBP_LOSSY
-        self._pil(frame, alpha=self._alpha).save(buf, format="WEBP", **options)
+        self._pil(frame, alpha=self._alpha).save(buf, format="WEBP", **self.options)
         w, h = self.size  # type: ignore[misc]
         delay = min(_delays(self.fps, 1000, self.frames_written), 0xFFFFFF)
         header = _u24(0) + _u24(0) + _u24(w - 1) + _u24(h - 1) + _u24(delay) + b"\x02"
@@ -718,6 +931,9 @@ def open_video(
     size: tuple[int, int] | None = None,
     loop: bool = True,
     lossless: bool = True,
+    quality: int | None = None,
+    palette: np.ndarray | None = None,
+    dither: str | None = None,
 ) -> VideoWriter:
     """Open a writer for an animation at ``path``; the path picks the format (module doc).
 
@@ -736,6 +952,16 @@ def open_video(
         GIF, WebP, APNG: play forever (``True``) or once. Ignored by the others.
     lossless
         WebP only: lossless (exact frames) or lossy quality 90 (much smaller files).
+    quality
+        0-100, or None for each format's default. WebP: lossy at this quality (overrides
+        ``lossless``); MP4 / WebM: the crf :func:`crf_for` maps it to; GIF: the palette
+        size (:func:`gif_colors`). APNG and folders are lossless and ignore it.
+    palette
+        GIF only: one (N <= 255, 3) uint8 palette for every frame (:func:`clip_palette` of
+        sample frames); frames then store only what changed. None: each frame its own.
+    dither
+        GIF only: ``none``, ``ordered`` or ``fs`` (:data:`DITHERS`); None: ordered with a
+        ``palette``, none without.
 
     Raises
     ------
@@ -761,12 +987,24 @@ def open_video(
     fmt = FORMATS.get(dest.suffix.lower())
     if fmt is None:
         raise UserError(f"{dest}: unknown output extension '{dest.suffix}' (allowed: {_allowed()})")
+    if quality is not None:
+        quality = check_quality(quality)
+    if dither is not None and dither not in DITHERS:
+        raise UserError(f"dither must be one of {', '.join(DITHERS)}, got {dither!r}")
     if fmt in AV_CODECS:
-        return _AVWriter(dest, fmt=fmt, fps=fps, size=size)
+        return _AVWriter(dest, fmt=fmt, fps=fps, size=size, quality=quality)
     if fmt == "gif":
-        return _GIFWriter(dest, fps=fps, size=size, loop=loop)
+        return _GIFWriter(
+            dest,
+            fps=fps,
+            size=size,
+            loop=loop,
+            palette=palette,
+            dither=dither or ("ordered" if palette is not None else "none"),
+            colors=256 if quality is None else gif_colors(quality),
+        )
     if fmt == "webp":
-        return _WebPWriter(dest, fps=fps, size=size, loop=loop, lossless=lossless)
+        return _WebPWriter(dest, fps=fps, size=size, loop=loop, lossless=lossless, quality=quality)
     return _APNGWriter(dest, fps=fps, size=size, loop=loop)
 
 

@@ -9,9 +9,12 @@ from pathlib import Path
 from elasticgl.apps.cli.common import (
     SAMPLE_IMAGE,
     Subparsers,
+    add_quiet,
     face_index,
+    note,
     open_renderer,
     warn,
+    wrote,
 )
 from elasticgl.errors import UserError
 from elasticgl.face.presets import preset_input_files
@@ -93,6 +96,45 @@ def add_parser(sub: Subparsers) -> None:
     )
     p.add_argument("--no-detail", action="store_true", help="skip the presets' detail pass")
     p.add_argument(
+        "--quality",
+        type=_quality,
+        default=None,
+        metavar="Q",
+        help="0-100: WebP is lossy at quality Q (default 80); MP4 / WebM get the crf Q maps "
+        "to (default 80: crf 18 / 24); GIF: the palette size (default 255 colours); APNG "
+        "and PNG frames stay lossless",
+    )
+    p.add_argument(
+        "--scale",
+        type=_scale,
+        default=None,
+        metavar="S",
+        help="scale the frames by S (e.g. 0.5); the photo is resampled before rendering",
+    )
+    p.add_argument(
+        "--size",
+        type=_size,
+        default=None,
+        metavar="WxH",
+        help="frame size in pixels: WxH (cut to that aspect around the face, then scaled), "
+        "W or xH (the other side keeps the aspect)",
+    )
+    p.add_argument(
+        "--crop",
+        choices=("face",),
+        default=None,
+        help="face: frame a square around the face (its landmarks, with a margin), before "
+        "--scale / --size",
+    )
+    p.add_argument(
+        "--dither",
+        choices=("none", "ordered", "fs"),
+        default=None,
+        help="GIF dithering over the clip's one palette: ordered (default; a still "
+        "background stays byte-identical, so small files), fs (Floyd-Steinberg: finer, "
+        "larger, shimmers), none (bands on smooth skin)",
+    )
+    p.add_argument(
         "-o",
         "--output",
         required=True,
@@ -101,7 +143,39 @@ def add_parser(sub: Subparsers) -> None:
         ".gif; .webp; .apng or .png (animated); or a folder (a path ending in /) for "
         "numbered PNG frames",
     )
+    add_quiet(p)
     p.set_defaults(func=run)
+
+
+def _quality(text: str) -> int:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number from 0 to 100, got {text!r}") from None
+    if not (math.isfinite(value) and 0 <= value <= 100):
+        raise argparse.ArgumentTypeError(f"must be from 0 to 100, got {text!r}")
+    return round(value)
+
+
+def _scale(text: str) -> float:
+    from elasticgl.face.framing import MAX_SCALE
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not (math.isfinite(value) and 0 < value <= MAX_SCALE):
+        raise argparse.ArgumentTypeError(f"must be > 0 and <= {MAX_SCALE:g}, got {text!r}")
+    return value
+
+
+def _size(text: str) -> tuple[int | None, int | None]:
+    from elasticgl.face.framing import parse_size
+
+    try:
+        return parse_size(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -165,14 +239,43 @@ def _animate(args: argparse.Namespace) -> int:
     )
     # The output is checked (extension, folder, PyAV) and its temporary made first; leaving
     # this block by an error or an interruption removes the temporary.
-    with open_video(args.output, fps=fps, loop=timeline.loop != "once") as writer:
+    if args.scale is not None and args.size is not None:
+        raise UserError("give --scale S or --size WxH, not both")
+    quality = args.quality
+    if quality is None and Path(args.output).suffix.lower() == ".webp":
+        from elasticgl.io.video import DEFAULT_QUALITY
+
+        quality = DEFAULT_QUALITY  # lossy: a lossless WebP of a portrait is tens of MB
+    with open_video(
+        args.output,
+        fps=fps,
+        loop=timeline.loop != "once",
+        quality=quality,
+        dither=args.dither,
+    ) as writer:
+        if args.dither is not None and writer.format != "gif":
+            raise UserError(f"--dither is for .gif outputs, not {args.output}")
         image = read_image(image_path)
-        points = landmarks_for_image(image_path, image, landmarks=args.landmarks, face=args.face)
+        notes: list[str] = []
+        points = landmarks_for_image(
+            image_path, image, landmarks=args.landmarks, face=args.face, notes=notes
+        )
+        for text in notes:
+            note(f"{image_path}: {text}")
+        if args.crop is not None or args.scale is not None or args.size is not None:
+            from elasticgl.face.framing import framing
+
+            frame = framing(
+                image.shape, faces=[points], crop=args.crop, scale=args.scale, size=args.size
+            )
+            if not frame.identity:
+                image = frame.image(image)
+                points = frame.points(points)
         placed = place_presets(
             timeline.presets, points, detail=not args.no_detail, image_path=image_path
         )
-        for note in dict.fromkeys(n for p in placed.values() for n in p.notes):
-            warn(note)
+        for message in dict.fromkeys(n for p in placed.values() for n in p.notes):
+            warn(message)
         for key in timeline.keys:
             controls = expression_at(placed, timeline.weights(key.t)).controls
             if controls:
@@ -181,6 +284,16 @@ def _animate(args: argparse.Namespace) -> int:
                     warn(f"at t = {key.t:g} s ({key.preset}): {report.describe(controls)}")
         with open_renderer() as renderer:
             try:
+                if writer.format == "gif":  # one palette for the clip: a first, sampled pass
+                    from elasticgl.animate import sample_frames
+                    from elasticgl.io.video import clip_palette
+
+                    samples = sample_frames(
+                        image, timeline, fps=fps, presets=placed, renderer=renderer
+                    )
+                    colors = min(255, writer.colors)  # type: ignore[attr-defined]
+                    writer.set_palette(clip_palette(samples, colors=colors))  # type: ignore[attr-defined]
+                    del samples
                 stream = frames(
                     image,
                     timeline,
@@ -189,7 +302,8 @@ def _animate(args: argparse.Namespace) -> int:
                     renderer=renderer,
                     image_path=image_path,
                 )
-                write_frames(writer, stream, total=count, label=Path(args.output).name)
+                written = write_frames(writer, stream, total=count, label=Path(args.output).name)
             except UserError as exc:
                 raise UserError(f"{image_path}: {exc}") from None
+    wrote(args, Path(args.output), shape=image.shape, frames=written)
     return 0

@@ -4,14 +4,20 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from elasticgl.apps.cli.common import (
     Subparsers,
+    add_quiet,
     open_renderer,
     positive_float,
     warn,
+    wrote,
 )
 from elasticgl.errors import UserError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 def _fit_vectors(text: str) -> int:
@@ -101,6 +107,7 @@ def add_parser(sub: Subparsers) -> None:
         action="store_true",
         help="no warning when the two photos look like two different people",
     )
+    add_quiet(p)
     p.set_defaults(func=run)
 
 
@@ -110,7 +117,6 @@ def run(args: argparse.Namespace) -> int:
 
     from elasticgl.core.folds import find_folds
     from elasticgl.face.fit import draw_report, fit_photos
-    from elasticgl.face.landmarks import landmarks_for_image
     from elasticgl.face.presets import save_preset
     from elasticgl.io.images import check_not_input, check_output, read_image, write_image
 
@@ -124,9 +130,9 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(f"{args.report}: the report and the preset must differ")
     neutral_image = read_image(args.neutral)
     expressive_image = read_image(args.expressive)
-    neutral = landmarks_for_image(args.neutral, neutral_image, landmarks=args.landmarks_neutral)
-    expressive = landmarks_for_image(
-        args.expressive, expressive_image, landmarks=args.landmarks_expressive
+    neutral = _landmarks(args.neutral, neutral_image, args.landmarks_neutral, "neutral")
+    expressive = _landmarks(
+        args.expressive, expressive_image, args.landmarks_expressive, "expressive"
     )
     if not args.force:
         from elasticgl.face.identity import same_person_warning
@@ -169,13 +175,27 @@ def run(args: argparse.Namespace) -> int:
     save_preset(args.output, preset)
     for line in result.summary():
         print(line)
-    print(f"wrote {args.output} ({len(preset.vectors)} [[vector]] tables)")
+    wrote(args, args.output, what=f"{len(preset.vectors)} [[vector]] tables")
     if args.report is not None:
         with open_renderer() as renderer:
             warped = renderer.warp(neutral_image, result.controls)
         title = f"elasticgl fit {args.neutral.name} -> {args.expressive.name}"
-        write_image(
-            args.report, draw_report(result, neutral_image, expressive_image, warped, title=title)
-        )
-        print(f"wrote {args.report}")
+        picture = draw_report(result, neutral_image, expressive_image, warped, title=title)
+        write_image(args.report, picture)
+        wrote(args, args.report, shape=picture.shape)
     return 0
+
+
+def _landmarks(image_path: Path, image: np.ndarray, given: Path | None, which: str) -> np.ndarray:
+    """One photo's landmarks; a failed detection names the photo and its own flag."""
+    from elasticgl.face.landmarks import landmarks_for_image
+
+    try:
+        return landmarks_for_image(
+            image_path, image, landmarks=given, hint=f"--landmarks-{which} FILE"
+        )
+    except UserError as exc:
+        message = str(exc)
+        raise UserError(
+            message if message.startswith(str(image_path)) else f"{image_path}: {message}"
+        ) from None

@@ -5,10 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from elasticgl.apps.cli.common import (
-    Subparsers,
-    face_index,
-)
+from elasticgl.apps.cli.common import Subparsers, add_quiet, face_index, wrote
 
 
 def add_parser(sub: Subparsers) -> None:
@@ -29,7 +26,11 @@ def add_parser(sub: Subparsers) -> None:
         "--overlay", type=Path, metavar="OUT.png", help="also draw the points on the image"
     )
     p.add_argument(
-        "--face", type=face_index, default=0, metavar="N", help="which detected face (default 0)"
+        "--face",
+        type=face_index,
+        default=0,
+        metavar="N",
+        help="which detected face, largest first (default 0, the largest)",
     )
     p.add_argument(
         "--landmarks",
@@ -37,14 +38,31 @@ def add_parser(sub: Subparsers) -> None:
         metavar="FILE",
         help="read the points from this file (JSON or CK+ text) instead of detecting them",
     )
+    add_quiet(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``elasticgl landmarks``; returns the exit status."""
+    from elasticgl.apps.cli.common import note
     from elasticgl.face.landmarks import landmarks_command
 
+    notes: list[str] = []
     landmarks_command(
-        args.image, args.output, overlay=args.overlay, face=args.face, landmarks=args.landmarks
+        args.image,
+        args.output,
+        overlay=args.overlay,
+        face=args.face,
+        landmarks=args.landmarks,
+        notes=notes,
     )
+    for text in notes:
+        note(f"{args.image}: {text}")
+    wrote(args, args.output, what="68 points")
+    if args.overlay is not None:
+        from PIL import Image
+
+        with Image.open(args.overlay) as img:
+            width, height = img.size
+        wrote(args, args.overlay, shape=(height, width))
     return 0
