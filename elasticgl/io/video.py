@@ -675,8 +675,8 @@ def _changed_box(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, tuple[int, i
 
 
 class _GIFWriter(_StreamFileWriter):
-    """GIF: frames mapped to one clip palette (``palette``) or each to its own (fast octree),
-    with ordered, Floyd-Steinberg or no dithering, and written with a local colour table.
+    """GIF: frames mapped to one clip palette (``palette``, the global colour table) or each
+    to its own (fast octree, a local table), with ordered, Floyd-Steinberg or no dithering.
 
     With a clip palette, a frame after the first stores only the rectangle of pixels whose
     palette index changed, the unchanged ones in it set to a transparent index (disposal 1:
@@ -749,7 +749,11 @@ class _GIFWriter(_StreamFileWriter):
             w, h = self.size  # type: ignore[misc]
             if w > 65535 or h > 65535:
                 raise UserError(f"{self.path}: GIF frames are at most 65535x65535 (got {w}x{h})")
-            out.append(b"GIF89a" + struct.pack("<HHBBB", w, h, 0, 0, 0))
+            if self._palette_image is not None:  # the clip palette as the global table
+                out.append(b"GIF89a" + struct.pack("<HHBBB", w, h, 0xF7, 0, 0))
+                out.append(bytes(self._table))
+            else:
+                out.append(b"GIF89a" + struct.pack("<HHBBB", w, h, 0, 0, 0))
             if self.loop:
                 out.append(b"\x21\xff\x0bNETSCAPE2.0\x03\x01" + struct.pack("<H", 0) + b"\x00")
         img = self._indices(np.ascontiguousarray(frame[:, :, :3]))
@@ -769,7 +773,11 @@ class _GIFWriter(_StreamFileWriter):
                 flags |= 0x01
                 transparent = self._transparent
         descriptor, lzw = _gif_frame(img)
-        descriptor = struct.pack("<HH", left, top) + descriptor[4:]
+        if self._palette_image is not None:  # no local table: the global one holds
+            descriptor = descriptor[4:8] + bytes([descriptor[8] & 0x40])
+        else:
+            descriptor = descriptor[4:]
+        descriptor = struct.pack("<HH", left, top) + descriptor
         delay = _delays(self.fps, 100, self.frames_written)
         # graphic control extension: disposal, delay, the transparent index if any
         out.append(b"\x21\xf9\x04" + struct.pack("<BHB", flags, delay, transparent) + b"\x00")
