@@ -2,6 +2,15 @@
 
     python bench/animate.py [--sizes 512x512,1920x1080] [--formats mp4,gif] [--frames 24]
                             [--repeats 6] [--quick]
+    python bench/animate.py --table [--portrait PHOTO]
+
+``--table`` prints file sizes and encode times instead: format x options -> MB, s, for a
+2 s happy clip (24 fps, neutral -> happy) of the sample at 512x512 (``--size 512x512``),
+of a portrait photo (default: a development portrait when present) and of its
+``--crop face`` square. The frames are rendered once and kept; each row times the writer
+alone (for a GIF with a clip palette: the palette from 8 of the frames, then the writes).
+The rows marked "before" are the encoders' settings before issue 15 (lossless WebP, a GIF
+palette per frame without dithering).
 
 The bundled sample is scaled to fit each size (letterboxed) with its landmarks, and the
 bundled ``happy`` preset (12 vectors and the astronaut detail pass) goes neutral -> happy ->
@@ -195,14 +204,88 @@ def end_to_end(renderer, image, placed, timeline, fmt, folder, mode) -> float:
     return n / (time.perf_counter() - start)
 
 
+#: (label, extension, open_video options, clip palette?) of the --table rows.
+TABLE_ROWS = (
+    ("webp lossless (before)", ".webp", {}, False),
+    ("webp --quality 80 (default)", ".webp", {"quality": 80}, False),
+    ("webp --quality 50", ".webp", {"quality": 50}, False),
+    ("apng (changed rectangles)", ".apng", {}, False),
+    ("gif per-frame palette (before)", ".gif", {}, False),
+    ("gif clip palette, --dither ordered (default)", ".gif", {"dither": "ordered"}, True),
+    ("gif clip palette, --dither fs", ".gif", {"dither": "fs"}, True),
+    ("gif clip palette, --dither none", ".gif", {"dither": "none"}, True),
+    ("mp4 (crf 18, default)", ".mp4", {}, False),
+    ("mp4 --quality 50 (crf 30)", ".mp4", {"quality": 50}, False),
+)
+
+
+def _clip(renderer, image, points) -> list[np.ndarray]:
+    from elasticgl.animate import frames
+
+    timeline = Timeline.from_presets(["happy"], duration=2.0)
+    return list(frames(image, timeline, fps=FPS, landmarks=points, renderer=renderer))
+
+
+def size_table(portrait: Path | None) -> None:
+    """Print format x options -> MB, s (the --table mode)."""
+    from elasticgl.face.framing import framing
+    from elasticgl.face.landmarks import detect_landmarks
+    from elasticgl.io.video import clip_palette
+
+    clips: list[tuple[str, np.ndarray, np.ndarray]] = []
+    image = read_image(data_dir() / "hopper.jpg")
+    points = sample_landmarks("hopper")
+    frame = framing(image.shape, faces=[points], size=(512, 512))
+    clips.append(("sample 512x512", frame.image(image), frame.points(points)))
+    if portrait is not None and portrait.is_file():
+        image = read_image(portrait)
+        points = detect_landmarks(image)
+        clips.append((f"{portrait.name} {image.shape[1]}x{image.shape[0]}", image, points))
+        frame = framing(image.shape, faces=[points], crop="face")
+        clips.append((f"{portrait.name} --crop face", frame.image(image), frame.points(points)))
+    with Renderer() as renderer, tempfile.TemporaryDirectory() as tmp:
+        print(f"renderer: {renderer.gl_renderer}; 2 s at {FPS:g} fps, happy; MB = 10^6 bytes\n")
+        print("| clip | format and options | MB | encode s |\n|---|---|---|---|")
+        for name, image, points in clips:
+            start = time.perf_counter()
+            clip = _clip(renderer, image, points)
+            render_s = time.perf_counter() - start
+            print(f"| {name} | (rendering the {len(clip)} frames) | | {render_s:.2f} |")
+            for label, ext, options, with_palette in TABLE_ROWS:
+                path = Path(tmp) / f"clip{ext}"
+                try:
+                    start = time.perf_counter()
+                    with open_video(path, fps=FPS, loop=False, **options) as writer:
+                        if with_palette:
+                            picks = np.linspace(0, len(clip) - 1, 8).round().astype(int)
+                            writer.set_palette(clip_palette([clip[i] for i in picks]))
+                        for f in clip:
+                            writer.write(f)
+                    seconds = time.perf_counter() - start
+                except Exception as exc:  # e.g. no PyAV for mp4
+                    print(f"| {name} | {label} | - | ({exc}) |")
+                    continue
+                print(f"| {name} | {label} | {path.stat().st_size / 1e6:.2f} | {seconds:.2f} |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--table", action="store_true", help="sizes and encode times")
+    parser.add_argument(
+        "--portrait",
+        type=Path,
+        default=Path(__file__).parents[1].parent / "shared" / "faces" / "obama3_neutral.jpg",
+        help="the portrait of --table (default: a development portrait, when present)",
+    )
     parser.add_argument("--sizes", default="512x512,1920x1080")
     parser.add_argument("--formats", default="mp4,gif")
     parser.add_argument("--frames", type=int, default=24, help="frames per file (default 24)")
     parser.add_argument("--repeats", type=int, default=6)
     parser.add_argument("--quick", action="store_true", help="12 frames, 1 repeat")
     args = parser.parse_args()
+    if args.table:
+        size_table(args.portrait)
+        return
     frames_per_file, repeats = (12, 1) if args.quick else (args.frames, args.repeats)
     timeline = Timeline.from_presets(["happy"], duration=frames_per_file / FPS, loop="ping-pong")
     modes = ("sequential", "overlap", "overlap+pbo")
