@@ -98,17 +98,50 @@ def test_animate_batch_landmarks_fit_and_copy_say_what_they_wrote(face, capsys):
     tmp, _image, points = face
     common = ["--landmarks", str(tmp / "face.json")]
     out = tmp / "a.webp"
-    assert main(["animate", str(tmp / "face.png"), "--preset", "happy", *common, "--fps", "6",
-                 "--duration", "0.5", "-o", str(out)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "animate",
+                str(tmp / "face.png"),
+                "--preset",
+                "happy",
+                *common,
+                "--fps",
+                "6",
+                "--duration",
+                "0.5",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     (line,) = _wrote(capsys.readouterr().err)
-    assert re.fullmatch(rf"wrote {re.escape(str(out))} \(128 x 150, 3 frames, [\d.]+ (B|kB)\)", line)
+    pattern = rf"wrote {re.escape(str(out))} \(128 x 150, 3 frames, [\d.]+ (B|kB)\)"
+    assert re.fullmatch(pattern, line)
 
-    assert main(["batch", str(tmp / "face.png"), "--preset", "happy", *common,
-                 "-o", str(tmp / "out")]) == 0  # fmt: skip
+    assert (
+        main(["batch", str(tmp / "face.png"), "--preset", "happy", *common, "-o", str(tmp / "out")])
+        == 0
+    )
     (line,) = _wrote(capsys.readouterr().err)
-    assert re.fullmatch(rf"wrote 1 file in {re.escape(str(tmp / 'out'))} \([\d.]+ kB in all\)", line)
-    assert main(["batch", str(tmp / "face.png"), "--preset", "sad", *common, "--quiet",
-                 "-o", str(tmp / "out2")]) == 0  # fmt: skip
+    pattern = rf"wrote 1 file in {re.escape(str(tmp / 'out'))} \([\d.]+ kB in all\)"
+    assert re.fullmatch(pattern, line)
+    assert (
+        main(
+            [
+                "batch",
+                str(tmp / "face.png"),
+                "--preset",
+                "sad",
+                *common,
+                "--quiet",
+                "-o",
+                str(tmp / "out2"),
+            ]
+        )
+        == 0
+    )
     assert _wrote(capsys.readouterr().err) == []
 
     assert main(["landmarks", str(tmp / "face.png"), *common, "-o", str(tmp / "p.json")]) == 0
@@ -118,12 +151,24 @@ def test_animate_batch_landmarks_fit_and_copy_say_what_they_wrote(face, capsys):
     moved = points.copy()
     moved[48:68, 1] -= 2.0  # the mouth up by 2 px
     (tmp / "moved.json").write_text(json.dumps({"landmarks": moved.tolist()}))
-    fit = ["fit", str(tmp / "face.png"), str(tmp / "face.png"), "--landmarks-neutral",
-           str(tmp / "face.json"), "--landmarks-expressive", str(tmp / "moved.json"),
-           "--landmarks-only", "--aligned", "--force", "--vectors", "4"]  # fmt: skip
+    fit = [
+        "fit",
+        str(tmp / "face.png"),
+        str(tmp / "face.png"),
+        "--landmarks-neutral",
+        str(tmp / "face.json"),
+        "--landmarks-expressive",
+        str(tmp / "moved.json"),
+        "--landmarks-only",
+        "--aligned",
+        "--force",
+        "--vectors",
+        "4",
+    ]
     assert main([*fit, "-o", str(tmp / "mine.toml")]) == 0
     (line,) = _wrote(capsys.readouterr().err)
-    assert re.fullmatch(rf"wrote {re.escape(str(tmp / 'mine.toml'))} \(\d+ \[\[vector\]\] tables, .+\)", line)
+    pattern = rf"wrote {re.escape(str(tmp / 'mine.toml'))} \(\d+ \[\[vector\]\] tables, .+\)"
+    assert re.fullmatch(pattern, line)
 
 
 # --------------------------------------------------------------------------- batch messages
@@ -178,14 +223,35 @@ def test_hints_name_the_flags_of_the_command(face, tmp_path, capsys):
     tmp, _image, _points = face
     blank = tmp / "blank.png"
     Image.new("RGB", (64, 64), (128, 128, 128)).save(blank)
-    code = main(["fit", str(blank), str(tmp / "face.png"), "--landmarks-expressive",
-                 str(tmp / "face.json"), "-o", str(tmp / "x.toml")])  # fmt: skip
+    code = main(
+        [
+            "fit",
+            str(blank),
+            str(tmp / "face.png"),
+            "--landmarks-expressive",
+            str(tmp / "face.json"),
+            "-o",
+            str(tmp / "x.toml"),
+        ]
+    )
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1
     assert f"{blank}: no face found" in err and "--landmarks-neutral FILE" in err
     assert " --landmarks FILE" not in err
-    code = main(["render", str(tmp / "face.png"), "--landmarks", str(tmp / "face.json"),
-                 "--preset", "happy", "--detail", str(blank), "-o", str(tmp / "y.png")])  # fmt: skip
+    code = main(
+        [
+            "render",
+            str(tmp / "face.png"),
+            "--landmarks",
+            str(tmp / "face.json"),
+            "--preset",
+            "happy",
+            "--detail",
+            str(blank),
+            "-o",
+            str(tmp / "y.png"),
+        ]
+    )
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1
     assert f"detail photo {blank}" in err and "--detail-landmarks FILE" in err
@@ -207,18 +273,51 @@ def test_scene_made_for_another_image_warns_once(small, capsys):
     other = small / "other.png"
     Image.new("RGB", (50, 30), (90, 90, 90)).save(other)
     (small / "own.toml").write_text('image = "in.png"\n' + SCENE)
-    assert main(["render", str(other), "--controls", str(small / "own.toml"),
-                 "-o", str(small / "a.png")]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "render",
+                str(other),
+                "--controls",
+                str(small / "own.toml"),
+                "-o",
+                str(small / "a.png"),
+            ]
+        )
+        == 0
+    )
     warnings = [x for x in capsys.readouterr().err.splitlines() if "warning" in x]
     assert len(warnings) == 1 and "made for in.png (40x32), not this 50x30 image" in warnings[0]
     # the image it was made for: no warning
-    assert main(["render", str(small / "in.png"), "--controls", str(small / "own.toml"),
-                 "-o", str(small / "b.png")]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "render",
+                str(small / "in.png"),
+                "--controls",
+                str(small / "own.toml"),
+                "-o",
+                str(small / "b.png"),
+            ]
+        )
+        == 0
+    )
     assert "warning" not in capsys.readouterr().err
     # no image key, a vector outside the photo
     (small / "far.toml").write_text(SCENE.replace("x = 20", "x = 300"))
-    assert main(["render", str(small / "in.png"), "--controls", str(small / "far.toml"),
-                 "-o", str(small / "c.png")]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "render",
+                str(small / "in.png"),
+                "--controls",
+                str(small / "far.toml"),
+                "-o",
+                str(small / "c.png"),
+            ]
+        )
+        == 0
+    )
     warnings = [x for x in capsys.readouterr().err.splitlines() if "warning" in x]
     assert len(warnings) == 1 and "1 of 1 control points lie outside the 40x32 image" in warnings[0]
 
@@ -248,8 +347,21 @@ def test_face_all_renders_every_face_in_one_pass(two_faces, tmp_path, capsys):
     assert main(["render", str(path), "--preset", "surprise", "-o", str(tmp_path / "one.png")]) == 0
     err = capsys.readouterr().err
     assert "found 2 faces, using face 0 (largest); --face K picks another" in err
-    assert main(["render", str(path), "--preset", "surprise", "--face", "all",
-                 "-o", str(tmp_path / "all.png")]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "render",
+                str(path),
+                "--preset",
+                "surprise",
+                "--face",
+                "all",
+                "-o",
+                str(tmp_path / "all.png"),
+            ]
+        )
+        == 0
+    )
     assert "found 2 faces; --face all renders every one" in capsys.readouterr().err
 
     def moved(name: str) -> tuple[float, float]:
@@ -276,8 +388,21 @@ def test_face_all_renders_every_face_in_one_pass(two_faces, tmp_path, capsys):
 def _animate(face, *extra: str, out: str) -> Path:
     tmp, _image, _points = face
     path = tmp / out
-    args = ["animate", str(tmp / "face.png"), "--preset", "happy", "--landmarks",
-            str(tmp / "face.json"), "--fps", "6", "--duration", "1", "-q", "-o", str(path)]  # fmt: skip
+    args = [
+        "animate",
+        str(tmp / "face.png"),
+        "--preset",
+        "happy",
+        "--landmarks",
+        str(tmp / "face.json"),
+        "--fps",
+        "6",
+        "--duration",
+        "1",
+        "-q",
+        "-o",
+        str(path),
+    ]
     assert main([*args, *extra]) == 0
     return path
 
@@ -315,10 +440,25 @@ def test_animate_quality_scale_size_and_face_crop(face):
 
 
 def test_render_crop_face(face, capsys):
-    tmp, image, points = face
+    tmp, _image, _points = face
     out = tmp / "c.png"
-    assert main(["render", str(tmp / "face.png"), "--preset", "happy", "--landmarks",
-                 str(tmp / "face.json"), "--crop", "face", "-o", str(out)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "render",
+                str(tmp / "face.png"),
+                "--preset",
+                "happy",
+                "--landmarks",
+                str(tmp / "face.json"),
+                "--crop",
+                "face",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     crop = read_image(out)
     assert crop.shape[0] == crop.shape[1] and crop.shape[0] < 128
     assert f"({crop.shape[1]} x {crop.shape[0]}, " in capsys.readouterr().err
