@@ -364,7 +364,8 @@ def test_cli_writes_mp4(face_files, capsys):
     assert main([*args, "--duration", "0.5", "--fps", "10", "-o", str(out)]) == 0
     decoded = read_frames(out)
     assert len(decoded) == 5 and decoded[0].shape == (112, 96, 3)
-    assert capsys.readouterr().err == ""  # no bar when stderr is not a terminal
+    err = capsys.readouterr().err  # no bar when stderr is not a terminal: the wrote line only
+    assert err.startswith("wrote ") and err.count("\n") == 1
 
 
 def test_cli_sample_and_timeline_file(tmp_path):

@@ -211,7 +211,8 @@ def test_too_large_image_is_a_user_error(small, monkeypatch, capsys):
     import elasticgl.gpu.pipeline
 
     monkeypatch.setattr(elasticgl.gpu.pipeline, "max_texture_size", lambda ctx: 16)
-    assert main(["render", str(tmp / "in.png"), "-o", str(tmp / "o.png")]) == 2
+    scene = ["--controls", str(tmp / "scene.toml")]
+    assert main(["render", str(tmp / "in.png"), *scene, "-o", str(tmp / "o.png")]) == 2
     err = capsys.readouterr().err
     assert "in.png" in err and "GL_MAX_TEXTURE_SIZE" in err
     assert not (tmp / "o.png").exists()

@@ -55,7 +55,7 @@ def test_presets_lists_names_and_descriptions(capsys):
 
 def test_render_preset_on_the_default_sample(tmp_path, capsys):
     out = tmp_path / "happy.png"
-    assert main(["render", "--preset", "happy", "-o", str(out)]) == 0
+    assert main(["render", "--preset", "happy", "-q", "-o", str(out)]) == 0
     result = read_image(out)
     sample = read_image(bundled_faces()["hopper"][0])
     assert result.shape == sample.shape
@@ -88,7 +88,7 @@ def test_intensity_zero_writes_the_input(face):
 def test_detail_photo_and_no_detail(face, capsys):
     tmp, _ = face
     astronaut = str(bundled_faces()["astronaut"][0])
-    base = ["render", str(tmp / "face.png"), "--preset", "sad", "--landmarks"]
+    base = ["render", str(tmp / "face.png"), "--preset", "sad", "-q", "--landmarks"]
     base += [str(tmp / "face.json")]
     assert main([*base, "--detail", astronaut, "-o", str(tmp / "d.png")]) == 0
     assert main([*base, "--detail", astronaut, "--no-detail", "-o", str(tmp / "n.png")]) == 0
@@ -100,7 +100,9 @@ def test_detail_photo_and_no_detail(face, capsys):
 
 def test_happy_on_the_astronaut_skips_her_own_detail(tmp_path, capsys):
     astronaut = str(bundled_faces()["astronaut"][0])
-    assert main(["render", astronaut, "--preset", "happy", "-o", str(tmp_path / "a.png")]) == 0
+    assert (
+        main(["render", astronaut, "--preset", "happy", "-q", "-o", str(tmp_path / "a.png")]) == 0
+    )
     err = capsys.readouterr().err
     lines = err.splitlines()
     assert len(lines) == 2  # she smiles (one line), and her own detail is skipped (one line)
@@ -200,12 +202,12 @@ def test_bad_intensity_is_exit_2(face, capsys):
 
 def test_landmarks_command(face, capsys):
     tmp, image = face
-    argv = ["landmarks", str(tmp / "face.png"), "--landmarks", str(tmp / "face.json")]
+    argv = ["landmarks", str(tmp / "face.png"), "-q", "--landmarks", str(tmp / "face.json")]
     assert main([*argv, "-o", str(tmp / "p.json"), "--overlay", str(tmp / "p.png")]) == 0
     assert np.allclose(load_landmarks(tmp / "p.json"), load_landmarks(tmp / "face.json"))
     assert read_image(tmp / "p.png").shape == image.shape
     hopper = bundled_faces()["hopper"]
-    assert main(["landmarks", str(hopper[0]), "-o", str(tmp / "h.json")]) == 0
+    assert main(["landmarks", str(hopper[0]), "-q", "-o", str(tmp / "h.json")]) == 0
     assert np.array_equal(load_landmarks(tmp / "h.json"), load_landmarks(hopper[1]))
     assert main(["landmarks", str(tmp / "face.png"), "-o", str(tmp / "face.png")]) == 2
     _error_line(capsys)

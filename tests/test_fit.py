@@ -361,6 +361,7 @@ def test_cli_fit_report_and_transfer(gl, tmp_path, capsys, hopper, photo):
         "0.18",
         "--vectors",
         "8",
+        "-q",
     )
     assert status == 0, err
     assert "residual RMS after the fit" in out
@@ -375,7 +376,9 @@ def test_cli_fit_report_and_transfer(gl, tmp_path, capsys, hopper, photo):
     # the preset applies to another face in one more command
     astronaut = data_dir() / "astronaut.png"
     rendered = tmp_path / "astronaut_mine.png"
-    status, _, err = _run(capsys, "render", astronaut, "--preset", preset_path, "-o", rendered)
+    status, _, err = _run(
+        capsys, "render", astronaut, "--preset", preset_path, "-q", "-o", rendered
+    )
     assert status == 0, err
     assert read_image(rendered).shape == read_image(astronaut).shape
 
@@ -580,10 +583,18 @@ def test_cli_warns_about_two_people_unless_forced(tmp_path, capsys):
     pytest.importorskip("dlib", reason="the landmarks extra (dlib) is absent")
     astronaut = data_dir() / "astronaut.png"
     out = tmp_path / "two.toml"
-    status, _, err = _run(capsys, "fit", HOPPER, astronaut, "--landmarks-only", "-o", out)
+    status, _, err = _run(capsys, "fit", HOPPER, astronaut, "--landmarks-only", "-q", "-o", out)
     assert status == 0
     assert err.count("\n") == 1 and "look like two different people" in err
     status, _, err = _run(
-        capsys, "fit", HOPPER, astronaut, "--landmarks-only", "--force", "-o", tmp_path / "f.toml"
+        capsys,
+        "fit",
+        HOPPER,
+        astronaut,
+        "--landmarks-only",
+        "--force",
+        "-q",
+        "-o",
+        tmp_path / "f.toml",
     )
     assert status == 0 and err == ""

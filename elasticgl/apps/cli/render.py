@@ -78,8 +78,6 @@ def run(args: argparse.Namespace) -> int:
 
     check_expression_options(args)
     scene_path: Path | None = args.controls
-    if args.image is not None and scene_path is None and args.preset is None:
-        raise nothing_to_apply(args.image)
     if scene_path is None and args.image is None and args.preset is None:
         scene_path = data_dir() / SAMPLE_SCENE
         args.controls = scene_path
@@ -104,7 +102,9 @@ def run(args: argparse.Namespace) -> int:
         check_not_input(overlay_path, *inputs)
         if overlay_path.resolve() == Path(args.output).resolve():
             raise UserError(f"{overlay_path}: --overlay-to and -o name the same file")
-    image = read_image(image_path)
+    image = read_image(image_path)  # a missing or broken photo is said first
+    if scene_path is None and args.preset is None:
+        raise nothing_to_apply(image_path)
     faces = None
     scene_controls = None
     if args.preset is not None or args.crop is not None:
