@@ -546,7 +546,7 @@ def test_a_huge_photo_is_searched_on_a_reduced_copy(monkeypatch):
             seen.append(rgb.shape)
             return detector.run(rgb, *args)
 
-    monkeypatch.setattr(lm, "_load_models", lambda: (Spy(), predictor))
+    monkeypatch.setattr(lm, "_load_models", lambda *hint: (Spy(), predictor))
     monkeypatch.setattr(lm, "DETECT_FULL_PIXELS", 200_000)
     monkeypatch.setattr(lm, "DETECT_PIXELS", 150_000)
     reduced = lm.detect_landmarks(image)
