@@ -26,6 +26,7 @@ _EXPORTS = {
     "find_folds": "elasticgl.core.folds",
     "DetailMode": "elasticgl.core.grid",
     "ConvergenceWarning": "elasticgl.errors",
+    "FoldWarning": "elasticgl.errors",
     "UserError": "elasticgl.errors",
     "DetailSpec": "elasticgl.face.detail",
     "FitResult": "elasticgl.face.fit",
@@ -53,6 +54,7 @@ __all__ = [
     "FieldStepMode",
     "FitResult",
     "FoldReport",
+    "FoldWarning",
     "LoopMode",
     "PlacedExpression",
     "Preset",
@@ -77,7 +79,7 @@ if TYPE_CHECKING:
     from elasticgl.core.controls import ControlVector
     from elasticgl.core.folds import FoldReport, find_folds
     from elasticgl.core.grid import DetailMode
-    from elasticgl.errors import ConvergenceWarning, UserError
+    from elasticgl.errors import ConvergenceWarning, FoldWarning, UserError
     from elasticgl.face.detail import DetailSpec
     from elasticgl.face.fit import FitResult, fit
     from elasticgl.face.landmarks import landmarks_for_image

@@ -41,6 +41,7 @@ import numpy as np
 from elasticgl.core.controls import ControlVector
 from elasticgl.errors import UserError
 from elasticgl.core.controls import FieldStep
+from elasticgl.core.folds import FoldReport, find_folds_scaled
 from elasticgl.face.presets import PlacedExpression, Preset, combine, load_preset
 from elasticgl.io.progress import ProgressBar
 from elasticgl.io.timeline import NEUTRAL, Timeline
@@ -177,6 +178,49 @@ def expression_at(
     gives exactly the frame :func:`frames` yields for those weights.
     """
     return combine(*_Union(placed).parts(weights))
+
+
+def key_folds(
+    timeline: Timeline,
+    placed: Mapping[str, PlacedExpression],
+    shape: tuple[int, int],
+    *,
+    step: float = 2.0,
+) -> list[tuple[float, str, FoldReport, tuple[ControlVector, ...]]]:
+    """The keys of ``timeline`` whose expression folds (docs/method.md 4.4), checked in bulk.
+
+    At a key's time the face shows that key's preset alone at the key's intensity, so its
+    vectors are the preset's scaled by one number: the keys of one preset (and sign) are
+    checked in one pass by :func:`elasticgl.core.folds.find_folds_scaled`, which samples
+    the Jacobian once. 1,600 keys of three presets cost three checks, not 1,600.
+
+    Returns
+    -------
+    list of (t, preset, report, controls) for each folding key, in time order.
+    """
+    groups: dict[tuple[str, bool], list[tuple[float, str, float]]] = {}
+    for key in timeline.keys:
+        weights = {k: w for k, w in timeline.weights(key.t).items() if w != 0.0}
+        if not weights:
+            continue
+        if len(weights) == 1:
+            ((name, w),) = weights.items()
+        else:  # not a key of one preset (never at a key's own time): alone
+            name, w = f"{key.t!r}", 1.0
+        groups.setdefault((name, w < 0), []).append((key.t, key.preset, abs(w)))
+    found = []
+    for (name, negative), members in groups.items():
+        if name in placed or name == NEUTRAL:
+            unit = expression_at(placed, {name: -1.0 if negative else 1.0}).controls
+        else:
+            unit = expression_at(placed, timeline.weights(members[0][0])).controls
+        if not unit:
+            continue
+        reports = find_folds_scaled(unit, shape, [m[2] for m in members], step=step)
+        for (t, preset, w), report in zip(members, reports, strict=True):
+            if report.folds:
+                found.append((t, preset, report, tuple(c.scaled(w) for c in unit)))
+    return sorted(found, key=lambda item: item[0])
 
 
 # --------------------------------------------------------------------------- rendering
@@ -338,6 +382,42 @@ def _generate(
             renderer.close()
 
 
+#: Frames :func:`sample_frames` renders for a GIF's clip palette by default.
+PALETTE_SAMPLES = 8
+
+
+def sample_frames(
+    image: np.ndarray,
+    timeline: Timeline,
+    *,
+    fps: float,
+    count: int = PALETTE_SAMPLES,
+    landmarks: np.ndarray | None = None,
+    presets: Mapping[str, PresetLike] | None = None,
+    renderer: Renderer | None = None,
+    detail: bool = True,
+    iterations: int | None = None,
+    field_step: FieldStep = "auto",
+    image_path: str | os.PathLike[str] | None = None,
+) -> list[np.ndarray]:
+    """``count`` frames of the clip, evenly spread over it (first and last included).
+
+    A first pass for what needs the whole clip before its first frame is written: the
+    one palette of a GIF (:func:`elasticgl.io.video.clip_palette`). Arguments as
+    :func:`frames`; the frames are rendered again when the clip is written.
+    """
+    _check_image(image)
+    times = timeline.frame_times(fps)
+    pick = np.unique(np.linspace(0, len(times) - 1, max(1, min(count, len(times)))).round())
+    placed = place_presets(
+        timeline.presets, landmarks, presets=presets, detail=detail, image_path=image_path
+    )
+    stream = _generate(
+        image, timeline, times[pick.astype(int)], placed, renderer, iterations, field_step
+    )
+    return list(stream)
+
+
 # --------------------------------------------------------------------------- writing
 
 
@@ -416,6 +496,8 @@ def render_animation(
     iterations: int | None = None,
     field_step: FieldStep = "auto",
     image_path: str | os.PathLike[str] | None = None,
+    quality: int | None = None,
+    dither: str | None = None,
 ) -> int:
     """Render ``timeline`` over ``image`` into the video file (or folder) ``output``.
 
@@ -434,6 +516,9 @@ def render_animation(
         mode is ``once``.
     lossless
         WebP: lossless (default) or lossy quality 90.
+    quality, dither
+        As :func:`elasticgl.io.video.open_video`. A GIF gets one palette for the clip,
+        from :data:`PALETTE_SAMPLES` frames rendered first (:func:`sample_frames`).
     progress
         None: a progress bar on stderr when it is a terminal; True / False force it.
 
@@ -461,11 +546,30 @@ def render_animation(
     if loop is None:
         loop = timeline.loop != "once"
     try:
-        writer = open_video(output, fps=fps, loop=loop, lossless=lossless)
+        writer = open_video(
+            output, fps=fps, loop=loop, lossless=lossless, quality=quality, dither=dither
+        )
     except BaseException:
         gen.close()
         raise
     with writer:
+        if writer.format == "gif":  # one palette for the clip, from a first pass
+            from elasticgl.io.video import clip_palette
+
+            samples = sample_frames(
+                image,
+                timeline,
+                fps=fps,
+                landmarks=landmarks,
+                presets=presets,
+                renderer=renderer,
+                detail=detail,
+                iterations=iterations,
+                field_step=field_step,
+                image_path=image_path,
+            )
+            colors = min(255, writer.colors)  # type: ignore[attr-defined]
+            writer.set_palette(clip_palette(samples, colors=colors))  # type: ignore[attr-defined]
         return write_frames(
             writer, gen, total=timeline.frame_count(fps), progress=progress, label=Path(output).name
         )

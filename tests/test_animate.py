@@ -365,7 +365,8 @@ def test_cli_writes_mp4(face_files, capsys):
     assert main([*args, "--duration", "0.5", "--fps", "10", "-o", str(out)]) == 0
     decoded = read_frames(out)
     assert len(decoded) == 5 and decoded[0].shape == (112, 96, 3)
-    assert capsys.readouterr().err == ""  # no bar when stderr is not a terminal
+    err = capsys.readouterr().err  # no bar when stderr is not a terminal: the wrote line only
+    assert err.startswith("wrote ") and err.count("\n") == 1
 
 
 def test_cli_sample_and_timeline_file(tmp_path):
@@ -517,3 +518,37 @@ def test_write_frames_stops_on_a_write_error_and_on_a_render_error():
     with pytest.raises(RuntimeError, match="render failed"):
         write_frames(writer, broken(), progress=False)
     assert writer.in_flight == 0 and writer.frames == [0]  # the write in flight finished
+
+
+# --------------------------------------------------------------------------- fold checks
+
+
+def test_key_folds_checks_each_preset_once_and_matches_per_key_checks(monkeypatch):
+    from elasticgl.animate import expression_at, key_folds, place_presets
+    from elasticgl.core.folds import find_folds
+
+    points = sample_landmarks("hopper")
+    placed = place_presets(("neutral", "happy", "sad"), points, detail=False)
+    rng = np.random.default_rng(3)
+    keys = [Key(0.0, "neutral")]
+    for i in range(1, 120):
+        keys.append(Key(i * 0.1, ("happy", "sad")[i % 2], float(rng.uniform(0.2, 3.5))))
+    timeline = Timeline(keys)
+    calls = []
+    real = animate.find_folds_scaled
+    monkeypatch.setattr(
+        animate, "find_folds_scaled", lambda *a, **k: calls.append(1) or real(*a, **k)
+    )
+    shape = (600, 512)
+    found = key_folds(timeline, placed, shape)
+    assert len(calls) == 2  # one batched check per preset, not 119
+    expected = []
+    for key in keys[1:]:
+        controls = expression_at(placed, timeline.weights(key.t)).controls
+        if find_folds(controls, shape, step=2.0).folds:
+            expected.append(key.t)
+    assert [t for t, *_ in found] == expected
+    assert 0 < len(expected) < 119  # some keys fold, not all
+    t, preset, report, controls = found[0]
+    assert preset == keys[round(t * 10)].preset and report.culprits
+    assert max(report.culprits) < len(controls)

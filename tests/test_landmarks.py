@@ -248,13 +248,13 @@ def _json_with(tmp_path: Path, index: int, value: object) -> Path:
 @pytest.mark.parametrize(
     ("value", "match"),
     [
-        (["a", 2], "landmark 7 has a non-numeric value 'a'"),
-        ([True, 2], "landmark 7 has a non-numeric value True"),
-        ([None, 2], "landmark 7 has a non-numeric value None"),
-        ([float("nan"), 2], "landmark 7 has a non-finite value nan"),
-        ([1.0, float("inf")], "landmark 7 has a non-finite value inf"),
-        ([1.0, 2.0, 3.0], "landmark 7 must be a pair"),
-        (5, "landmark 7 must be a pair"),
+        (["a", 2], "landmark 7 has a string, not a number"),
+        ([True, 2], "landmark 7 has a boolean, not a number"),
+        ([None, 2], "landmark 7 has a null, not a number"),
+        ([float("nan"), 2], "landmark 7 has a non-finite value"),
+        ([1.0, float("inf")], "landmark 7 has a non-finite value"),
+        ([1.0, 2.0, 3.0], "landmark 7 must be a pair [x, y], not a list of 3"),
+        (5, "landmark 7 must be a pair [x, y], not a number"),
     ],
 )
 def test_json_value_errors(tmp_path, value, match):
@@ -279,13 +279,23 @@ def test_text_errors(tmp_path):
     _user_error(lm.load_landmarks, _text_with(tmp_path, [*good, "1 2"]), match="found 69")
     bad = list(good)
     bad[10] = "1.0 abc"
-    _user_error(lm.load_landmarks, _text_with(tmp_path, bad), match="line 11 (landmark 10): 'abc'")
+    _user_error(
+        lm.load_landmarks,
+        _text_with(tmp_path, bad),
+        match="line 11 (landmark 10) is not two numbers",
+    )
     bad[10] = "1.0 nan"
     _user_error(lm.load_landmarks, _text_with(tmp_path, bad), match="landmark 10) has a non-finite")
     bad[10] = "-inf 2"
-    _user_error(lm.load_landmarks, _text_with(tmp_path, bad), match="non-finite value '-inf'")
+    _user_error(
+        lm.load_landmarks,
+        _text_with(tmp_path, bad),
+        match="line 11 (landmark 10) has a non-finite value",
+    )
     bad[10] = "1 2 3"
-    _user_error(lm.load_landmarks, _text_with(tmp_path, bad), match="landmark 10) has 3 values")
+    _user_error(
+        lm.load_landmarks, _text_with(tmp_path, bad), match="landmark 10) is not two numbers 'x y'"
+    )
     # Blank lines are skipped, so a line number and an index can differ.
     bad = ["", *good]
     bad[5] = "x 1"
@@ -500,3 +510,52 @@ def test_landmarks_command_errors(tmp_path, monkeypatch):
     same = tmp_path / "same.png"
     _user_error(lm.landmarks_command, image_path, same, overlay=same, match="must differ")
     assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_a_file_that_is_not_landmarks_is_named_never_shown(tmp_path):
+    # `landmarks = "/etc/passwd"` told its line count (and a field) in the error
+    secret = tmp_path / "passwd"
+    lines = [f"user{i}:x:{i}:{i}:secret word {i}:/home/u{i}:/bin/sh" for i in range(40)]
+    secret.write_text("\n".join(lines) + "\n")
+    message = _user_error(lm.load_landmarks, secret, match="line 1 (landmark 0) is not two")
+    assert "not a landmark file" in message
+    for leak in ("40", "secret", "user0", "/bin/sh"):
+        assert leak not in message.replace(str(tmp_path), "")
+    numbers = tmp_path / "numbers.txt"
+    numbers.write_text("\n".join(f"{i} secret" for i in range(40)))
+    message = _user_error(lm.load_landmarks, numbers, match="line 1 (landmark 0) is not two")
+    assert "secret" not in message.replace(str(tmp_path), "") and "40" not in message
+    data = tmp_path / "other.json"
+    data.write_text(json.dumps({"landmarks": [["token-123", 1]] * 68}))
+    message = _user_error(lm.load_landmarks, data, match="landmark 0 has a string")
+    assert "token-123" not in message
+
+
+def test_a_huge_photo_is_searched_on_a_reduced_copy(monkeypatch):
+    # 64 MP took 3.1 GB: the detector's pyramid grows with the photo. Above
+    # DETECT_FULL_PIXELS it sees a copy of DETECT_PIXELS, the predictor works at full size;
+    # scaled down here (the sample is 0.3 MP) so the test is quick.
+    _require_detector()
+    image = read_image(lm.bundled_faces()["hopper"][0])
+    full = lm.detect_landmarks(image)
+    detector, predictor = lm._load_models()
+    seen = []
+
+    class Spy:
+        def run(self, rgb, *args):
+            seen.append(rgb.shape)
+            return detector.run(rgb, *args)
+
+    monkeypatch.setattr(lm, "_load_models", lambda *hint: (Spy(), predictor))
+    monkeypatch.setattr(lm, "DETECT_FULL_PIXELS", 200_000)
+    monkeypatch.setattr(lm, "DETECT_PIXELS", 150_000)
+    reduced = lm.detect_landmarks(image)
+    (shape,) = seen
+    assert abs(shape[0] * shape[1] - 150_000) < 1_500 and shape[2] == 3
+    iod = np.linalg.norm(full[36:42].mean(0) - full[42:48].mean(0))
+    error = np.linalg.norm(reduced - full, axis=1) / iod
+    # measured 1.4 % mean, 3.9 % max of the IOD on the inner points (brows, eyes, nose,
+    # mouth); the jaw line moves more (2.6 % mean), as between any two detection scales
+    assert error[17:].mean() < 0.02 and error[17:].max() < 0.05
+    monkeypatch.setattr(lm, "DETECT_FULL_PIXELS", 10**9)
+    np.testing.assert_array_equal(lm.detect_landmarks(image), full)  # below: unchanged

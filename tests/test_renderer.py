@@ -484,6 +484,7 @@ def test_missing_egl_is_a_clear_runtime_error(monkeypatch):
 
 # its two vectors fold (find_folds: min det -0.18), so some pixels rightly do not converge
 @pytest.mark.filterwarnings("ignore::elasticgl.errors.ConvergenceWarning")
+@pytest.mark.filterwarnings("ignore::elasticgl.errors.FoldWarning")  # a fold, on purpose
 def test_field_grid_fits_the_texture_limit(gl, monkeypatch):
     import elasticgl.gpu.passes.warp as warp_module
 

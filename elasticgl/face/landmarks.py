@@ -94,7 +94,17 @@ PREDICTOR_FILE = "shape_predictor_68_face_landmarks.dat"
 #: The ``source`` field written into detected landmark files.
 DLIB_SOURCE = "dlib shape_predictor_68_face_landmarks"
 
-_INSTALL_HINT = "pip install 'elasticgl[landmarks]', or give the points with --landmarks FILE"
+#: The flag that gives a face's landmarks by hand, named in detection errors (commands and
+#: photos with another flag pass theirs: ``--landmarks-neutral FILE``, ``--detail-landmarks FILE``).
+LANDMARKS_HINT = "--landmarks FILE"
+
+#: ``face=ALL_FACES`` (``--face all``): every detected face.
+ALL_FACES = "all"
+
+
+def _install_hint(hint: str) -> str:
+    return f"pip install 'elasticgl[landmarks]', or give the points with {hint}"
+
 
 #: Loaded dlib detector and predictor, keyed by the predictor's path.
 _MODEL_CACHE: dict[str, tuple[Any, Any]] = {}
@@ -138,7 +148,13 @@ def _check_count(path: Path, count: int) -> None:
         )
 
 
+#: what a landmark file holds, for the message about a file that is not one
+_EXPECTED = f"expected JSON {{\"landmarks\": [[x, y], ...]}} or {N_LANDMARKS} lines of 'x y'"
+
+
 def _parse_json(path: Path, text: str) -> np.ndarray:
+    # Messages name the file, the place and the kind of problem, never the file's content:
+    # a path to some other file (a preset's `landmarks = "/etc/passwd"`) reveals nothing.
     check_nesting(path, text, what="landmark file")
     try:
         data = json.loads(text)
@@ -147,10 +163,7 @@ def _parse_json(path: Path, text: str) -> np.ndarray:
             f"{path}: invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}"
         ) from None
     if not isinstance(data, dict) or "landmarks" not in data:
-        raise UserError(
-            f'{path}: no "landmarks" key; expected {{"landmarks": [[x, y], ...]}} '
-            f"with {N_LANDMARKS} points"
-        )
+        raise UserError(f'{path}: no "landmarks" key; not a landmark file ({_EXPECTED})')
     items = data["landmarks"]
     if not isinstance(items, list):
         raise UserError(
@@ -160,15 +173,23 @@ def _parse_json(path: Path, text: str) -> np.ndarray:
     out = np.empty((N_LANDMARKS, 2), dtype=np.float64)
     for i, item in enumerate(items):
         if not isinstance(item, list) or len(item) != 2:
-            raise UserError(f"{path}: landmark {i} must be a pair [x, y], not {item!r}")
+            raise UserError(f"{path}: landmark {i} must be a pair [x, y], not a {_kind(item)}")
         for k, value in enumerate(item):
             # bool is an int subclass; true/false are not coordinates.
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise UserError(f"{path}: landmark {i} has a non-numeric value {value!r}")
+                raise UserError(f"{path}: landmark {i} has a {_kind(value)}, not a number")
             if not math.isfinite(value):
-                raise UserError(f"{path}: landmark {i} has a non-finite value {value!r}")
+                raise UserError(f"{path}: landmark {i} has a non-finite value")
             out[i, k] = float(value)
     return out
+
+
+def _kind(value: object) -> str:
+    """What a JSON value is, in words, without its content."""
+    if isinstance(value, list):
+        return f"list of {len(value)}"
+    names = {bool: "boolean", int: "number", float: "number", str: "string", dict: "table"}
+    return names.get(type(value), "null" if value is None else type(value).__name__)
 
 
 def _parse_text(path: Path, text: str) -> np.ndarray:
@@ -178,29 +199,24 @@ def _parse_text(path: Path, text: str) -> np.ndarray:
         if fields:
             rows.append((lineno, fields))
     if not rows:
-        raise UserError(
-            f'{path}: empty landmark file; expected JSON {{"landmarks": [[x, y], ...]}} '
-            f"or {N_LANDMARKS} lines of 'x y'"
-        )
-    _check_count(path, len(rows))
-    out = np.empty((N_LANDMARKS, 2), dtype=np.float64)
+        raise UserError(f"{path}: empty landmark file; {_EXPECTED}")
+    out = np.empty((len(rows), 2), dtype=np.float64)
     for i, (lineno, fields) in enumerate(rows):
-        if len(fields) != 2:
-            raise UserError(
-                f"{path}: line {lineno} (landmark {i}) has {len(fields)} values, expected 'x y'"
-            )
-        for k, field in enumerate(fields):
+        values = []
+        for field in fields if len(fields) == 2 else ():
             try:
-                value = float(field)
+                values.append(float(field))
             except ValueError:
-                raise UserError(
-                    f"{path}: line {lineno} (landmark {i}): {field!r} is not a number"
-                ) from None
-            if not math.isfinite(value):
-                raise UserError(
-                    f"{path}: line {lineno} (landmark {i}) has a non-finite value {field!r}"
-                )
-            out[i, k] = value
+                break
+        if len(values) != 2:  # the first line that is not 'x y': what the file is not
+            raise UserError(
+                f"{path}: line {lineno} (landmark {i}) is not two numbers 'x y'; "
+                f"not a landmark file ({_EXPECTED})"
+            )
+        if not all(math.isfinite(v) for v in values):
+            raise UserError(f"{path}: line {lineno} (landmark {i}) has a non-finite value")
+        out[i] = values
+    _check_count(path, len(rows))
     return out
 
 
@@ -300,17 +316,17 @@ def detector_available() -> bool:
     return importlib.util.find_spec("dlib") is not None and predictor_path() is not None
 
 
-def _load_models() -> tuple[Any, Any]:
+def _load_models(hint: str = LANDMARKS_HINT) -> tuple[Any, Any]:
     """The (cached) dlib frontal face detector and 68-point shape predictor."""
     try:
         import dlib
     except ImportError:
-        raise UserError(f"landmark detection needs dlib: {_INSTALL_HINT}") from None
+        raise UserError(f"landmark detection needs dlib: {_install_hint(hint)}") from None
     model = predictor_path()
     if model is None:
         raise UserError(
             f"landmark detection needs the face_recognition_models 68-point model "
-            f"({PREDICTOR_FILE}): {_INSTALL_HINT}"
+            f"({PREDICTOR_FILE}): {_install_hint(hint)}"
         )
     key = str(model)
     cached = _MODEL_CACHE.get(key)
@@ -323,16 +339,108 @@ def _load_models() -> tuple[Any, Any]:
     return cached
 
 
-def detect_landmarks(image: np.ndarray, *, face: int = 0) -> np.ndarray:
+#: Photos up to this many pixels are searched for faces at full size (the sample and most
+#: camera photos); larger ones on a reduced copy of DETECT_PIXELS (bench/landmarks_memory.py).
+DETECT_FULL_PIXELS = 16_000_000
+#: The size of that reduced copy, in pixels: a face a tenth of the photo's width is still
+#: 200 px wide there, well above the detector's 40-px minimum.
+DETECT_PIXELS = 4_000_000
+
+
+def _check_detector_image(image: np.ndarray) -> np.ndarray:
+    array = np.asarray(image)
+    if array.dtype != np.uint8 or array.ndim != 3 or array.shape[2] not in (3, 4):
+        raise ValueError(f"image must be uint8 (H, W, 3|4), not {array.dtype} {array.shape}")
+    return np.ascontiguousarray(array[:, :, :3])
+
+
+def _search_copy(rgb: np.ndarray) -> np.ndarray:
+    """The image the face detector searches: ``rgb`` itself, or for a photo of more than
+    :data:`DETECT_FULL_PIXELS` a copy reduced to :data:`DETECT_PIXELS` (the detector's
+    pyramid, one upsampling, is 4x the pixels: memory would grow with the photo)."""
+    height, width = rgb.shape[:2]
+    if height * width <= DETECT_FULL_PIXELS:
+        return rgb
+    from PIL import Image
+
+    factor = math.sqrt(DETECT_PIXELS / (height * width))
+    size = (max(1, round(width * factor)), max(1, round(height * factor)))
+    return np.asarray(Image.fromarray(rgb).resize(size, Image.Resampling.BOX))
+
+
+def _find_faces(rgb: np.ndarray, hint: str) -> tuple[Any, list[Any]]:
+    """(predictor, face boxes largest first); UserError when there is none."""
+    detector, predictor = _load_models(hint)
+    rects, scores, _kinds = detector.run(rgb, 1, 0)
+    if len(rects) == 0:
+        raise UserError(f"no face found in the image; give the 68 points with {hint}")
+    # Largest box first (the subject of a portrait, the nearest face of a group); the
+    # detector's score breaks ties.
+    order = sorted(
+        range(len(rects)), key=lambda k: (-rects[k].width() * rects[k].height(), -scores[k])
+    )
+    return predictor, [rects[k] for k in order]
+
+
+def _predict(predictor: Any, rgb: np.ndarray, searched: np.ndarray, rect: Any) -> np.ndarray:
+    """The 68 points of the face in box ``rect`` of ``searched`` (``rgb`` or its reduced
+    copy), placed by the shape predictor at ``rgb``'s full size."""
+    offset = (0, 0)
+    if searched is rgb:
+        shape = predictor(rgb, rect)
+    else:
+        import dlib
+
+        # the face box at full size, and a crop of the photo around it (one box each side)
+        height, width = rgb.shape[:2]
+        sx, sy = width / searched.shape[1], height / searched.shape[0]
+        left, top = rect.left() * sx, rect.top() * sy
+        right, bottom = (rect.right() + 1) * sx - 1, (rect.bottom() + 1) * sy - 1
+        pad_x, pad_y = right - left, bottom - top
+        x0, y0 = max(0, int(left - pad_x)), max(0, int(top - pad_y))
+        x1, y1 = min(width, int(right + pad_x) + 1), min(height, int(bottom + pad_y) + 1)
+        crop = np.ascontiguousarray(rgb[y0:y1, x0:x1])
+        box = dlib.rectangle(
+            round(left) - x0, round(top) - y0, round(right) - x0, round(bottom) - y0
+        )
+        shape = predictor(crop, box)
+        offset = (x0, y0)
+    if shape.num_parts != N_LANDMARKS:
+        raise UserError(f"the landmark model gave {shape.num_parts} points, not {N_LANDMARKS}")
+    pts = np.array([[shape.part(i).x, shape.part(i).y] for i in range(N_LANDMARKS)], float)
+    return pts + np.array(offset, float) + 0.5
+
+
+def faces_note(count: int, face: int) -> str:
+    """The one-line note when several faces were found: which one is used, how to pick."""
+    which = f"face {face}" + (" (largest)" if face == 0 else "")
+    return (
+        f"found {count} faces, using {which}; --face K picks another "
+        f"(0 to {count - 1}, largest first) and --face all renders every one"
+    )
+
+
+def detect_landmarks(
+    image: np.ndarray,
+    *,
+    face: int = 0,
+    hint: str = LANDMARKS_HINT,
+    notes: list[str] | None = None,
+) -> np.ndarray:
     """Detect the 68 landmarks of a face with dlib.
 
-    Faces are found with dlib's frontal face detector (one upsampling), sorted by
-    detection score, highest first; ``face`` picks one (0: the best).
+    Faces are found with dlib's frontal face detector (one upsampling) and ordered by the
+    size of their box, largest first (ties: by detection score); ``face`` picks one
+    (0: the largest). A photo of more than :data:`DETECT_FULL_PIXELS` is searched on a
+    copy reduced to :data:`DETECT_PIXELS`, so memory does not grow with the photo's size;
+    the shape predictor then places the points at full size, on a crop around the face.
 
     Parameters
     ----------
     image : uint8 (H, W, 3) or (H, W, 4) array (alpha is ignored)
-    face : index of the face, in descending score order
+    face : index of the face, largest first
+    hint : the option that gives the points by hand, named in the errors
+    notes : if given, :func:`faces_note` is appended to it when several faces are found
 
     Returns
     -------
@@ -344,25 +452,30 @@ def detect_landmarks(image: np.ndarray, *, face: int = 0) -> np.ndarray:
     UserError
         dlib or its model is not installed, no face was found, ``face`` is out of range.
     """
-    array = np.asarray(image)
-    if array.dtype != np.uint8 or array.ndim != 3 or array.shape[2] not in (3, 4):
-        raise ValueError(f"image must be uint8 (H, W, 3|4), not {array.dtype} {array.shape}")
+    rgb = _check_detector_image(image)
     if face < 0:
-        raise UserError(f"--face {face}: must be 0 (the best face) or more")
-    detector, predictor = _load_models()
-    rgb = np.ascontiguousarray(array[:, :, :3])
-    rects, scores, _kinds = detector.run(rgb, 1, 0)
-    if len(rects) == 0:
-        raise UserError("no face found in the image; give the 68 points with --landmarks FILE")
-    order = sorted(range(len(rects)), key=lambda k: -scores[k])
+        raise UserError(f"--face {face}: must be 0 (the largest face) or more")
+    searched = _search_copy(rgb)
+    predictor, rects = _find_faces(searched, hint)
     if face >= len(rects):
         found = f"{len(rects)} face" + ("" if len(rects) == 1 else "s")
         raise UserError(f"--face {face}: only {found} found (use 0 to {len(rects) - 1})")
-    shape = predictor(rgb, rects[order[face]])
-    if shape.num_parts != N_LANDMARKS:
-        raise UserError(f"the landmark model gave {shape.num_parts} points, not {N_LANDMARKS}")
-    pts = np.array([[shape.part(i).x, shape.part(i).y] for i in range(N_LANDMARKS)], float)
-    return pts + 0.5
+    if notes is not None and len(rects) > 1:
+        notes.append(faces_note(len(rects), face))
+    return _predict(predictor, rgb, searched, rects[face])
+
+
+def detect_faces(image: np.ndarray, *, hint: str = LANDMARKS_HINT) -> list[np.ndarray]:
+    """The 68 landmarks of every face dlib finds, largest face first (as `detect_landmarks`).
+
+    Returns
+    -------
+    list of (68, 2) float64 arrays, pixels; never empty (no face is a UserError).
+    """
+    rgb = _check_detector_image(image)
+    searched = _search_copy(rgb)
+    predictor, rects = _find_faces(searched, hint)
+    return [_predict(predictor, rgb, searched, rect) for rect in rects]
 
 
 # --------------------------------------------------------------------------- bundled faces
@@ -482,6 +595,8 @@ def _landmarks_and_source(
     *,
     landmarks: str | os.PathLike[str] | None,
     face: int,
+    hint: str = LANDMARKS_HINT,
+    notes: list[str] | None = None,
 ) -> tuple[np.ndarray, str]:
     height, width = np.asarray(image).shape[:2]
     if landmarks is not None:
@@ -493,7 +608,9 @@ def _landmarks_and_source(
         bundled = _bundled_landmark_file(image_path)
         if bundled is not None:
             return load_landmarks(bundled), f"bundled {bundled.name}"
-    return detect_landmarks(image, face=face), DLIB_SOURCE
+    if notes is None and hint == LANDMARKS_HINT:
+        return detect_landmarks(image, face=face), DLIB_SOURCE
+    return detect_landmarks(image, face=face, hint=hint, notes=notes), DLIB_SOURCE
 
 
 def landmarks_for_image(
@@ -502,20 +619,49 @@ def landmarks_for_image(
     *,
     landmarks: str | os.PathLike[str] | None = None,
     face: int = 0,
+    hint: str = LANDMARKS_HINT,
+    notes: list[str] | None = None,
 ) -> np.ndarray:
     """The 68 landmarks for ``image``, from the best source available.
 
     1. ``landmarks`` (a JSON or CK+ file) when given; its points must lie within the
        image, give or take 25% of its size.
     2. The bundled landmark file, when ``image_path`` is one of the bundled faces.
-    3. `detect_landmarks` (needs the ``elasticgl[landmarks]`` extra), face ``face``.
+    3. `detect_landmarks` (needs the ``elasticgl[landmarks]`` extra), face ``face`` (0:
+       the largest); ``hint`` names the option that gives the points by hand in its
+       errors, and ``notes`` (a list) gets :func:`faces_note` when several faces are found.
 
     Returns
     -------
     (68, 2) float64 array, pixels.
     """
-    pts, _source = _landmarks_and_source(image_path, image, landmarks=landmarks, face=face)
+    pts, _source = _landmarks_and_source(
+        image_path, image, landmarks=landmarks, face=face, hint=hint, notes=notes
+    )
     return pts
+
+
+def faces_for_image(
+    image_path: str | os.PathLike[str] | None,
+    image: np.ndarray,
+    *,
+    landmarks: str | os.PathLike[str] | None = None,
+    hint: str = LANDMARKS_HINT,
+) -> list[np.ndarray]:
+    """Every face's 68 landmarks for ``image`` (``--face all``), largest first.
+
+    A ``landmarks`` file or a bundled face's file gives its one face; otherwise every face
+    that `detect_faces` finds.
+
+    Returns
+    -------
+    list of (68, 2) float64 arrays, pixels.
+    """
+    if landmarks is not None or (
+        image_path is not None and _bundled_landmark_file(image_path) is not None
+    ):
+        return [landmarks_for_image(image_path, image, landmarks=landmarks, hint=hint)]
+    return detect_faces(image, hint=hint)
 
 
 def landmarks_command(
@@ -525,11 +671,13 @@ def landmarks_command(
     overlay: str | os.PathLike[str] | None = None,
     face: int = 0,
     landmarks: str | os.PathLike[str] | None = None,
+    notes: list[str] | None = None,
 ) -> None:
     """``elasticgl landmarks IMAGE -o POINTS.json [--overlay OUT.png]``.
 
     Reads ``image_path``, gets its landmarks (`landmarks_for_image`), writes them as JSON
     to ``output`` and, with ``overlay``, a PNG/JPEG of the image with the points drawn.
+    ``notes`` (a list) gets the `faces_note` when several faces are found.
     """
     image_path = Path(image_path)
     check_not_input(output, image_path, landmarks)
@@ -546,7 +694,9 @@ def landmarks_command(
             raise UserError(f"{overlay}: the overlay and the points file must differ")
     check_output(output, allowed=(".json",))  # every output is checked before the first write
     image = read_image(image_path)
-    pts, source = _landmarks_and_source(image_path, image, landmarks=landmarks, face=face)
+    pts, source = _landmarks_and_source(
+        image_path, image, landmarks=landmarks, face=face, notes=notes
+    )
     save_landmarks(output, pts, image=image_path.name, source=source)
     if overlay is not None:
         write_image(overlay, draw_landmarks(image, pts))

@@ -338,8 +338,10 @@ class Pipeline:
     def unconverged(self) -> tuple[int, int]:
         """``(pixels, iterations)`` of the last :meth:`render`: how many pixels' inverse
         solve stopped short of its tolerance (docs/method.md 4.2), and the Newton steps it
-        had; ``(0, 0)`` when that render did not warp. Waits for the render."""
-        if self._last_iterations is None:
+        had; ``(0, 0)`` when that render did not warp or took no steps (``iterations=0``
+        asks for the first-order map ``x - d(x)``, which claims no tolerance). Waits for
+        the render."""
+        if not self._last_iterations:
             return (0, 0)
         return (self.warp_pass.unconverged(), self._last_iterations)
 

@@ -89,7 +89,7 @@ class InputSpec:
 
     path: Path
     landmarks: Path | None = None
-    face: int = 0
+    face: int | str = 0  # an index (0: the largest face) or "all"
 
 
 @dataclass(frozen=True)
@@ -348,14 +348,14 @@ def _read_input_csv(path: Path) -> list[InputSpec]:
         if not (row.get("path") or "").strip():
             raise UserError(f"{path}: line {lineno}: empty path")
         landmarks = (row.get("landmarks") or "").strip()
-        face_text = (row.get("face") or "").strip() or "0"
-        if not face_text.isdigit():
-            raise UserError(f"{path}: line {lineno}: face must be a whole number >= 0")
+        face_text = (row.get("face") or "").strip().lower() or "0"
+        if not face_text.isdigit() and face_text != "all":
+            raise UserError(f"{path}: line {lineno}: face must be a whole number >= 0 or all")
         out.append(
             InputSpec(
                 path.parent / row["path"].strip(),
                 path.parent / landmarks if landmarks else None,
-                int(face_text),
+                face_text if face_text == "all" else int(face_text),
             )
         )
     return out
@@ -500,7 +500,9 @@ def load_job(
         check_keys(table, JOB_KEYS, where=str(path))
         base = path.parent
         for key in ("output", "controls", "detail", "detail_landmarks", "landmarks"):
-            if isinstance(table.get(key), str):
+            if key in table:
+                if not isinstance(table[key], str) or not table[key]:
+                    raise UserError(f"{path}: {key} must be a path, got {table[key]!r:.60}")
                 table[key] = base / table[key]
         if isinstance(table.get("presets"), str):
             table["presets"] = [table["presets"]]
@@ -527,7 +529,12 @@ def load_job(
         raise UserError(f"{where}: no output folder (-o OUTDIR or output = ...)")
     expanded = expand_inputs(entries, base=base_for_inputs)
     landmarks = table.get("landmarks")
-    face = _int(table.get("face", 0), "face", where, minimum=0)
+    face_value = table.get("face", 0)
+    face: int | str = (
+        "all"
+        if isinstance(face_value, str) and face_value.strip().lower() == "all"
+        else _int(face_value, "face", where, minimum=0)
+    )
     if landmarks is not None:
         if len(expanded) > 1:
             raise UserError("--landmarks gives one face's points; with several images leave it out")
@@ -565,9 +572,9 @@ def load_job(
         detail=_path(table.get("detail")),
         detail_landmarks=_path(table.get("detail_landmarks")),
         no_detail=_bool(table.get("no_detail", False), "no_detail", where),
-        detail_strength=table.get("detail_strength"),
-        iterations=table.get("iterations"),
-        field_step=table.get("field_step", "auto"),
+        detail_strength=_detail_strength(table.get("detail_strength"), where),
+        iterations=_iterations(table.get("iterations"), where),
+        field_step=_field_step(table.get("field_step", "auto"), where),
     )
     _check(spec, where)
     return spec
@@ -593,6 +600,52 @@ def _check(spec: JobSpec, where: str) -> None:
         raise UserError("--flo needs --export-field")
     if spec.address is not None and spec.engine != "ray":
         raise UserError("--address needs --engine ray")
+
+
+def _iterations(value: Any, where: str) -> int | None:
+    from elasticgl.core.controls import MAX_NEWTON_STEPS
+
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_NEWTON_STEPS:
+        raise UserError(
+            f"{where}: iterations must be a whole number 0-{MAX_NEWTON_STEPS}, got {value!r:.40}"
+        )
+    return value
+
+
+def _field_step(value: Any, where: str) -> float | str:
+    from elasticgl.core.controls import FIELD_STEP_MIN
+
+    if value in ("auto", "exact"):
+        return str(value)
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not (math.isfinite(value) and value >= FIELD_STEP_MIN)
+    ):
+        raise UserError(
+            f"{where}: field_step must be 'auto', 'exact' or a number of pixels >= "
+            f"{FIELD_STEP_MIN:g}, got {value!r:.40}"
+        )
+    return float(value)
+
+
+def _detail_strength(value: Any, where: str) -> float | None:
+    from elasticgl.face.detail import MAX_DETAIL_STRENGTH
+
+    if value is None:
+        return None
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not 0 <= value <= MAX_DETAIL_STRENGTH
+    ):
+        raise UserError(
+            f"{where}: detail_strength must be a number in [0, {MAX_DETAIL_STRENGTH:g}], "
+            f"got {value!r:.40}"
+        )
+    return float(value)
 
 
 def _path(value: Any) -> Path | None:
