@@ -531,9 +531,8 @@ def render_animation(
     untouched. Everything (presets, landmarks, fps, the output path, PyAV for ``.mp4``) is
     checked before the first frame is rendered.
     """
-    gen = frames(
-        image,
-        timeline,
+    # what the frames are made of: the clip, and for a GIF its palette's sampled pass
+    source: dict[str, Any] = dict(
         fps=fps,
         landmarks=landmarks,
         presets=presets,
@@ -543,6 +542,7 @@ def render_animation(
         field_step=field_step,
         image_path=image_path,
     )
+    gen = frames(image, timeline, **source)
     if loop is None:
         loop = timeline.loop != "once"
     try:
@@ -556,18 +556,7 @@ def render_animation(
         if writer.format == "gif":  # one palette for the clip, from a first pass
             from elasticgl.io.video import clip_palette
 
-            samples = sample_frames(
-                image,
-                timeline,
-                fps=fps,
-                landmarks=landmarks,
-                presets=presets,
-                renderer=renderer,
-                detail=detail,
-                iterations=iterations,
-                field_step=field_step,
-                image_path=image_path,
-            )
+            samples = sample_frames(image, timeline, **source)
             colors = min(255, writer.colors)  # type: ignore[attr-defined]
             writer.set_palette(clip_palette(samples, colors=colors))  # type: ignore[attr-defined]
         return write_frames(
