@@ -25,7 +25,7 @@ from elasticgl.gpu.passes import CopyPass
 
 sys.path.insert(0, str(Path(__file__).parent))
 import timing
-from warp import PORTRAIT, interleaved_ms, portrait_table, scene, synthetic_table
+from warp import PORTRAIT, frame_steps, interleaved_ms, portrait_table, scene, synthetic_table
 
 
 def detail_row(renderer, repeats: int, rng: np.random.Generator) -> None:
@@ -43,21 +43,8 @@ def detail_row(renderer, repeats: int, rng: np.random.Generator) -> None:
     pipe.set_detail(source, mask.astype(np.float64), levels=3)
     copy = CopyPass(ctx)
 
-    def warp() -> None:
-        pipe.warp_pass._grid_controls = None
-        pipe.render(detail=False)
-        ctx.finish()
-
-    def both() -> None:
-        pipe.warp_pass._grid_controls = None
-        pipe.render(detail=True)
-        ctx.finish()
-
-    def copy_frame() -> None:
-        copy.render(pipe.source, pipe.output_fbo)
-        ctx.finish()
-
-    med = interleaved_ms({"copy": copy_frame, "warp": warp, "warp+detail": both}, repeats)
+    steps = frame_steps(pipe, copy)
+    med = interleaved_ms({name: steps[name] for name in ("copy", "warp", "warp+detail")}, repeats)
     print(f"3840x2160, 128 vectors, 3-level detail (median ms; clock {timing.CLOCK.__name__}):")
     for name, ms in med.items():
         print(f"{name:>12} {ms:8.2f} {ms / med['copy']:6.2f}x copy")

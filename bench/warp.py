@@ -47,6 +47,34 @@ from timing import median_ms
 PORTRAIT = Path(__file__).resolve().parents[2] / "shared" / "faces" / "obama3_neutral.jpg"
 
 
+def frame_steps(pipe, copy) -> dict[str, Callable[[], None]]:  # type: ignore[no-untyped-def]
+    """The timed frames of one pipeline, each waited for: the copy floor, the warp, the warp
+    plus detail and the detail alone. The warp re-evaluates its field every frame (as when
+    the vectors move: the worst case)."""
+    ctx = pipe.ctx
+
+    def run(**options: object) -> Callable[[], None]:
+        def step() -> None:
+            if options.get("warp", True):
+                pipe.warp_pass._grid_controls = None
+            pipe.render(**options)
+            ctx.finish()
+
+        return step
+
+    def copy_frame() -> None:
+        copy.render(pipe.source, pipe.output_fbo)
+        ctx.finish()
+
+    return {
+        "copy": copy_frame,
+        "warp": run(detail=False),
+        "warp+detail": run(detail=True),
+        "detail": run(warp=False, detail=True),
+        "exact": run(field_step="exact", detail=False),
+    }
+
+
 def interleaved_ms(fns: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
     """Median ms of each function, run in turn ``repeats`` times after two warm-ups."""
     for fn in fns.values():
@@ -118,21 +146,12 @@ def synthetic_table(renderer, sizes, counts, repeats, rng, with_baseline=True) -
             pipe.set_controls(controls)
             step = resolve_field_step("auto", controls)
 
-            def render(field_step: object = "auto") -> None:
-                # a new field each frame, as when the vectors move (worst case)
-                pipe.warp_pass._grid_controls = None
-                pipe.render(field_step=field_step)  # type: ignore[arg-type]
-                ctx.finish()
-
-            def copy_frame() -> None:
-                copy.render(pipe.source, pipe.output_fbo)
-                ctx.finish()
-
-            med = interleaved_ms({"render": render, "copy": copy_frame}, repeats)
+            steps = frame_steps(pipe, copy)
+            med = interleaved_ms({"render": steps["warp"], "copy": steps["copy"]}, repeats)
             t_render, t_copy = med["render"], med["copy"]
             share = moving_share(pipe)
             t_read = median_ms(pipe.read, repeats)
-            t_exact = median_ms(lambda: render("exact"), max(3, repeats // 3))
+            t_exact = median_ms(steps["exact"], max(3, repeats // 3))
             base = "-"
             speedup = "-"
             if with_baseline:
@@ -176,24 +195,7 @@ def portrait_table(renderer, photo: Path, repeats: int, detail_levels: int | Non
     pipe.render_frame(image, placed.controls, detail=detail)
     ctx.finish()
 
-    def warp() -> None:
-        pipe.warp_pass._grid_controls = None
-        pipe.render(detail=False)
-        ctx.finish()
-
-    def both() -> None:
-        pipe.warp_pass._grid_controls = None
-        pipe.render(detail=True)
-        ctx.finish()
-
-    def detail_only() -> None:
-        pipe.render(warp=False, detail=True)
-        ctx.finish()
-
-    def copy_frame() -> None:
-        copy.render(pipe.source, pipe.output_fbo)
-        ctx.finish()
-
+    steps = frame_steps(pipe, copy)
     other = image.copy()
     other[-1, -1] ^= 1  # a changed image: set_image uploads it (change test included)
     pair = [image, other]
@@ -205,10 +207,10 @@ def portrait_table(renderer, photo: Path, repeats: int, detail_levels: int | Non
 
     med = interleaved_ms(
         {
-            "copy": copy_frame,
-            "warp": warp,
-            "warp+detail": both,
-            "detail": detail_only,
+            "copy": steps["copy"],
+            "warp": steps["warp"],
+            "warp+detail": steps["warp+detail"],
+            "detail": steps["detail"],
             "upload": upload,
             "readback": pipe.read,
         },
