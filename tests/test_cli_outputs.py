@@ -42,36 +42,11 @@ def test_an_output_that_is_a_folder_is_refused_before_any_work(work, capsys):
     )
     _fails(capsys, ["landmarks", face, "-o", str(work / "folder.png")], "is a folder")
     (work / "p.toml").mkdir()
+    fit = ["fit", face, face, "--landmarks-neutral", points, "--landmarks-expressive", points]
+    _fails(capsys, [*fit, "-o", str(work / "p.toml")], "p.toml: is a folder")
     _fails(
         capsys,
-        [
-            "fit",
-            face,
-            face,
-            "--landmarks-neutral",
-            points,
-            "--landmarks-expressive",
-            points,
-            "-o",
-            str(work / "p.toml"),
-        ],
-        "p.toml: is a folder",
-    )
-    _fails(
-        capsys,
-        [
-            "fit",
-            face,
-            face,
-            "--landmarks-neutral",
-            points,
-            "--landmarks-expressive",
-            points,
-            "-o",
-            str(work / "q.toml"),
-            "--report",
-            str(work / "folder.png"),
-        ],
+        [*fit, "-o", str(work / "q.toml"), "--report", str(work / "folder.png")],
         "folder.png: is a folder",
     )
     assert sorted(p.name for p in work.iterdir()) == [
