@@ -39,7 +39,12 @@ from PIL import Image, ImageDraw, ImageFont
 from elasticgl import Renderer, find_folds
 from elasticgl.face.detail import detail_change, rasterize_mask
 from elasticgl.face.frame import canonical_to_image
-from elasticgl.face.landmarks import bundled_faces, detect_landmarks, load_landmarks
+from elasticgl.face.landmarks import (
+    bundled_faces,
+    detect_landmarks,
+    detect_landmarks_mirrored,
+    load_landmarks,
+)
 from elasticgl.face.measures import check_expression
 from elasticgl.face.presets import bundled_preset_names, load_preset
 from elasticgl.io.images import read_image, write_image
@@ -170,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
         for face in names:
             image_path, points = all_faces[face]
             image = read_image(image_path)
-            neutral_pts = detect_landmarks(image)  # the check measures both with dlib
+            neutral_pts = detect_landmarks_mirrored(image)  # as `elasticgl check` measures
             crops, zoomed = [], []
             for name in presets:
                 preset = load_preset(name)
@@ -182,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
                     blotch, fine = blotch_figure(result, plain, points, placed.detail.regions)
                 try:
                     report = check_expression(
-                        neutral_pts, detect_landmarks(result), preset.check, preset=name
+                        neutral_pts, detect_landmarks_mirrored(result), preset.check, preset=name
                     )
                     verdict = "pass" if report.passed else "FAIL"
                     changes = key_changes(report)

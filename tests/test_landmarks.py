@@ -448,6 +448,23 @@ def test_detector_on_hopper(hopper_image):
     assert all(lm._MODEL_CACHE[k] is v for k, v in cached.items())  # models reused
 
 
+def test_mirrored_detection_is_the_mean_of_the_image_and_its_mirror(hopper_image):
+    _require_detector()
+    direct = lm.detect_landmarks(hopper_image)
+    width = hopper_image.shape[1]
+    flipped = np.ascontiguousarray(hopper_image[:, ::-1])
+    mirror = lm.mirror_landmarks(lm.detect_landmarks(flipped), width)
+    got = lm.detect_landmarks_mirrored(hopper_image)
+    assert np.array_equal(got, (direct + mirror) / 2)
+    assert not np.array_equal(got, direct)  # the mirror's points count
+    # symmetric: the mirror image gives the mirrored points (twins swapped)
+    again = lm.mirror_landmarks(lm.detect_landmarks_mirrored(flipped), width)
+    assert np.allclose(again, got, atol=1e-9)
+    iod = np.linalg.norm(direct[36:42].mean(0) - direct[42:48].mean(0))
+    assert np.abs(got - direct).max() < 0.06 * iod  # the same face, points a few px apart
+    _user_error(lm.detect_landmarks_mirrored, hopper_image, face=1, match="--face 1: only 1")
+
+
 def test_detector_face_out_of_range(hopper_image):
     _require_detector()
     _user_error(lm.detect_landmarks, hopper_image, face=1, match="--face 1: only 1 face found")

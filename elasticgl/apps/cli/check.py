@@ -72,9 +72,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 def _points(
     image_path: Path, landmarks: Path | None, image: np.ndarray | None = None
 ) -> np.ndarray:
-    """Landmarks from a file, else detected on the image (never the bundled files: both
-    images of a check are measured by the same detector)."""
-    from elasticgl.face.landmarks import detect_landmarks, landmarks_for_image
+    """Landmarks from a file, else detected on the image and its mirror
+    (:func:`~elasticgl.face.landmarks.detect_landmarks_mirrored`; never the bundled
+    files: both images of a check are measured by the same detector)."""
+    from elasticgl.face.landmarks import detect_landmarks_mirrored, landmarks_for_image
     from elasticgl.io.images import read_image
 
     if image is None:
@@ -82,7 +83,7 @@ def _points(
     if landmarks is not None:
         return landmarks_for_image(image_path, image, landmarks=landmarks)
     try:
-        return detect_landmarks(image)
+        return detect_landmarks_mirrored(image)
     except UserError as exc:
         raise UserError(f"{image_path}: {exc}") from None
 
