@@ -465,6 +465,27 @@ def test_mirrored_detection_is_the_mean_of_the_image_and_its_mirror(hopper_image
     _user_error(lm.detect_landmarks_mirrored, hopper_image, face=1, match="--face 1: only 1")
 
 
+def test_mirrored_detection_falls_back_to_the_side_that_finds_the_face(monkeypatch, rng):
+    image = rng.integers(0, 256, (40, 30, 3), dtype=np.uint8)
+    points = rng.uniform(5, 25, (68, 2))
+    seen = {"direct": True, "mirror": True}
+
+    def fake(array, *, face=0, hint=lm.LANDMARKS_HINT):
+        side = "direct" if np.array_equal(array, image) else "mirror"
+        if not seen[side]:
+            raise UserError("no face found in the image")
+        return points if side == "direct" else lm.mirror_landmarks(points + 1.0, 30)
+
+    monkeypatch.setattr(lm, "detect_landmarks", fake)
+    assert np.allclose(lm.detect_landmarks_mirrored(image), points + 0.5)  # the mean
+    seen["mirror"] = False
+    assert np.array_equal(lm.detect_landmarks_mirrored(image), points)
+    seen.update(direct=False, mirror=True)
+    assert np.allclose(lm.detect_landmarks_mirrored(image), points + 1.0)
+    seen["mirror"] = False
+    _user_error(lm.detect_landmarks_mirrored, image, match="no face found")
+
+
 def test_detector_face_out_of_range(hopper_image):
     _require_detector()
     _user_error(lm.detect_landmarks, hopper_image, face=1, match="--face 1: only 1 face found")

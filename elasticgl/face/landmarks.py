@@ -478,12 +478,25 @@ def detect_landmarks_mirrored(
     faces, 7 % less distance to the warp's own landmarks (``bench/faces.py`` measures both
     images of a check this way).
 
-    Parameters and errors are those of :func:`detect_landmarks` (without ``notes``).
+    Where the detector finds the face in only one of the two (a face turned to the
+    frontal detector's limit), that one's points are returned.
+
+    Parameters and errors are those of :func:`detect_landmarks` (without ``notes``);
+    the error is the direct image's when neither finds the face.
     """
     rgb = _check_detector_image(image)
-    direct = detect_landmarks(rgb, face=face, hint=hint)
-    flipped = detect_landmarks(np.ascontiguousarray(rgb[:, ::-1]), face=face, hint=hint)
-    return (direct + mirror_landmarks(flipped, rgb.shape[1])) / 2
+    try:
+        direct = detect_landmarks(rgb, face=face, hint=hint)
+    except UserError as exc:
+        direct, missed = None, exc
+    try:
+        flipped = detect_landmarks(np.ascontiguousarray(rgb[:, ::-1]), face=face, hint=hint)
+    except UserError:
+        if direct is None:
+            raise missed from None
+        return direct
+    mirrored = mirror_landmarks(flipped, rgb.shape[1])
+    return mirrored if direct is None else (direct + mirrored) / 2
 
 
 def detect_faces(image: np.ndarray, *, hint: str = LANDMARKS_HINT) -> list[np.ndarray]:
