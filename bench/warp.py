@@ -10,6 +10,13 @@ For each size and vector count it prints the median ms per frame of
   - readback  reading the RGBA8 result back to NumPy
   - exact     the per-pixel force-sum path (field_step="exact"), render only
   - copy      a plain textured copy pass of the same size: the memory floor
+  - field     the field pass's share of render: render less the same frame with the
+              field kept from the frame before (the per-pixel pass alone)
+  - 1-fetch   the per-pixel pass as a first-order map (iterations=0, the field kept): one
+              fetch of the field and one sample of the image per pixel, what a pass that
+              reads an inverse map stored on the grid costs at least
+  - floor/c   (field + 1-fetch) / copy: the least a warp that inverts on the grid could
+              take here relative to the copy, before its own node solve
   - moving    the share of 32-px tiles the Newton solve ran on (the rest are a copy)
   - numpy+cv2 the baseline a user would write: NumPy field summed by a loop over
               vectors, first-order backward map x - d(x), cv2.remap (bilinear)
@@ -53,9 +60,9 @@ def frame_steps(pipe, copy) -> dict[str, Callable[[], None]]:  # type: ignore[no
     the vectors move: the worst case)."""
     ctx = pipe.ctx
 
-    def run(**options: object) -> Callable[[], None]:
+    def run(*, new_field: bool = True, **options: object) -> Callable[[], None]:
         def step() -> None:
-            if options.get("warp", True):
+            if new_field and options.get("warp", True):
                 pipe.warp_pass._grid_controls = None
             pipe.render(**options)
             ctx.finish()
@@ -72,6 +79,11 @@ def frame_steps(pipe, copy) -> dict[str, Callable[[], None]]:  # type: ignore[no
         "warp+detail": run(detail=True),
         "detail": run(warp=False, detail=True),
         "exact": run(field_step="exact", detail=False),
+        # the field kept from the frame before: the per-pixel pass alone (Newton + sample),
+        # and its first-order map (one fetch of the field, one sample of the image): the
+        # least any per-pixel pass that reads a map off the grid can cost
+        "per-pixel": run(new_field=False, detail=False),
+        "one-fetch": run(new_field=False, detail=False, iterations=0),
     }
 
 
@@ -135,8 +147,8 @@ def synthetic_table(renderer, sizes, counts, repeats, rng, with_baseline=True) -
     copy = CopyPass(ctx)
     print(
         f"{'size':>10} {'N':>4} {'step':>5} {'render':>8} {'readback':>8} {'exact':>8} "
-        f"{'copy':>7} {'r/copy':>6} {'moving':>6} {'numpy+cv2':>10} {'speedup':>7}"
-        "  (median ms per frame)"
+        f"{'copy':>7} {'r/copy':>6} {'field':>7} {'1-fetch':>7} {'floor/c':>7} {'moving':>6} "
+        f"{'numpy+cv2':>10} {'speedup':>7}  (median ms per frame)"
     )
     for width, height in sizes:
         image = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
@@ -147,8 +159,19 @@ def synthetic_table(renderer, sizes, counts, repeats, rng, with_baseline=True) -
             step = resolve_field_step("auto", controls)
 
             steps = frame_steps(pipe, copy)
-            med = interleaved_ms({"render": steps["warp"], "copy": steps["copy"]}, repeats)
+            med = interleaved_ms(
+                {
+                    "render": steps["warp"],
+                    "copy": steps["copy"],
+                    "per-pixel": steps["per-pixel"],
+                    "one-fetch": steps["one-fetch"],
+                },
+                repeats,
+            )
             t_render, t_copy = med["render"], med["copy"]
+            # a new field each frame, then one fetch per pixel: the floor of inverting on
+            # the grid (its node solve not even counted)
+            floor = (t_render - med["per-pixel"]) + med["one-fetch"]
             share = moving_share(pipe)
             t_read = median_ms(pipe.read, repeats)
             t_exact = median_ms(steps["exact"], max(3, repeats // 3))
@@ -165,7 +188,8 @@ def synthetic_table(renderer, sizes, counts, repeats, rng, with_baseline=True) -
             print(
                 f"{width:>5}x{height:<4} {count:>4} {step:5.2f} {t_render:8.2f} "
                 f"{t_read:8.2f} {t_exact:8.2f} {t_copy:7.2f} {t_render / t_copy:5.2f}x "
-                f"{share:6.2f} {base:>10} {speedup:>7}"
+                f"{t_render - med['per-pixel']:7.2f} {med['one-fetch']:7.2f} "
+                f"{floor / t_copy:6.2f}x {share:6.2f} {base:>10} {speedup:>7}"
             )
     copy.release()
 
