@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import math
 import os
+import threading
+import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -138,42 +140,116 @@ def _render_chunk(chunk: list[Task]) -> list[ItemResult]:
 # --------------------------------------------------------------------------- Ray
 
 
+def _detect_batch(batch: Any) -> Any:
+    """Ray Data detection stage: a table of pickled jobs -> a table of pickled results."""
+    import pickle
+
+    import pyarrow as pa
+
+    jobs = batch.column("job").to_pylist()
+    results = [pickle.dumps(detect_one(pickle.loads(job))) for job in jobs]
+    return pa.table({"result": pa.array(results, type=pa.large_binary())})
+
+
 class RenderActor:
-    """A Ray actor's body: one :class:`Worker`, its renderer made on the first call."""
+    """Ray Data render stage: one actor of the pool, one :class:`Worker` for its life.
+
+    The worker (so the renderer and its GL context) is made on the first call, on the
+    thread that Ray runs the calls on, not in the constructor. Each row is one chunk of
+    tasks, pickled; each output row the chunk's :class:`ItemResult` list, pickled (Arrow
+    would turn the results' ``None`` values and nested dicts into its own types).
+    """
 
     def __init__(self, spec: JobSpec) -> None:
         self.spec = spec
-        self.worker: Worker | None = None  # made in render(), on the thread Ray calls it on
+        self.worker: Worker | None = None
+        self._lock = threading.Lock()  # one chunk at a time, whatever thread Ray calls on
 
-    def render(self, chunk: list[Task]) -> list[ItemResult]:
-        if self.worker is None:
-            self.worker = Worker(self.spec)
-        return [self.worker.render(task) for task in chunk]
+    def __call__(self, batch: Any) -> Any:
+        import pickle
 
-    def close(self) -> None:
+        import pyarrow as pa
+
+        with self._lock:
+            if self.worker is None:
+                self.worker = Worker(self.spec)
+            worker = self.worker
+            out = [
+                pickle.dumps([worker.render(task) for task in pickle.loads(chunk)])
+                for chunk in batch.column("chunk").to_pylist()
+            ]
+        return pa.table({"results": pa.array(out, type=pa.large_binary())})
+
+    def __del__(self) -> None:
         if self.worker is not None:
             self.worker.close()
             self.worker = None
 
 
 def import_ray() -> Any:
-    """``ray``, or a one-line error naming the extra to install."""
+    """``ray`` with Ray Data, or a one-line error naming the extra to install."""
     try:
         import ray
+        import ray.data  # needs pandas and pyarrow: the extra brings them
     except ImportError:
         raise UserError(
-            "--engine ray needs Ray: pip install 'elasticgl[ray]' (or use --engine default)"
+            "--engine ray needs Ray Data: pip install 'elasticgl[ray]' (or use --engine default)"
         ) from None
     return ray
 
 
+def _quiet_ray_data(ray: Any) -> None:
+    """No Ray Data progress bars, execution banners or stats on the driver's stderr."""
+    import logging
+
+    with warnings.catch_warnings():
+        # Ray's own DataContext() sets its deprecated fields to their defaults, and warns
+        warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"ray\.data\.")
+        context = ray.data.DataContext.get_current()
+    context.enable_progress_bars = False
+    context.enable_operator_progress_bars = False
+    context.print_on_execution_start = False
+    context.enable_auto_log_stats = False
+    context.verbose_stats_logs = False
+    context.execution_options.verbose_progress = False
+    logging.getLogger("ray.data").setLevel(logging.ERROR)  # "progress bars disabled", ...
+
+
+def check_reachable(address: str, *, timeout: float = 5.0) -> None:
+    """A one-line error if ``host:port`` (or ``ray://host:port``) takes no TCP connection.
+
+    ``ray.init`` would retry an unreachable cluster for minutes, logging as it goes.
+    Addresses without a port (``auto``, ``local``) are left to Ray.
+    """
+    import socket
+
+    host, sep, port = address.split("://", 1)[-1].rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        return
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise UserError(
+            f"--address {address}: cannot reach a Ray cluster there ({reason}); "
+            "start one with `ray start --head` or leave --address out for a local one"
+        ) from None
+
+
 class RayEngine:
-    """Detection as Ray tasks, rendering in a pool of ``workers`` actors, one renderer each.
+    """The job as Ray Data pipelines: detection in CPU tasks, rendering in an actor pool.
+
+    * detection: ``from_items`` of the :data:`DetectJob` s (one block each) ->
+      ``map_batches(detect_one)`` as CPU tasks;
+    * rendering: ``from_items`` of the chunks (one input's items each, one block each) ->
+      ``map_batches(RenderActor, concurrency=workers, batch_size=1)``, ``workers`` actors
+      holding one renderer each, one GPU each on a cluster that has GPUs;
+    * the driver iterates the results as they finish and writes every file and manifest
+      row (:func:`elasticgl.jobs.run.run_job`).
 
     Without ``address`` a one-machine cluster is started (and stopped at :meth:`close`);
-    with one, the job joins that cluster. On a cluster with GPUs every actor asks for one.
-    Inputs are read by the workers, so on several machines they must be on a shared
-    filesystem; outputs and the manifest are written by the driver.
+    with one, the job joins that cluster. Inputs are read by the workers, so on several
+    machines they must be on a shared filesystem.
     """
 
     def __init__(self, spec: JobSpec, *, workers: int = 1, address: str | None = None) -> None:
@@ -182,7 +258,11 @@ class RayEngine:
         self.ray = ray = import_ray()
         self._started = False
         if not ray.is_initialized():
-            options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
+            options: dict[str, Any] = {
+                "include_dashboard": False,
+                "log_to_driver": False,
+                "logging_level": "WARNING",
+            }
             if address is None:
                 options["num_cpus"] = max(workers, os.cpu_count() or 1)
                 # the workers import elasticgl from where this process does: Ray starts them
@@ -194,58 +274,70 @@ class RayEngine:
                 paths = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
                 paths = [package_root, *(p for p in paths if p != package_root)]
                 options["runtime_env"] = {"env_vars": {"PYTHONPATH": os.pathsep.join(paths)}}
+            else:
+                check_reachable(address)
             try:
                 ray.init(address=address, **options)
             except (ConnectionError, RuntimeError, ValueError) as exc:
-                raise UserError(f"--engine ray: cannot start or join Ray ({exc})") from None
+                message = " ".join(str(exc).split())
+                raise UserError(f"--engine ray: cannot start or join Ray ({message})") from None
             self._started = True
-        self._actors: list[Any] = []
+        try:
+            _quiet_ray_data(ray)
+        except BaseException:
+            self.close()
+            raise
+
+    def _dataset(self, column: str, rows: Sequence[Any]) -> Any:
+        import pickle
+
+        items = [{column: pickle.dumps(row)} for row in rows]
+        return self.ray.data.from_items(items, override_num_blocks=len(items))
 
     def detect(self, jobs: Sequence[DetectJob]) -> Iterator[DetectResult]:
-        ray = self.ray
-        remote = ray.remote(num_cpus=1)(detect_one)
-        pending = [remote.remote(job) for job in jobs]
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            yield from ray.get(done)
+        import pickle
 
-    def _make_actors(self) -> list[Any]:
-        if not self._actors:
-            ray = self.ray
-            gpus = 1 if ray.cluster_resources().get("GPU", 0) >= 1 else 0
-            actor = ray.remote(num_cpus=1, num_gpus=gpus)(RenderActor)
-            self._actors = [actor.remote(self.spec) for _ in range(self.workers)]
-        return self._actors
+        if not jobs:
+            return
+        found = self._dataset("job", jobs).map_batches(
+            _detect_batch, batch_format="pyarrow", batch_size=1, num_cpus=1
+        )
+        for row in found.iter_rows():
+            yield pickle.loads(row["result"])
 
     def render(self, tasks: Sequence[Task]) -> Iterator[ItemResult]:
-        ray = self.ray
+        import pickle
+
+        if not tasks:
+            return
         queue = chunks(tasks, chunk_size(self.spec, len(tasks), self.workers))
-        queue.reverse()
-        actors = self._make_actors()
-        owner: dict[Any, Any] = {}
-        for actor in actors:  # two chunks in flight per actor: one running, one waiting
-            for _ in range(2):
-                if queue:
-                    owner[actor.render.remote(queue.pop())] = actor
-        while owner:
-            done, _ = ray.wait(list(owner), num_returns=1)
-            ref = done[0]
-            actor = owner.pop(ref)
-            if queue:
-                owner[actor.render.remote(queue.pop())] = actor
-            yield from ray.get(ref)
+        gpus = 1 if self.ray.cluster_resources().get("GPU", 0) >= 1 else 0
+        with warnings.catch_warnings():
+            # Ray >= 2.61 deprecates extra actor options such as max_restarts, and has no
+            # named parameter for it yet
+            warnings.filterwarnings("ignore", r"`ray_remote_args` is deprecated", Warning)
+            rendered = self._dataset("chunk", queue).map_batches(
+                RenderActor,
+                fn_constructor_args=(self.spec,),
+                batch_format="pyarrow",
+                batch_size=1,
+                # a fixed pool; two chunks in flight per actor: one running, one waiting
+                compute=self.ray.data.ActorPoolStrategy(
+                    size=min(self.workers, len(queue)), max_tasks_in_flight_per_actor=2
+                ),
+                num_cpus=1,
+                num_gpus=gpus,
+                # no restarts: a lost actor fails the job, which a re-run resumes (Ray's
+                # restarts of Ray Data actors are unreliable, ray-project/ray#53727, and it
+                # logs an error line on the driver for every restartable one it starts)
+                max_restarts=0,
+            )
+        for row in rendered.iter_rows():
+            yield from pickle.loads(row["results"])
 
     def close(self) -> None:
-        ray = self.ray
-        for actor in self._actors:
-            try:
-                ray.get(actor.close.remote(), timeout=30)
-            except Exception:
-                pass
-            ray.kill(actor)
-        self._actors = []
         if self._started:
-            ray.shutdown()
+            self.ray.shutdown()
             self._started = False
 
 

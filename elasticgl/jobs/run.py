@@ -209,9 +209,10 @@ def run_job(
             warned.add(message)
             say(f"elasticgl: warning: {message}")
 
-    writer = ManifestWriter(outdir / MANIFEST) if spec.writes_manifest and todo else None
-    engine = make_engine(spec, renderer=renderer) if todo else None
+    engine = make_engine(spec, renderer=renderer) if todo else None  # may fail: no files yet
+    writer = None
     try:
+        writer = ManifestWriter(outdir / MANIFEST) if spec.writes_manifest and todo else None
         points, failed_inputs, pending_notes = (
             _landmarks(spec, engine, todo, checksums, summary) if engine else ({}, {}, [])
         )
