@@ -7,6 +7,7 @@ import hashlib
 import importlib.util
 import io
 import json
+import sys
 
 import numpy as np
 import pytest
@@ -337,17 +338,47 @@ def test_pushed_forward_landmarks_are_where_the_detector_finds_them(tmp_path, gl
 @pytest.mark.gl
 @pytest.mark.slow
 def test_two_processes_and_ray_give_the_same_bytes_and_manifest(tmp_path, gl):
-    run_job(_small(tmp_path, "one"), renderer=gl, progress=False)
+    # a copy of Hopper is not a bundled face: its landmarks go through each engine's
+    # detection stage (Ray Data CPU tasks on Ray), the astronaut's come from the bundle
+    pytest.importorskip("dlib")
+    photo = tmp_path / "photo.jpg"
+    photo.write_bytes(HOPPER.read_bytes())
+
+    def job(name, **extra):
+        options = {"output": tmp_path / name, **SMALL_JOB, **extra}
+        return load_job(None, options, inputs=[photo, ASTRONAUT])
+
+    summary = run_job(job("one"), renderer=gl, progress=False)
+    assert summary.detected == 1
     reference_rows = _rows(tmp_path / "one")
     names = [r["output"] for r in reference_rows]
     engines = [("two", {"workers": 2})]
-    pytest.importorskip("ray")  # the ray extra (in .[all], so CI runs this)
+    pytest.importorskip("ray.data")  # the ray extra (in .[all], so CI runs this)
     engines.append(("ray", {"engine": "ray", "workers": 2}))
     for folder, options in engines:
-        summary = run_job(_small(tmp_path, folder, **options), progress=False)
-        assert summary.rendered == 24, folder
+        stream = io.StringIO()
+        summary = run_job(job(folder, **options), progress=False, stream=stream)
+        assert (summary.rendered, summary.detected) == (24, 1), folder
+        # only elasticgl's own messages: no Ray Data progress bars, banners or logs
+        assert all(line.startswith("elasticgl: ") for line in stream.getvalue().splitlines())
         assert _rows(tmp_path / folder) == reference_rows, folder
         for name in names:
             assert (tmp_path / folder / name).read_bytes() == (
                 tmp_path / "one" / name
             ).read_bytes(), (folder, name)
+
+
+def test_ray_engine_errors_are_one_line(tmp_path, monkeypatch):
+    import socket
+
+    from elasticgl.jobs.engines import check_reachable, import_ray
+
+    monkeypatch.setitem(sys.modules, "ray.data", None)  # Ray without its Data extra
+    with pytest.raises(UserError, match=r"^--engine ray needs Ray Data: pip install"):
+        import_ray()
+    with socket.socket() as closed:  # a free port that nothing listens on
+        closed.bind(("127.0.0.1", 0))
+        port = closed.getsockname()[1]
+    with pytest.raises(UserError, match=rf"^--address 127.0.0.1:{port}: cannot reach") as err:
+        check_reachable(f"127.0.0.1:{port}")
+    assert "\n" not in str(err.value)

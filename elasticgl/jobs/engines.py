@@ -9,7 +9,13 @@ An engine has two stages, both yielding results as they finish (in any order):
 Every worker holds one :class:`~elasticgl.jobs.work.Worker`, so one renderer and one GL
 context, made lazily on the thread of its first call: EGL makes a context current on
 one thread only, and Ray runs an actor's calls on another thread than its constructor.
-The driver (:func:`elasticgl.jobs.run.run_job`) writes every file and manifest row.
+
+On Ray (:class:`RayEngine`) the stages are Ray Data pipelines: ``from_items`` of the
+detection jobs -> ``map_batches`` in CPU tasks, then ``from_items`` of the chunks ->
+``map_batches(RenderActor)`` in a fixed pool of actors (one GPU each where the cluster
+has GPUs), rows pickled into bytes columns. The driver
+(:func:`elasticgl.jobs.run.run_job`) iterates the results and writes every file and
+manifest row, on every engine.
 """
 
 from __future__ import annotations
