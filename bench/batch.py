@@ -3,9 +3,10 @@
     python bench/batch.py [--items 200] [--repeats 1]
 
 The job is the bundled 512x512 astronaut x 5 presets x 20 intensities x 2 jittered
-variants (200 items, detail pass included, PNG output, manifest written). Each run starts
-from an empty folder and is timed end to end, engine start-up included (process spawn,
-`ray.init`, one GL context per worker). The Ray overhead is its time over the default
+variants (200 items, detail pass included, PNG output, manifest written); Ray runs it as
+a Ray Data pipeline (elasticgl.jobs.engines.RayEngine). Each run starts from an empty
+folder and is timed end to end, engine start-up included (process spawn, `ray.init`, one
+GL context per worker). The Ray overhead is its time over the default
 engine's at the same parallelism (target <= 1.3x). Medians over ``--repeats``.
 """
 
