@@ -189,19 +189,24 @@ def test_fold_warning_names_the_vector(small):
         (None, ["render", "{tmp}/in.png", "-o", "{tmp}/no/dir/o.png"], "does not exist"),
     ],
 )
-def test_bad_input_is_one_line_exit_2_no_traceback(small, setup, args, message):
+def test_bad_input_is_one_line_exit_2_no_traceback(small, capsys, setup, args, message):
     tmp, _ = small
     if setup == "junk":
         (tmp / "junk.png").write_text("junk")
     if setup == "badscene":
         (tmp / "bad.toml").write_text("[[control]\n")
     before = {p.name: p.stat().st_mtime_ns for p in tmp.iterdir()}
-    result = run(*(a.format(tmp=tmp) for a in args))
-    assert result.returncode == 2, result.stderr
-    lines = result.stderr.strip().splitlines()
+    argv = [a.format(tmp=tmp) for a in args]
+    if setup is None and message == "missing.png: no such file":
+        result = run(*argv)  # one case as a real process: its exit status and its stderr
+        code, stderr = result.returncode, result.stderr
+    else:  # the others in this process: main's return code, and an exception would escape
+        code, stderr = main(argv), capsys.readouterr().err
+    assert code == 2, stderr
+    lines = stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("elasticgl: error:"), result.stderr
     assert message in lines[0]
-    assert "Traceback" not in result.stderr
+    assert "Traceback" not in stderr
     after = {p.name: p.stat().st_mtime_ns for p in tmp.iterdir()}
     assert after == before  # no partial output, no temp file, input untouched
 

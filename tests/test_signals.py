@@ -7,6 +7,7 @@ first temporary file (watched for in the folder), the moment a careless cleanup 
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -26,24 +27,26 @@ HOPPER = data_dir() / "hopper.jpg"
 HOPPER_LANDMARKS = data_dir() / "hopper.landmarks.json"
 
 
-def _big_photo(folder: Path) -> Path:
-    """The sample, upscaled so that a render takes long enough to be interrupted."""
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory) -> Path:
+    """The sample upscaled so that a render takes long enough to be interrupted, six copies
+    for batch and its landmarks: made once, only read by the commands."""
+    folder = tmp_path_factory.mktemp("signal_inputs")
+    big = folder / "big.png"
     with Image.open(HOPPER) as img:
-        img.convert("RGB").resize((1400, 1400)).save(folder / "big.png")
-    return folder / "big.png"
-
-
-def _commands(folder: Path) -> dict[str, list[str]]:
-    big = _big_photo(folder)
+        img.convert("RGB").resize((1400, 1400)).save(big)
     (folder / "in").mkdir()
     for k in range(6):
         (folder / "in" / f"p{k}.png").write_bytes(big.read_bytes())
-    landmarks = folder / "big.json"
     scale = 1400 / np.asarray(Image.open(HOPPER)).shape[1]
-    import json
-
     pts = np.array(json.loads(HOPPER_LANDMARKS.read_text())["landmarks"]) * scale
-    landmarks.write_text(json.dumps({"landmarks": pts.tolist()}))
+    (folder / "big.json").write_text(json.dumps({"landmarks": pts.tolist()}))
+    return folder
+
+
+def _commands(inputs: Path, folder: Path) -> dict[str, list[str]]:
+    """Each command reading from ``inputs`` and writing into ``folder``."""
+    big, landmarks = inputs / "big.png", inputs / "big.json"
     return {
         "render": [
             "render",
@@ -57,7 +60,7 @@ def _commands(folder: Path) -> dict[str, list[str]]:
         ],
         "batch": [
             "batch",
-            *(str(p) for p in sorted((folder / "in").iterdir())),
+            *(str(p) for p in sorted((inputs / "in").iterdir())),
             "--controls",
             str(data_dir() / "hopper_smile.toml"),
             "-o",
@@ -97,8 +100,8 @@ CASES = [  # every writing command under SIGTERM; SIGHUP and a double SIGINT onc
 
 @pytest.mark.slow
 @pytest.mark.parametrize(("command", "sig"), CASES)
-def test_a_stop_signal_leaves_no_temporary_and_no_partial_file(tmp_path, command, sig):
-    argv = _commands(tmp_path)[command]
+def test_a_stop_signal_leaves_no_temporary_and_no_partial_file(inputs, tmp_path, command, sig):
+    argv = _commands(inputs, tmp_path)[command]
     before = {p for p in tmp_path.rglob("*")}
     proc = subprocess.Popen(
         [sys.executable, "-m", "elasticgl", *argv],

@@ -248,40 +248,24 @@ def test_ctrl_s_writes_a_scene_that_renders_identically(display, files, tmp_path
         window.poll_files()  # our own write is not taken for an outside edit
         assert not [m for m in window.messages if "reloaded" in m[1]]
 
-    out = tmp_path / "out.png"
-    run = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "elasticgl",
-            "render",
-            str(image_path),
-            "--controls",
-            str(scene_path),
-            "-o",
-            str(out),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert run.returncode == 0, run.stderr
-    headless = read_image(out)
+    headless = _render(tmp_path, str(image_path), "--controls", str(scene_path))
     # the same pipeline on the same Mesa (GLX here, EGL there): the same pixels
     assert np.abs(headless.astype(int) - shown).max() <= 1
 
 
 def _render(cwd: Path, *args: str) -> np.ndarray:
-    """``elasticgl render ARGS -o out.png`` in a fresh process run in ``cwd``; the picture."""
+    """``elasticgl render ARGS -o out.png`` run in ``cwd`` (its own renderer, relative paths
+    resolved from there, as a user's command in that folder); the picture."""
+    from elasticgl.apps.cli import main
+
     out = cwd / "rendered.png"
-    run = subprocess.run(
-        [sys.executable, "-m", "elasticgl", "render", *args, "-o", str(out)],
-        capture_output=True,
-        text=True,
-        timeout=180,
-        cwd=cwd,
-    )
-    assert run.returncode == 0, run.stderr
+    here = os.getcwd()
+    os.chdir(cwd)
+    try:
+        code = main(["render", *args, "-o", str(out)])
+    finally:
+        os.chdir(here)
+    assert code == 0
     return read_image(out).astype(int)
 
 
@@ -399,26 +383,7 @@ def test_preset_saves_landmark_relative_and_never_over_the_bundled_file(display,
         shown_warp = window.pipeline.read()
 
     def render(*flags: str) -> np.ndarray:
-        out = tmp_path / "out.png"
-        run = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "elasticgl",
-                "render",
-                "--preset",
-                str(saved),
-                "-o",
-                str(out),
-                *flags,
-            ],
-            capture_output=True,
-            text=True,
-            timeout=120,
-            cwd=tmp_path,
-        )
-        assert run.returncode == 0, run.stderr
-        return read_image(out).astype(int)
+        return _render(tmp_path, "--preset", str(saved), *flags)
 
     assert np.abs(render("--no-detail") - shown_warp).max() == 0
     # With the detail pass the pictures differ by a few levels on ~1% of the pixels: the
