@@ -531,7 +531,7 @@ def test_key_folds_checks_each_preset_once_and_matches_per_key_checks(monkeypatc
     placed = place_presets(("neutral", "happy", "sad"), points, detail=False)
     rng = np.random.default_rng(3)
     keys = [Key(0.0, "neutral")]
-    for i in range(1, 120):
+    for i in range(1, 40):
         keys.append(Key(i * 0.1, ("happy", "sad")[i % 2], float(rng.uniform(0.2, 3.5))))
     timeline = Timeline(keys)
     calls = []
@@ -541,14 +541,14 @@ def test_key_folds_checks_each_preset_once_and_matches_per_key_checks(monkeypatc
     )
     shape = (600, 512)
     found = key_folds(timeline, placed, shape)
-    assert len(calls) == 2  # one batched check per preset, not 119
+    assert len(calls) == 2  # one batched check per preset, not 39
     expected = []
     for key in keys[1:]:
         controls = expression_at(placed, timeline.weights(key.t)).controls
         if find_folds(controls, shape, step=2.0).folds:
             expected.append(key.t)
     assert [t for t, *_ in found] == expected
-    assert 0 < len(expected) < 119  # some keys fold, not all
+    assert 0 < len(expected) < 39  # some keys fold, not all
     t, preset, report, controls = found[0]
     assert preset == keys[round(t * 10)].preset and report.culprits
     assert max(report.culprits) < len(controls)

@@ -19,6 +19,7 @@ Tolerances, measured on llvmpipe (Mesa 22.3) and reasoned:
 
 from __future__ import annotations
 
+import math
 import os
 
 import numpy as np
@@ -415,13 +416,20 @@ def test_pixels_that_do_not_converge_are_counted_and_warned(gl):
     assert gl.pipeline.unconverged() == (0, 4)
 
 
-def within_reach(x: np.ndarray, controls) -> np.ndarray:
-    """Which points (N, 2) lie inside some vector's cutoff radius (docs/method.md 4.1)."""
-    near = np.zeros(len(x), dtype=bool)
+def within_reach(shape: tuple[int, int], controls) -> np.ndarray:
+    """Which pixel centres of ``shape`` (flat, row-major as ``grid.pixel_centres``) lie inside
+    some vector's cutoff radius (docs/method.md 4.1); each disc tested in its bounding box."""
+    height, width = shape
+    near = np.zeros(shape, dtype=bool)
     for c in controls:
         reach = CUTOFF_SIGMAS * max(c.sigma, c.sigma_q) + c.d0
-        near |= ((x - (c.x, c.y)) ** 2).sum(axis=1) <= reach * reach
-    return near
+        c0, c1 = max(math.floor(c.x - reach), 0), min(math.ceil(c.x + reach) + 1, width)
+        r0, r1 = max(math.floor(c.y - reach), 0), min(math.ceil(c.y + reach) + 1, height)
+        if c0 < c1 and r0 < r1:
+            dx = np.arange(c0, c1) + 0.5 - c.x
+            dy = np.arange(r0, r1) + 0.5 - c.y
+            near[r0:r1, c0:c1] |= dx[None, :] ** 2 + dy[:, None] ** 2 <= reach * reach
+    return near.reshape(-1)
 
 
 def assert_field_bounds(gl, shape: tuple[int, int], controls) -> None:
@@ -434,7 +442,7 @@ def assert_field_bounds(gl, shape: tuple[int, int], controls) -> None:
     positions = gl.inverse_map(shape, controls)
     y = positions[..., :2].astype(np.float64).reshape(-1, 2)
     x = grid.pixel_centres(shape).reshape(-1, 2)
-    near = within_reach(x, controls)
+    near = within_reach(shape, controls)
     assert near.any()
     y, x = y[near], x[near]
     d_shader, _ = field_the_shader_uses(gl, y)
