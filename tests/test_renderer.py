@@ -503,6 +503,26 @@ def test_field_grid_fits_the_texture_limit(gl, monkeypatch):
     assert max(grid.columns, grid.rows) <= 64
 
 
+def test_fold_report_is_the_check_the_render_made(gl, rng, smooth_image, monkeypatch):
+    import elasticgl.core.folds as folds
+
+    image = smooth_image(rng, (32, 40))
+    controls = [ControlVector(20, 16, 6, 4, angle=45), ControlVector(8, 8, 5, 2, angle=200)]
+    expected = find_folds(controls, image.shape[:2], step=2.0)
+    calls = []
+    real = folds.find_folds_scaled
+    monkeypatch.setattr(
+        folds, "find_folds_scaled", lambda *a, **k: calls.append(a) or real(*a, **k)
+    )
+    gl.warp(image, controls)
+    assert len(calls) == 1
+    report = gl.fold_report(image.shape, controls)
+    assert len(calls) == 1  # kept from the render
+    assert report.folds == expected.folds and report.min_det == expected.min_det
+    half = gl.fold_report(image.shape, controls, 0.5)  # another intensity: checked anew
+    assert len(calls) == 2 and half.min_det > report.min_det
+
+
 def test_pipeline_sets_the_state_it_needs(gl, rng, smooth_image):
     # a window may leave blending and a scissor on (its UI); the result must not change
     import moderngl

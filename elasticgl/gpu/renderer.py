@@ -293,23 +293,35 @@ class Renderer:
             # a fold explains pixels that do not converge: one warning, the FoldWarning
             return self._read(frame, warn=not folded, stacklevel=3)
 
+    def fold_report(
+        self,
+        shape: tuple[int, ...],
+        controls: Sequence[ControlVector],
+        intensity: float = 1.0,
+    ) -> FoldReport:
+        """The fold check of ``controls`` at ``intensity`` over an image of ``shape``
+        ((height, width, ...)): :func:`elasticgl.core.folds.find_folds` on the 2-px grid,
+        the very report :meth:`render` warned from when it rendered these (kept, so asking
+        after a render costs nothing)."""
+        from elasticgl.core.folds import find_folds_scaled
+
+        controls = tuple(controls)
+        key = (controls, (int(shape[0]), int(shape[1])), float(intensity))
+        if key != self._fold_key or self._fold_report is None:
+            (self._fold_report,) = find_folds_scaled(controls, key[1], (key[2],), step=2.0)
+            self._fold_key = key
+        return self._fold_report
+
     def _warn_folds(
         self, image: np.ndarray, controls: Sequence[ControlVector], intensity: float
     ) -> bool:
         """Warn with a :class:`FoldWarning` when ``controls`` at ``intensity`` fold; say if."""
-        from elasticgl.core.folds import find_folds_scaled
-
         shape = getattr(image, "shape", None)
         intensity = float(intensity)
         if shape is None or len(shape) < 2 or not (math.isfinite(intensity) and intensity >= 0):
             return False  # submit() names what is wrong
-        controls = tuple(controls)
-        key = (controls, (int(shape[0]), int(shape[1])), intensity)
-        if key != self._fold_key:
-            self._fold_key = key
-            (self._fold_report,) = find_folds_scaled(controls, key[1], (intensity,), step=2.0)
-        report = self._fold_report
-        if report is not None and report.folds:
+        report = self.fold_report(shape, controls, intensity)
+        if report.folds:
             scaled = [c.scaled(intensity) for c in controls] if intensity != 1.0 else controls
             warnings.warn(FoldWarning(report.describe(scaled), report), stacklevel=3)
             return True

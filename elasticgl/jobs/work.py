@@ -274,8 +274,6 @@ class Worker:
             return failed_result(task, f"{task.input_path}: {type(exc).__name__}: {exc}")
 
     def _render(self, task: Task, image: np.ndarray | None) -> ItemResult:
-        from elasticgl.core.folds import find_folds
-
         spec, item = self.spec, task.item
         array, sx, sy = self._load_image(task, image)
         controls, detail, points, notes = self.expression(task, array, (sx, sy))
@@ -305,7 +303,8 @@ class Worker:
             field_name = npy_path.as_posix()
             if spec.flo:
                 files[flo_path.as_posix()] = flo_bytes(grid)
-        report = find_folds(controls, array.shape[:2], step=2.0) if controls else None
+        # the check the render itself made (kept by the renderer): not computed twice
+        report = renderer.fold_report(array.shape, controls) if controls else None
         fold_warning = None
         if report is not None and report.folds:
             fold_warning = f"{task.input_path}: {report.describe(controls)}"
