@@ -541,17 +541,17 @@ def test_open_preview_defaults(display, files, tmp_path):
 
 
 @pytest.mark.window
-def test_hidpi_framebuffer_maps_the_cursor_through_the_pixel_ratio(display, files, monkeypatch):
+def test_hidpi_framebuffer_maps_the_cursor_through_the_pixel_ratio(display, files):
     import glfw
 
     image_path, _ = files
     with open_window(image_path) as window:
         at_1x = window.image_to_window(CONTROLS[0].x, CONTROLS[0].y)
-        real = glfw.get_framebuffer_size
-        monkeypatch.setattr(
-            glfw, "get_framebuffer_size", lambda win: tuple(2 * v for v in real(win))
-        )
-        window.frame()  # as on a display with 2 framebuffer pixels per window unit
+        # as on a display with 2 framebuffer pixels per window unit: the size callback
+        # (glfw calls it from poll_events when the framebuffer's size changes)
+        width, height = glfw.get_framebuffer_size(window._win)
+        window.on_framebuffer_size(2 * width, 2 * height)
+        window.frame()
         assert window.pixel_ratio == (2.0, 2.0)
         box = window.letterbox
         assert (box.width, box.height) == (4 * W, 4 * H)  # in framebuffer pixels
@@ -561,6 +561,24 @@ def test_hidpi_framebuffer_maps_the_cursor_through_the_pixel_ratio(display, file
         # 10 window units = 20 framebuffer pixels = 5 image pixels at 4 framebuffer px per px
         assert (moved.x, moved.y) == pytest.approx((CONTROLS[0].x + 5.0, CONTROLS[0].y - 3.0))
         assert_matches_reference(window, window.editor.controls)
+
+
+@pytest.mark.window
+def test_a_resized_window_lays_out_anew_from_the_size_callbacks(display, files):
+    import glfw
+
+    image_path, _ = files
+    with open_window(image_path) as window:
+        before = window.framebuffer_size
+        glfw.set_window_size(window._win, before[0] + 60, before[1] + 40)
+        for _ in range(50):  # the display server answers within a few polls
+            window.frame()
+            if window.framebuffer_size != before:
+                break
+        assert window.framebuffer_size == (before[0] + 60, before[1] + 40)
+        assert window.window_size == window.framebuffer_size  # no HiDPI under Xvfb
+        assert window.letterbox.canvas is not None
+        assert window.letterbox.canvas[3] == before[1] + 40  # the canvas follows
 
 
 @pytest.mark.window

@@ -133,10 +133,14 @@ class Panel:
         white = imgui.IM_COL32(255, 255, 255, 220)
         black = imgui.IM_COL32(0, 0, 0, 255)
         ed = shell.model.editor
+        # image -> window is a scale and an offset (the letterbox): two calls, not one a point
+        ox, oy = shell.image_to_window(0.0, 0.0)
+        ex, ey = shell.image_to_window(1.0, 1.0)
+        sx, sy = ex - ox, ey - oy
         for k, c in enumerate(ed.controls):
             selected = k == ed.selected
             ring: list[imgui.ImVec2 | tuple[float, float] | list[float]] = [
-                imgui.ImVec2(*shell.image_to_window(x, y)) for x, y in ellipse_points(c)
+                imgui.ImVec2(ox + x * sx, oy + y * sy) for x, y in ellipse_points(c)
             ]
             draw.add_polyline(
                 ring,

@@ -261,6 +261,9 @@ class Window:
         glfw.set_key_callback(win, lambda _w, k, s, a, m: self.on_key(k, s, a, m))
         glfw.set_char_callback(win, lambda _w, c: imgui.get_io().add_input_character(int(c)))
         glfw.set_window_focus_callback(win, lambda _w, f: self._on_focus(bool(f)))
+        # sizes arrive with the events (poll_events), not by a round trip every frame
+        glfw.set_framebuffer_size_callback(win, lambda _w, w, h: self.on_framebuffer_size(w, h))
+        glfw.set_window_size_callback(win, lambda _w, w, h: self.on_window_size(w, h))
 
     def _on_focus(self, focused: bool) -> None:
         imgui.get_io().add_focus_event(focused)
@@ -269,12 +272,20 @@ class Window:
 
     # -- geometry ----------------------------------------------------------------------------
     def _query_sizes(self) -> None:
-        """Ask glfw for the window and framebuffer sizes (once per frame: each is a round
-        trip to the display server)."""
-        fw, fh = glfw.get_framebuffer_size(self._win)
-        ww, wh = glfw.get_window_size(self._win)
-        self._fb_size = (max(1, int(fw)), max(1, int(fh)))
-        self._win_size = (max(1, int(ww)), max(1, int(wh)))
+        """Ask glfw for the window and framebuffer sizes at creation; later changes come
+        through :meth:`on_framebuffer_size` and :meth:`on_window_size` (asking every frame
+        costs two round trips to the display server: over a millisecond under Xvfb)."""
+        self.on_framebuffer_size(*glfw.get_framebuffer_size(self._win))
+        self.on_window_size(*glfw.get_window_size(self._win))
+
+    def on_framebuffer_size(self, width: int, height: int) -> None:
+        """The framebuffer's new size in pixels (glfw's callback; the layout follows at the
+        next frame)."""
+        self._fb_size = (max(1, int(width)), max(1, int(height)))
+
+    def on_window_size(self, width: int, height: int) -> None:
+        """The window's new size in window units (glfw's callback)."""
+        self._win_size = (max(1, int(width)), max(1, int(height)))
 
     @property
     def framebuffer_size(self) -> tuple[int, int]:
@@ -593,7 +604,6 @@ class Window:
             self._next_poll = now + POLL_FILES_S
             self.poll_files()
         self.model.advance(dt)
-        self._query_sizes()
         self.letterbox = self._layout()
         self._render_pipeline()
         self.model.check_folds(now, self.shown_controls)
