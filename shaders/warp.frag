@@ -24,7 +24,7 @@ uniform sampler2D field_d_j0_tex;
 uniform sampler2D field_j1_tex;
 uniform vec2 field_origin;
 uniform float field_step;
-uniform vec2 field_size;         // grid nodes (columns, rows)
+uniform vec2 field_size;         // the field textures' size; the grid's nodes fill a corner
 
 vec2 field_uv(vec2 p) {
     return ((p - field_origin) / field_step + 0.5) / field_size;

@@ -269,6 +269,26 @@ def test_a_new_field_keeps_no_trace_of_the_last(gl):
             assert not nodes.any() and not jac.any()
 
 
+def test_a_grid_a_few_nodes_larger_keeps_the_field_textures(gl):
+    # a drag changes the grid by a node or two a frame: the textures have an eighth more
+    # room, the grid fills their corner, and the field and inverse still meet the bounds
+    shape = (80, 96)
+    warp = gl.pipeline.warp_pass
+    gl.inverse_map(shape, [ControlVector(40, 40, 8, 4, angle=30)])
+    textures, grid = warp._field_textures, warp.grid
+    assert textures[0].size[0] > grid.columns and textures[0].size[1] > grid.rows
+    nudged = [ControlVector(41, 40, 8, 4.3, angle=30)]  # a finer step: more nodes
+    assert_field_bounds(gl, shape, nudged)
+    assert (warp.grid.columns, warp.grid.rows) != (grid.columns, grid.rows)
+    assert warp._field_textures is textures
+    grid_now, t0, _ = warp.read_field()
+    nodes = np.frombuffer(t0, dtype=np.float32).reshape(grid_now.rows, grid_now.columns, 4)
+    expected = reference.displacement(grid_nodes(grid_now), nudged)
+    np.testing.assert_allclose(nodes[..., :2].reshape(-1, 2), expected, atol=1e-3)
+    gl.inverse_map(shape, nudged, field_step=0.5)  # many times the nodes: new textures
+    assert warp._field_textures is not textures
+
+
 def checkerboard(size: int, square: int) -> np.ndarray:
     ys, xs = np.mgrid[0:size, 0:size]
     board = ((xs // square + ys // square) % 2 * 255).astype(np.uint8)

@@ -196,14 +196,23 @@ class WarpPass:
             step = (max(width, height) + 2 * margin) / (limit - 2)
             grid = FieldGrid.covering(width, height, step, margin)
         if self.grid is not None and self._field_textures is not None:
-            if (self.grid.columns, self.grid.rows) == (grid.columns, grid.rows):
-                if self.grid == grid and self._grid_controls == self.controls:
-                    return grid  # nothing changed: the field is still valid
+            if self.grid == grid and self._grid_controls == self.controls:
+                return grid  # nothing changed: the field is still valid
+            cap_x, cap_y = self._field_textures[0].size
+            fits = grid.columns <= cap_x and grid.rows <= cap_y
+            if fits and 2 * grid.columns > cap_x and 2 * grid.rows > cap_y:
+                # the textures have room (a drag changes the grid by a few nodes a frame):
+                # the grid fills their corner, no new textures
                 self.grid = grid
                 self._evaluate_field()
                 return grid
             self._release_field()
-        size = (grid.columns, grid.rows)
+
+        # room for a grid an eighth larger, so small edits keep the textures
+        def room(nodes: int) -> int:
+            return min(limit, -(-(nodes * 9) // 64) * 8)
+
+        size = (room(grid.columns), room(grid.rows))
         textures = (
             self.ctx.texture(size, 4, dtype="f4"),
             self.ctx.texture(size, 2, dtype="f4"),  # J[1]: two floats, less to blend
@@ -252,6 +261,7 @@ class WarpPass:
         vao = self._program("field", False, False)
         program = vao.program
         self._field_fbo.use()
+        self.ctx.viewport = (0, 0, self.grid.columns, self.grid.rows)  # the grid's corner
         # only the texels the last evaluation wrote are non-zero: clear those alone (the
         # whole grid is several times the image's bytes; the moving part is often small)
         if self._written is not None:
@@ -310,7 +320,10 @@ class WarpPass:
             _set(program, "field_j1_tex", 2)
             _set(program, "field_origin", (grid.origin, grid.origin))
             _set(program, "field_step", grid.step)
-            _set(program, "field_size", (float(grid.columns), float(grid.rows)))
+            # the textures' size: texel (i + 0.5) / size holds node i (the grid fills a
+            # corner of textures that may be larger)
+            texture_size = self._field_textures[0].size
+            _set(program, "field_size", (float(texture_size[0]), float(texture_size[1])))
         if output_positions:
             vao.render(moderngl.TRIANGLES, vertices=3)
             return
@@ -422,11 +435,16 @@ class WarpPass:
     def read_field(self) -> tuple[FieldGrid, bytes, bytes]:
         """The last evaluated field grid and its two float textures' bytes (for tests)."""
         assert self.grid is not None and self._field_textures is not None
-        return (
-            self.grid,
-            self._field_textures[0].read(),
-            self._field_textures[1].read(),
-        )
+
+        grid = self.grid
+
+        def corner(texture: moderngl.Texture) -> bytes:  # the grid's nodes, row by row
+            width, height = texture.size
+            data = np.frombuffer(texture.read(), np.float32)
+            data = data.reshape(height, width, texture.components)
+            return data[: grid.rows, : grid.columns].tobytes()
+
+        return (grid, corner(self._field_textures[0]), corner(self._field_textures[1]))
 
     def _release_field(self) -> None:
         release(self.ctx, self._field_fbo, *(self._field_textures or ()))
