@@ -270,8 +270,8 @@ def test_a_new_field_keeps_no_trace_of_the_last(gl):
 
 
 def test_a_grid_a_few_nodes_larger_keeps_the_field_textures(gl):
-    # a drag changes the grid by a node or two a frame: the textures have an eighth more
-    # room, the grid fills their corner, and the field and inverse still meet the bounds
+    # a drag changes the grid by a node or two a frame: the textures are a power of two a
+    # side, the grid fills their corner, and the field and inverse still meet the bounds
     shape = (80, 96)
     warp = gl.pipeline.warp_pass
     gl.inverse_map(shape, [ControlVector(40, 40, 8, 4, angle=30)])

@@ -98,6 +98,20 @@ class FieldGrid:
         return cls(-margin, step, columns, rows)
 
 
+#: Field textures up to this many texels a side are made a power of two (see _field_room).
+FIELD_ROOM_MAX = 2048
+
+
+def _field_room(nodes: int, limit: int) -> int:
+    """The field textures' side for a grid of ``nodes``: the next power of two up to
+    :data:`FIELD_ROOM_MAX` (room for a drag to grow the grid; and a power of two makes
+    the shader's ``(i + 0.5) / size`` and the sampler's ``uv * size`` exact, so a render
+    does not depend on how much room its textures have: the window and the command line
+    give the same pixels), else exactly ``nodes``."""
+    room = 1 << max(0, nodes - 1).bit_length()
+    return room if room <= min(FIELD_ROOM_MAX, limit) else nodes
+
+
 class WarpPass:
     """Owns the Controls uniform buffer, the field and warp programs and the field textures.
 
@@ -198,21 +212,16 @@ class WarpPass:
         if self.grid is not None and self._field_textures is not None:
             if self.grid == grid and self._grid_controls == self.controls:
                 return grid  # nothing changed: the field is still valid
-            cap_x, cap_y = self._field_textures[0].size
-            fits = grid.columns <= cap_x and grid.rows <= cap_y
-            if fits and 2 * grid.columns > cap_x and 2 * grid.rows > cap_y:
-                # the textures have room (a drag changes the grid by a few nodes a frame):
-                # the grid fills their corner, no new textures
+            room = (_field_room(grid.columns, limit), _field_room(grid.rows, limit))
+            if self._field_textures[0].size == room:
+                # the same textures (a drag changes the grid by a few nodes a frame): the
+                # grid fills their corner
                 self.grid = grid
                 self._evaluate_field()
                 return grid
             self._release_field()
 
-        # room for a grid an eighth larger, so small edits keep the textures
-        def room(nodes: int) -> int:
-            return min(limit, -(-(nodes * 9) // 64) * 8)
-
-        size = (room(grid.columns), room(grid.rows))
+        size = (_field_room(grid.columns, limit), _field_room(grid.rows, limit))
         textures = (
             self.ctx.texture(size, 4, dtype="f4"),
             self.ctx.texture(size, 2, dtype="f4"),  # J[1]: two floats, less to blend
