@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from elasticgl.apps.cli import main
 from elasticgl.face.landmarks import bundled_faces, detector_available, load_landmarks
@@ -100,7 +101,11 @@ def test_render_check_needs_a_preset(tmp_path, capsys):
 def test_check_with_the_detector_on_a_development_face(tmp_path, capsys):
     """A face the presets were not made on: render with --check (detected landmarks on
     both images), batch --check's listing, and check against another preset failing."""
-    face = DEV_FACES / "portrait_neutral.jpg"
+    # the head and shoulders (the face, 210 px wide, untouched): the detector searches a
+    # third of the photo's pixels, 14 times in this test
+    face = tmp_path / "portrait_neutral.png"
+    with Image.open(DEV_FACES / "portrait_neutral.jpg") as photo:
+        photo.crop((160, 40, 530, 420)).save(face)
     out = tmp_path / "surprise.png"
     assert main(["render", str(face), "--preset", "surprise", "-o", str(out), "--check"]) == 0
     text = capsys.readouterr().out
