@@ -474,9 +474,9 @@ def detect_landmarks_mirrored(
     move by a few pixels with the detector's face box, which is not mirror-symmetric.
     The mirror image's points, mapped back with :func:`mirror_landmarks`, are averaged
     with the direct ones, so the measure is the same for a photo and its mirror image
-    (up to the twins swapping sides) and its error falls: on the development and bundled
-    faces, 7 % less distance to the warp's own landmarks (``bench/faces.py`` measures both
-    images of a check this way).
+    (up to the twins swapping sides) and its error falls: over every preset on the
+    development and bundled faces, 8 % less distance to the warp's own landmarks
+    (``bench/detector.py``).
 
     Where the detector finds the face in only one of the two (a face turned to the
     frontal detector's limit), that one's points are returned.
