@@ -25,9 +25,13 @@ uniform sampler2D field_j1_tex;
 uniform vec2 field_origin;
 uniform float field_step;
 uniform vec2 field_size;         // the field textures' size; the grid's nodes fill a corner
+uniform vec2 field_nodes;        // the grid's nodes (columns, rows)
 
 vec2 field_uv(vec2 p) {
-    return ((p - field_origin) / field_step + 0.5) / field_size;
+    // clamped to the grid's nodes, as CLAMP_TO_EDGE would on textures of the grid's size:
+    // texels beyond the grid are never blended in, whatever room the textures have
+    vec2 node = clamp((p - field_origin) / field_step, vec2(0.0), field_nodes - 1.0);
+    return (node + 0.5) / field_size;
 }
 
 void field_at(vec2 p, out vec2 d, out mat2 J) {

@@ -465,24 +465,31 @@ def test_mirrored_detection_is_the_mean_of_the_image_and_its_mirror(hopper_image
     _user_error(lm.detect_landmarks_mirrored, hopper_image, face=1, match="--face 1: only 1")
 
 
-def test_mirrored_detection_falls_back_to_the_side_that_finds_the_face(monkeypatch, rng):
-    image = rng.integers(0, 256, (40, 30, 3), dtype=np.uint8)
-    points = rng.uniform(5, 25, (68, 2))
-    seen = {"direct": True, "mirror": True}
+def test_mirrored_detection_pairs_each_face_with_its_twin(monkeypatch):
+    from elasticgl.face.frame import CANONICAL_SHAPE, Similarity
 
-    def fake(array, *, face=0, hint=lm.LANDMARKS_HINT):
-        side = "direct" if np.array_equal(array, image) else "mirror"
-        if not seen[side]:
-            raise UserError("no face found in the image")
-        return points if side == "direct" else lm.mirror_landmarks(points + 1.0, 30)
+    image = np.zeros((60, 50, 3), np.uint8)
+    large = Similarity(10.0, 0.0, (15.0, 20.0)).apply(CANONICAL_SHAPE)
+    small = Similarity(7.0, 0.0, (36.0, 40.0)).apply(CANONICAL_SHAPE)
+    shift = np.array([0.6, -0.4])
+    found = {"direct": [large, small], "mirror": [small + shift, large + shift]}
 
-    monkeypatch.setattr(lm, "detect_landmarks", fake)
-    assert np.allclose(lm.detect_landmarks_mirrored(image), points + 0.5)  # the mean
-    seen["mirror"] = False
-    assert np.array_equal(lm.detect_landmarks_mirrored(image), points)
-    seen.update(direct=False, mirror=True)
-    assert np.allclose(lm.detect_landmarks_mirrored(image), points + 1.0)
-    seen["mirror"] = False
+    def fake(array, hint):  # each side's faces in its own coordinates, largest first
+        if np.array_equal(array, image[:, ::-1]):
+            return [lm.mirror_landmarks(p, 50) for p in found["mirror"]]
+        return list(found["direct"])
+
+    monkeypatch.setattr(lm, "_faces_found", fake)
+    image[0, 0] = 1  # the mirror image differs from the image
+    # the mirror's detector ordered the faces the other way: each face meets its own twin
+    np.testing.assert_allclose(lm.detect_landmarks_mirrored(image), large + shift / 2)
+    np.testing.assert_allclose(lm.detect_landmarks_mirrored(image, face=1), small + shift / 2)
+    _user_error(lm.detect_landmarks_mirrored, image, face=2, match="only 2 faces found")
+    found["mirror"] = [small + shift]  # the mirror misses the large face: the image's alone
+    np.testing.assert_allclose(lm.detect_landmarks_mirrored(image), large)
+    found.update(direct=[], mirror=[large])  # the image shows none: the mirror's
+    np.testing.assert_allclose(lm.detect_landmarks_mirrored(image), large)
+    found["mirror"] = []
     _user_error(lm.detect_landmarks_mirrored, image, match="no face found")
 
 

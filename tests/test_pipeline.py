@@ -39,34 +39,6 @@ def test_set_image_uploads_only_a_changed_image(gl, rng, smooth_image):
     assert pipeline.uploads == uploads + 2
 
 
-def test_an_image_nothing_can_edit_is_known_by_identity(gl, rng, smooth_image, monkeypatch):
-    import elasticgl.gpu.pipeline as pipeline_module
-
-    pipeline = gl.pipeline
-    frozen = smooth_image(rng, (24, 30))
-    frozen.flags.writeable = False  # read-only and owning its memory (the preview's image)
-    view = frozen[:, :]  # read-only too, but a view: its base could be written
-    pipeline.set_image(frozen)
-    compared = []
-    real = pipeline_module.np.array_equal
-
-    def counting(a, b, *args, **kwargs):
-        compared.append(True)
-        return real(a, b, *args, **kwargs)
-
-    monkeypatch.setattr(pipeline_module.np, "array_equal", counting)
-    uploads = pipeline.uploads
-    pipeline.set_image(frozen)
-    assert compared == [] and pipeline.uploads == uploads  # no comparison, no upload
-    pipeline.set_image(view)  # not known by identity: compared, equal, no upload
-    assert compared == [True] and pipeline.uploads == uploads
-    writable = frozen.copy()
-    pipeline.set_image(writable)
-    writable[3, 4] ^= 0x40  # an array that can change is compared every time
-    pipeline.set_image(writable)
-    assert len(compared) == 3 and pipeline.uploads == uploads + 1
-
-
 def test_the_kept_copy_is_private(gl, rng, smooth_image):
     image = smooth_image(rng, (16, 20))
     gl.pipeline.set_image(image)

@@ -285,6 +285,14 @@ def test_a_grid_a_few_nodes_larger_keeps_the_field_textures(gl):
     nodes = np.frombuffer(t0, dtype=np.float32).reshape(grid_now.rows, grid_now.columns, 4)
     expected = reference.displacement(grid_nodes(grid_now), nudged)
     np.testing.assert_allclose(nodes[..., :2].reshape(-1, 2), expected, atol=1e-3)
+    # and back to the smaller grid in the same textures: the texels the larger one wrote
+    # beyond it are cleared, the field and inverse as fresh
+    first = [ControlVector(40, 40, 8, 4, angle=30)]
+    assert_field_bounds(gl, shape, first)
+    assert warp._field_textures is textures and warp.grid == grid
+    width, height = textures[0].size
+    whole = np.frombuffer(textures[0].read(), np.float32).reshape(height, width, 4)
+    assert not whole[grid.rows :].any() and not whole[:, grid.columns :].any()
     gl.inverse_map(shape, nudged, field_step=0.5)  # many times the nodes: new textures
     assert warp._field_textures is not textures
 

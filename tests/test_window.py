@@ -249,7 +249,7 @@ def test_ctrl_s_writes_a_scene_that_renders_identically(display, files, tmp_path
         assert not [m for m in window.messages if "reloaded" in m[1]]
 
     headless = _render(tmp_path, str(image_path), "--controls", str(scene_path))
-    # the same pipeline on the same Mesa (GLX here, EGL there): the same pixels
+    # the same pipeline on the same Mesa (the window's context, a renderer's): the same pixels
     assert np.abs(headless.astype(int) - shown).max() <= 1
 
 
@@ -386,12 +386,9 @@ def test_preset_saves_landmark_relative_and_never_over_the_bundled_file(display,
         return _render(tmp_path, "--preset", str(saved), *flags)
 
     assert np.abs(render("--no-detail") - shown_warp).max() == 0
-    # With the detail pass the pictures differ by a few levels on ~1% of the pixels: the
-    # window rebuilds the detail pyramids for the saved preset's regions, and DetailPass's
-    # new level textures are not cleared outside its working box, so the window reads stale
-    # texels there where a fresh process reads zeros (clearing them gives 0 difference).
-    # Compared exactly once DetailPass clears them:
-    assert render().shape == shown.shape
+    # with the detail pass too: the window rebuilt its detail pyramids for the saved
+    # preset's regions, in new level textures that DetailPass clears when it makes them
+    assert np.abs(render().astype(int) - shown).max() == 0
 
 
 @pytest.mark.window

@@ -465,6 +465,18 @@ def detect_landmarks(
     return _predict(predictor, rgb, searched, rects[face])
 
 
+def _faces_found(rgb: np.ndarray, hint: str) -> list[np.ndarray]:
+    """Every face's points, largest first, or [] where dlib finds none (a missing dlib or
+    model is still its UserError)."""
+    _load_models(hint)  # dlib and its model are there: a UserError below is "no face"
+    searched = _search_copy(rgb)
+    try:
+        predictor, rects = _find_faces(searched, hint)
+    except UserError:
+        return []
+    return [_predict(predictor, rgb, searched, rect) for rect in rects]
+
+
 def detect_landmarks_mirrored(
     image: np.ndarray, *, face: int = 0, hint: str = LANDMARKS_HINT
 ) -> np.ndarray:
@@ -478,25 +490,35 @@ def detect_landmarks_mirrored(
     development and bundled faces, 8 % less distance to the warp's own landmarks
     (``bench/detector.py``).
 
-    Where the detector finds the face in only one of the two (a face turned to the
-    frontal detector's limit), that one's points are returned.
+    ``face`` counts the faces of the image itself (largest first); its twin in the mirror
+    image is the mirrored face nearest to it (the two orders may differ). Where the
+    mirror image shows no such face, or the image itself none at all (a face turned to
+    the frontal detector's limit), the one view's points are returned.
 
-    Parameters and errors are those of :func:`detect_landmarks` (without ``notes``);
-    the error is the direct image's when neither finds the face.
+    Parameters and errors are those of :func:`detect_landmarks` (without ``notes``).
     """
     rgb = _check_detector_image(image)
-    try:
-        direct = detect_landmarks(rgb, face=face, hint=hint)
-    except UserError as exc:
-        direct, missed = None, exc
-    try:
-        flipped = detect_landmarks(np.ascontiguousarray(rgb[:, ::-1]), face=face, hint=hint)
-    except UserError:
-        if direct is None:
-            raise missed from None
-        return direct
-    mirrored = mirror_landmarks(flipped, rgb.shape[1])
-    return mirrored if direct is None else (direct + mirrored) / 2
+    if face < 0:
+        raise UserError(f"--face {face}: must be 0 (the largest face) or more")
+    width = rgb.shape[1]
+    direct = _faces_found(rgb, hint)
+    flipped = np.ascontiguousarray(rgb[:, ::-1])
+    mirrored = [mirror_landmarks(p, width) for p in _faces_found(flipped, hint)]
+    faces = direct or mirrored
+    if not faces:
+        raise UserError(f"no face found in the image; give the 68 points with {hint}")
+    if face >= len(faces):
+        found = f"{len(faces)} face" + ("" if len(faces) == 1 else "s")
+        raise UserError(f"--face {face}: only {found} found (use 0 to {len(faces) - 1})")
+    chosen = faces[face]
+    if not direct:
+        return chosen
+    iod = float(np.linalg.norm(chosen[36:42].mean(0) - chosen[42:48].mean(0)))
+    twins = [p for p in mirrored if np.linalg.norm(p - chosen, axis=1).mean() < 0.5 * iod]
+    if not twins:
+        return chosen
+    twin = min(twins, key=lambda p: float(np.linalg.norm(p - chosen, axis=1).mean()))
+    return (chosen + twin) / 2
 
 
 def detect_faces(image: np.ndarray, *, hint: str = LANDMARKS_HINT) -> list[np.ndarray]:

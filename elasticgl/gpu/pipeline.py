@@ -37,11 +37,6 @@ if TYPE_CHECKING:
     from elasticgl.face.detail import DetailSpec
 
 
-def _frozen(image: np.ndarray) -> np.ndarray | None:
-    """``image`` if nothing can edit it in place (read-only, owning its memory), else None."""
-    return image if not image.flags.writeable and image.base is None else None
-
-
 class Pipeline:
     """Owns the image texture, the output target and the passes, in a context it is given."""
 
@@ -55,7 +50,6 @@ class Pipeline:
         self._positions_fbo: moderngl.Framebuffer | None = None
         self.components = 4
         self._image: np.ndarray | None = None  # a read-only copy of what `source` holds
-        self._frozen: np.ndarray | None = None  # the last input, when it cannot change
         self._rgba: np.ndarray | None = None  # scratch: an RGB image with alpha 255 added
         #: statistic: how many times image data went to the GPU (tests and benches count it)
         self.uploads = 0
@@ -104,21 +98,16 @@ class Pipeline:
         private read-only copy of the last upload (``np.array_equal``: about half the cost
         of the upload it saves on llvmpipe). Identity alone would miss an array edited in
         place, and a sampled fingerprint would miss a small edit, so neither is used. The
-        copy costs the memory of one more image. Only an array that cannot be edited in
-        place (read-only and owning its memory, as the preview window's image is) is
-        known by identity: the same one again skips the comparison too.
+        copy costs the memory of one more image.
         """
         self.check_image(image)
         kept = self._image
-        if image is self._frozen and self.source is not None:
-            return
         if (
             kept is not None
             and self.source is not None
             and kept.shape == image.shape
             and np.array_equal(kept, image)
         ):
-            self._frozen = _frozen(image)
             return
         height, width, components = image.shape
         if components == 3:
@@ -149,7 +138,6 @@ class Pipeline:
             kept = np.array(image, copy=True)
         kept.flags.writeable = False
         self._image = kept
-        self._frozen = _frozen(image)
         self.components = components
         self.uploads += 1
         self._image_version += 1
@@ -390,7 +378,7 @@ class Pipeline:
         release(self.ctx, self.output_fbo, self.output, self.source)
         self.source = self.output = None
         self.output_fbo = None
-        self._image = self._frozen = None
+        self._image = None
         self._rgba = None
 
     def _release_warped(self) -> None:

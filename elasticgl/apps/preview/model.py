@@ -178,11 +178,6 @@ class PreviewModel:
     ) -> None:
         if preset is not None and scene is not None:
             raise UserError("give a preset or a scene (--controls), not both")
-        # read-only and owning its memory: nothing edits it, so the pipeline knows it by
-        # identity instead of comparing it with its upload every frame
-        if image.flags.writeable or image.base is not None:
-            image = np.array(image, copy=True)
-            image.flags.writeable = False
         self.image = image
         self.image_path = Path(image_path) if image_path is not None else None
         self.output_dir = Path(output_dir) if output_dir is not None else Path.cwd()

@@ -152,7 +152,11 @@ class DetailPass:
 
     def _target(self, size: tuple[int, int]) -> tuple[moderngl.Texture, moderngl.Framebuffer]:
         tex = self._texture(size, 4)
-        return tex, self.ctx.framebuffer(color_attachments=[tex])
+        fbo = self.ctx.framebuffer(color_attachments=[tex])
+        # a new texture holds whatever memory had, and passes on a working box write only
+        # inside it: zeros outside, so a render never depends on what ran before
+        fbo.clear(0.0, 0.0, 0.0, 0.0)
+        return tex, fbo
 
     def _draw(
         self,

@@ -98,18 +98,24 @@ class FieldGrid:
         return cls(-margin, step, columns, rows)
 
 
-#: Field textures up to this many texels a side are made a power of two (see _field_room).
-FIELD_ROOM_MAX = 2048
+#: Field textures up to this many texels a side are a power of two; larger ones a multiple
+#: of FIELD_ROOM_STEP (see _field_room).
+FIELD_ROOM_POW2 = 1024
+FIELD_ROOM_STEP = 128
 
 
 def _field_room(nodes: int, limit: int) -> int:
     """The field textures' side for a grid of ``nodes``: the next power of two up to
-    :data:`FIELD_ROOM_MAX` (room for a drag to grow the grid; and a power of two makes
-    the shader's ``(i + 0.5) / size`` and the sampler's ``uv * size`` exact, so a render
-    does not depend on how much room its textures have: the window and the command line
-    give the same pixels), else exactly ``nodes``."""
-    room = 1 << max(0, nodes - 1).bit_length()
-    return room if room <= min(FIELD_ROOM_MAX, limit) else nodes
+    :data:`FIELD_ROOM_POW2`, beyond it the next multiple of :data:`FIELD_ROOM_STEP` (at
+    most an eighth more memory), never more than ``limit``. A drag changes the grid by a
+    few nodes a frame and keeps the textures; the textures are kept only while their size
+    is this function's for the new grid, so a render's textures always have the same room
+    for the same grid (the window and the command line give the same pixels)."""
+    if nodes <= FIELD_ROOM_POW2:
+        room = 1 << max(0, nodes - 1).bit_length()
+    else:
+        room = -(-nodes // FIELD_ROOM_STEP) * FIELD_ROOM_STEP
+    return max(nodes, min(room, limit))
 
 
 class WarpPass:
@@ -333,6 +339,7 @@ class WarpPass:
             # corner of textures that may be larger)
             texture_size = self._field_textures[0].size
             _set(program, "field_size", (float(texture_size[0]), float(texture_size[1])))
+            _set(program, "field_nodes", (float(grid.columns), float(grid.rows)))
         if output_positions:
             vao.render(moderngl.TRIANGLES, vertices=3)
             return
