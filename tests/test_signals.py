@@ -78,11 +78,17 @@ def _commands(inputs: Path, folder: Path) -> dict[str, list[str]]:
     }
 
 
-def _wait_for_work(proc: subprocess.Popen, folder: Path, seconds: float = 60.0) -> None:
-    """Wait until the command has made its first temporary file (so it is mid-write)."""
+def _wait_for_work(
+    proc: subprocess.Popen, folder: Path, outputs: Path | None = None, seconds: float = 60.0
+) -> None:
+    """Wait until the command has made its first temporary file (so it is mid-write), or
+    any file in ``outputs`` (a batch's folder: its temporary files live a few milliseconds,
+    so its first finished output says it is mid-job as surely)."""
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
         if any(".tmp-" in p.name for p in folder.rglob("*")):
+            return
+        if outputs is not None and outputs.is_dir() and any(outputs.iterdir()):
             return
         if proc.poll() is not None:
             return
@@ -110,7 +116,7 @@ def test_a_stop_signal_leaves_no_temporary_and_no_partial_file(inputs, tmp_path,
         text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
-    _wait_for_work(proc, tmp_path)
+    _wait_for_work(proc, tmp_path, tmp_path / "b" if command == "batch" else None)
     if proc.poll() is None:
         proc.send_signal(sig)
         if command != "render":  # a second signal during the cleanup is ignored
@@ -121,8 +127,9 @@ def test_a_stop_signal_leaves_no_temporary_and_no_partial_file(inputs, tmp_path,
     left = [p.name for p in tmp_path.rglob("*") if ".tmp-" in p.name]
     assert not left, f"temporary files left: {left}; rc={proc.returncode} err={err[-600:]}"
     assert "Traceback" not in err, err
-    if proc.returncode == 0:
+    if proc.returncode == 0 and command != "batch":
         return  # finished before the signal arrived: a complete output is fine
+    # a batch of six large photos is signalled after its first output: mid-job, always
     assert proc.returncode == 130, err
     assert err.strip().splitlines()[-1] == "elasticgl: interrupted"
     new = {p for p in tmp_path.rglob("*")} - before
