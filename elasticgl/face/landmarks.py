@@ -368,12 +368,24 @@ def _search_copy(rgb: np.ndarray) -> np.ndarray:
     return np.asarray(Image.fromarray(rgb).resize(size, Image.Resampling.BOX))
 
 
+def _no_face(hint: str) -> UserError:
+    return UserError(f"no face found in the image; give the 68 points with {hint}")
+
+
+def _check_face_index(face: int, count: int | None = None) -> None:
+    """UserError unless ``face`` is 0 or more and, given ``count``, picks one of that many
+    faces (largest first)."""
+    if face < 0:
+        raise UserError(f"--face {face}: must be 0 (the largest face) or more")
+    if count is not None and face >= count:
+        found = f"{count} face" + ("" if count == 1 else "s")
+        raise UserError(f"--face {face}: only {found} found (use 0 to {count - 1})")
+
+
 def _find_faces(rgb: np.ndarray, hint: str) -> tuple[Any, list[Any]]:
-    """(predictor, face boxes largest first); UserError when there is none."""
+    """(predictor, face boxes largest first; none when dlib finds no face)."""
     detector, predictor = _load_models(hint)
     rects, scores, _kinds = detector.run(rgb, 1, 0)
-    if len(rects) == 0:
-        raise UserError(f"no face found in the image; give the 68 points with {hint}")
     # Largest box first (the subject of a portrait, the nearest face of a group); the
     # detector's score breaks ties.
     order = sorted(
@@ -453,27 +465,21 @@ def detect_landmarks(
         dlib or its model is not installed, no face was found, ``face`` is out of range.
     """
     rgb = _check_detector_image(image)
-    if face < 0:
-        raise UserError(f"--face {face}: must be 0 (the largest face) or more")
+    _check_face_index(face)
     searched = _search_copy(rgb)
     predictor, rects = _find_faces(searched, hint)
-    if face >= len(rects):
-        found = f"{len(rects)} face" + ("" if len(rects) == 1 else "s")
-        raise UserError(f"--face {face}: only {found} found (use 0 to {len(rects) - 1})")
+    if not rects:
+        raise _no_face(hint)
+    _check_face_index(face, len(rects))
     if notes is not None and len(rects) > 1:
         notes.append(faces_note(len(rects), face))
     return _predict(predictor, rgb, searched, rects[face])
 
 
 def _faces_found(rgb: np.ndarray, hint: str) -> list[np.ndarray]:
-    """Every face's points, largest first, or [] where dlib finds none (a missing dlib or
-    model is still its UserError)."""
-    _load_models(hint)  # dlib and its model are there: a UserError below is "no face"
+    """Every face's points, largest first; [] where dlib finds none."""
     searched = _search_copy(rgb)
-    try:
-        predictor, rects = _find_faces(searched, hint)
-    except UserError:
-        return []
+    predictor, rects = _find_faces(searched, hint)
     return [_predict(predictor, rgb, searched, rect) for rect in rects]
 
 
@@ -497,23 +503,22 @@ def detect_landmarks_mirrored(
 
     Parameters and errors are those of :func:`detect_landmarks` (without ``notes``).
     """
+    from elasticgl.face.frame import interocular_distance
+
     rgb = _check_detector_image(image)
-    if face < 0:
-        raise UserError(f"--face {face}: must be 0 (the largest face) or more")
+    _check_face_index(face)
     width = rgb.shape[1]
     direct = _faces_found(rgb, hint)
     flipped = np.ascontiguousarray(rgb[:, ::-1])
     mirrored = [mirror_landmarks(p, width) for p in _faces_found(flipped, hint)]
     faces = direct or mirrored
     if not faces:
-        raise UserError(f"no face found in the image; give the 68 points with {hint}")
-    if face >= len(faces):
-        found = f"{len(faces)} face" + ("" if len(faces) == 1 else "s")
-        raise UserError(f"--face {face}: only {found} found (use 0 to {len(faces) - 1})")
+        raise _no_face(hint)
+    _check_face_index(face, len(faces))
     chosen = faces[face]
     if not direct:
         return chosen
-    iod = float(np.linalg.norm(chosen[36:42].mean(0) - chosen[42:48].mean(0)))
+    iod = interocular_distance(chosen)
     twins = [p for p in mirrored if np.linalg.norm(p - chosen, axis=1).mean() < 0.5 * iod]
     if not twins:
         return chosen
@@ -528,10 +533,10 @@ def detect_faces(image: np.ndarray, *, hint: str = LANDMARKS_HINT) -> list[np.nd
     -------
     list of (68, 2) float64 arrays, pixels; never empty (no face is a UserError).
     """
-    rgb = _check_detector_image(image)
-    searched = _search_copy(rgb)
-    predictor, rects = _find_faces(searched, hint)
-    return [_predict(predictor, rgb, searched, rect) for rect in rects]
+    faces = _faces_found(_check_detector_image(image), hint)
+    if not faces:
+        raise _no_face(hint)
+    return faces
 
 
 # --------------------------------------------------------------------------- bundled faces
