@@ -20,6 +20,7 @@ import argparse
 import numpy as np
 
 from elasticgl import Renderer
+from elasticgl.face.frame import interocular_distance as iod
 from elasticgl.face.landmarks import detect_landmarks, detect_landmarks_mirrored, mirror_landmarks
 from elasticgl.face.measures import measure
 from elasticgl.face.presets import load_preset, warped_landmarks
@@ -38,10 +39,6 @@ KEYS = (
     "eye_aperture_left",
     "nose_lip_distance",
 )
-
-
-def iod(points: np.ndarray) -> float:
-    return float(np.linalg.norm(points[36:42].mean(0) - points[42:48].mean(0)))
 
 
 def main() -> None:

@@ -16,6 +16,7 @@ from elasticgl.apps.cli import main
 from elasticgl.core import reference
 from elasticgl.core.controls import ControlVector
 from elasticgl.errors import UserError
+from elasticgl.face.frame import interocular_distance
 from elasticgl.io.images import read_image
 from elasticgl.jobs import load_job, run_job
 from elasticgl.jobs.fields import flo_bytes, read_flo
@@ -27,7 +28,6 @@ from elasticgl.jobs.spec import (
     parse_intensities,
     parse_jitter,
 )
-from elasticgl.jobs.work import iod_of
 from elasticgl.resources import data_dir
 
 HOPPER = data_dir() / "hopper.jpg"
@@ -319,7 +319,7 @@ def test_pushed_forward_landmarks_are_where_the_detector_finds_them(tmp_path, gl
     row = _rows(tmp_path / "out")[0]
     pushed = np.array(json.loads(row["output_landmarks"]))
     found = detect_landmarks(read_image(tmp_path / "out" / row["output"]))
-    iod = iod_of(detected)
+    iod = interocular_distance(detected)
     # exact: the exported field takes every pushed-forward landmark back to the input's
     field = np.load(tmp_path / "out" / row["field"]).astype(np.float64)
     back = reference.bilinear_sample(field, pushed)

@@ -12,7 +12,6 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -373,9 +372,3 @@ def _common_fields(task: Task) -> dict[str, Any]:
         key=item.key,
     )
     return fields
-
-
-def iod_of(points: np.ndarray) -> float:
-    """The interocular distance of 68 landmarks (eye centres), pixels."""
-    pts = np.asarray(points, dtype=np.float64)
-    return float(math.dist(pts[36:42].mean(axis=0), pts[42:48].mean(axis=0)))
