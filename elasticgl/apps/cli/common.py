@@ -187,7 +187,10 @@ def warn(message: str) -> None:
 
 
 def add_expression_options(p: argparse.ArgumentParser) -> None:
-    """The options that say which expression to render, shared by render and batch."""
+    """The options that say which expression to render, for ``render`` (``batch`` has
+    its own: defaults of None, so that a job file's keys fill in what is not given)."""
+    from elasticgl.core.controls import DEFAULT_NEWTON_STEPS
+
     p.add_argument(
         "--controls",
         type=Path,
@@ -242,7 +245,7 @@ def add_expression_options(p: argparse.ArgumentParser) -> None:
         type=steps,
         default=None,
         help="at most this many Newton steps of the exact inverse warp; each pixel stops at "
-        "a 1e-3 px residual (default 8)",
+        f"a 1e-3 px residual (default {DEFAULT_NEWTON_STEPS})",
     )
     p.add_argument(
         "--field-step",
