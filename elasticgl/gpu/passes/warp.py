@@ -215,10 +215,10 @@ class WarpPass:
             # a wide image at a fine step: coarsen just enough to fit one texture
             step = (max(width, height) + 2 * margin) / (limit - 2)
             grid = FieldGrid.covering(width, height, step, margin)
+        room = (_field_room(grid.columns, limit), _field_room(grid.rows, limit))
         if self.grid is not None and self._field_textures is not None:
             if self.grid == grid and self._grid_controls == self.controls:
                 return grid  # nothing changed: the field is still valid
-            room = (_field_room(grid.columns, limit), _field_room(grid.rows, limit))
             if self._field_textures[0].size == room:
                 # the same textures (a drag changes the grid by a few nodes a frame): the
                 # grid fills their corner
@@ -226,11 +226,9 @@ class WarpPass:
                 self._evaluate_field()
                 return grid
             self._release_field()
-
-        size = (_field_room(grid.columns, limit), _field_room(grid.rows, limit))
         textures = (
-            self.ctx.texture(size, 4, dtype="f4"),
-            self.ctx.texture(size, 2, dtype="f4"),  # J[1]: two floats, less to blend
+            self.ctx.texture(room, 4, dtype="f4"),
+            self.ctx.texture(room, 2, dtype="f4"),  # J[1]: two floats, less to blend
         )
         for tex in textures:
             tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
