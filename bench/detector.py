@@ -61,13 +61,14 @@ def main() -> None:
             mirror = mirror_landmarks(flipped, rgb.shape[1])
             spread = np.linalg.norm(direct - mirror, axis=1).mean() / iod(direct)
             print(f"  {face:<22} {100 * spread:5.1f} % IOD")
+            inputs = {label: detect(image) for label, detect in detectors.items()}  # once
             for name in PRESETS:
                 if name == "neutral":
                     continue
                 placed = load_preset(name).place(points, image_path=path)
                 render = renderer.render(image, placed.controls, detail=placed.detail)
                 for label, detect in detectors.items():
-                    before, after = detect(image), detect(render)
+                    before, after = inputs[label], detect(render)
                     truth = warped_landmarks(before, placed.controls)
                     point_error[label].append(
                         float(np.linalg.norm(after - truth, axis=1).mean() / iod(before))
