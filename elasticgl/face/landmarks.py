@@ -493,7 +493,7 @@ def detect_landmarks_mirrored(
     The mirror image's points, mapped back with :func:`mirror_landmarks`, are averaged
     with the direct ones, so the measure is the same for a photo and its mirror image
     (up to the twins swapping sides) and its error falls: over every preset on the
-    development and bundled faces, 8 % less distance to the warp's own landmarks
+    development and bundled faces, 10 % less distance to the warp's own landmarks
     (``bench/detector.py``).
 
     ``face`` counts the faces of the image itself (largest first); its twin in the mirror
