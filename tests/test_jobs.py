@@ -135,8 +135,10 @@ def test_flo_file_is_the_flow_to_the_source(tmp_path, rng):
 
 # --------------------------------------------------------------------------- GL jobs
 
+#: 2 inputs x 1 preset x 3 intensities x 2 variants = 12 items (one preset: a second one
+#: doubled every job's renders and no check here looks across presets)
 SMALL_JOB = {
-    "presets": ["happy", "surprise"],
+    "presets": ["surprise"],
     "intensity": ["0:1:0.5"],
     "variants": 2,
     "jitter": "d0=0.15,angle=6,sigma=0.1",
@@ -154,9 +156,9 @@ def _small(tmp_path, name, **extra):
 @pytest.mark.gl
 def test_a_job_writes_every_output_and_a_manifest(tmp_path, gl):
     summary = run_job(_small(tmp_path, "out"), renderer=gl, progress=False)
-    assert (summary.total, summary.rendered, summary.failed) == (24, 24, 0)
+    assert (summary.total, summary.rendered, summary.failed) == (12, 12, 0)
     rows = _rows(tmp_path / "out")
-    assert [int(r["item"]) for r in rows] == list(range(24))
+    assert [int(r["item"]) for r in rows] == list(range(12))
     for row in rows:
         assert row["status"] == "ok"
         data = (tmp_path / "out" / row["output"]).read_bytes()
@@ -171,7 +173,7 @@ def test_a_job_writes_every_output_and_a_manifest(tmp_path, gl):
         import pyarrow.parquet as pq
 
         table = pq.read_table(tmp_path / "out" / "manifest.parquet")
-        assert table.num_rows == 24 and table.column("intensity").to_pylist()[2] == 0.5
+        assert table.num_rows == 12 and table.column("intensity").to_pylist()[2] == 0.5
 
 
 @pytest.mark.gl
@@ -193,14 +195,14 @@ def test_an_interrupted_job_resumes_without_redoing_finished_items(tmp_path, gl)
     damaged = rows[0]["output"]
     (tmp_path / "out" / damaged).write_bytes(b"truncated")
     summary = run_job(spec, renderer=gl, progress=False)
-    assert (summary.skipped, summary.rendered) == (4, 20)
+    assert (summary.skipped, summary.rendered) == (4, 8)
     for name, mtime in done.items():
         if name != damaged:
             assert (tmp_path / "out" / name).stat().st_mtime_ns == mtime
     fresh = run_job(_small(tmp_path, "fresh"), renderer=gl, progress=False)
-    assert fresh.rendered == 24
+    assert fresh.rendered == 12
     assert _rows(tmp_path / "out") == _rows(tmp_path / "fresh")  # resumed = uninterrupted
-    assert run_job(spec, renderer=gl, progress=False).skipped == 24
+    assert run_job(spec, renderer=gl, progress=False).skipped == 12
 
 
 @pytest.mark.gl
@@ -358,7 +360,7 @@ def test_two_processes_and_ray_give_the_same_bytes_and_manifest(tmp_path, gl):
     for folder, options in engines:
         stream = io.StringIO()
         summary = run_job(job(folder, **options), progress=False, stream=stream)
-        assert (summary.rendered, summary.detected) == (24, 1), folder
+        assert (summary.rendered, summary.detected) == (12, 1), folder
         # only elasticgl's own messages: no Ray Data progress bars, banners or logs
         assert all(line.startswith("elasticgl: ") for line in stream.getvalue().splitlines())
         assert _rows(tmp_path / folder) == reference_rows, folder
