@@ -56,7 +56,11 @@ def scene_and_image():
 
 
 def test_use_detail_prepares_once_per_spec_and_shape(gl, scene_and_image, monkeypatch):
-    scene, image = scene_and_image
+    scene, full = scene_and_image
+    # the sample at half size, the full one as "another shape": what is prepared, and when,
+    # does not depend on the size or on where the scene's points fall, and six of the seven
+    # preparations (the dearest step) are of the small one
+    image = full[::2, ::2].copy()
     spec = scene.detail()
     pipeline = gl.pipeline
     prepared = []
@@ -77,9 +81,8 @@ def test_use_detail_prepares_once_per_spec_and_shape(gl, scene_and_image, monkey
     assert pipeline.detail_pass.builds == builds + 1
     pipeline.use_detail(spec, shape)  # back: the pass holds the other one now
     assert pipeline.detail_pass.builds == builds + 2
-    small = image[::2, ::2].copy()
-    pipeline.use_detail(spec, small.shape[:2])  # another shape
-    assert pipeline.detail_pass.builds == builds + 3 and prepared[-1] == small.shape[:2]
+    pipeline.use_detail(spec, full.shape[:2])  # another shape
+    assert pipeline.detail_pass.builds == builds + 3 and prepared[-1] == full.shape[:2]
     # a raw set_detail (as transfer_detail does) replaces it: the spec is prepared again
     aligned, mask = real_prepare(spec, shape)
     pipeline.set_image(image)
