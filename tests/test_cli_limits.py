@@ -125,8 +125,10 @@ def test_timeline_key_times_are_bounded(tmp_path, capsys, t):
     )
 
 
-def test_vector_capacity_is_checked_before_the_fold_check(tmp_path, capsys, monkeypatch):
-    # 8,000 vectors took 40 s of fold check before "do not fit": the cheap limit comes first
+def test_vector_capacity_is_checked_before_the_fold_check(renderer, tmp_path, capsys, monkeypatch):
+    # 8,000 vectors took 40 s of fold check before "do not fit": the cheap limit comes first.
+    # One vector more than this GPU takes (the CLI's renderer has the session one's limit):
+    # any count past it is refused alike, and each vector is five TOML keys to parse.
     import elasticgl.core.folds as folds
 
     def no_fold_check(*args, **kwargs):
@@ -134,15 +136,16 @@ def test_vector_capacity_is_checked_before_the_fold_check(tmp_path, capsys, monk
 
     monkeypatch.setattr(folds, "find_folds", no_fold_check)
     monkeypatch.setattr(folds, "find_folds_scaled", no_fold_check)
+    count = renderer.capacity + 1
     rows = "".join(
         f"[[control]]\nx = {k % 500 + 0.5}\ny = {k // 500 + 0.5}\nsigma = 3.0\nd0 = 9.0\n"
         "angle = 0.0\n"
-        for k in range(8000)
+        for k in range(count)
     )
     scene = tmp_path / "many.toml"
     scene.write_text("version = 1\n" + rows, encoding="utf-8")
     _one_line_error(
         capsys,
         ["render", "--controls", str(scene), "-o", str(tmp_path / "o.png")],
-        "8000 control vectors do not fit this GPU's uniform block",
+        f"{count} control vectors do not fit this GPU's uniform block",
     )
