@@ -175,7 +175,8 @@ def main(argv: list[str] | None = None) -> int:
         for face in names:
             image_path, points = all_faces[face]
             image = read_image(image_path)
-            neutral_pts = detect_landmarks_mirrored(image)  # as `elasticgl check` measures
+            boxes: list = []  # as `elasticgl check` measures: the render falls back to these
+            neutral_pts = detect_landmarks_mirrored(image, boxes=boxes)
             crops, zoomed = [], []
             for name in presets:
                 preset = load_preset(name)
@@ -187,7 +188,10 @@ def main(argv: list[str] | None = None) -> int:
                     blotch, fine = blotch_figure(result, plain, points, placed.detail.regions)
                 try:
                     report = check_expression(
-                        neutral_pts, detect_landmarks_mirrored(result), preset.check, preset=name
+                        neutral_pts,
+                        detect_landmarks_mirrored(result, fallback=boxes[0]),
+                        preset.check,
+                        preset=name,
                     )
                     verdict = "pass" if report.passed else "FAIL"
                     changes = key_changes(report)

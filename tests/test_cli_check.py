@@ -119,3 +119,37 @@ def test_check_with_the_detector_on_a_development_face(tmp_path, capsys):
     assert len(rows) == 1 and rows[0]["preset"] == "sad" and rows[0]["passed"] == "yes"
     assert float(rows[0]["mouth_corner_rise_right"]) <= -0.02
     assert (folder / "portrait_neutral.png").is_file()
+
+
+@pytest.mark.gl
+@pytest.mark.skipif(not detector_available(), reason="the elasticgl[landmarks] extra is absent")
+def test_a_render_the_detector_misses_is_checked_in_the_photos_face_box(
+    tmp_path, capsys, monkeypatch
+):
+    import elasticgl.face.landmarks as lm
+    from elasticgl.io.images import read_image
+
+    photo = bundled_faces()["hopper"][0]
+    out = tmp_path / "surprise.png"
+    assert main(["render", str(photo), "--preset", "surprise", "-o", str(out)]) == 0
+    capsys.readouterr()
+    neutral = read_image(photo)
+    found = lm._find_faces
+
+    def photo_only(rgb, hint):  # the detector finds the photo's face, not the render's
+        predictor, rects = found(rgb, hint)
+        seen = np.array_equal(rgb, neutral) or np.array_equal(rgb, neutral[:, ::-1])
+        return predictor, rects if seen else []
+
+    monkeypatch.setattr(lm, "_find_faces", photo_only)
+    assert main(["check", str(photo), str(out), "--preset", "surprise"]) == 0
+    captured = capsys.readouterr()
+    assert "preset surprise: PASS" in captured.out
+    assert captured.err.splitlines() == [
+        f"elasticgl: warning: {out}: the face detector found no face; the landmarks are "
+        "placed in the face box of the photo it was rendered from"
+    ]
+    # given the render's points as a file instead, nothing falls back and nothing warns
+    points = _points_file(tmp_path / "r.json", lm.detect_landmarks_mirrored(read_image(photo)))
+    main(["check", str(photo), str(out), "--landmarks-rendered", str(points)])
+    assert capsys.readouterr().err == ""

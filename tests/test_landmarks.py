@@ -476,8 +476,8 @@ def test_mirrored_detection_pairs_each_face_with_its_twin(monkeypatch):
 
     def fake(array, hint):  # each side's faces in its own coordinates, largest first
         if np.array_equal(array, image[:, ::-1]):
-            return [lm.mirror_landmarks(p, 50) for p in found["mirror"]]
-        return list(found["direct"])
+            return [(lm.mirror_landmarks(p, 50), _Rect(p)) for p in found["mirror"]]
+        return [(p, _Rect(p)) for p in found["direct"]]
 
     monkeypatch.setattr(lm, "_faces_found", fake)
     image[0, 0] = 1  # the mirror image differs from the image
@@ -491,6 +491,57 @@ def test_mirrored_detection_pairs_each_face_with_its_twin(monkeypatch):
     np.testing.assert_allclose(lm.detect_landmarks_mirrored(image), large)
     found["mirror"] = []
     _user_error(lm.detect_landmarks_mirrored, image, match="no face found")
+
+
+class _Rect:
+    """A stand-in for a dlib rectangle: the points' bounding box."""
+
+    def __init__(self, points):
+        self.box = tuple(int(v) for v in (*points.min(0), *points.max(0)))
+
+    def left(self):
+        return self.box[0]
+
+    def top(self):
+        return self.box[1]
+
+    def right(self):
+        return self.box[2]
+
+    def bottom(self):
+        return self.box[3]
+
+
+def test_a_render_the_detector_misses_is_measured_in_its_photos_face_box(hopper_image, monkeypatch):
+    _require_detector()
+    boxes: list[lm.FaceBox] = []
+    expected = lm.detect_landmarks_mirrored(hopper_image, boxes=boxes)
+    (box,) = boxes
+    assert box.shape == hopper_image.shape[:2] and box.direct and box.mirrored
+    # the same boxes give the same points: the fallback runs the same predictor there
+    found = lm._find_faces
+    monkeypatch.setattr(lm, "_find_faces", lambda rgb, hint: (found(rgb, hint)[0], []))
+    _user_error(lm.detect_landmarks_mirrored, hopper_image, match="no face found")
+    notes: list[str] = []
+    got = lm.detect_landmarks_mirrored(hopper_image, fallback=box, notes=notes)
+    assert np.array_equal(got, expected)
+    assert notes == [
+        "the face detector found no face; the landmarks are placed in the face box of the "
+        "photo it was rendered from"
+    ]
+    # one view's box alone: that view's points
+    one = lm.detect_landmarks_mirrored(
+        hopper_image, fallback=lm.FaceBox(box.shape, box.direct, None)
+    )
+    monkeypatch.setattr(lm, "_find_faces", found)
+    assert np.array_equal(one, lm.detect_landmarks(hopper_image))
+    # a box is only a fallback for an image of its photo's size, and never overrides a face
+    small = np.ascontiguousarray(hopper_image[:-2])
+    monkeypatch.setattr(lm, "_find_faces", lambda rgb, hint: (found(rgb, hint)[0], []))
+    _user_error(lm.detect_landmarks_mirrored, small, fallback=box, match="no face found")
+    monkeypatch.setattr(lm, "_find_faces", found)
+    shifted = lm.FaceBox(box.shape, tuple(v + 40 for v in box.direct), None)
+    assert np.array_equal(lm.detect_landmarks_mirrored(hopper_image, fallback=shifted), expected)
 
 
 def test_detector_face_out_of_range(hopper_image):

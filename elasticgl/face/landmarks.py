@@ -23,6 +23,7 @@ import importlib.util
 import json
 import math
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -476,15 +477,48 @@ def detect_landmarks(
     return _predict(predictor, rgb, searched, rects[face])
 
 
-def _faces_found(rgb: np.ndarray, hint: str) -> list[np.ndarray]:
-    """Every face's points, largest first; [] where dlib finds none."""
+def _faces_found(rgb: np.ndarray, hint: str) -> list[tuple[np.ndarray, Any]]:
+    """Every face's points and detector box, largest first; [] where dlib finds none."""
     searched = _search_copy(rgb)
     predictor, rects = _find_faces(searched, hint)
-    return [_predict(predictor, rgb, searched, rect) for rect in rects]
+    return [(_predict(predictor, rgb, searched, rect), rect) for rect in rects]
+
+
+def _box(rect: Any) -> tuple[int, int, int, int]:
+    return (rect.left(), rect.top(), rect.right(), rect.bottom())
+
+
+@dataclass(frozen=True)
+class FaceBox:
+    """Where dlib's face detector found a face in an image and in its mirror image.
+
+    The boxes are dlib's (left, top, right, bottom), in the pixels of the copy the detector
+    searched (the image itself, or its reduced copy for a large photo); ``shape`` is the
+    image's (height, width). :func:`detect_landmarks_mirrored` fills one in through its
+    ``boxes`` argument and takes one back as ``fallback``.
+    """
+
+    shape: tuple[int, int]
+    direct: tuple[int, int, int, int] | None
+    mirrored: tuple[int, int, int, int] | None
+
+
+def _in_box(rgb: np.ndarray, box: tuple[int, int, int, int], hint: str) -> np.ndarray:
+    """The shape predictor's 68 points in a given detector box of ``rgb``."""
+    import dlib
+
+    _detector, predictor = _load_models(hint)
+    return _predict(predictor, rgb, _search_copy(rgb), dlib.rectangle(*box))
 
 
 def detect_landmarks_mirrored(
-    image: np.ndarray, *, face: int = 0, hint: str = LANDMARKS_HINT
+    image: np.ndarray,
+    *,
+    face: int = 0,
+    hint: str = LANDMARKS_HINT,
+    boxes: list[FaceBox] | None = None,
+    fallback: FaceBox | None = None,
+    notes: list[str] | None = None,
 ) -> np.ndarray:
     """The mean of :func:`detect_landmarks` on the image and on its mirror image.
 
@@ -501,29 +535,63 @@ def detect_landmarks_mirrored(
     mirror image shows no such face, or the image itself none at all (a face turned to
     the frontal detector's limit), the one view's points are returned.
 
-    Parameters and errors are those of :func:`detect_landmarks` (without ``notes``).
+    A render is its photo warped, so its face lies where the photo's did: with
+    ``fallback`` (the photo's :class:`FaceBox`, from ``boxes``) an image of the same size in
+    which the detector finds no face in either view is measured in the photo's boxes (the
+    shape predictor placed there, both views averaged), and ``notes`` gets a line saying so.
+    A strong expression (brows high, mouth open) can hide a face from the frontal detector
+    that the shape predictor still follows.
+
+    Parameters and errors are those of :func:`detect_landmarks`, and:
+
+    boxes : if given, the :class:`FaceBox` of the face returned is appended to it
+    fallback : the boxes to measure in when no face is found (see above)
+    notes : if given, the fallback's note is appended to it
     """
     from elasticgl.face.frame import interocular_distance
 
     rgb = _check_detector_image(image)
     _check_face_index(face)
     width = rgb.shape[1]
-    direct = _faces_found(rgb, hint)
     flipped = np.ascontiguousarray(rgb[:, ::-1])
-    mirrored = [mirror_landmarks(p, width) for p in _faces_found(flipped, hint)]
+    direct = _faces_found(rgb, hint)
+    mirrored = [(mirror_landmarks(p, width), r) for p, r in _faces_found(flipped, hint)]
+    shape = (rgb.shape[0], rgb.shape[1])
+    if not direct and not mirrored and fallback is not None and fallback.shape == shape:
+        views = []
+        if fallback.direct is not None:
+            views.append(_in_box(rgb, fallback.direct, hint))
+        if fallback.mirrored is not None:
+            views.append(mirror_landmarks(_in_box(flipped, fallback.mirrored, hint), width))
+        if views:
+            if notes is not None:
+                notes.append(
+                    "the face detector found no face; the landmarks are placed in the "
+                    "face box of the photo it was rendered from"
+                )
+            if boxes is not None:
+                boxes.append(fallback)
+            return np.mean(views, axis=0)
     faces = direct or mirrored
     if not faces:
         raise _no_face(hint)
     _check_face_index(face, len(faces))
-    chosen = faces[face]
-    if not direct:
-        return chosen
-    iod = interocular_distance(chosen)
-    twins = [p for p in mirrored if np.linalg.norm(p - chosen, axis=1).mean() < 0.5 * iod]
-    if not twins:
-        return chosen
-    twin = min(twins, key=lambda p: float(np.linalg.norm(p - chosen, axis=1).mean()))
-    return (chosen + twin) / 2
+    chosen, rect = faces[face]
+    twin: tuple[np.ndarray, Any] | None = None
+    if direct:
+        iod = interocular_distance(chosen)
+
+        def apart(found: tuple[np.ndarray, Any]) -> float:
+            return float(np.linalg.norm(found[0] - chosen, axis=1).mean())
+
+        twins = [m for m in mirrored if apart(m) < 0.5 * iod]
+        twin = min(twins, key=apart) if twins else None
+    if boxes is not None:
+        if direct:
+            boxes.append(FaceBox(shape, _box(rect), None if twin is None else _box(twin[1])))
+        else:
+            boxes.append(FaceBox(shape, None, _box(rect)))
+    return chosen if twin is None else (chosen + twin[0]) / 2
 
 
 def detect_faces(image: np.ndarray, *, hint: str = LANDMARKS_HINT) -> list[np.ndarray]:
@@ -536,7 +604,7 @@ def detect_faces(image: np.ndarray, *, hint: str = LANDMARKS_HINT) -> list[np.nd
     faces = _faces_found(_check_detector_image(image), hint)
     if not faces:
         raise _no_face(hint)
-    return faces
+    return [points for points, _rect in faces]
 
 
 # --------------------------------------------------------------------------- bundled faces

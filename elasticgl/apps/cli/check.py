@@ -14,12 +14,16 @@ import json
 import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from elasticgl.apps.cli.common import warn
 from elasticgl.errors import UserError
 from elasticgl.face.measures import MEASURES, CheckReport, check_expression
+
+if TYPE_CHECKING:
+    from elasticgl.face.landmarks import FaceBox
 
 #: Exit status of a check that fails.
 FAIL_STATUS = 1
@@ -70,11 +74,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 
 def _points(
-    image_path: Path, landmarks: Path | None, image: np.ndarray | None = None
+    image_path: Path,
+    landmarks: Path | None,
+    image: np.ndarray | None = None,
+    *,
+    boxes: list[FaceBox] | None = None,
+    fallback: FaceBox | None = None,
 ) -> np.ndarray:
     """Landmarks from a file, else detected on the image and its mirror
     (:func:`~elasticgl.face.landmarks.detect_landmarks_mirrored`; never the bundled
-    files: both images of a check are measured by the same detector)."""
+    files: both images of a check are measured by the same detector). ``boxes`` and
+    ``fallback`` are passed on; a fallback's note is printed as a warning."""
     from elasticgl.face.landmarks import detect_landmarks_mirrored, landmarks_for_image
     from elasticgl.io.images import read_image
 
@@ -82,10 +92,14 @@ def _points(
         image = read_image(image_path)
     if landmarks is not None:
         return landmarks_for_image(image_path, image, landmarks=landmarks)
+    notes: list[str] = []
     try:
-        return detect_landmarks_mirrored(image)
+        points = detect_landmarks_mirrored(image, boxes=boxes, fallback=fallback, notes=notes)
     except UserError as exc:
         raise UserError(f"{image_path}: {exc}") from None
+    for note in notes:
+        warn(f"{image_path}: {note}")
+    return points
 
 
 def check_images(
@@ -109,11 +123,17 @@ def check_images(
     if preset is not None:
         loaded = load_preset(preset)
         requirements, name = loaded.check, loaded.name
-    before = _points(Path(neutral), None if landmarks_neutral is None else Path(landmarks_neutral))
+    boxes: list[FaceBox] = []  # the neutral's face box: the render's, should dlib miss it
+    before = _points(
+        Path(neutral),
+        None if landmarks_neutral is None else Path(landmarks_neutral),
+        boxes=boxes,
+    )
     after = _points(
         Path(rendered),
         None if landmarks_rendered is None else Path(landmarks_rendered),
         rendered_image,
+        fallback=boxes[0] if boxes else None,
     )
     return check_expression(before, after, requirements, preset=name)
 
