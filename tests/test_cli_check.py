@@ -153,3 +153,35 @@ def test_a_render_the_detector_misses_is_checked_in_the_photos_face_box(
     points = _points_file(tmp_path / "r.json", lm.detect_landmarks_mirrored(read_image(photo)))
     main(["check", str(photo), str(out), "--landmarks-rendered", str(points)])
     assert capsys.readouterr().err == ""
+
+
+@pytest.mark.gl
+@pytest.mark.skipif(not detector_available(), reason="the elasticgl[landmarks] extra is absent")
+def test_batch_check_detects_each_input_once(tmp_path, capsys, monkeypatch):
+    import elasticgl.face.landmarks as lm
+    from elasticgl.apps.cli.check import check_images
+    from elasticgl.io.images import read_image
+
+    photo = bundled_faces()["hopper"][0]
+    neutral = read_image(photo)
+    seen: list[bool] = []
+    detect = lm.detect_landmarks_mirrored
+
+    def counting(image, **kwargs):
+        seen.append(np.array_equal(image, neutral))
+        return detect(image, **kwargs)
+
+    monkeypatch.setattr(lm, "detect_landmarks_mirrored", counting)
+    folder = tmp_path / "batch"
+    argv = ["batch", str(photo), "--preset", "happy", "--preset", "sad", "-o", str(folder)]
+    assert main([*argv, "--check"]) == 0
+    assert sorted(seen) == [False, False, True]  # the photo once, each render once
+    with open(folder / "check.csv", newline="", encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    assert sorted(r["preset"] for r in rows) == ["happy", "sad"]
+    for row in rows:  # the same figures as a check of each render on its own
+        alone = check_images(photo, folder / row["output"], preset=row["preset"])
+        assert row["passed"] == ("yes" if alone.passed else "no")
+        assert float(row["nose_lip_distance"]) == pytest.approx(
+            alone.row("nose_lip_distance").change, abs=1e-4
+        )

@@ -246,10 +246,12 @@ def _check_renders(outdir: Path, rendered: list[tuple[Path, Path, str]]) -> bool
     from elasticgl.apps.cli import check
 
     entries: list[tuple[Path, Path, check.CheckReport | None]] = []
+    neutrals: dict = {}  # each input detected once, for all of its renders
     for image, output, expression in rendered:
         preset = None if "+" in expression else expression  # a blend has no [check] table
         try:
-            entries.append((image, output, check.check_images(image, output, preset=preset)))
+            report = check.check_images(image, output, preset=preset, neutrals=neutrals)
+            entries.append((image, output, report))
         except UserError as exc:
             print(f"elasticgl: error: {output.name}: check: {exc}", file=sys.stderr)
             entries.append((image, output, None))

@@ -110,11 +110,14 @@ def check_images(
     landmarks_neutral: str | os.PathLike[str] | None = None,
     landmarks_rendered: str | os.PathLike[str] | None = None,
     rendered_image: np.ndarray | None = None,
+    neutrals: dict[Path, tuple[np.ndarray, FaceBox | None]] | None = None,
 ) -> CheckReport:
     """The check of one render: landmarks of both images (files or detection), measures,
     and the requirements of ``preset`` (a name or a file; None: measures only).
 
     ``rendered_image`` is the render as an array when it is not (yet) a file.
+    ``neutrals``, when given, keeps each detected neutral's points and face box by path,
+    so that the renders of one photo (``batch --check``) detect it once.
     """
     from elasticgl.face.presets import load_preset
 
@@ -123,17 +126,24 @@ def check_images(
     if preset is not None:
         loaded = load_preset(preset)
         requirements, name = loaded.check, loaded.name
-    boxes: list[FaceBox] = []  # the neutral's face box: the render's, should dlib miss it
-    before = _points(
-        Path(neutral),
-        None if landmarks_neutral is None else Path(landmarks_neutral),
-        boxes=boxes,
-    )
+    neutral_path = Path(neutral)
+    if landmarks_neutral is None and neutrals is not None and neutral_path in neutrals:
+        before, box = neutrals[neutral_path]
+    else:
+        boxes: list[FaceBox] = []  # the neutral's face box: the render's, should dlib miss it
+        before = _points(
+            neutral_path,
+            None if landmarks_neutral is None else Path(landmarks_neutral),
+            boxes=boxes,
+        )
+        box = boxes[0] if boxes else None
+        if landmarks_neutral is None and neutrals is not None:
+            neutrals[neutral_path] = (before, box)
     after = _points(
         Path(rendered),
         None if landmarks_rendered is None else Path(landmarks_rendered),
         rendered_image,
-        fallback=boxes[0] if boxes else None,
+        fallback=box,
     )
     return check_expression(before, after, requirements, preset=name)
 
