@@ -10,10 +10,16 @@ these values and never calls face code.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal, TypeAlias, get_args
 
 import numpy as np
 
 from elasticgl.core.grid import DETAIL_MODES, DetailMode
+
+#: How the detail is carried: ``"bands"`` replaces Laplacian bands (docs/method.md E5),
+#: ``"ratio"`` multiplies by a ratio image (E5c, Liu, Shan and Zhang 2001).
+DetailTransfer: TypeAlias = Literal["bands", "ratio"]
+DETAIL_TRANSFERS: tuple[DetailTransfer, ...] = get_args(DetailTransfer)
 
 
 @dataclass(frozen=True, eq=False)
@@ -31,6 +37,12 @@ class PreparedDetail:
     levels, mode, first_level
         As :func:`elasticgl.core.reference.transfer_detail`. The strength is not part of
         it: it is the blend weight, set per frame.
+    transfer
+        ``"bands"`` (the pyramid pass) or ``"ratio"`` (the ratio pass, docs/method.md E5c:
+        ``source`` is then the target itself and unused, ``levels`` 1).
+    ratio
+        With ``"ratio"``: float32 (H, W), the limited fine log ratio ``q``
+        (:func:`elasticgl.core.detail_ratio.apply_ratio`); None with ``"bands"``.
     """
 
     source: np.ndarray
@@ -38,6 +50,8 @@ class PreparedDetail:
     levels: int = 1
     mode: DetailMode = "luma"
     first_level: int = 0
+    transfer: DetailTransfer = "bands"
+    ratio: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         source, mask = self.source, self.mask
@@ -58,10 +72,23 @@ class PreparedDetail:
             raise ValueError(f"first_level must be 0..levels - 1, got {first!r}")
         if mask.dtype.kind != "f":
             raise ValueError(f"mask must be a float ndarray in [0, 1], got dtype {mask.dtype}")
+        if self.transfer not in DETAIL_TRANSFERS:
+            raise ValueError(f"transfer must be one of {DETAIL_TRANSFERS}, got {self.transfer!r}")
+        ratio = self.ratio
+        if (ratio is None) != (self.transfer == "bands"):
+            raise ValueError("a ratio array is given with transfer 'ratio', and only then")
+        if ratio is not None and (
+            not isinstance(ratio, np.ndarray)
+            or ratio.shape != mask.shape
+            or ratio.dtype.kind != "f"
+            or not np.all(np.isfinite(ratio))
+        ):
+            raise ValueError(f"ratio must be a finite float ndarray of shape {mask.shape}")
         set_ = object.__setattr__
         set_(self, "levels", int(levels))
         set_(self, "first_level", int(first))
-        for name in ("source", "mask"):  # a private read-only copy: the value cannot change
+        names = ("source", "mask") if ratio is None else ("source", "mask", "ratio")
+        for name in names:  # a private read-only copy: the value cannot change
             array = np.array(getattr(self, name), copy=True)
             array.flags.writeable = False
             set_(self, name, array)

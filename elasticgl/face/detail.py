@@ -54,7 +54,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from elasticgl.core.detail import PreparedDetail
+from elasticgl.core.detail import DETAIL_TRANSFERS, DetailTransfer, PreparedDetail
 from elasticgl.errors import UserError
 from elasticgl.face.detail_cache import DETAILS
 from elasticgl.face.frame import fit_similarity
@@ -179,6 +179,13 @@ class DetailSpec:
         valid skin (:func:`validity`); without, by the similarity of the point pairs.
     origin
         What error messages name (e.g. ``"scene.toml: [detail]"``).
+    transfer
+        ``"bands"`` (the default: band replacement, docs/method.md E5) or ``"ratio"`` (the
+        ratio image of ``source`` over ``neutral``, E8: :mod:`elasticgl.face.detail_ratio`).
+    neutral
+        With ``"ratio"``: the same person's neutral photo (a path or a uint8 ndarray), and
+        its ``landmarks_neutral`` (68, 2) when the spec has landmarks, else its
+        ``points_neutral`` (the points of ``points_source``, in the neutral photo).
     """
 
     source: Path | np.ndarray
@@ -192,6 +199,10 @@ class DetailSpec:
     landmarks_source: np.ndarray | None = field(default=None, kw_only=True)
     landmarks_target: np.ndarray | None = field(default=None, kw_only=True)
     origin: str = field(default="detail", kw_only=True)
+    transfer: DetailTransfer = field(default="bands", kw_only=True)
+    neutral: Path | np.ndarray | None = field(default=None, kw_only=True)
+    landmarks_neutral: np.ndarray | None = field(default=None, kw_only=True)
+    points_neutral: np.ndarray | None = field(default=None, kw_only=True)
     #: what :data:`~elasticgl.face.detail_cache.DETAILS` keeps this spec's preparation under:
     #: new for every spec, shared by its :meth:`with_strength` copies (the strength is the
     #: blend weight, which :meth:`prepare` does not use)
@@ -227,7 +238,17 @@ class DetailSpec:
             fit_similarity(self.points_source, self.points_target)
         except UserError as exc:
             raise UserError(f"{self.origin}: 'points_source'/'points_target': {exc}") from None
-        for name in ("landmarks_source", "landmarks_target"):
+        if self.transfer not in DETAIL_TRANSFERS:
+            raise UserError(
+                f"{self.origin}: 'transfer' must be one of {', '.join(DETAIL_TRANSFERS)}, "
+                f"got {self.transfer!r}"
+            )
+        if self.transfer == "ratio" and self.neutral is None:
+            raise UserError(
+                f"{self.origin}: a ratio transfer needs 'neutral', the expressive photo's own "
+                "neutral (the same person, not smiling)"
+            )
+        for name in ("landmarks_source", "landmarks_target", "landmarks_neutral"):
             value = getattr(self, name)
             if value is not None:
                 array = np.array(value, dtype=np.float64)
@@ -237,6 +258,24 @@ class DetailSpec:
                 set_(self, name, array)
         if (self.landmarks_source is None) != (self.landmarks_target is None):
             raise ValueError("give both landmarks_source and landmarks_target, or neither")
+        if self.transfer == "ratio":
+            if self.landmarks_target is not None and self.landmarks_neutral is None:
+                raise ValueError("a ratio transfer with landmarks needs landmarks_neutral")
+            if self.landmarks_target is None:
+                if self.points_neutral is None:
+                    raise UserError(f"{self.origin}: a ratio transfer needs 'points_neutral'")
+                try:
+                    pts = _points(self.points_neutral, minimum=2)
+                except ValueError as exc:
+                    raise UserError(f"{self.origin}: 'points_neutral' {exc}") from None
+                if len(pts) != len(self.points_source):
+                    raise UserError(
+                        f"{self.origin}: 'points_neutral' has {len(pts)} points but "
+                        f"'points_source' has {len(self.points_source)}; they must pair up"
+                    )
+                set_(self, "points_neutral", pts)
+        if self.neutral is not None and not isinstance(self.neutral, np.ndarray):
+            set_(self, "neutral", Path(self.neutral))
         set_(self, "regions", tuple(self.regions))
         if not all(isinstance(r, Region) for r in self.regions):
             raise TypeError("regions must be Region objects")
@@ -289,6 +328,21 @@ class DetailSpec:
         if isinstance(self.source, np.ndarray):
             return self.source
         return read_image(self.source)
+
+    def neutral_image(self) -> np.ndarray:
+        """The ratio transfer's neutral photo as uint8 (h, w, 3|4) (read if a path)."""
+        if self.neutral is None:
+            raise ValueError("this spec has no neutral photo (transfer 'bands')")
+        if isinstance(self.neutral, np.ndarray):
+            return self.neutral
+        return read_image(self.neutral)
+
+    def prepare_ratio(self, target_shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+        """The mask and the log ratio of a ratio transfer on a target of ``target_shape``
+        (:func:`elasticgl.face.detail_ratio.prepare_ratio`)."""
+        from elasticgl.face.detail_ratio import prepare_ratio
+
+        return prepare_ratio(self, target_shape)
 
     def face_scale(self) -> float:
         """The target face's size in pixels: its IOD, or for point pairs alone their RMS

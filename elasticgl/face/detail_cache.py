@@ -77,10 +77,16 @@ class DetailCache:
                 self._entries.move_to_end(key)
         if entry is not None and np.array_equal(entry.target, rgb):
             return entry.prepared
-        source, mask = spec.prepare(shape, target=rgb)
-        prepared = PreparedDetail(
-            source, mask, levels=spec.levels, mode=spec.mode, first_level=spec.first_level
-        )
+        if spec.transfer == "ratio":  # docs/method.md E8: the frame times a ratio image
+            mask, ratio = spec.prepare_ratio(shape)
+            prepared = PreparedDetail(
+                np.ascontiguousarray(rgb), mask, mode=spec.mode, transfer="ratio", ratio=ratio
+            )
+        else:
+            source, mask = spec.prepare(shape, target=rgb)
+            prepared = PreparedDetail(
+                source, mask, levels=spec.levels, mode=spec.mode, first_level=spec.first_level
+            )
         target = np.array(rgb, copy=True)
         target.flags.writeable = False
         with self._lock:

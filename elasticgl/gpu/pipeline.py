@@ -40,6 +40,7 @@ from elasticgl.errors import UserError
 from elasticgl.gpu.gl import max_texture_size, release
 from elasticgl.gpu.passes import DetailPass, WarpPass
 from elasticgl.gpu.passes.creases import CreasePass
+from elasticgl.gpu.passes.detail_ratio import RatioPass
 from elasticgl.core.grid import DETAIL_MODES
 
 if TYPE_CHECKING:
@@ -63,6 +64,9 @@ class Pipeline:
         #: statistic: how many times image data went to the GPU (tests and benches count it)
         self.uploads = 0
         self.detail_pass: DetailPass | None = None  # made on the first set_detail()
+        # the ratio-image detail (docs/method.md E8), made on the first set_ratio_detail()
+        self.ratio_pass: RatioPass | None = None
+        self.detail_transfer = "bands"  # which of the two passes holds the detail
         self.detail_mode = "rgb"
         self.detail_first_level = 0
         self._detail_strength = 1.0
@@ -183,7 +187,9 @@ class Pipeline:
 
     @property
     def has_detail(self) -> bool:
-        """Whether a detail source is set (see :meth:`set_detail`)."""
+        """Whether a detail source is set (see :meth:`set_detail`, :meth:`set_ratio_detail`)."""
+        if self.detail_transfer == "ratio":
+            return self.ratio_pass is not None and self.ratio_pass.has_source
         return self.detail_pass is not None and self.detail_pass.has_source
 
     @property
@@ -224,6 +230,9 @@ class Pipeline:
         :meth:`use_detail`, which calls this only for a new prepared detail.
         """
         self._detail_held = None  # whatever was prepared, the pass now holds this
+        if self.ratio_pass is not None:
+            self.ratio_pass.clear()
+        self.detail_transfer = "bands"
         if source is None and mask is None:
             if self.detail_pass is not None:
                 self.detail_pass.clear()
@@ -240,6 +249,22 @@ class Pipeline:
         self.detail_pass.set_source(source, mask, levels=levels)
         self.detail_mode = mode
         self.detail_first_level = int(first_level)
+        self.detail_uploads += 1
+
+    def set_ratio_detail(
+        self, ratio: np.ndarray, mask: np.ndarray, *, strength: float = 1.0
+    ) -> None:
+        """Make the ratio image the detail (docs/method.md E8): ``ratio`` the log ratio
+        ``q`` and ``mask`` ``m`` (float (H, W)); each frame is multiplied by
+        ``exp(strength m q)``. Clears a band detail. Prefer :meth:`use_detail`."""
+        self._detail_held = None
+        if self.detail_pass is not None:
+            self.detail_pass.clear()
+        self.detail_strength = strength
+        if self.ratio_pass is None:
+            self.ratio_pass = RatioPass(self.ctx)
+        self.ratio_pass.set_ratio(ratio, mask)
+        self.detail_transfer = "ratio"
         self.detail_uploads += 1
 
     @property
@@ -281,6 +306,12 @@ class Pipeline:
         (:attr:`detail_strength`, :meth:`render_frame`)."""
         if not isinstance(detail, PreparedDetail):
             raise TypeError(f"detail must be a PreparedDetail, got {type(detail).__name__}")
+        if detail.transfer == "ratio":
+            if detail is not self._detail_held or not self.has_detail:
+                assert detail.ratio is not None
+                self.set_ratio_detail(detail.ratio, detail.mask, strength=self._detail_strength)
+                self._detail_held = detail
+            return
         if detail is not self._detail_held or not self.has_detail:
             self.set_detail(
                 detail.source,
@@ -414,7 +445,10 @@ class Pipeline:
             steps = DEFAULT_NEWTON_STEPS if iterations is None else int(iterations)
             self.warp_pass.render(self.source, target, iterations=steps, field_step=field)
             self._last_iterations = steps
-        if use_detail:
+        if use_detail and self.detail_transfer == "ratio":
+            assert self.ratio_pass is not None
+            self.ratio_pass.render(image, final, strength=self._detail_strength)
+        elif use_detail:
             assert self.detail_pass is not None
             self.detail_pass.render(
                 image,
@@ -499,6 +533,8 @@ class Pipeline:
         self.warp_pass.reload_shaders()
         if self.detail_pass is not None:
             self.detail_pass.reload_shaders()
+        if self.ratio_pass is not None:
+            self.ratio_pass.reload_shaders()
         if self.crease_pass is not None:
             self.crease_pass.reload_shaders()
 
@@ -518,4 +554,7 @@ class Pipeline:
         if self.detail_pass is not None:
             self.detail_pass.release()
             self.detail_pass = None
+        if self.ratio_pass is not None:
+            self.ratio_pass.release()
+            self.ratio_pass = None
         self._detail_held = None
