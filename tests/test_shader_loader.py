@@ -18,7 +18,7 @@ from elasticgl.gpu.shader_loader import (
     shader_files,
 )
 from elasticgl.gpu import passes
-from elasticgl.gpu.passes import copy, creases, detail, warp
+from elasticgl.gpu.passes import copy, creases, detail, detail_ratio, warp
 from elasticgl.resources import shader_dir
 
 pytestmark = pytest.mark.gl
@@ -58,6 +58,7 @@ def _supported_programs(capacity: int) -> dict[str, tuple[str, str, dict]]:
     programs = {f"warp {key}": warp.variant_source(key, capacity) for key in warp.VARIANTS}
     programs |= {f"detail {key}": source for key, source in detail.VARIANTS.items()}
     programs |= {f"copy {key}": source for key, source in copy.VARIANTS.items()}
+    programs |= {f"ratio {key}": source for key, source in detail_ratio.VARIANTS.items()}
     programs |= {
         f"creases {key}": creases.variant_source(key, capacity) for key in creases.VARIANTS
     }
@@ -201,7 +202,7 @@ DISPLAY_ONLY = "(display only: no docs/method.md equation)"
 def test_every_shader_starts_with_version_and_cites_an_existing_section(method_citations):
     sections, cited = method_citations
     render_passes = "".join(
-        (Path(passes.__file__).parent / f"{name}.py").read_text() for name in ("warp", "detail")
+        (Path(passes.__file__).parent / f"{name}.py").read_text() for name in ("warp", "detail", "detail_ratio")
     )
     paths = sorted(shader_dir().glob("*"))
     assert {"warp.frag", "controls.glsl", "imgui.frag"} <= {p.name for p in paths}
