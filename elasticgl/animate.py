@@ -71,6 +71,7 @@ def place_presets(
     image_path: str | os.PathLike[str] | None = None,
     shape: tuple[int, ...] | None = None,
     mouth: bool = False,
+    detail_mode: str | None = None,
 ) -> dict[str, PlacedExpression]:
     """Place each named preset once, at intensity 1, on the face: each is built by
     :func:`elasticgl.expression.build_expression` (one preset, one face, intensity 1), and
@@ -99,6 +100,9 @@ def place_presets(
     mouth
         Place the presets with a ``[mouth]`` table open (their sides, ``open_only``
         vectors and jaw, docs/mouth.md); False: their closed variants.
+    detail_mode
+        ``--detail-mode``: ``"bands"`` or ``"ratio"`` (docs/method.md E8); None: each
+        preset's own.
 
     Returns
     -------
@@ -128,6 +132,7 @@ def place_presets(
             presets=((item, 1.0),),
             faces=(landmarks,),
             use_detail=detail,
+            detail_mode=detail_mode,
             image_path=image_path,
             mouth="auto" if mouth else "closed",
         )

@@ -100,6 +100,10 @@ class ExpressionRequest:
         ``--detail-strength S``: the detail strength, replacing intensity * the source's.
     use_detail
         False: ``--no-detail``.
+    detail_mode
+        ``--detail-mode``: ``"bands"`` (band replacement) or ``"ratio"`` (the ratio image
+        of an expressive photo over its own neutral, docs/method.md E8); None: what the
+        preset's or scene's ``[detail]`` table says (``transfer``, default bands).
     image_path
         The image's file, if known (a detail photo that is the image itself is skipped).
     landmark_source
@@ -143,6 +147,7 @@ class ExpressionRequest:
     detail_landmarks: np.ndarray | str | os.PathLike[str] | None = None
     detail_strength: float | None = None
     use_detail: bool = True
+    detail_mode: str | None = None
     image_path: str | os.PathLike[str] | None = None
     landmark_source: str | None = None
     label: str | None = None
@@ -172,6 +177,8 @@ class Provenance:
     detail_strength: float | None = None
     landmarks: str | None = None
     layers: tuple[tuple[str, str], ...] = ()
+    #: "bands" or "ratio" (docs/method.md E8) when there is a detail, else None
+    detail_mode: str | None = None
     #: what keeps parts of the photo still: "mask.png", "face", "mask.png+face" or None
     protect: str | None = None
 
@@ -186,7 +193,7 @@ class Provenance:
             out["scene"] = self.scene
         out["faces"] = self.faces
         out["intensity"] = self.intensity
-        for key in ("detail", "detail_strength", "landmarks", "protect"):
+        for key in ("detail", "detail_mode", "detail_strength", "landmarks", "protect"):
             value = getattr(self, key)
             if value is not None:
                 out[key] = value
@@ -204,7 +211,8 @@ class Provenance:
             else "no vectors"
         )
         faces = f" on {self.faces} face{'s' if self.faces != 1 else ''}" if self.presets else ""
-        detail = f", detail from {self.detail}" if self.detail is not None else ", no detail"
+        kind = "ratio detail" if self.detail_mode == "ratio" else "detail"
+        detail = f", {kind} from {self.detail}" if self.detail is not None else ", no detail"
         return f"{what}{faces} at intensity {self.intensity:g}{detail}"
 
 
@@ -307,6 +315,16 @@ def scaled_scene_controls(
         ) from None
 
 
+def _detail_mode(request: ExpressionRequest) -> Any:
+    """The request's ``--detail-mode`` (None: the tables' own), checked."""
+    from elasticgl.core.detail import DETAIL_TRANSFERS
+
+    mode = request.detail_mode
+    if mode is not None and mode not in DETAIL_TRANSFERS:
+        raise UserError(f"--detail-mode must be one of {', '.join(DETAIL_TRANSFERS)}, got {mode!r}")
+    return mode
+
+
 def _place(
     preset: Preset,
     points: np.ndarray,
@@ -336,6 +354,7 @@ def _place(
         detail_photo=request.detail_photo,
         detail_landmarks=request.detail_landmarks,
         image_path=request.image_path,
+        detail_mode=_detail_mode(request),
     )
     if placed.detail is None:
         return placed
@@ -497,7 +516,9 @@ def build_expression(
         if request.use_detail:
             from elasticgl.face.detail import scene_detail
 
-            detail = scene_detail(scene)
+            scene_notes: list[str] = []
+            detail = scene_detail(scene, detail_mode=_detail_mode(request), notes=scene_notes)
+            messages.extend(("note", f"{origin}: {text}") for text in scene_notes)
         if not controls and detail is None and scene.path is not None:  # a user's file
             raise UserError(
                 f"{origin}: the scene has no [[control]] vectors"
@@ -530,6 +551,7 @@ def build_expression(
         intensity=intensity,
         detail=None if detail is None else str(source) if source is not None else "scene",
         detail_strength=None if detail is None else float(detail.strength),
+        detail_mode=None if detail is None else str(getattr(detail, "transfer", "bands")),
         landmarks=request.landmark_source,
         layers=_unit_layer(request)
         + (() if mouth is None else (("mouth", _mouth_label(mouth)),))

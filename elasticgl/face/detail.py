@@ -35,6 +35,9 @@ A scene file's detail section::
     mode = "luma"                     # "rgb" (the paper) or "luma" (the default)
     strength = 1.0                    # >= 0 (default 1)
     feather = 12.0                    # default feather of the regions, pixels
+    # transfer = "ratio"              # "bands" (default) or "ratio" (docs/method.md E8):
+    # neutral = "neutral.jpg"         #   the source's own neutral photo (relative) and
+    # points_neutral = [[x, y], ...]  #   the points of points_source in it
 
     [[detail.region]]
     polygon = [[x, y], [x, y], [x, y], ...]   # target pixels, >= 3 points
@@ -297,6 +300,8 @@ class DetailSpec:
         kwargs = parse_detail_table(table, file=file)
         spec = cls(**kwargs)
         check_source_image(kwargs["source"], file=file)
+        if kwargs["neutral"] is not None:
+            check_source_image(kwargs["neutral"], file=file, key="neutral")
         # the pyramid is built on the source once aligned to the target, so its levels are
         # checked against the target's size in prepare(), not against the source's here
         return spec
@@ -492,9 +497,25 @@ def _support_box(mask: np.ndarray, *, margin: int, grid: int = 1) -> tuple[slice
     )
 
 
-def scene_detail(scene: Scene) -> DetailSpec | None:
+def scene_detail(
+    scene: Scene, *, detail_mode: DetailTransfer | None = None, notes: list[str] | None = None
+) -> DetailSpec | None:
     """A scene's :class:`~elasticgl.face.detail.DetailSpec` (its ``[detail]`` table, the
-    source relative to the scene file), or None without ``[detail]``."""
+    source relative to the scene file), or None without ``[detail]``.
+
+    ``detail_mode`` (``--detail-mode``) replaces the table's ``transfer``; ``"ratio"`` on a
+    table without a ``neutral`` photo gives None, with a note in ``notes``.
+    """
     if scene.detail_table is None:
         return None
-    return DetailSpec.from_table(scene.detail_table, file=scene.path or Path("<scene>"))
+    spec = DetailSpec.from_table(scene.detail_table, file=scene.path or Path("<scene>"))
+    if detail_mode is None or detail_mode == spec.transfer:
+        return spec
+    if detail_mode == "ratio" and spec.neutral is None:
+        if notes is not None:
+            notes.append(
+                "its [detail] has no 'neutral' photo (the source's own neutral): no detail "
+                "with --detail-mode ratio"
+            )
+        return None
+    return dataclasses.replace(spec, transfer=detail_mode)

@@ -24,6 +24,9 @@ DETAIL_KEYS = (
     "strength",
     "feather",
     "region",
+    "transfer",
+    "neutral",
+    "points_neutral",
 )
 
 
@@ -54,13 +57,10 @@ def parse_detail_table(table: Mapping[str, Any], *, file: Path) -> dict[str, Any
     source_value = table["source"]
     if not isinstance(source_value, str) or not source_value:
         raise UserError(f"{where}: 'source' must be an image path, got {source_value!r}")
-    source = (Path(file).parent / source_value).resolve()  # relative to the scene file
-    if not source.exists():
-        raise UserError(f"{where}: 'source': no such file {source}")
-    try:  # a folder, pipe or device: named, never opened
-        check_regular_file(source, what="detail source photo", limit=MAX_IMAGE_BYTES)
-    except UserError as exc:
-        raise UserError(f"{where}: 'source': {exc}") from None
+    source = _photo(table, "source", file=file, where=where)
+    neutral = None
+    if "neutral" in table:
+        neutral = _photo(table, "neutral", file=file, where=where)
 
     def parse(key: str, check: Any, default: Any) -> Any:
         try:
@@ -101,15 +101,34 @@ def parse_detail_table(table: Mapping[str, Any], *, file: Path) -> dict[str, Any
         strength=table.get("strength", 1.0),
         first_level=table.get("first_level", 0),
         origin=where,
+        transfer=table.get("transfer", "bands"),
+        neutral=neutral,
+        points_neutral=table.get("points_neutral"),
     )
     return kwargs
 
 
-def check_source_image(source: Path, *, file: Path) -> None:
-    """A one-line error when the scene's detail ``source`` is not an image Pillow reads."""
+def _photo(table: Mapping[str, Any], key: str, *, file: Path, where: str) -> Path:
+    """The photo ``table[key]`` names, relative to the scene ``file``: a regular file."""
+    value = table[key]
+    if not isinstance(value, str) or not value:
+        raise UserError(f"{where}: '{key}' must be an image path, got {value!r}")
+    path = (Path(file).parent / value).resolve()  # relative to the scene file
+    if not path.exists():
+        raise UserError(f"{where}: '{key}': no such file {path}")
+    try:  # a folder, pipe or device: named, never opened
+        check_regular_file(path, what="detail source photo", limit=MAX_IMAGE_BYTES)
+    except UserError as exc:
+        raise UserError(f"{where}: '{key}': {exc}") from None
+    return path
+
+
+def check_source_image(source: Path, *, file: Path, key: str = "source") -> None:
+    """A one-line error when the scene's detail ``source`` (or another photo ``key``) is
+    not an image Pillow reads."""
     where = f"{file}: [detail]"
     try:
         with Image.open(source) as img:
             img.size  # noqa: B018 - opening checks the file is an image
     except (OSError, UnidentifiedImageError) as exc:
-        raise UserError(f"{where}: 'source': cannot read {source} ({exc})") from None
+        raise UserError(f"{where}: '{key}': cannot read {source} ({exc})") from None

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from elasticgl.core.controls import SIGMA_RANGE, ControlVector, scale_controls, scale_strength
+from elasticgl.core.detail import DetailTransfer
 from elasticgl.core.grid import DetailMode
 from elasticgl.errors import UserError
 from elasticgl.face.mouth_spec import default_side
@@ -422,6 +423,9 @@ def place_detail(
         mode=spec.mode,
         strength=spec.strength,
         origin=f"{preset.path or preset.name}: [detail]",
+        transfer=source.transfer,
+        neutral=source.neutral,
+        neutral_landmarks=source.neutral_points,
     )
 
 
@@ -439,6 +443,9 @@ def _make_detail_spec(
     mode: DetailMode,
     strength: float,
     origin: str,
+    transfer: DetailTransfer = "bands",
+    neutral: np.ndarray | None = None,
+    neutral_landmarks: np.ndarray | None = None,
 ) -> Any:
     """The :class:`elasticgl.face.detail.DetailSpec` for placed regions and alignment pairs.
 
@@ -446,6 +453,8 @@ def _make_detail_spec(
     ``round(log2(m))``, ``m`` the alignment's magnification (see the module docstring),
     and with the target's landmarks ``levels`` is capped so that no band coarser than
     :data:`elasticgl.face.detail.MAX_BAND_IOD` is blended (a fold, not a shade).
+    ``transfer = "ratio"`` makes a ratio-image spec (docs/method.md E8) of ``image`` over
+    its own ``neutral`` photo (with its ``neutral_landmarks``).
     """
     from elasticgl.face.detail import DetailSpec, Region
     from elasticgl.face.frame import fit_similarity
@@ -478,4 +487,7 @@ def _make_detail_spec(
         landmarks_source=source_landmarks,
         landmarks_target=target_landmarks,
         origin=origin,
+        transfer=transfer,
+        neutral=neutral,
+        landmarks_neutral=neutral_landmarks,
     )

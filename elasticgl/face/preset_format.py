@@ -48,6 +48,10 @@ The file format (TOML, UTF-8)::
     mode = "luma"                        # "luma" or "rgb"
     strength = 0.8                       # >= 0
     # feather = 0.15                     # IOD: the regions' soft edge
+    # transfer = "bands"                 # "bands" (default) or "ratio" (--detail-mode)
+    # ratio_photo = "obama_smiling"      # the ratio transfer (docs/method.md E8): an
+    # ratio_neutral = "obama_neutral"    #   expressive photo and the same person's neutral,
+                                         #   bundled ratio photos or paths (relative)
 
     [[detail.region]]
     points = [19, 24, { anchor = 24, offset = [0.0, -0.35] },
@@ -145,6 +149,9 @@ MAX_PRESET_CREASES = 4.0
 DETAIL_KEYS = (
     "photo",
     "landmarks",
+    "transfer",
+    "ratio_photo",
+    "ratio_neutral",
     "levels",
     "first_level",
     "mode",
@@ -193,6 +200,29 @@ def _resolve_photo(value: str, base: Path, *, where: str) -> tuple[Path, Path | 
     return path, None
 
 
+def _resolve_ratio_photo(table: Any, key: str, base: Path, *, where: str) -> Any:
+    """(as written, image path, bundled landmarks or None) of ``ratio_photo`` /
+    ``ratio_neutral``: a bundled ratio photo's name or a path relative to the file."""
+    from elasticgl.face.preset_sources import bundled_ratio_photos
+
+    value = table.get(key)
+    if value is None:
+        return None, None, None
+    photos = bundled_ratio_photos()
+    if not isinstance(value, str) or not value:
+        raise UserError(f"{where}: '{key}' must be a bundled ratio photo name or a path")
+    if value in photos:
+        image, points = photos[value]
+        return value, image, points
+    path = base / value
+    if not path.is_file():
+        raise UserError(
+            f"{where}: '{key}' {value!r} is neither a bundled ratio photo "
+            f"({', '.join(photos)}) nor a file ({path})"
+        )
+    return value, path, None
+
+
 def _parse_detail(table: Any, *, where: str, base: Path) -> PresetDetail:
     if not isinstance(table, dict):
         raise UserError(f"{where}: must be a table ([detail])")
@@ -232,6 +262,21 @@ def _parse_detail(table: Any, *, where: str, base: Path) -> PresetDetail:
     feather = get_number(
         table, "feather", where=where, default=DEFAULT_FEATHER, exclusive_minimum=0.0
     )
+    from elasticgl.core.detail import DETAIL_TRANSFERS
+
+    transfer = table.get("transfer", "bands")
+    if transfer not in DETAIL_TRANSFERS:
+        raise UserError(
+            f"{where}: 'transfer' must be one of {', '.join(DETAIL_TRANSFERS)}, got {transfer!r}"
+        )
+    ratio_photo = _resolve_ratio_photo(table, "ratio_photo", base, where=where)
+    ratio_neutral = _resolve_ratio_photo(table, "ratio_neutral", base, where=where)
+    if (ratio_photo[0] is None) != (ratio_neutral[0] is None):
+        raise UserError(
+            f"{where}: give both 'ratio_photo' and 'ratio_neutral' (a pair), or neither"
+        )
+    if transfer == "ratio" and ratio_photo[0] is None:
+        raise UserError(f"{where}: 'transfer' = \"ratio\" needs 'ratio_photo' and 'ratio_neutral'")
     raw = table.get("region", [])
     if not isinstance(raw, list) or not raw:
         raise UserError(f"{where}: give at least one [[detail.region]] polygon")
@@ -247,6 +292,13 @@ def _parse_detail(table: Any, *, where: str, base: Path) -> PresetDetail:
         mode=mode,
         strength=strength,
         feather=feather,
+        transfer=transfer,
+        ratio_photo=ratio_photo[0],
+        ratio_photo_path=ratio_photo[1],
+        ratio_photo_landmarks_path=ratio_photo[2],
+        ratio_neutral=ratio_neutral[0],
+        ratio_neutral_path=ratio_neutral[1],
+        ratio_neutral_landmarks_path=ratio_neutral[2],
     )
 
 
@@ -472,6 +524,10 @@ def dumps_preset(preset: Preset, *, base: Path | None = None) -> str:
             if detail.landmarks_path is not None and detail.landmarks is not None:
                 rel = os.path.relpath(detail.landmarks_path, base)
                 table["landmarks"] = Path(rel).as_posix()
+            for key in ("ratio_photo", "ratio_neutral"):
+                path = getattr(detail, f"{key}_path")
+                if getattr(detail, f"{key}_landmarks_path") is None and path is not None:
+                    table[key] = Path(os.path.relpath(path, base)).as_posix()  # not bundled
         lines.append("")
         lines.append("[detail]")
         lines.extend(f"{k} = {_toml_value(v)}" for k, v in table.items())
@@ -527,4 +583,7 @@ def preset_input_files(
         spec = preset.detail
         if spec is not None and detail is None:
             files.extend(p for p in (spec.photo_path, spec.landmarks_path) if p is not None)
+        if spec is not None:  # the ratio pair is read whatever --detail says
+            ratio = (spec.ratio_photo_path, spec.ratio_neutral_path)
+            files.extend(p for p in ratio if p is not None)
     return tuple(files)

@@ -20,6 +20,7 @@ import numpy as np
 from elasticgl.core.controls import ControlVector
 from elasticgl.core.grid import DETAIL_MODES as _DETAIL_MODES
 from elasticgl.core.grid import DetailMode
+from elasticgl.core.detail import DetailTransfer
 from elasticgl.errors import UserError
 from elasticgl.face.mouth_spec import PresetMouth
 from elasticgl.face.frame import Similarity, canonical_to_image
@@ -277,6 +278,10 @@ class PresetDetail:
 
     ``photo`` is as written in the file (a bundled face name or a path); ``photo_path``
     and ``landmarks_path`` are resolved (None: no photo, or landmarks bundled/detected).
+    ``transfer`` is the default detail mode (``"bands"`` or ``"ratio"``, ``--detail-mode``
+    overrides it); ``ratio_photo`` and ``ratio_neutral`` (as written: a bundled ratio photo
+    or a path) are the ratio transfer's expressive photo and its own neutral, resolved in
+    the ``*_path`` fields, their bundled landmarks in ``*_landmarks_path`` (None: detected).
     """
 
     regions: tuple[PresetRegion, ...]
@@ -289,6 +294,13 @@ class PresetDetail:
     mode: DetailMode = DEFAULT_MODE
     strength: float = DEFAULT_STRENGTH
     feather: float = DEFAULT_FEATHER
+    transfer: DetailTransfer = "bands"
+    ratio_photo: str | None = None
+    ratio_photo_path: Path | None = None
+    ratio_photo_landmarks_path: Path | None = None
+    ratio_neutral: str | None = None
+    ratio_neutral_path: Path | None = None
+    ratio_neutral_landmarks_path: Path | None = None
 
     def to_table(self) -> dict[str, Any]:
         table: dict[str, Any] = {}
@@ -296,6 +308,12 @@ class PresetDetail:
             table["photo"] = self.photo
         if self.landmarks is not None:
             table["landmarks"] = self.landmarks
+        if self.transfer != "bands":
+            table["transfer"] = self.transfer
+        if self.ratio_photo is not None:
+            table["ratio_photo"] = self.ratio_photo
+        if self.ratio_neutral is not None:
+            table["ratio_neutral"] = self.ratio_neutral
         table["levels"] = self.levels
         if self.first_level:
             table["first_level"] = self.first_level
@@ -354,6 +372,7 @@ class Preset:
         use_detail: bool = True,
         pose: bool = True,
         mouth: bool = False,
+        detail_mode: DetailTransfer | None = None,
     ) -> PlacedExpression:
         """Place the preset on a face.
 
@@ -376,6 +395,9 @@ class Preset:
             (or has the same landmarks) the detail is skipped, with a note.
         use_detail
             False: no detail at all (the CLI's ``--no-detail``).
+        detail_mode
+            ``--detail-mode``: ``"bands"`` or ``"ratio"`` (docs/method.md E8); None: the
+            ``[detail]`` table's own ``transfer``.
         pose
             Foreshorten the far half's vectors on a turned face (see the module docstring);
             False places them as on a frontal face.
@@ -413,6 +435,7 @@ class Preset:
             detail_photo=detail_photo,
             detail_landmarks=detail_landmarks,
             image_path=image_path,
+            detail_mode=detail_mode,
         )
         if s != 1.0 and placed.detail is not None:
             detail = placed.detail.with_strength(scale_strength(placed.detail.strength, s))
@@ -427,12 +450,14 @@ class Preset:
         detail_photo: str | os.PathLike[str] | None = None,
         detail_landmarks: np.ndarray | str | os.PathLike[str] | None = None,
         image_path: str | os.PathLike[str] | None = None,
+        detail_mode: DetailTransfer | None = None,
     ) -> PlacedExpression:
         """``placed`` (this preset on the face ``landmarks``, its controls at the intensity
         they render at) with the preset's detail at its own strength, or a note saying why
         none (:func:`elasticgl.face.placement.place_preset_detail`); the photo and its
         landmarks are read by :func:`elasticgl.face.preset_sources.read_detail_source`.
-        ``detail_photo``, ``detail_landmarks`` and ``image_path`` are as in :meth:`place`."""
+        ``detail_photo``, ``detail_landmarks``, ``image_path`` and ``detail_mode`` are as
+        in :meth:`place`."""
         from elasticgl.face.preset_sources import read_detail_source
 
         def load(spec: PresetDetail, notes: list[str]) -> DetailSource | None:
@@ -442,6 +467,8 @@ class Preset:
                 detail_landmarks=detail_landmarks,
                 image_path=image_path,
                 notes=notes,
+                detail_mode=detail_mode,
+                name=self.name,
             )
 
         return place_preset_detail(

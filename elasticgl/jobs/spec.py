@@ -84,6 +84,7 @@ JOB_KEYS = (
     "detail_landmarks",
     "no_detail",
     "detail_strength",
+    "detail_mode",
     "creases",
     "iterations",
     "field_step",
@@ -154,6 +155,8 @@ class JobSpec:
     detail_landmarks: Path | None = None
     no_detail: bool = False
     detail_strength: float | None = None
+    #: ``--detail-mode``: "bands", "ratio" (docs/method.md E8) or None (the presets' own)
+    detail_mode: str | None = None
     creases: float = 1.0
     iterations: int | None = None
     field_step: float | str = "auto"
@@ -228,6 +231,7 @@ class JobSpec:
             self.detail and _digest_file(self.detail),
             self.no_detail,
             self.detail_strength,
+            *(() if self.detail_mode is None else (self.detail_mode,)),  # old digests hold
             self.creases,
             self.iterations,
             self.field_step,
@@ -673,6 +677,7 @@ def load_job(
         ),
         no_detail=_bool(table.get("no_detail", False), "no_detail", where),
         detail_strength=_detail_strength(table.get("detail_strength"), where),
+        detail_mode=_detail_mode(table.get("detail_mode"), where),
         creases=_creases(table.get("creases", 1.0), where),
         iterations=_iterations(table.get("iterations"), where),
         field_step=_field_step(table.get("field_step", "auto"), where),
@@ -680,6 +685,17 @@ def load_job(
     )
     _check(spec, where)
     return spec
+
+
+def _detail_mode(value: Any, where: str) -> str | None:
+    """A job's ``detail_mode``: "bands", "ratio" or absent."""
+    from elasticgl.core.detail import DETAIL_TRANSFERS
+
+    if value is None or value in DETAIL_TRANSFERS:
+        return None if value is None else str(value)
+    raise UserError(
+        f"{where}: detail_mode must be one of {', '.join(DETAIL_TRANSFERS)}, got {value!r}"
+    )
 
 
 def _mouth(value: Any, base: Path | None, where: str) -> str:

@@ -221,6 +221,7 @@ class Worker:
             intensity=s,
             detail_strength=spec.detail_strength,
             use_detail=not spec.no_detail,
+            detail_mode=spec.detail_mode,
             image_path=task.input_path,
             action_units=task.item.units,
             mouth=spec.mouth,

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from elasticgl.apps.cli.common import (
+    add_detail_mode_option,
     add_protect_options,
     protect_picture,
     CREASES_HELP,
@@ -104,6 +105,7 @@ def add_parser(sub: Subparsers) -> None:
         "--face", type=face_index, default=0, metavar="N", help="which detected face (default 0)"
     )
     p.add_argument("--no-detail", action="store_true", help="skip the presets' detail pass")
+    add_detail_mode_option(p)
     p.add_argument("--creases", type=crease_strength, default=1.0, metavar="S", help=CREASES_HELP)
     add_mouth_options(p, landmarks=False)
     p.add_argument(
@@ -322,6 +324,7 @@ def _animate(args: argparse.Namespace) -> int:
             points,
             presets=units,
             detail=not args.no_detail,
+            detail_mode=args.detail_mode,
             image_path=image_path,
             shape=image.shape,
             mouth=mouth != "closed",

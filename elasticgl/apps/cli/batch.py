@@ -18,6 +18,7 @@ from elasticgl.apps.cli.common import (
     add_quiet,
     crease_strength,
     detail_strength,
+    add_detail_mode_option,
     face_choice,
     field_step,
     human_size,
@@ -210,6 +211,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         metavar="S",
         help="override the detail strength (0 = none, 1 = full)",
     )
+    add_detail_mode_option(p)
     p.add_argument("--creases", type=crease_strength, default=None, metavar="S", help=CREASES_HELP)
     p.add_argument(
         "--check",

@@ -162,6 +162,22 @@ def field_step(text: str) -> float | str:
     return value
 
 
+#: The help of ``--detail-mode`` (render, animate, batch, preview).
+DETAIL_MODE_HELP = (
+    "how the preset's or scene's detail is carried: 'bands' replaces fine Laplacian bands "
+    "with an expressive photo's (the default), 'ratio' multiplies the face by the shading "
+    "ratio of an expressive photo to the same person's neutral one (Liu et al. 2001; only "
+    "presets with a ratio pair have one: happy); default: what the [detail] table says"
+)
+
+
+def add_detail_mode_option(p: argparse.ArgumentParser) -> None:
+    """Add ``--detail-mode bands|ratio`` (default None: the ``[detail]`` table's own)."""
+    from elasticgl.core.detail import DETAIL_TRANSFERS
+
+    p.add_argument("--detail-mode", choices=DETAIL_TRANSFERS, default=None, help=DETAIL_MODE_HELP)
+
+
 def detail_strength(text: str) -> float:
     """An argparse type: a detail strength in [0, MAX_DETAIL_STRENGTH]."""
     from elasticgl.face.detail import MAX_DETAIL_STRENGTH
@@ -295,6 +311,7 @@ def add_expression_options(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help="override the detail strength of the scene or preset (0 = none, 1 = full)",
     )
+    add_detail_mode_option(p)
     p.add_argument("--creases", type=crease_strength, default=1.0, metavar="S", help=CREASES_HELP)
     p.add_argument(
         "--check",
@@ -539,6 +556,7 @@ def expression_for(
             detail_landmarks=args.detail_landmarks,
             detail_strength=args.detail_strength,
             use_detail=not args.no_detail,
+            detail_mode=getattr(args, "detail_mode", None),
             image_path=image_path,
             landmark_source=str(args.landmarks) if args.landmarks is not None else None,
             mouth=getattr(args, "mouth", None) or "auto",
@@ -556,6 +574,7 @@ def expression_for(
             intensity=args.intensity,
             detail_strength=args.detail_strength,
             use_detail=not args.no_detail,
+            detail_mode=getattr(args, "detail_mode", None),
             image_path=image_path,
             label=str(args.controls),
             protect=protect,

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from elasticgl.apps.cli.common import (
+    add_detail_mode_option,
     add_au_option,
     CREASES_HELP,
     Subparsers,
@@ -53,6 +54,7 @@ def add_parser(sub: Subparsers) -> None:
         "for the sample faces, else detected (needs the elasticgl[landmarks] extra)",
     )
     p.add_argument("--creases", type=crease_strength, default=1.0, metavar="S", help=CREASES_HELP)
+    add_detail_mode_option(p)
     add_mouth_options(p, landmarks=False)
     p.add_argument(
         "--protect",
@@ -140,6 +142,7 @@ def run(args: argparse.Namespace) -> int:
         "action_units": tuple(args.au or ()),
         "protect_face": not args.no_fade,
         "creases": args.creases,
+        "detail_mode": args.detail_mode,
     }
     if args.record is not None and args.camera is None and args.source is None:
         raise UserError("--record needs --camera or --source (R records the window)")

@@ -119,6 +119,9 @@ class PreviewModel:
     action_units
         FACS unit codes (``--au``, docs/aus.md) on top of ``preset`` or alone; the panel's
         action unit sliders (:meth:`set_unit`) start from them and the preset's own units.
+    detail_mode
+        ``--detail-mode``: ``"bands"`` or ``"ratio"`` (docs/method.md E8); None: what the
+        preset's or scene's ``[detail]`` table says.
 
     Raises
     ------
@@ -140,7 +143,10 @@ class PreviewModel:
         protect: np.ndarray | None = None,
         protect_face: bool = True,
         creases: float = 1.0,
+        detail_mode: str | None = None,
     ) -> None:
+        #: ``--detail-mode``: "bands", "ratio" (docs/method.md E8) or None (the tables' own)
+        self.detail_mode = detail_mode
         if preset is not None and scene is not None:
             raise UserError("give a preset or a scene (--controls), not both")
         if action_units and scene is not None:
@@ -279,6 +285,7 @@ class PreviewModel:
             faces=(self.landmarks(),),
             image_path=self.image_path,
             mouth=self.mouth_mode,
+            detail_mode=self.detail_mode,
         )
         try:
             built = build_expression(request, shape=self.image.shape)
@@ -325,7 +332,7 @@ class PreviewModel:
         scene = load_scene(path)
         notes: tuple[str, ...] = ()
         try:
-            detail = scene_detail(scene)
+            detail = scene_detail(scene, detail_mode=self.detail_mode)  # type: ignore[arg-type]
         except UserError as exc:
             detail, notes = None, (f"detail off: {exc}",)
         self.document = Document("scene", path, save_target(path, self.output_dir), scene=scene)

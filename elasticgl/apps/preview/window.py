@@ -153,6 +153,7 @@ class Window:
         action_units: Sequence[str] = (),
         mouth: str = "auto",
         creases: float = 1.0,
+        detail_mode: str | None = None,
     ) -> None:
         self.closed = True
         # read before any window shows, so a bad file is an error
@@ -168,6 +169,7 @@ class Window:
             protect=protect,
             protect_face=protect_face,
             creases=creases,
+            detail_mode=detail_mode,
         )
         problem = display_problem()
         if problem is not None:
