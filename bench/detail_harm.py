@@ -13,8 +13,10 @@ its detail pass and prints :func:`elasticgl.face.detail.detail_change`:
             grey levels: what the pass adds, which must stay visible
 
 Cases: ``happy`` (its own detail photo, the astronaut), ``happy@1.5`` (intensity 1.5),
-``fear+astronaut`` and ``fear+hopper`` (``--preset fear --detail PHOTO``), and every other
-bundled preset whose TOML names a detail photo. A case whose detail photo is the face
+``fear+astronaut`` and ``fear+hopper`` (``--preset fear --detail PHOTO``), every other
+bundled preset whose TOML names a detail photo, and ``happy:ratio``, ``happy@1.5:ratio``
+(``--detail-mode ratio``: the ratio image of the bundled smiling/neutral pair, docs/method.md
+E8) and the same for every other preset with a ratio pair. A case whose detail photo is the face
 itself is skipped (the pass skips it too). ``--out DIR`` also writes each pair of renders
 and a 2x crop of the face (with detail | without) for looking at.
 """
@@ -45,19 +47,24 @@ def faces(folder: Path) -> list[tuple[str, Path]]:
     return out
 
 
-def cases() -> list[tuple[str, str, float, str | None]]:
-    """(label, preset, intensity, detail photo or None for the preset's own)."""
+def cases() -> list[tuple[str, str, float, str | None, str]]:
+    """(label, preset, intensity, detail photo or None for the preset's own, detail mode)."""
     astronaut, _ = bundled_faces()["astronaut"]
     hopper, _ = bundled_faces()["hopper"]
     out = [
-        ("happy", "happy", 1.0, None),
-        ("happy@1.5", "happy", 1.5, None),
-        ("fear+astronaut", "fear", 1.0, str(astronaut)),
-        ("fear+hopper", "fear", 1.0, str(hopper)),
+        ("happy", "happy", 1.0, None, "bands"),
+        ("happy@1.5", "happy", 1.5, None, "bands"),
+        ("fear+astronaut", "fear", 1.0, str(astronaut), "bands"),
+        ("fear+hopper", "fear", 1.0, str(hopper), "bands"),
     ]
     for preset in list_presets():
         if preset.detail is not None and preset.detail.photo is not None and preset.name != "happy":
-            out.append((preset.name, preset.name, 1.0, None))
+            out.append((preset.name, preset.name, 1.0, None, "bands"))
+    for preset in list_presets():
+        if preset.detail is not None and preset.detail.ratio_photo is not None:
+            out.append((f"{preset.name}:ratio", preset.name, 1.0, None, "ratio"))
+            if preset.name == "happy":
+                out.append(("happy@1.5:ratio", "happy", 1.5, None, "ratio"))
     return out
 
 
@@ -89,9 +96,13 @@ def main(argv: list[str] | None = None) -> int:
             image = read_image(path)
             points = landmarks_for_image(path, image)
             cells = []
-            for label, preset_name, intensity, photo in chosen:
+            for label, preset_name, intensity, photo, mode in chosen:
                 placed = load_preset(preset_name).place(
-                    points, intensity=intensity, detail_photo=photo, image_path=path
+                    points,
+                    intensity=intensity,
+                    detail_photo=photo,
+                    image_path=path,
+                    detail_mode=mode,
                 )
                 if placed.detail is None:
                     cells.append(f"{'-':>22s}")

@@ -477,7 +477,7 @@ def _placed_frames(
         shape=image.shape,
         mouth=mouth != "closed",
     )
-    spec = crease_spec(creases, landmarks, timeline.presets, presets)
+    spec = crease_spec(creases, landmarks, timeline.presets, presets, placed=placed)
     return _generate(
         image,
         timeline,
@@ -498,9 +498,16 @@ def crease_spec(
     landmarks: np.ndarray | None,
     names: Sequence[str],
     presets: Mapping[str, PresetLike] | None = None,
+    *,
+    placed: Mapping[str, PlacedExpression] | None = None,
 ) -> CreaseSpec | None:
     """The crease layer of an animation: ``strength`` times the mean ``creases`` of the
-    presets ``names`` (docs/method.md E7); None when it is 0 or there are no landmarks."""
+    presets ``names`` (docs/method.md E7); None when it is 0 or there are no landmarks.
+
+    With the ``placed`` presets, vectors with their own ``creases = S`` scale the layer by
+    their share of the motion (:mod:`elasticgl.face.crease_vectors`), from every preset's
+    vectors at intensity 1: one map for the whole animation, so the layer still only
+    deepens with ``d0(t)`` and never shimmers."""
     from elasticgl.face.creases import CreaseSpec
 
     strength = float(strength)
@@ -521,7 +528,20 @@ def crease_spec(
         except UserError:  # action units ("AU12+L46") and other built expressions: 1
             factors.append(1.0)
     strength *= sum(factors) / len(factors) if factors else 1.0
-    return CreaseSpec((np.asarray(landmarks, dtype=np.float64),), strength) if strength else None
+    vectors = tuple(
+        pair
+        for one in (placed or {}).values()
+        if one.creases and len(one.creases) == len(one.controls)
+        for pair in zip(one.controls, one.creases, strict=True)
+    )
+    if vectors:  # every preset's other vectors count too (their share of the motion)
+        vectors = tuple(
+            pair
+            for one in (placed or {}).values()
+            for pair in zip(one.controls, one.creases or (1.0,) * len(one.controls), strict=True)
+        )
+    face = (np.asarray(landmarks, dtype=np.float64),)
+    return CreaseSpec(face, strength, vectors) if strength else None
 
 
 def _generate(

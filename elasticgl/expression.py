@@ -325,6 +325,14 @@ def _detail_mode(request: ExpressionRequest) -> Any:
     return mode
 
 
+def _vector_creases(placed: PlacedExpression | None) -> tuple[tuple[ControlVector, float], ...]:
+    """(control, crease strength) of each vector when some vector has its own ``creases``
+    (:mod:`elasticgl.face.crease_vectors`), else ()."""
+    if placed is None or not placed.creases or len(placed.creases) != len(placed.controls):
+        return ()
+    return tuple(zip(placed.controls, placed.creases, strict=True))
+
+
 def _place(
     preset: Preset,
     points: np.ndarray,
@@ -500,7 +508,10 @@ def build_expression(
         if crease_strength > 0.0 and request.faces:
             from elasticgl.face.creases import CreaseSpec
 
-            creases = CreaseSpec(tuple(request.faces), crease_strength)
+            vectors = _vector_creases(result)
+            if vectors:
+                layers += (("vector_creases", ",".join(f"{c:g}" for _, c in vectors)),)
+            creases = CreaseSpec(tuple(request.faces), crease_strength, vectors)
     elif request.scene is not None:
         from elasticgl.io.scene import scene_mismatch
 

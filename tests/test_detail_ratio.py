@@ -105,7 +105,7 @@ def test_identical_photos_give_no_ratio():
 
 def test_a_fold_is_kept_and_a_change_of_light_is_dropped():
     neutral = _face()
-    rows, cols = np.mgrid[0:96, 0:96]
+    cols = np.mgrid[0:96, 0:96][1]
     light = 1.0 + 0.4 * cols / 95.0  # the expressive photo is lit more from one side
     fold = 1.0 - 0.3 * np.exp(-0.5 * ((cols - 48.0) / 1.5) ** 2)  # a thin dark line
     expressive = neutral * (light * fold)[..., None]

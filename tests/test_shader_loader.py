@@ -202,7 +202,8 @@ DISPLAY_ONLY = "(display only: no docs/method.md equation)"
 def test_every_shader_starts_with_version_and_cites_an_existing_section(method_citations):
     sections, cited = method_citations
     render_passes = "".join(
-        (Path(passes.__file__).parent / f"{name}.py").read_text() for name in ("warp", "detail", "detail_ratio")
+        (Path(passes.__file__).parent / f"{name}.py").read_text()
+        for name in ("warp", "detail", "detail_ratio")
     )
     paths = sorted(shader_dir().glob("*"))
     assert {"warp.frag", "controls.glsl", "imgui.frag"} <= {p.name for p in paths}

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from elasticgl.core.controls import ControlVector
 from elasticgl.core.creases import CreaseShading, PreparedCreases
 from elasticgl.core.grid import pixel_centres
 from elasticgl.core.reference import LUMA_WEIGHTS, expand, reduce
@@ -618,10 +619,15 @@ class CreaseSpec:
         The (68, 2) landmarks of each face in the image (largest first).
     strength
         ``--creases S``: 0 off, 1 the default depth.
+    vectors
+        ``(control vector, crease strength)`` pairs when some vector carries its own
+        ``creases = S``: the map's weights are scaled by their share of the motion
+        (:func:`elasticgl.face.crease_vectors.vector_crease_weights`); empty: all 1.
     """
 
     faces: tuple[np.ndarray, ...]
     strength: float = 1.0
+    vectors: tuple[tuple[ControlVector, float], ...] = ()
 
     def __post_init__(self) -> None:
         strength = float(self.strength)
@@ -639,7 +645,7 @@ class CreaseSpec:
 
     def with_strength(self, strength: float) -> CreaseSpec:
         """The same faces at another strength (a new spec: prepared again)."""
-        return CreaseSpec(self.faces, strength)
+        return CreaseSpec(self.faces, strength, self.vectors)
 
     def prepare(self, image: np.ndarray) -> PreparedCreases:
         """The crease map of every face (where faces meet, the stronger weight's region)
@@ -654,6 +660,12 @@ class CreaseSpec:
             merged[take, :6] = other[take, :6]
             merged[..., 6] = np.maximum(merged[..., 6], other[..., 6])
             merged[..., 7] = np.maximum(merged[..., 7], other[..., 7])
+        if self.vectors:  # per-vector crease strengths (face/crease_vectors.py)
+            from elasticgl.face.crease_vectors import vector_crease_weights
+
+            c = vector_crease_weights(shape, self.vectors, where=merged[..., 7] > 0)
+            merged[..., 0] *= c
+            merged[..., 6] *= c
         shading = crease_shading(image, self.faces[0], strength=self.strength)
         return PreparedCreases(merged, shading)
 

@@ -98,6 +98,7 @@ from elasticgl.face.detail_metrics import (
     blotch_figure,
 )
 from elasticgl.face.detail_regions import (
+    _support_box,
     DEFAULT_FEATHER,
     MIN_POLYGON_AREA,
     MAX_DETAIL_STRENGTH,
@@ -479,22 +480,6 @@ class DetailSpec:
         if self.mode == "luma":
             delta = delta[..., None]  # an equal change in R, G and B changes Y alone
         return target + delta, np.clip(fade, 0.0, 1.0)
-
-
-def _support_box(mask: np.ndarray, *, margin: int, grid: int = 1) -> tuple[slice, slice] | None:
-    """(rows, columns) of the nonzero pixels of ``mask`` grown by ``margin``, its start on
-    multiples of ``grid``, clipped to the mask; None if the mask is all 0."""
-    rows = np.flatnonzero(np.any(mask > 0, axis=1))
-    cols = np.flatnonzero(np.any(mask > 0, axis=0))
-    if len(rows) == 0:
-        return None
-    height, width = mask.shape
-    r0 = max(int(rows[0]) - margin, 0) // grid * grid
-    c0 = max(int(cols[0]) - margin, 0) // grid * grid
-    return (
-        slice(r0, min(int(rows[-1]) + 1 + margin, height)),
-        slice(c0, min(int(cols[-1]) + 1 + margin, width)),
-    )
 
 
 def scene_detail(

@@ -121,10 +121,9 @@ def prepare_ratio(spec: DetailSpec, target_shape: tuple[int, int]) -> tuple[np.n
     -------
     (mask, ratio): float32 ndarrays (H, W); both 0 outside a box around the regions.
     """
-    from elasticgl.face.detail import _support_box
     from elasticgl.face.detail_align import align_source, align_source_mesh
     from elasticgl.face.detail_gains import VALIDITY_FEATHER_IOD, validity
-    from elasticgl.face.detail_regions import rasterize_mask
+    from elasticgl.face.detail_regions import _support_box, rasterize_mask
 
     if spec.neutral is None:
         raise ValueError("a ratio transfer needs the expressive photo's own neutral")

@@ -172,3 +172,19 @@ def rasterize_mask(shape: tuple[int, int], regions: Sequence[Region]) -> np.ndar
             value = (sd > 0).astype(np.float64)
         mask[y0:y1, x0:x1] = np.maximum(mask[y0:y1, x0:x1], value)
     return mask.astype(np.float32)
+
+
+def _support_box(mask: np.ndarray, *, margin: int, grid: int = 1) -> tuple[slice, slice] | None:
+    """(rows, columns) of the nonzero pixels of ``mask`` grown by ``margin``, its start on
+    multiples of ``grid``, clipped to the mask; None if the mask is all 0."""
+    rows = np.flatnonzero(np.any(mask > 0, axis=1))
+    cols = np.flatnonzero(np.any(mask > 0, axis=0))
+    if len(rows) == 0:
+        return None
+    height, width = mask.shape
+    r0 = max(int(rows[0]) - margin, 0) // grid * grid
+    c0 = max(int(cols[0]) - margin, 0) // grid * grid
+    return (
+        slice(r0, min(int(rows[-1]) + 1 + margin, height)),
+        slice(c0, min(int(cols[-1]) + 1 + margin, width)),
+    )

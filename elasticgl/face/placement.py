@@ -155,6 +155,8 @@ class PlacedExpression:
     sides : which side of the mouth seam each control moves, one per control, when the
         expression opens the mouth (docs/mouth.md); empty: every control moves both
     jaw : the jaw drop in pixels (0: none)
+    creases : each control's crease strength (its vector's ``creases = S``), one per
+        control; empty: every one 1 (:mod:`elasticgl.face.crease_vectors`)
     """
 
     controls: tuple[ControlVector, ...]
@@ -165,6 +167,7 @@ class PlacedExpression:
     sources: tuple[tuple[int, int], ...] = ()
     sides: tuple[str, ...] = ()
     jaw: float = 0.0
+    creases: tuple[float, ...] = ()
 
     @property
     def opens(self) -> bool:
@@ -215,6 +218,7 @@ def combine(
         return PlacedExpression(())
     controls: list[ControlVector] = []
     sides: list[str] = []
+    creases: list[float] = []
     jaw = 0.0
     notes: list[str] = []
     best: tuple[float, int] | None = None
@@ -222,6 +226,7 @@ def combine(
     for k, (p, w) in enumerate(zip(placed_list, weights, strict=True)):
         controls.extend(scale_controls(p.controls, w))
         sides.extend(p.sides or ("both",) * len(p.controls))
+        creases.extend(p.creases or (1.0,) * len(p.controls))
         jaw += w * p.jaw
         notes.extend(n for n in p.notes if n not in notes)
         if p.detail is not None:
@@ -247,6 +252,7 @@ def combine(
         "+".join(p.name for p in placed_list if p.name),
         sides=tuple(sides) if any(s != "both" for s in sides) else (),
         jaw=jaw,
+        creases=tuple(creases) if any(c != 1.0 for c in creases) else (),
     )
 
 
@@ -322,8 +328,17 @@ def place_preset(
             if kept
         )
         jaw = preset.mouth.jaw * frame.s
+    creases = tuple(v.creases for v, kept in zip(vectors, keep, strict=True) if kept)
     return PlacedExpression(
-        controls, None, frame, tuple(notes), preset.name, sources, sides=sides, jaw=jaw
+        controls,
+        None,
+        frame,
+        tuple(notes),
+        preset.name,
+        sources,
+        sides=sides,
+        jaw=jaw,
+        creases=creases if any(c != 1.0 for c in creases) else (),
     )
 
 

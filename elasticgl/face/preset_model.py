@@ -138,8 +138,13 @@ class PresetVector:
     side: str | None = None
     #: placed only when the mouth opens (not in the closed variant, ``--mouth closed``)
     open_only: bool = False
+    #: its crease strength (``creases = S``, >= 0): multiplies its share of the crease
+    #: layer (docs/method.md E7; :mod:`elasticgl.face.crease_vectors`)
+    creases: float = 1.0
 
     def __post_init__(self) -> None:
+        if not (self.creases >= 0 and math.isfinite(self.creases)):
+            raise ValueError(f"creases must be finite and >= 0, got {self.creases!r}")
         if self.side is not None and self.side not in ("upper", "lower", "both"):
             raise ValueError(f"side must be 'upper', 'lower' or 'both', got {self.side!r}")
         if self.angle is not None and self.toward is not None:
@@ -222,6 +227,8 @@ class PresetVector:
             table["side"] = self.side
         if self.open_only:
             table["open_only"] = True
+        if self.creases != 1.0:
+            table["creases"] = self.creases
         return table
 
 

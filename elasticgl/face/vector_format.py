@@ -36,7 +36,11 @@ VECTOR_KEYS = (
     "label",
     "side",
     "open_only",
+    "creases",
 )
+
+#: The most a vector's ``creases`` strength may be (as a preset's).
+MAX_VECTOR_CREASES = 4.0
 
 
 def _index(value: Any, *, where: str, key: str) -> int:
@@ -191,6 +195,9 @@ def parse_vector(table: Any, *, where: str) -> PresetVector:
         label=_label(table, where=where),
         side=_side(table, where=where),
         open_only=_bool(table, "open_only", where=where),
+        creases=get_number(
+            table, "creases", where=where, default=1.0, minimum=0.0, maximum=MAX_VECTOR_CREASES
+        ),
     )
     if toward is not None:
         from elasticgl.face.frame import CANONICAL_SHAPE
