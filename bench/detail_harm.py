@@ -114,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
                 worst = max(worst, change.blotch)
                 cells.append(f"{change.blotch:>12.1f} / {change.fine:5.2f}  ")
                 if args.out is not None:
-                    stem = f"{name}_{label}"
+                    stem = f"{name}_{label}".replace(":", "-")
                     write_image(args.out / f"{stem}.png", with_d)
                     write_image(args.out / f"{stem}_nodetail.png", without)
                     write_image(args.out / f"{stem}_crop2x.png", crop_pair(with_d, without, points))

@@ -112,7 +112,7 @@ def test_a_fold_is_kept_and_a_change_of_light_is_dropped():
     q = log_ratio(expressive, neutral, iod=40.0)
     inner = (slice(20, 76), slice(20, 76))
     on_fold = q[inner][:, 28]  # column 48
-    assert on_fold.max() < -0.15  # the fold darkens
+    assert on_fold.max() < -0.1  # the fold darkens (ln 0.7 = -0.36 before smoothing)
     assert on_fold.min() > -RATIO_LIMIT[0]
     away = q[inner][:, np.r_[0:15, 42:56]]  # columns 20-34 and 62-75, off the fold
     assert np.abs(away).max() < 0.03  # the slow light is gone

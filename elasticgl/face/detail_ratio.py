@@ -29,9 +29,10 @@ if TYPE_CHECKING:
 
 #: Both aligned photos are blurred with a Gaussian of this sigma (IOD) before the division:
 #: it removes the photos' noise and JPEG blocks and forgives a misalignment of about this
-#: size (the paper's own smoothing of the ratio), while a crow's foot or a nasolabial fold
-#: (0.03-0.1 IOD wide) survives.
-RATIO_SMOOTH_IOD = 1.0 / 80.0
+#: size (the paper's own smoothing of the ratio), while a nasolabial fold (0.05-0.1 IOD
+#: wide) survives. Seen on the development faces: at IOD/80 the source's deep folds came
+#: out as hard lines on a young smooth face; at IOD/48 they fold softly.
+RATIO_SMOOTH_IOD = 1.0 / 48.0
 
 #: The log ratio minus its own blur at this sigma (IOD) is what is transferred: the two
 #: photographs were taken in different light, and a light that differs is a change of the
@@ -49,6 +50,36 @@ RATIO_LIMIT = (0.4, 0.2)
 
 #: Luma floor (grey levels) of the division: a dark patch is not divided by nearly 0.
 RATIO_FLOOR = 12.0
+
+#: The band (sigmas in IOD) and the window (IOD) of the neutral photo's local structure
+#: energy (:func:`structure_fade`): a nostril, a lip line or a mole is 0.03-0.1 IOD.
+STRUCTURE_BAND_IOD = (1.0 / 80.0, 1.0 / 20.0)
+STRUCTURE_WINDOW_IOD = 1.0 / 24.0
+
+#: Where the neutral photo's structure energy is this many times its skin's median (first
+#: number) the ratio starts to fade, at the second it is off: there a misalignment of the
+#: two photos of a few pixels divides an edge by skin (a nostril's rim left a light fleck
+#: beside the nose of the sepia development face). The neutral has no smile folds, so the
+#: folds the expressive photo adds are kept.
+STRUCTURE_FADE = (2.0, 3.0)
+
+
+def structure_fade(neutral: np.ndarray, skin: np.ndarray, *, iod: float) -> np.ndarray:
+    """1 on plain skin of the aligned ``neutral`` (float (H, W, 3), levels), fading to 0
+    where its structure (a band-pass of its luma, :data:`STRUCTURE_BAND_IOD`, local RMS over
+    :data:`STRUCTURE_WINDOW_IOD`) passes :data:`STRUCTURE_FADE` times its median over
+    ``skin`` > 0.9; float64 (H, W)."""
+    from elasticgl.face.detail_gains import ENERGY_FLOOR, _smoothstep
+
+    y = np.asarray(neutral, dtype=np.float64)[..., :3] @ LUMA_WEIGHTS
+    fine, coarse = (s * iod for s in STRUCTURE_BAND_IOD)
+    band = gaussian_blur(y, fine) - gaussian_blur(y, coarse)
+    energy = np.sqrt(np.maximum(gaussian_blur(band**2, STRUCTURE_WINDOW_IOD * iod), 0.0))
+    sure = skin > 0.9
+    if not sure.any():
+        return np.ones(y.shape)
+    typical = max(float(np.median(energy[sure])), ENERGY_FLOOR)
+    return np.asarray(1.0 - _smoothstep(*STRUCTURE_FADE, energy / typical))
 
 
 def log_ratio(
@@ -115,7 +146,8 @@ def prepare_ratio(spec: DetailSpec, target_shape: tuple[int, int]) -> tuple[np.n
     by the warp: its expression geometry) when the spec has landmarks, else by the
     similarity of their point pairs. ``m`` is the regions' mask times, with landmarks, the
     :func:`~elasticgl.face.detail_gains.validity` of both alignments (skin in both photos,
-    well mapped); :func:`log_ratio` weights its slow part by the same validity.
+    well mapped), times :func:`structure_fade` of the neutral; :func:`log_ratio` weights
+    its slow part by the validity.
 
     Returns
     -------
@@ -159,7 +191,7 @@ def prepare_ratio(spec: DetailSpec, target_shape: tuple[int, int]) -> tuple[np.n
             align_source(photo, points, target, sub_shape, rounded=False)
             for photo, points in ((expressive, spec.points_source), (neutral, spec.points_neutral))
         ]
-    sub_mask = mask[box] * skin
+    sub_mask = mask[box] * skin * structure_fade(aligned[1], skin, iod=iod)
     q = log_ratio(aligned[0], aligned[1], iod=iod, weight=skin)
     out = np.zeros(target_shape, np.float32)
     out[box] = sub_mask
