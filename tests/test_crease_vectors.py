@@ -194,3 +194,16 @@ def test_an_animation_with_vector_strengths_deepens_smoothly(hopper, renderer):
         )
     ]
     assert np.abs(layers[-1]).sum() < np.abs(full[-1].astype(np.float64)).sum()
+
+
+def test_the_preview_takes_a_presets_vector_strengths(tmp_path, hopper):
+    from elasticgl.apps.preview.model import PreviewModel
+
+    image_path, _, image, points = hopper
+    path = _with_vector_creases(tmp_path, "disgust", "0.5", which=0)
+    model = PreviewModel(image, image_path=image_path, preset=str(path), landmarks=points)
+    spec = model.frame_request().creases
+    assert spec is not None and 0.5 in {c for _, c in spec.vectors}
+    assert model.frame_request().creases is spec  # kept while nothing changes
+    plain = PreviewModel(image, image_path=image_path, preset="disgust", landmarks=points)
+    assert plain.frame_request().creases.vectors == ()

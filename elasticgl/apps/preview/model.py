@@ -737,11 +737,18 @@ class PreviewModel:
             return None
         preset = self.document.preset if self.document.kind == "preset" else None
         strength = self.creases * (preset.creases if preset is not None else 1.0)
-        key = (id(self._landmarks), strength)
+        key = (id(self._landmarks), strength, id(preset))
         if self._crease_spec is None or self._crease_spec[0] != key:
             from elasticgl.face.creases import CreaseSpec
 
-            spec = CreaseSpec((self._landmarks,), strength) if strength > 0.0 else None
+            vectors: tuple[Any, ...] = ()
+            if preset is not None and any(v.creases != 1.0 for v in preset.vectors):
+                # vectors with their own creases = S: their shares of the preset's motion
+                # as placed (face/crease_vectors.py), not followed through edits
+                placed = preset.place(self._landmarks, use_detail=False)
+                if placed.creases:
+                    vectors = tuple(zip(placed.controls, placed.creases, strict=True))
+            spec = CreaseSpec((self._landmarks,), strength, vectors) if strength > 0.0 else None
             self._crease_spec = (key, spec)
         return self._crease_spec[1]
 
