@@ -176,3 +176,45 @@ def test_render_takes_detail_mode_and_a_wrong_one_is_one_line(tmp_path, hopper, 
     assert exit_info.value.code == 2
     err = capsys.readouterr().err
     assert "--detail-mode" in err and "Traceback" not in err
+
+
+@pytest.mark.gl
+def test_batch_takes_detail_mode_and_its_manifest_records_it(tmp_path, hopper, capsys):
+    import csv
+
+    path = hopper[0]
+    _, landmarks_path = bundled_faces()["hopper"]
+    rows = {}
+    for mode in ("bands", "ratio"):
+        out = tmp_path / mode
+        args = ["batch", str(path), "--preset", "happy", "--landmarks", str(landmarks_path)]
+        assert main([*args, "--detail-mode", mode, "--manifest", "-q", "-o", str(out)]) == 0
+        with (out / "manifest.csv").open(newline="") as handle:
+            (rows[mode],) = list(csv.DictReader(handle))
+    for mode, row in rows.items():
+        assert json.loads(row["provenance"])["detail_mode"] == mode
+    assert rows["bands"]["output_sha256"] != rows["ratio"]["output_sha256"]
+    assert rows["bands"]["key"] != rows["ratio"]["key"]  # a resumed job renders the new mode
+    job = tmp_path / "job.toml"
+    job.write_text(f'inputs = ["{path}"]\npresets = ["happy"]\ndetail_mode = "blend"\n')
+    assert main(["batch", "--job", str(job), "-o", str(tmp_path / "bad")]) == 2
+    err = capsys.readouterr().err
+    assert "detail_mode must be one of bands, ratio, got 'blend'" in err and "Traceback" not in err
+
+
+def test_animate_places_its_presets_with_the_detail_mode(hopper):
+    from elasticgl.animate import place_presets
+
+    path, image, points = hopper
+    for mode in ("bands", "ratio"):
+        placed = place_presets(
+            ["happy"], points, image_path=path, shape=image.shape, detail_mode=mode
+        )
+        assert placed["happy"].detail.transfer == mode
+    args = ["animate", str(path), "--preset", "happy", "--detail-mode", "ratio", "-o", "x.gif"]
+    from elasticgl.apps.cli.command import build_parser
+
+    assert build_parser().parse_args(args).detail_mode == "ratio"
+    for command in ("render", "batch", "preview"):
+        parsed = build_parser().parse_args([command, str(path), "--detail-mode", "ratio"])
+        assert parsed.detail_mode == "ratio", command
