@@ -1,7 +1,7 @@
 """Benchmark of ``elasticgl video``: frames per second at 480p, 720p and 1080p, and the ratio
 to a plain PyAV decode and re-encode of the same clip, measured in one run.
 
-    python bench/video.py [--sizes 480,720,1080] [--frames 48] [--preset happy] [--repeats 1]
+    python bench/video.py [--sizes 480,720,1080] [--frames 96] [--preset happy] [--repeats 1]
 
 For each height a clip is made first (not timed): the bundled hopper portrait scaled to the
 frame's height on a 16:9 frame, its face moving by a slow shift, roll and zoom, 24 fps,
@@ -10,13 +10,16 @@ H.264 (crf 18) with an AAC tone. Then, in turn (interleaved over ``--repeats``):
   plain      decode every frame with PyAV and encode it again with the same encoder and
              settings (H.264 crf 18, preset medium), audio copied: the floor any
              re-encoding tool pays
-  track      pass 1 of ``elasticgl video``: decode, RGB, follow the face (dlib)
-  render     pass 2: decode, RGB, warp on the GPU (llvmpipe here), YUV, encode, audio copied;
-             with the three stages on threads (what the command does)
-  serial     pass 2 with the stages one after another on one thread (what the threads gain)
-  video      track + plan + render: the whole command (with the preset's detail layer;
-             ``--no-detail``: the warp alone)
-  ratio      video / plain (seconds per frame)
+  video      the whole command, ``elasticgl video IN -o OUT --preset P`` with its defaults
+             (the detail, mouth and crease layers; ``--no-detail``: without the detail),
+             its start-up included: the landmark model's load (about half a second here)
+             and the GL context
+  pass       the command's one pass alone (the model loaded and the context made before):
+             decode once, track and plan, render, encode, on four threads
+  serial     that pass with the stages one after another on one thread (what the threads
+             gain)
+  ratio      video / plain; pass/plain the same without the start-up (seconds per frame)
+  stages     seconds each stage of the pass spent, on its own thread
 
 ``--live S`` measures the preview instead: ``elasticgl preview --source`` on a 640x480 clip
 made the same way at 60 fps (so that the clip is never what limits the rate), the happy
@@ -84,46 +87,42 @@ def plain(src: Path, out: Path) -> float:
     return time.perf_counter() - start
 
 
-def ours(
-    src: Path, out: Path, preset: str, renderer, *, threads: bool = True, detail: bool = True
-) -> dict[str, float]:
-    """Seconds of each pass of ``elasticgl video --preset``."""
-    from elasticgl.face.presets import load_preset
-    from elasticgl.face.track import DlibDetector, FaceTracker
-    from elasticgl.jobs.clip import ClipExpression, plan_clip, render_clip, track_clip
+def command(src: Path, out: Path, preset: str, extra: list[str]) -> float:
+    """Seconds of the whole command, ``elasticgl video SRC -o OUT --preset P`` (in this
+    process: its start-up, the landmark model's load and its GL context included)."""
+    from elasticgl.apps.cli.command import main
 
-    from elasticgl.expression import ExpressionRequest, build_expression
+    start = time.perf_counter()
+    status = main(["video", str(src), "-o", str(out), "--preset", preset, "-q", *extra])
+    if status != 0:
+        raise SystemExit(f"elasticgl video exited {status}")
+    return time.perf_counter() - start
+
+
+def one_pass(
+    src: Path, out: Path, preset: str, extra: list[str], renderer, detector, *, threads: bool
+) -> tuple[float, dict[str, float]]:
+    """Seconds of the pass alone (the model loaded and the context made before), and the
+    seconds each stage spent (on its own thread, so they overlap when ``threads``)."""
+    from elasticgl.apps.cli.command import build_parser
+    from elasticgl.apps.cli.video import _expression
+    from elasticgl.face.track import FaceTracker
     from elasticgl.io.clip import probe_clip
+    from elasticgl.jobs.clip import video_clip
 
-    chosen = load_preset(preset)
+    args = build_parser().parse_args(
+        ["video", str(src), "-o", str(out), "--preset", preset, *extra]
+    )
     info = probe_clip(src)
-
-    def build(points: np.ndarray):  # type: ignore[no-untyped-def]
-        request = ExpressionRequest(
-            presets=((chosen, 1.0),), faces=(points,), use_detail=detail, mouth="closed"
-        )
-        return build_expression(request, shape=(info.height, info.width))
-
-    def layers(points: np.ndarray) -> dict[str, object]:
-        spec = build(points).detail
-        return {} if spec is None else {"p": spec}
-
-    expression = ClipExpression(
-        lambda p: {"p": build(p).controls}, lambda _t: {"p": 1.0}, layers if detail else None
+    expression, _files = _expression(args, (info.height, info.width), [], None)
+    start = time.perf_counter()
+    report = video_clip(
+        src, out, expression, FaceTracker(detector), renderer=renderer, threads=threads
     )
-    t0 = time.perf_counter()
-    track = track_clip(src, FaceTracker(DlibDetector()), progress=False)
-    t1 = time.perf_counter()
-    details: list = []
-    plan = plan_clip(track, expression, details=details)
-    t2 = time.perf_counter()
-    report = render_clip(
-        src, out, plan, renderer=renderer, progress=False, threads=threads, details=details
-    )
-    t3 = time.perf_counter()
+    wall = time.perf_counter() - start
     if report.rendered != report.frames:
         print(f"  note: {report.frames - report.rendered} frames not rendered", file=sys.stderr)
-    return {"track": t1 - t0, "plan": t2 - t1, "render": t3 - t2, "video": t3 - t0}
+    return wall, report.stages
 
 
 def live(seconds: float) -> float:
@@ -170,7 +169,7 @@ def live(seconds: float) -> float:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--sizes", default="480,720,1080", help="frame heights")
-    parser.add_argument("--frames", type=int, default=48)
+    parser.add_argument("--frames", type=int, default=96)
     parser.add_argument("--preset", default="happy")
     parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--live", type=float, default=None, metavar="S")
@@ -180,39 +179,53 @@ def main(argv: list[str] | None = None) -> int:
         print(f"preview --source, 640x480, happy: {live(args.live):.1f} fps")
         return 0
 
+    from elasticgl.face.track import DlibDetector
     from elasticgl.gpu.renderer import Renderer
 
+    extra = ["--no-detail"] if args.no_detail else []
     heights = [int(s) for s in args.sizes.split(",")]
-    layer = "warp alone" if args.no_detail else "with its detail layer"
-    print(f"{args.frames} frames a clip, preset {args.preset} ({layer}), medians of {args.repeats}")
+    layers = "the warp alone" if args.no_detail else "the detail, mouth and crease layers"
+    print(
+        f"{args.frames} frames a clip, preset {args.preset} ({layers}), medians of {args.repeats}"
+    )
     header = (
-        f"{'size':>10} {'plain':>8} {'track':>8} {'render':>8} {'serial':>8} {'video':>8}"
-        f" {'ratio':>6}   (frames per second; ratio = video / plain, seconds per frame)"
+        f"{'size':>10} {'plain':>7} {'video':>7} {'pass':>7} {'serial':>7} {'ratio':>6}"
+        f" {'pass/plain':>10}   stages (s: decode track prepare render encode)"
     )
     print(header)
     with tempfile.TemporaryDirectory() as tmp, Renderer() as renderer:
+        detector = DlibDetector()
         folder = Path(tmp)
         for height in heights:
             src = folder / f"in{height}.mp4"
             make_clip(src, height, args.frames)
             times: dict[str, list[float]] = {}
+            stages: dict[str, float] = {}
             for _ in range(args.repeats):
                 times.setdefault("plain", []).append(plain(src, folder / "plain.mp4"))
-                detail = not args.no_detail
-                run = ours(src, folder / "ours.mp4", args.preset, renderer, detail=detail)
-                for key, value in run.items():
-                    times.setdefault(key, []).append(value)
-                serial = ours(
-                    src, folder / "serial.mp4", args.preset, renderer, threads=False, detail=detail
+                times.setdefault("video", []).append(
+                    command(src, folder / "ours.mp4", args.preset, extra)
                 )
-                times.setdefault("serial", []).append(serial["render"])
+                wall, stages = one_pass(
+                    src, folder / "pass.mp4", args.preset, extra, renderer, detector, threads=True
+                )
+                times.setdefault("pass", []).append(wall)
+                wall, _ = one_pass(
+                    src, folder / "serial.mp4", args.preset, extra, renderer, detector,
+                    threads=False,
+                )  # fmt: skip
+                times.setdefault("serial", []).append(wall)
             med = {k: statistics.median(v) for k, v in times.items()}
             fps = {k: args.frames / v for k, v in med.items()}
             width = round(height * 16 / 9 / 2) * 2
+            spent = " ".join(
+                f"{stages.get(k, 0.0):.2f}"
+                for k in ("decode", "track", "prepare", "render", "encode")
+            )
             print(
-                f"{width:>5}x{height:<4} {fps['plain']:8.1f} {fps['track']:8.1f} "
-                f"{fps['render']:8.1f} {fps['serial']:8.1f} {fps['video']:8.1f} "
-                f"{med['video'] / med['plain']:6.2f}",
+                f"{width:>5}x{height:<4} {fps['plain']:7.1f} {fps['video']:7.1f} "
+                f"{fps['pass']:7.1f} {fps['serial']:7.1f} {med['video'] / med['plain']:6.2f} "
+                f"{med['pass'] / med['plain']:10.2f}   {spent}",
                 flush=True,
             )
     return 0

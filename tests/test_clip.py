@@ -95,7 +95,13 @@ def rendered(clip, tmp_path_factory) -> dict[str, Path]:
     from elasticgl.apps.cli.command import main
 
     out = {}
-    for name, extra in (("smooth", []), ("raw", ["--no-smooth"]), ("bare", ["--no-detail"])):
+    variants = (
+        ("smooth", []),  # the defaults: the detail, the mouth opening, the creases
+        ("raw", ["--no-smooth"]),
+        ("bare", ["--no-detail"]),
+        ("closed", ["--mouth", "closed", "--creases", "0"]),
+    )
+    for name, extra in variants:
         path = tmp_path_factory.mktemp("out") / f"{name}.mkv"
         args = ["video", str(clip[0]), "-o", str(path), "--preset", "happy", "--lossless", "-q"]
         assert main([*args, *extra]) == 0
@@ -138,9 +144,9 @@ def test_frame_0_equals_render_of_frame_0(clip, rendered, tmp_path):
     first = tmp_path / "frame0.png"
     write_image(first, clip[1][0])
     still, bare = tmp_path / "still.png", tmp_path / "bare.png"
-    # video renders the presets' closed variants (docs/mouth.md) and no crease layer yet
-    # (docs/method.md E7), with the face's fade, as video's default
-    happy = ["render", str(first), "--preset", "happy", "--mouth", "closed", "--creases", "0"]
+    # video's defaults are render's: the mouth opens (docs/mouth.md), creases (docs/method.md
+    # E7), the face's fade
+    happy = ["render", str(first), "--preset", "happy"]
     assert main([*happy, "-o", str(still)]) == 0
     assert main([*happy, "--no-detail", "-o", str(bare)]) == 0
     out0 = _decoded(rendered["smooth"])[0]
@@ -184,9 +190,12 @@ def test_the_moving_stretch_is_the_first_render_moved(clip, rendered, renderer):
     error is the input's own
     (the noise of two frames and the sampling, about 1.9 levels) plus what the landmark
     motion misses on this small face (at most about 2 levels here, measured; the
-    detector's points lag a zoom and shift of the face inside a kept box by about 1 px)."""
+    detector's points lag a zoom and shift of the face inside a kept box by about 1 px).
+    With the mouth closed and no creases: the open mouth's teeth edge turns that 1 px into
+    3.3 levels mid-motion (1.0 once still), so the layers' own motion is checked with the
+    exact motion in tests/test_shot.py."""
     frames = clip[1]
-    out = _decoded(rendered["smooth"])
+    out = _decoded(rendered["closed"])
     bare = _decoded(rendered["bare"])  # the warp alone, for the check's own check below
     where0 = _footprint(out[0], frames[0]).astype(np.float64)[..., None]
     ref_in, ref_out = frames[0].astype(np.float64), out[0].astype(np.float64)
@@ -397,9 +406,8 @@ def _video_and_render(short, tmp_path, *options: str) -> tuple[list[np.ndarray],
 
     first, still = tmp_path / "frame0.png", tmp_path / "still.png"
     write_image(first, short[1][0])
-    # video renders the presets' closed variants (docs/mouth.md) and no crease layer yet
-    still_args = ["render", str(first), "-o", str(still), "-q", "--mouth", "closed"]
-    assert main([*still_args, "--creases", "0", *options]) == 0
+    still_args = ["render", str(first), "-o", str(still), "-q"]
+    assert main([*still_args, *options]) == 0
     return _video(short, tmp_path, *options), read_image(still)
 
 
@@ -553,6 +561,9 @@ def test_each_segment_is_placed_on_its_own_face():
         au=None,
         no_fade=False,
         allow_folds=False,
+        mouth="closed",
+        mouth_landmarks=None,
+        creases=0.0,
     )
     expression, _files = _expression(args, (600, 512), [], None)
     first = np.stack([points, points])
@@ -571,7 +582,7 @@ def test_a_bad_scene_is_reported_before_the_clip_is_tracked(clip, tmp_path, caps
     def tracked(*_args, **_kwargs):
         raise AssertionError("the clip was tracked before the scene file was read")
 
-    monkeypatch.setattr(jobs_clip, "track_clip", tracked)
+    monkeypatch.setattr(jobs_clip, "video_clip", tracked)
     scene = tmp_path / "bad.toml"
     scene.write_text("[[vectors]]\nx = 1\n", encoding="utf-8")
     out = tmp_path / "out.mp4"
@@ -611,3 +622,74 @@ def test_an_encoder_error_after_the_last_frame_is_raised_as_itself(tmp_path, mon
     with pytest.raises(OSError, match="No space left"):
         jobs_clip.render_clip(path, out, [None, None], renderer=None, progress=False)
     assert not out.exists()
+
+
+def test_the_layers_are_chosen_and_made_once_per_shot(clip, tmp_path, monkeypatch, capsys):
+    """Two shots of the face (a cut to blank frames between): the expression is built, and
+    the detail, the mouth's interior (its donor chosen, its colours matched) and the crease
+    map made, once per shot, not per frame."""
+    from elasticgl import expression as builder
+    from elasticgl.apps.cli.command import main
+    from elasticgl.face import creases, detail, mouth
+    from elasticgl.io.clip import write_clip
+
+    blank = [np.full((SIZE, SIZE, 3), 90, np.uint8)] * 3
+    sequence = list(clip[1][:6]) + blank + list(clip[1][14:20])
+    path = tmp_path / "shots.mkv"
+    write_clip(path, sequence, rate=24, lossless=True)
+    calls: dict[str, int] = {}
+
+    def counted(owner, name, key):
+        real = getattr(owner, name)
+
+        def count(*args, **kwargs):
+            calls[key] = calls.get(key, 0) + 1
+            return real(*args, **kwargs)
+
+        monkeypatch.setattr(owner, name, count)
+
+    counted(builder, "build_expression", "build")
+    counted(detail.DetailSpec, "prepare", "detail")
+    counted(mouth.MouthSpec, "prepare", "mouth")
+    counted(mouth, "interior_for", "interior")
+    counted(creases.CreaseSpec, "prepare", "creases")
+    out = tmp_path / "out.mkv"
+    assert main(["video", str(path), "-o", str(out), "--preset", "happy", "--lossless"]) == 0
+    assert "12 rendered, 3 with no face" in capsys.readouterr().err
+    assert calls == {"build": 2, "detail": 2, "mouth": 2, "interior": 2, "creases": 2}
+    decoded = _decoded(out)
+    # the mouth opens on every frame of both shots (the teeth's light between the lips)
+    for k in (0, 5, 9, 14):
+        assert np.abs(decoded[k].astype(int) - sequence[k]).max() > 60, k
+
+
+def test_scene_vectors_stay_on_the_face_they_were_written_for(tmp_path, capsys):
+    """--face all --controls: a scene made on the left face of a two-face clip moves that
+    face in every frame (carried with it) and never the other face."""
+    from PIL import Image
+
+    from elasticgl.apps.cli.command import main
+    from elasticgl.face.presets import load_preset
+    from elasticgl.face.track import DlibDetector
+    from elasticgl.io.clip import write_clip
+    from elasticgl.io.scene import save_scene
+    from elasticgl.resources import data_dir
+
+    left = Image.open(data_dir() / "hopper.jpg").convert("RGB").resize((128, 150))
+    astronaut = Image.open(data_dir() / "astronaut.png").convert("RGB")
+    right = astronaut.crop((130, 40, 330, 240)).resize((150, 150))
+    both = np.concatenate([np.asarray(left), np.asarray(right)], axis=1)
+    frames = [np.roll(both, 2 * k, axis=1) for k in range(6)]
+    path, out, scene = tmp_path / "two.mkv", tmp_path / "out.mkv", tmp_path / "left.toml"
+    write_clip(path, frames, rate=24, lossless=True)
+    faces = DlibDetector().detect(frames[0])
+    points = min((p for p, _b in faces), key=lambda p: p[:, 0].mean())  # the left face
+    save_scene(scene, load_preset("surprise").place(points, use_detail=False).controls)
+    args = ["video", str(path), "-o", str(out), "--controls", str(scene), "--lossless"]
+    assert main([*args, "--face", "all"]) == 0
+    decoded = _decoded(out)
+    for k in (0, 5):
+        diff = np.abs(decoded[k].astype(int) - frames[k]).max(axis=2)
+        split = 128 + 2 * k
+        assert (diff[:, :split] > 30).sum() > 50, k  # the left face moved
+        assert diff[:, split + 4 :].max() <= 2, k  # and nothing on the right

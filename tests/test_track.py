@@ -11,6 +11,7 @@ from elasticgl.face.track import (
     CutDetector,
     FaceTracker,
     OneEuro,
+    StreamSmoother,
     one_euro,
     smooth_zero_phase,
 )
@@ -104,6 +105,36 @@ def test_zero_phase_keeps_a_steady_motion_where_it_is(rng):
     out = smooth_zero_phase(truth, times)
     # a constant velocity is followed with no lag in the middle of the series
     np.testing.assert_allclose(out[10:30], truth[10:30], atol=0.05)
+
+
+def _streamed(series: np.ndarray, times: np.ndarray, lookahead: int) -> np.ndarray:
+    """``series`` through a :class:`StreamSmoother`: each sample final ``lookahead`` later."""
+    smoother = StreamSmoother(lookahead)
+    out: list[np.ndarray] = []
+    for n, (points, t) in enumerate(zip(series, times, strict=True), start=1):
+        out += smoother.push(points, t)
+        assert len(out) == max(0, n - lookahead) and smoother.pending == n - len(out)
+    return np.stack(out + smoother.finish())
+
+
+def test_the_streamed_smoother_is_the_zero_phase_one_with_its_look_ahead(rng):
+    """A series no longer than the look-ahead is smoothed exactly as the whole-series pass
+    does; a longer one (the fast turn, noise 0.015 IOD) with the command's look-ahead
+    (LOOKAHEAD_SECONDS) stays within 0.001 IOD of it (measured 1e-4; 0.003 with one
+    second, at the first frame), as near the truth, with no lag."""
+    from elasticgl.jobs.clip_plan import LOOKAHEAD_SECONDS
+
+    truth, noisy, times, iod = _turn_series(rng)
+    whole = smooth_zero_phase(noisy, times)
+    short = _streamed(noisy[:20], times[:20], 20)
+    np.testing.assert_allclose(short, smooth_zero_phase(noisy[:20], times[:20]), atol=1e-9)
+    streamed = _streamed(noisy, times, round(LOOKAHEAD_SECONDS * FPS))
+    assert streamed.shape == whole.shape
+    assert np.abs(streamed - whole).max() < 0.001 * iod
+    assert np.abs(streamed - truth).max() < np.abs(whole - truth).max() + 0.001 * iod
+    assert abs(_lag_frames(streamed, truth, slice(26, 46))) <= 0.25
+    # a look-ahead of one frame would not do: the measure sees the difference
+    assert np.abs(_streamed(noisy, times, 1) - whole).max() > 0.01 * iod
 
 
 def test_the_cut_detector_sees_cuts_not_noise_or_small_motion(rng):

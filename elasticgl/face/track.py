@@ -231,6 +231,87 @@ def smooth_zero_phase(
     return np.ascontiguousarray(backward[::-1])
 
 
+class StreamSmoother:
+    """:func:`smooth_zero_phase` of a series that arrives one sample at a time, each sample
+    final ``lookahead`` samples later (so a clip is decoded once, not once to track and
+    again to render).
+
+    The forward pass runs as samples come; the backward pass for sample ``k`` starts at
+    sample ``k + lookahead`` (or the series' end, once :meth:`finish` says it has ended)
+    from the forward value there, instead of from the series' end. The backward filter
+    forgets its start as ``(1 - alpha)^lookahead`` (a still face at 24 fps with the file
+    settings: 0.16 after one second, of a start that differs from the whole pass's by a
+    fraction of the smoothed jitter); a series no longer than ``lookahead + 1`` is smoothed
+    exactly as :func:`smooth_zero_phase` does (tests/test_track.py).
+    """
+
+    def __init__(
+        self,
+        lookahead: int,
+        *,
+        min_cutoff: float = FILE_MIN_CUTOFF,
+        beta: float = FILE_BETA,
+        d_cutoff: float = D_CUTOFF,
+    ) -> None:
+        if isinstance(lookahead, bool) or not isinstance(lookahead, int) or lookahead < 1:
+            raise ValueError(f"lookahead must be a whole number >= 1, got {lookahead!r}")
+        self.lookahead = lookahead
+        self._options: dict[str, Any] = dict(min_cutoff=min_cutoff, beta=beta, d_cutoff=d_cutoff)
+        self._raw: list[np.ndarray] = []
+        self._times: list[float] = []
+        self._forward: list[np.ndarray] = []
+        self._filter: OneEuro | None = None
+        self._scale = 1.0
+        self._done = 0
+
+    def push(self, points: np.ndarray, t: float) -> list[np.ndarray]:
+        """Add the sample ``points`` at time ``t`` (increasing); returns the smoothed
+        samples that are now final, in order (none until ``lookahead`` more have come)."""
+        if self._times and not float(t) > self._times[-1]:
+            raise ValueError(f"times must increase, got {t!r} after {self._times[-1]!r}")
+        self._raw.append(np.asarray(points, dtype=np.float64))
+        self._times.append(float(t))
+        out = []
+        while len(self._raw) - 1 - self._done >= self.lookahead:
+            out.append(self._smoothed(self._done + self.lookahead))
+        return out
+
+    def finish(self) -> list[np.ndarray]:
+        """The series has ended: the samples not yet given, smoothed."""
+        out = []
+        while self._done < len(self._raw):
+            out.append(self._smoothed(len(self._raw) - 1))
+        return out
+
+    def _smoothed(self, end: int) -> np.ndarray:
+        """Sample ``self._done`` smoothed, the backward pass starting at sample ``end``."""
+        if len(self._raw) < 2:
+            self._done += 1
+            return self._raw[0].copy()
+        if self._filter is None:  # the first window: the forward pass's start, the scale
+            window = np.stack(self._raw[: end + 1])
+            ts = np.array(self._times[: end + 1])
+            self._scale = _series_scale(window)
+            first = one_euro(window[::-1], -ts[::-1], scale=self._scale, **self._options)[-1]
+            self._filter = OneEuro(scale=self._scale, **self._options)
+            self._filter.reset(first)
+        while len(self._forward) <= end:
+            k = len(self._forward)
+            self._forward.append(self._filter(self._raw[k], self._times[k]))
+        back = OneEuro(scale=self._scale, **self._options)
+        k = self._done
+        value = self._forward[end]
+        for j in range(end, k - 1, -1):
+            value = back(self._forward[j], -self._times[j])
+        self._done += 1
+        return value
+
+    @property
+    def pending(self) -> int:
+        """Samples pushed and not yet given."""
+        return len(self._raw) - self._done
+
+
 def _series_scale(pts: np.ndarray) -> float:
     if pts.ndim == 3 and pts.shape[1:] == (68, 2) and len(pts):
         iod = float(np.median([interocular_distance(p) for p in pts]))

@@ -20,7 +20,7 @@ from __future__ import annotations
 import contextlib
 import os
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
 from types import TracebackType
@@ -165,12 +165,27 @@ class ClipFrame:
     pts: int | None
     time: float
     frame: Any
+    _rgb: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def rgb(self) -> np.ndarray:
-        """The frame as uint8 RGB (H, W, 3), converted with the file's own YUV matrix."""
-        return np.ascontiguousarray(
-            self.frame.to_ndarray(format="rgb24", src_colorspace=_sws(self.frame.colorspace))
-        )
+        """The frame as uint8 RGB (H, W, 3), converted with the file's own YUV matrix
+        (once: kept until :meth:`forget_rgb`; read-only)."""
+        if self._rgb is None:
+            rgb = np.ascontiguousarray(
+                self.frame.to_ndarray(format="rgb24", src_colorspace=_sws(self.frame.colorspace))
+            )
+            rgb.flags.writeable = False
+            self._rgb = rgb
+        return self._rgb
+
+    @property
+    def has_rgb(self) -> bool:
+        """Whether :meth:`rgb` has been converted and is kept."""
+        return self._rgb is not None
+
+    def forget_rgb(self) -> None:
+        """Drop the kept RGB (a frame held for a while need not hold it)."""
+        self._rgb = None
 
     def yuv420(self) -> np.ndarray | None:
         """The frame's planes as PyAV packs them, (H * 3 / 2, W) uint8, when it is

@@ -1,58 +1,48 @@
-"""An expression applied to the faces of a video clip: track, plan, render (``elasticgl video``).
+"""An expression applied to the faces of a video clip, in one pass (``elasticgl video``).
 
-Two decoding passes over the clip, and a plan between them:
+The clip is decoded once. Four stages run at once on their own threads, with bounded
+queues between them (the GL context stays on the calling thread):
 
-1. **Track** (:func:`track_clip`). Every frame is decoded and the faces followed by a
-   :class:`~elasticgl.face.track.FaceTracker`: a full search on the first frame, after a
-   cut and where tracking is lost, the shape predictor in the last box otherwise. Only
-   the landmarks are kept.
-2. **Plan** (:func:`plan_clip`). Each run of frames of one tracked face (a *segment*: it
-   ends at a cut, a loss or the face leaving) is smoothed forward and backward
-   (:func:`~elasticgl.face.track.smooth_zero_phase`). The expression is placed once per
-   segment, on the raw landmarks of its first frame, and carried to each later frame by
-   the head's motion (the similarity between the smoothed landmarks of the two frames,
-   :func:`~elasticgl.face.track.head_motion`): every frame of a shot shows the same
-   expression, moved with the head, and nothing in it is chosen again per frame, so
-   nothing flickers. Its strength follows the clip's time (``weights(t)``). How it is
-   placed is the caller's (:class:`ClipExpression`: ``elasticgl video`` builds each
-   segment's through :func:`elasticgl.expression.build_expression`).
-3. **Render** (:func:`render_clip`). Decoding, rendering and encoding run at once on
-   three threads (the renderer on one only): frames are decoded and converted to RGB on
-   one, warped on the GPU on the calling thread, converted back and encoded on a third,
-   which also copies the audio packets in file order. A frame with no face, or with the
-   expression at strength 0, is encoded from its own decoded picture. In a large frame
-   only the box the vectors can reach (:func:`render_box`) is converted to RGB, warped
-   and put back into the decoded planes; the rest is encoded as it was decoded.
+1. **decode**: the frames and the audio packets, in file order;
+2. **track and plan**: each frame's faces followed by a
+   :class:`~elasticgl.face.track.FaceTracker` (a full search on the first frame, after a
+   cut and where tracking is lost, the shape predictor in the last box otherwise), then
+   planned by a :class:`~elasticgl.jobs.clip_plan.ClipPlanner` once its smoother has seen
+   :data:`~elasticgl.jobs.clip_plan.LOOKAHEAD_SECONDS` more (the frames between are held,
+   decoded); a shot's layers are made on its first frame here, and each frame's layers
+   moved to it (:mod:`elasticgl.jobs.shot`). In a large frame only the box the vectors
+   can reach (:func:`render_box`) is converted to RGB, warped and put back into the
+   decoded planes; the rest is encoded as it was decoded;
+3. **render** (the calling thread): the warp, the detail, the mouth and the creases on the
+   GPU;
+4. **encode**: the frames back to YUV and encoded, the audio packets copied in file order.
 
-The output keeps the input's frame count, size, frame rate and timestamps, and its audio
-streams as they are (:class:`~elasticgl.io.clip.ClipWriter`). It is written to a temporary
-file renamed when complete: an error or Ctrl-C leaves nothing behind.
+A frame with no face, or with the expression at strength 0, is encoded from its own
+decoded picture. The output keeps the input's frame count, size, frame rate and
+timestamps, and its audio streams as they are (:class:`~elasticgl.io.clip.ClipWriter`). It
+is written to a temporary file renamed when complete: an error or Ctrl-C leaves nothing
+behind.
 """
 
 from __future__ import annotations
 
 import contextlib
+import collections
 import os
 import queue
 import threading
 import time
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from elasticgl.core.controls import ControlVector, FieldStep, scale_controls
+from elasticgl.core.controls import ControlVector, FieldStep
+from elasticgl.core.detail import PreparedDetail
 from elasticgl.errors import UserError
-from elasticgl.face.track import (
-    FaceTracker,
-    TrackedFace,
-    TrackerStats,
-    head_motion,
-    moved_controls,
-    smooth_zero_phase,
-)
+from elasticgl.face.track import FaceTracker, TrackerStats
 from elasticgl.io.clip import (
     AudioPacket,
     ClipFrame,
@@ -63,70 +53,21 @@ from elasticgl.io.clip import (
 )
 from elasticgl.io.images import atomic_output
 from elasticgl.io.progress import ProgressBar
-from elasticgl.jobs.shot import (
-    FrameDetail,
-    FrameMobility,
-    ShotDetail,
-    moved_extent,
-    moved_layer,
-)
+from elasticgl.jobs.clip_plan import LOOKAHEAD_SECONDS, ClipExpression, ClipPlanner, FramePlan
+from elasticgl.jobs.shot import moved_creases, moved_extent, moved_layer, moved_mouth
 
 if TYPE_CHECKING:
-    from elasticgl.face.detail import DetailSpec
+    from elasticgl.core.creases import PreparedCreases
+    from elasticgl.core.mouth import MouthLayer
     from elasticgl.gpu.renderer import Renderer
-
-#: Place an expression on a face: its (68, 2) landmarks (the first frame of a segment)
-#: -> name -> the vectors at strength 1, in pixels of that frame.
-Placer = Callable[[np.ndarray], Mapping[str, Sequence[ControlVector]]]
-#: The strength of each named part at a time (seconds from the clip's start).
-Weights = Callable[[float], Mapping[str, float]]
 
 #: Items each queue between two stages holds at most (frames in flight: memory is bounded).
 QUEUE_SIZE = 4
 
 
-@dataclass(frozen=True)
-class ClipExpression:
-    """What to apply: how to place it on a face, and how strong it is when.
-
-    ``place(points)`` gives the named parts of the expression at strength 1 on a face
-    with those landmarks; ``weights(t)`` the strength of each part at time ``t``. A part
-    of negative weight is applied turned around (as :mod:`elasticgl.animate` does).
-    """
-
-    place: Placer
-    weights: Weights
-    #: name -> the part's detail layer at strength 1 on a face with those landmarks
-    #: (the parts without one left out); None: no detail pass
-    detail: Callable[[np.ndarray], Mapping[str, DetailSpec]] | None = None
-    #: the segment's mobility on a face with those landmarks (called after ``place``):
-    #: (the protect mask's field, fixed in the frame; the face's fade on that frame, moved
-    #: with the head), either None; None: nothing protected (docs/method.md 4.12)
-    mobility: Callable[[np.ndarray], tuple[np.ndarray | None, np.ndarray | None]] | None = None
-
-
-@dataclass
-class ClipTrack:
-    """The faces of each frame of a clip (pass 1), their times and what the tracker did."""
-
-    times: np.ndarray
-    faces: list[list[TrackedFace]]
-    stats: TrackerStats
-
-    def segments(self) -> list[tuple[int, np.ndarray, np.ndarray]]:
-        """Each run of frames of one track: (track id, frame indices, raw points (n, 68, 2))."""
-        runs: dict[int, tuple[list[int], list[np.ndarray]]] = {}
-        for index, faces in enumerate(self.faces):
-            for f in faces:
-                frames, points = runs.setdefault(f.track, ([], []))
-                frames.append(index)
-                points.append(f.points)
-        return [(tid, np.array(fr), np.stack(pts)) for tid, (fr, pts) in runs.items()]
-
-
 @dataclass
 class ClipReport:
-    """What :func:`render_clip` did."""
+    """What :func:`video_clip` (or :func:`render_clip`) did."""
 
     frames: int = 0
     rendered: int = 0
@@ -135,6 +76,8 @@ class ClipReport:
     audio_packets: int = 0
     wall: float = 0.0
     stages: dict[str, float] = field(default_factory=dict)
+    #: what the tracker did (None: the plan was given)
+    tracking: TrackerStats | None = None
 
     @property
     def fps(self) -> float:
@@ -202,25 +145,6 @@ class _Stage(threading.Thread):
             self.seconds = time.perf_counter() - start
 
 
-def _decoded(
-    reader: ClipReader,
-    q: queue.Queue[Any],
-    stop: threading.Event,
-    prepare: Callable[[ClipFrame], Any],
-) -> Callable[[], None]:
-    """The decode stage: each item of ``reader``, a video frame with ``prepare(frame)``."""
-
-    def work() -> None:
-        for item in reader:
-            if isinstance(item, ClipFrame):
-                _put(q, (item, prepare(item)), stop)
-            else:
-                _put(q, (item, None), stop)
-        _put(q, _DONE, stop)
-
-    return work
-
-
 @contextlib.contextmanager
 def _running(*stages: _Stage) -> Iterator[None]:
     """Start ``stages``; on leaving, stop them (on an error) and join them; re-raise the
@@ -256,148 +180,7 @@ def _raise_stage_errors(stages: Iterable[_Stage]) -> None:
             raise s.error
 
 
-# --------------------------------------------------------------------------- pass 1
-
-
-def track_clip(
-    path: str | os.PathLike[str],
-    tracker: FaceTracker,
-    *,
-    progress: bool | None = None,
-    label: str | None = None,
-) -> ClipTrack:
-    """Pass 1: decode every frame of ``path`` and follow its faces with ``tracker``."""
-    stop = threading.Event()
-    q: queue.Queue[Any] = queue.Queue(QUEUE_SIZE)
-    times: list[float] = []
-    faces: list[list[TrackedFace]] = []
-    with ClipReader(path, audio=False) as reader:
-        total = _estimate_frames(reader)
-        bar = ProgressBar(total, label=label or "tracking", unit="frames", enabled=progress)
-        decode = _Stage("decode", _decoded(reader, q, stop, ClipFrame.rgb), stop)
-        with bar, _running(decode):
-            while True:
-                try:
-                    item = _get(q, stop)
-                except _StopError:
-                    break
-                if item is _DONE:
-                    break
-                frame, rgb = item
-                times.append(frame.time)
-                faces.append(tracker(rgb))
-                bar.update()
-        _raise_stage_errors([decode])
-    return ClipTrack(np.array(times, np.float64), faces, tracker.stats)
-
-
-# --------------------------------------------------------------------------- plan
-
-
-def _turned(c: ControlVector) -> ControlVector:
-    return c.replace(angle=(c.theta + 180.0) % 360.0)
-
-
-def _at_weights(
-    parts: Mapping[str, Sequence[ControlVector]], weights: Mapping[str, float]
-) -> list[ControlVector]:
-    out: list[ControlVector] = []
-    for name, weight in weights.items():
-        w = float(weight)
-        if w == 0.0 or name not in parts:
-            continue
-        vectors = parts[name] if w > 0 else [_turned(c) for c in parts[name]]
-        out.extend(scale_controls(vectors, abs(w)))  # intensity: the one place (E6)
-    return out
-
-
-def _increasing(times: np.ndarray) -> np.ndarray:
-    """``times`` made strictly increasing (a repeated timestamp nudged by a microsecond)."""
-    out = np.array(times, np.float64)
-    for k in range(1, len(out)):
-        if out[k] <= out[k - 1]:
-            out[k] = out[k - 1] + 1e-6
-    return out
-
-
-def plan_clip(
-    track: ClipTrack,
-    expression: ClipExpression,
-    *,
-    smooth: bool = True,
-    details: list[FrameDetail | None] | None = None,
-    mobilities: list[FrameMobility | None] | None = None,
-) -> list[tuple[ControlVector, ...] | None]:
-    """Pass 2's vectors for each frame: None where no face is tracked.
-
-    Each segment is placed once, on its first frame's raw landmarks, and carried to each
-    frame by the head motion between the segment's smoothed landmarks (``smooth=False``:
-    the raw ones) of its first frame and that frame. The parts' strengths at the frame's
-    time scale the vectors; the faces of a frame add up (the union of their vectors).
-
-    ``details``: a list, filled with each frame's :class:`FrameDetail` (or None) when the
-    expression has a detail layer: one shot's layer per segment, of the frame's first
-    face only (the detail pass takes one photo per render, as for a still).
-
-    ``mobilities``: a list, filled with each frame's :class:`FrameMobility` (or None) when
-    the expression has one (``expression.mobility``): each segment's face fade, made on
-    its first frame, moves with the head as its vectors do; the protect mask stays where
-    it is in the frame.
-    """
-    plan: list[list[ControlVector] | None] = [None] * len(track.faces)
-    layers: list[FrameDetail | None] = [None] * len(track.faces)
-    fields: list[FrameMobility | None] = [None] * len(track.faces)
-    for _tid, frames, raw in track.segments():
-        times = _increasing(track.times[frames])
-        smoothed = smooth_zero_phase(raw, times) if smooth and len(frames) > 1 else raw
-        try:
-            parts = expression.place(raw[0])
-            specs = expression.detail(raw[0]) if expression.detail is not None else {}
-            fixed, face = (
-                expression.mobility(raw[0]) if expression.mobility is not None else (None, None)
-            )
-        except UserError as exc:
-            raise UserError(f"frame {int(frames[0])}: {exc}") from None
-        weights = [expression.weights(float(track.times[index])) for index in frames]
-        shot = _choose_detail(specs, weights, int(frames[0]))
-        start = smoothed[0]
-        for k, index in enumerate(frames):
-            controls = _at_weights(parts, weights[k])
-            motion = head_motion(start, smoothed[k]) if k > 0 else None
-            if motion is not None and controls:
-                controls = list(moved_controls(controls, motion))
-            current = plan[index]
-            plan[index] = controls if current is None else current + controls
-            if fixed is not None or face is not None:
-                here = FrameMobility(fixed, () if face is None else ((face, motion),))
-                known = fields[index]
-                fields[index] = here if known is None else known.joined(here)
-            if shot is not None and layers[index] is None:
-                w = float(weights[k].get(shot[0], 0.0))
-                if w > 0:
-                    layers[index] = FrameDetail(shot[1], motion, shot[1].spec.strength * w)
-    if details is not None:
-        details[:] = layers
-    if mobilities is not None:
-        mobilities[:] = fields
-    return [None if p is None else tuple(p) for p in plan]
-
-
-def _choose_detail(
-    specs: Mapping[str, DetailSpec], weights: Sequence[Mapping[str, float]], start: int
-) -> tuple[str, ShotDetail] | None:
-    """The part whose detail is the segment's (largest peak weight * strength), or None."""
-    best: tuple[float, str] | None = None
-    for name, spec in specs.items():
-        peak = max((float(w.get(name, 0.0)) for w in weights), default=0.0) * spec.strength
-        if peak > 0 and (best is None or peak > best[0]):
-            best = (peak, name)
-    if best is None:
-        return None
-    return best[1], ShotDetail(specs[best[1]], start)
-
-
-# --------------------------------------------------------------------------- pass 2
+# --------------------------------------------------------------------------- the jobs
 
 #: Frames of fewer pixels are rendered whole; in larger ones only the box the vectors can
 #: reach (:func:`render_box`) is converted to RGB, warped and put back, the rest of the
@@ -437,22 +220,6 @@ def render_box(
     return (bx0, by0, bx1, by1)
 
 
-@dataclass
-class _Job:
-    """One frame's render: the RGB to warp (the frame or its box), its vectors in those
-    pixels, its detail layer there, and how to put the result back."""
-
-    rgb: np.ndarray
-    controls: tuple[ControlVector, ...]
-    box: tuple[int, int, int, int] | None = None
-    packed: np.ndarray | None = None  # the frame's yuv420p planes, to paste the box into
-    full: np.ndarray | None = None  # or its RGB, to paste the box into
-    colorspace: int | None = None
-    layer: tuple[np.ndarray, np.ndarray, DetailSpec, float] | None = None  # source, mask
-    mobility: np.ndarray | None = None  # the frame's mobility field there (None: 1)
-    out: np.ndarray | None = None
-
-
 def _union(
     box: tuple[int, int, int, int] | None,
     extent: tuple[float, float, float, float] | None,
@@ -472,69 +239,141 @@ def _union(
     return (x0, y0, x1, y1)
 
 
-def _prepare(
-    plan: Sequence[tuple[ControlVector, ...] | None],
-    crop: bool,
-    details: Sequence[FrameDetail | None] | None = None,
-    mobilities: Sequence[FrameMobility | None] | None = None,
-) -> Callable[[ClipFrame], _Job | None]:
-    def prepare(item: ClipFrame) -> _Job | None:
-        job = _prepared(item)
-        field = None
-        if job is not None and mobilities is not None and item.index < len(mobilities):
-            field = mobilities[item.index]
-        if job is not None and field is not None and job.controls:
-            height, width = item.frame.height, item.frame.width
-            job.mobility = field.field(job.box if job.box is not None else (0, 0, width, height))
-        return job
+@dataclass
+class _Job:
+    """One frame's render: the RGB to warp (the frame or its box), its vectors and layers
+    in those pixels, and how to put the result back."""
 
-    def _prepared(item: ClipFrame) -> _Job | None:
-        controls = plan[item.index] if item.index < len(plan) else None
-        layer = details[item.index] if details is not None and item.index < len(details) else None
-        if not controls and layer is None:
+    rgb: np.ndarray
+    controls: tuple[ControlVector, ...]
+    box: tuple[int, int, int, int] | None = None
+    packed: np.ndarray | None = None  # the frame's yuv420p planes, to paste the box into
+    full: np.ndarray | None = None  # or its RGB, to paste the box into
+    colorspace: int | None = None
+    detail: PreparedDetail | None = None
+    detail_strength: float = 0.0
+    mouth: MouthLayer | None = None
+    creases: PreparedCreases | None = None
+    mobility: np.ndarray | None = None  # the frame's mobility field there (None: 1)
+    out: np.ndarray | None = None
+
+    @property
+    def vectors(self) -> int:
+        """How many control vectors the render takes (the mouth's sides included)."""
+        sides = 0 if self.mouth is None else len(self.mouth.upper) + len(self.mouth.lower)
+        return len(self.controls) + sides
+
+
+def _start_shot(item: ClipFrame, plan: FramePlan) -> None:
+    """Make the layers of the shots that start on ``item`` (once each, on its RGB)."""
+    width, height = item.frame.width, item.frame.height
+    shots = []
+    if plan.detail is not None and plan.detail.shot.prepared is None:
+        shots.append(plan.detail.shot)
+    mouth = plan.layers.mouth
+    starting = [c for c, _m, _s in plan.layers.creases if c.prepared is None]
+    if not shots and not starting and (mouth is None or mouth[0].start != item.index):
+        return
+    full = item.rgb()
+    for shot in shots:
+        shot.prepared = shot.spec.prepare((height, width), target=full)
+        ys, xs = np.nonzero(shot.prepared[1] > 0)
+        if len(xs):
+            shot.extent = (xs.min() - 2.0, ys.min() - 2.0, xs.max() + 3.0, ys.max() + 3.0)
+    if mouth is not None and mouth[0].start == item.index:
+        mouth[0].prepare(full)
+    for creases in starting:
+        creases.prepare(full)
+
+
+def _mouth_extent(
+    plan: FramePlan,
+) -> tuple[MouthLayer | None, tuple[float, float, float, float] | None]:
+    """The frame's mouth layer at its strength, in the frame's pixels, and its reach."""
+    if plan.layers.mouth is None:
+        return None, None
+    from elasticgl.core.mouth import support_box
+
+    shot, motion, strength = plan.layers.mouth
+    layer = moved_mouth(shot.layer.scaled(strength), None, motion, (0, 0, 0, 0))
+    return layer, support_box(layer, margin=2.0)
+
+
+def _merged_creases(
+    entries: Sequence[tuple[Any, Any, float]], region: tuple[int, int, int, int]
+) -> PreparedCreases | None:
+    """The frame's crease layers over ``region``, one map: where faces meet, the stronger
+    weight's region (as :meth:`~elasticgl.face.creases.CreaseSpec.prepare` merges them),
+    the first face's shading."""
+    from elasticgl.core.creases import PreparedCreases
+
+    merged: PreparedCreases | None = None
+    for shot, motion, strength in entries:
+        if shot.prepared is None:
+            continue
+        one = moved_creases(shot, motion, region, strength)
+        if merged is None:
+            merged = one
+            continue
+        base, other = np.array(merged.map), one.map
+        take = other[..., 0] > base[..., 0]
+        base[take, :6] = other[take, :6]
+        base[..., 6:8] = np.maximum(base[..., 6:8], other[..., 6:8])
+        merged = PreparedCreases(base, merged.shading)
+    return merged
+
+
+def _prepare(crop: bool) -> Callable[[ClipFrame, FramePlan], _Job | None]:
+    """A frame's job from its plan: the layers moved to it, the box cut out."""
+
+    def prepare(item: ClipFrame, plan: FramePlan) -> _Job | None:
+        if not plan.renders:
             return None
-        controls = tuple(controls or ())
+        _start_shot(item, plan)
+        controls = plan.controls
         width, height = item.frame.width, item.frame.height
-        full: np.ndarray | None = None
+        layer = plan.detail
         extent = None
         if layer is not None:
-            shot = layer.shot
-            if shot.prepared is None:  # the shot's first frame: prepare its layer
-                full = item.rgb()
-                shot.prepared = shot.spec.prepare((height, width), target=full)
-                ys, xs = np.nonzero(shot.prepared[1] > 0)
-                if len(xs):
-                    shot.extent = (xs.min() - 2.0, ys.min() - 2.0, xs.max() + 3.0, ys.max() + 3.0)
-            if shot.extent is None:
+            if layer.shot.extent is None:
                 layer = None
             else:
-                extent = moved_extent(shot.extent, layer.motion)
+                extent = moved_extent(layer.shot.extent, layer.motion)
+        mouth, reach = _mouth_extent(plan)
         box = None
-        if crop:
+        if crop and width * height >= CROP_MIN_PIXELS:
             box = render_box(controls, width, height) if controls else None
             if controls and box is not None:
-                box = _union(box, extent, width, height)
-            elif not controls and extent is not None and width * height >= CROP_MIN_PIXELS:
+                box = _union(_union(box, extent, width, height), reach, width, height)
+            elif not controls and extent is not None:
                 box = _union((width, height, 0, 0), extent, width, height)
-        job_layer = None
+        region = box if box is not None else (0, 0, width, height)
+        job = _Job(np.empty((0, 0, 3), np.uint8), controls, box)
         if layer is not None and layer.shot.prepared is not None:
-            region = box if box is not None else (0, 0, width, height)
             source, mask = moved_layer(layer.shot.prepared, layer.motion, region)
-            job_layer = (source, mask, layer.shot.spec, layer.strength)
+            spec = layer.shot.spec
+            job.detail = PreparedDetail(source, mask, spec.levels, spec.mode, spec.first_level)
+            job.detail_strength = layer.strength
+        if plan.layers.mouth is not None and mouth is not None:
+            shot, motion, strength = plan.layers.mouth
+            job.mouth = moved_mouth(shot.layer.scaled(strength), shot.interior, motion, region)
+        if plan.layers.creases and controls:
+            job.creases = _merged_creases(plan.layers.creases, region)
+        if plan.mobility is not None and controls:
+            job.mobility = plan.mobility.field(region)
         if box is None:
-            return _Job(item.rgb() if full is None else full, controls, layer=job_layer)
+            job.rgb = item.rgb()
+            return job
         x0, y0, x1, y1 = box
-        shifted = tuple(c.replace(x=c.x - x0, y=c.y - y0, angle=c.theta) for c in controls)
-        packed = item.yuv420() if full is None else None
+        job.controls = tuple(c.replace(x=c.x - x0, y=c.y - y0, angle=c.theta) for c in controls)
+        packed = item.yuv420() if not item.has_rgb else None
         if packed is not None:
-            rgb = yuv420_crop_rgb(packed, box, item.colorspace)
-            return _Job(
-                rgb, shifted, box, packed=packed, colorspace=item.colorspace, layer=job_layer
-            )
-        if full is None:
-            full = item.rgb()
-        rgb = np.ascontiguousarray(full[y0:y1, x0:x1])
-        return _Job(rgb, shifted, box, full=full, layer=job_layer)
+            job.rgb = yuv420_crop_rgb(packed, box, item.colorspace)
+            job.packed, job.colorspace = packed, item.colorspace
+            return job
+        job.full = item.rgb()
+        job.rgb = np.ascontiguousarray(job.full[y0:y1, x0:x1])
+        return job
 
     return prepare
 
@@ -551,50 +390,115 @@ def _finish(writer: ClipWriter, item: ClipFrame, job: _Job | None) -> None:
     else:
         assert job.full is not None
         x0, y0, x1, y1 = job.box
+        job.full = np.array(job.full)
         job.full[y0:y1, x0:x1] = job.out
         writer.write(item, job.full)
 
 
-def render_clip(
+def _render_one(
+    renderer: Renderer, job: _Job, iterations: int | None, field_step: FieldStep
+) -> np.ndarray:
+    frame = renderer.submit(
+        job.rgb,
+        job.controls,
+        detail=job.detail,
+        detail_strength=job.detail_strength if job.detail is not None else None,
+        iterations=iterations,
+        field_step=field_step,
+        mouth=job.mouth,
+        mobility=job.mobility,
+        creases=job.creases,
+    )
+    out = renderer.read(frame)
+    return out[..., :3] if out.shape[2] == 4 else out
+
+
+# --------------------------------------------------------------------------- the pass
+
+#: Plan of a decoded frame: the (index, plan) pairs final now (the frame's own or earlier
+#: ones); and, at the end of the clip, the rest.
+Planning = tuple[
+    Callable[[ClipFrame], list[tuple[int, FramePlan]]], Callable[[], list[tuple[int, FramePlan]]]
+]
+
+
+def _planned(
+    items: Iterable[ClipFrame | AudioPacket],
+    planning: Planning,
+    prepare: Callable[[ClipFrame, FramePlan], _Job | None],
+    seconds: dict[str, float],
+) -> Iterator[tuple[ClipFrame | AudioPacket, _Job | None, FramePlan | None]]:
+    """Each item of ``items`` in file order once its frame is planned, with its job."""
+    plan_of, rest = planning
+    held: collections.deque[ClipFrame | AudioPacket] = collections.deque()
+    clock = time.perf_counter
+
+    def release(ready: list[tuple[int, FramePlan]]) -> Iterator[Any]:
+        for index, plan in ready:
+            while held:
+                item = held.popleft()
+                if isinstance(item, AudioPacket):
+                    yield item, None, None
+                    continue
+                assert item.index == index, (item.index, index)
+                t0 = clock()
+                job = prepare(item, plan)
+                seconds["prepare"] = seconds.get("prepare", 0.0) + clock() - t0
+                yield item, job, plan
+                break
+
+    for item in items:
+        held.append(item)
+        if isinstance(item, ClipFrame):
+            t0 = clock()
+            ready = plan_of(item)
+            seconds["track"] = seconds.get("track", 0.0) + clock() - t0
+            yield from release(ready)
+    yield from release(rest())
+    while held:  # audio after the last frame
+        yield held.popleft(), None, None
+
+
+def _count(report: ClipReport, plan: FramePlan | None, rendered: bool) -> None:
+    report.frames += 1
+    if rendered:
+        report.rendered += 1
+    elif plan is None or not plan.face:
+        report.no_face += 1
+    else:
+        report.unchanged += 1
+
+
+def _run(
     path: str | os.PathLike[str],
     output: str | os.PathLike[str],
-    plan: Sequence[tuple[ControlVector, ...] | None],
+    planning: Callable[[ClipReader], Planning],
     *,
-    renderer: Renderer,
-    crf: int | None = None,
-    lossless: bool = False,
-    iterations: int | None = None,
-    field_step: FieldStep = "auto",
-    progress: bool | None = None,
-    label: str | None = None,
-    threads: bool = True,
-    crop: bool = True,
-    details: Sequence[FrameDetail | None] | None = None,
-    mobilities: Sequence[FrameMobility | None] | None = None,
+    renderer: Renderer | None,
+    crf: int | None,
+    lossless: bool,
+    iterations: int | None,
+    field_step: FieldStep,
+    progress: bool | None,
+    label: str | None,
+    threads: bool,
+    crop: bool,
+    name: str,
 ) -> ClipReport:
-    """Pass 2: render ``plan`` over the frames of ``path`` into ``output``, atomically.
-
-    ``plan[k]``: the vectors of frame ``k`` (None or empty: the frame passes unchanged);
-    ``details[k]``: its detail layer, ``mobilities[k]`` its mobility field (:func:`plan_clip`
-    fills both; None: no detail, nothing protected).
-    ``threads=False`` runs the stages one after another on this thread (for measuring
-    what the overlap gains); ``crop=False`` renders every frame whole (see
-    :data:`CROP_MIN_PIXELS`). Returns a :class:`ClipReport`.
-    """
     output = Path(output)
     report = ClipReport()
     start = time.perf_counter()
-    prepare = _prepare(plan, crop, details, mobilities)
+    prepare = _prepare(crop)
     with atomic_output(output) as tmp, ClipReader(path) as reader:
         total = _estimate_frames(reader)
         writer = ClipWriter(
             tmp, reader, crf=crf, lossless=lossless, extension=output.suffix, name=output
         )
         bar = ProgressBar(total, label=label or output.name, unit="frames", enabled=progress)
+        steps = (planning(reader), prepare, renderer, iterations, field_step, name)
         try:
             with bar:
-                run = _render_threaded if threads else _render_serial
-                run(reader, writer, plan, prepare, renderer, report, bar, iterations, field_step)
+                (_threaded if threads else _serial)(reader, writer, steps, report, bar)
             writer.close()
         except BaseException:
             writer.abort()
@@ -604,137 +508,220 @@ def render_clip(
     return report
 
 
-def _render_one(
-    renderer: Renderer, job: _Job, iterations: int | None, field_step: FieldStep
-) -> np.ndarray:
-    if job.layer is not None:
-        source, mask, spec, strength = job.layer
-        out = renderer.render_prepared(
-            job.rgb,
-            job.controls,
-            source,
-            mask,
-            levels=spec.levels,
-            mode=spec.mode,
-            strength=strength,
-            first_level=spec.first_level,
-            iterations=iterations,
-            field_step=field_step,
-            mobility=job.mobility,
+def _render_job(renderer: Renderer | None, job: _Job, steps: tuple[Any, ...]) -> None:
+    assert renderer is not None
+    iterations, field_step, name = steps[3:]
+    if job.vectors > renderer.capacity:
+        raise UserError(
+            f"{name}: {job.vectors} control vectors in one frame do not fit this GPU "
+            f"({renderer.capacity} at most)"
         )
-    else:
-        frame = renderer.submit(
-            job.rgb,
-            job.controls,
-            iterations=iterations,
-            field_step=field_step,
-            mobility=job.mobility,
-        )
-        out = renderer.read(frame)
-    return out[..., :3] if out.shape[2] == 4 else out
+    job.out = _render_one(renderer, job, iterations, field_step)
 
 
-def _render_serial(
+def _serial(
     reader: ClipReader,
     writer: ClipWriter,
-    plan: Sequence[tuple[ControlVector, ...] | None],
-    prepare: Callable[[ClipFrame], _Job | None],
-    renderer: Renderer,
+    steps: tuple[Any, ...],
     report: ClipReport,
     bar: ProgressBar,
-    iterations: int | None,
-    field_step: FieldStep,
 ) -> None:
+    planning, prepare, renderer = steps[:3]
     clock = time.perf_counter
-    seconds = {"decode": 0.0, "render": 0.0, "encode": 0.0}
-    items = iter(reader)
-    while True:
-        t0 = clock()
-        item = next(items, None)
-        if item is None:
-            break
-        if isinstance(item, AudioPacket):
-            writer.copy(item)
+    seconds: dict[str, float] = {"render": 0.0, "encode": 0.0}
+    for thing, job, plan in _planned(reader, planning, prepare, seconds):
+        if isinstance(thing, AudioPacket):
+            writer.copy(thing)
             continue
-        job = prepare(item)
-        t1 = clock()
-        seconds["decode"] += t1 - t0
+        t0 = clock()
         if job is not None:
-            job.out = _render_one(renderer, job, iterations, field_step)
-        t2 = clock()
-        seconds["render"] += t2 - t1
-        _finish(writer, item, job)
-        seconds["encode"] += clock() - t2
-        _count(report, plan, item.index, job is not None)
+            _render_job(renderer, job, steps)
+        t1 = clock()
+        _finish(writer, thing, job)
+        seconds["render"] += t1 - t0
+        seconds["encode"] += clock() - t1
+        _count(report, plan, job is not None)
         bar.update()
     report.stages = seconds
 
 
-def _count(
-    report: ClipReport,
-    plan: Sequence[tuple[ControlVector, ...] | None],
-    index: int,
-    rendered: bool,
-) -> None:
-    report.frames += 1
-    if rendered:
-        report.rendered += 1
-    elif index >= len(plan) or plan[index] is None:
-        report.no_face += 1
-    else:
-        report.unchanged += 1
-
-
-def _render_threaded(
+def _threaded(
     reader: ClipReader,
     writer: ClipWriter,
-    plan: Sequence[tuple[ControlVector, ...] | None],
-    prepare: Callable[[ClipFrame], _Job | None],
-    renderer: Renderer,
+    steps: tuple[Any, ...],
     report: ClipReport,
     bar: ProgressBar,
-    iterations: int | None,
-    field_step: FieldStep,
 ) -> None:
+    planning, prepare, renderer = steps[:3]
     stop = threading.Event()
     decoded: queue.Queue[Any] = queue.Queue(QUEUE_SIZE)
+    planned: queue.Queue[Any] = queue.Queue(QUEUE_SIZE)
     rendered: queue.Queue[Any] = queue.Queue(QUEUE_SIZE)
+    seconds: dict[str, float] = {}
+
+    def decode() -> None:
+        for item in reader:
+            _put(decoded, item, stop)
+        _put(decoded, _DONE, stop)
+
+    def items() -> Iterator[Any]:
+        while (item := _get(decoded, stop)) is not _DONE:
+            yield item
+
+    def plan() -> None:
+        for entry in _planned(items(), planning, prepare, seconds):
+            _put(planned, entry, stop)
+        _put(planned, _DONE, stop)
 
     def encode() -> None:
-        while True:
-            item = _get(rendered, stop)
-            if item is _DONE:
-                return
+        while (item := _get(rendered, stop)) is not _DONE:
             thing, job = item
             if isinstance(thing, AudioPacket):
                 writer.copy(thing)
             else:
                 _finish(writer, thing, job)
 
-    decode = _Stage("decode", _decoded(reader, decoded, stop, prepare), stop)
-    encoder = _Stage("encode", encode, stop)
+    stages = [
+        _Stage(n, w, stop) for n, w in (("decode", decode), ("plan", plan), ("encode", encode))
+    ]
     render_seconds = 0.0
-    with _running(decode, encoder):
+    with _running(*stages):
         while True:
             try:
-                item = _get(decoded, stop)
+                item = _get(planned, stop)
             except _StopError:
                 break
             if item is _DONE:
                 with contextlib.suppress(_StopError):  # the failed stage's error is raised
                     _put(rendered, _DONE, stop)
                 break
-            thing, job = item
+            thing, job, frame_plan = item
             if job is not None:
                 t0 = time.perf_counter()
-                job.out = _render_one(renderer, job, iterations, field_step)
+                _render_job(renderer, job, steps)
                 render_seconds += time.perf_counter() - t0
             try:
                 _put(rendered, (thing, job), stop)
             except _StopError:
                 break
             if isinstance(thing, ClipFrame):
-                _count(report, plan, thing.index, job is not None)
+                _count(report, frame_plan, job is not None)
                 bar.update()
-    _raise_stage_errors([decode, encoder])
-    report.stages = {"decode": decode.seconds, "render": render_seconds, "encode": encoder.seconds}
+    _raise_stage_errors(stages)
+    report.stages = {
+        "decode": stages[0].seconds,
+        "track": seconds.get("track", 0.0),
+        "prepare": seconds.get("prepare", 0.0),
+        "render": render_seconds,
+        "encode": stages[2].seconds,
+    }
+
+
+def video_clip(
+    path: str | os.PathLike[str],
+    output: str | os.PathLike[str],
+    expression: ClipExpression,
+    tracker: FaceTracker,
+    *,
+    renderer: Renderer,
+    smooth: bool = True,
+    crf: int | None = None,
+    lossless: bool = False,
+    iterations: int | None = None,
+    field_step: FieldStep = "auto",
+    progress: bool | None = None,
+    label: str | None = None,
+    threads: bool = True,
+    crop: bool = True,
+) -> ClipReport:
+    """Apply ``expression`` to the faces ``tracker`` follows through ``path``, into
+    ``output`` (atomically), decoding the clip once.
+
+    ``smooth=False`` places the vectors on each frame's raw landmarks. ``threads=False``
+    runs the stages one after another on this thread (for measuring what the overlap
+    gains); ``crop=False`` renders every frame whole (see :data:`CROP_MIN_PIXELS`).
+    Returns a :class:`ClipReport` (its ``tracking``: what the tracker did).
+    """
+
+    def planning(reader: ClipReader) -> Planning:
+        info = reader.info
+        rate = float(info.rate) if info.rate else 25.0
+        total = _estimate_frames(reader) or 0
+        planner = ClipPlanner(
+            expression,
+            smooth=smooth,
+            lookahead=max(1, round(LOOKAHEAD_SECONDS * rate)),
+            horizon=[k / rate for k in range(total)],
+        )
+
+        def plan_of(item: ClipFrame) -> list[tuple[int, FramePlan]]:
+            faces = tracker(item.rgb())
+            if item.frame.width * item.frame.height >= CROP_MIN_PIXELS:
+                item.forget_rgb()  # held until planned: the box is converted again
+            return planner.push(item.index, item.time, faces)
+
+        return plan_of, planner.finish
+
+    report = _run(
+        path,
+        output,
+        planning,
+        renderer=renderer,
+        crf=crf,
+        lossless=lossless,
+        iterations=iterations,
+        field_step=field_step,
+        progress=progress,
+        label=label,
+        threads=threads,
+        crop=crop,
+        name=str(path),
+    )
+    report.tracking = tracker.stats
+    return report
+
+
+def render_clip(
+    path: str | os.PathLike[str],
+    output: str | os.PathLike[str],
+    plan: Sequence[FramePlan | tuple[ControlVector, ...] | None],
+    *,
+    renderer: Renderer | None,
+    crf: int | None = None,
+    lossless: bool = False,
+    iterations: int | None = None,
+    field_step: FieldStep = "auto",
+    progress: bool | None = None,
+    label: str | None = None,
+    threads: bool = True,
+    crop: bool = True,
+) -> ClipReport:
+    """Render a given ``plan`` over the frames of ``path`` into ``output``, atomically:
+    ``plan[k]`` is frame ``k``'s :class:`~elasticgl.jobs.clip_plan.FramePlan` or its
+    vectors (None or empty: the frame passes unchanged). Options as :func:`video_clip`."""
+    plans = [
+        p if isinstance(p, FramePlan) else FramePlan(tuple(p or ()), face=p is not None)
+        for p in plan
+    ]
+
+    def planning(_reader: ClipReader) -> Planning:
+        def plan_of(item: ClipFrame) -> list[tuple[int, FramePlan]]:
+            return [(item.index, plans[item.index] if item.index < len(plans) else FramePlan())]
+
+        return plan_of, list
+
+    return _run(
+        path,
+        output,
+        planning,
+        renderer=renderer,
+        crf=crf,
+        lossless=lossless,
+        iterations=iterations,
+        field_step=field_step,
+        progress=progress,
+        label=label,
+        threads=threads,
+        crop=crop,
+        name=str(path),
+    )

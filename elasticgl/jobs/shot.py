@@ -1,17 +1,24 @@
 """What a video shot carries from its first frame to the others (:mod:`elasticgl.jobs.clip`):
-its detail layer (:class:`ShotDetail`, :class:`FrameDetail`) and its mobility field
-(:class:`FrameMobility`, docs/method.md 4.12), each made once on the shot's first frame and
-moved with the head to each later frame (bilinear), so nothing is chosen again per frame.
+its detail layer (:class:`ShotDetail`, :class:`FrameDetail`), its mobility field
+(:class:`FrameMobility`, docs/method.md 4.12), its mouth layer (:class:`ShotMouth`:
+docs/mouth.md) and its crease layer (:class:`ShotCreases`: docs/method.md E7), each chosen
+and made once on the shot's first frame and moved with the head to each later frame
+(bilinear), so nothing is chosen or prepared again per frame.
 """
 
 from __future__ import annotations
 
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 if TYPE_CHECKING:
+    from elasticgl.core.creases import PreparedCreases
+    from elasticgl.core.mouth import MouthInterior, MouthLayer
+    from elasticgl.face.creases import CreaseSpec
     from elasticgl.face.detail import DetailSpec
     from elasticgl.face.frame import Similarity
 
@@ -94,6 +101,62 @@ def _affine(motion: Similarity, box: tuple[int, int, int, int]) -> tuple[float, 
     return (a, b, tx, d, e, ty)
 
 
+class _Pictures:
+    """Pillow images of the arrays a shot moves on every frame, made once per array (the
+    last few kept, each with its array, so an id is never reused while kept); a float
+    field is cut to where it is nonzero (and 2 pixels more: it is 0 beyond)."""
+
+    def __init__(self, size: int = 8) -> None:
+        self.size = size
+        self._lock = threading.Lock()
+        self._kept: OrderedDict[int, tuple[np.ndarray, Any, tuple[int, int]]] = OrderedDict()
+
+    def get(self, array: np.ndarray, *, crop: bool) -> tuple[Any, tuple[int, int]]:
+        """(Pillow image, the array pixel at its top-left corner)."""
+        with self._lock:
+            kept = self._kept.get(id(array))
+            if kept is not None and kept[0] is array:
+                self._kept.move_to_end(id(array))
+                return kept[1], kept[2]
+        from PIL import Image
+
+        origin = (0, 0)
+        part = array
+        if crop:
+            ys, xs = np.nonzero(array > 0)
+            if len(xs):
+                h, w = array.shape[:2]
+                x0, y0 = max(int(xs.min()) - 2, 0), max(int(ys.min()) - 2, 0)
+                x1, y1 = min(int(xs.max()) + 3, w), min(int(ys.max()) + 3, h)
+                part, origin = array[y0:y1, x0:x1], (x0, y0)
+        if part.ndim == 2:
+            image = Image.fromarray(np.ascontiguousarray(part, dtype=np.float32), mode="F")
+        else:
+            image = Image.fromarray(np.ascontiguousarray(part))
+        with self._lock:
+            self._kept[id(array)] = (array, image, origin)
+            while len(self._kept) > self.size:
+                self._kept.popitem(last=False)
+        return image, origin
+
+
+_PICTURES = _Pictures()
+
+
+def _transformed(
+    array: np.ndarray, motion: Similarity, box: tuple[int, int, int, int], *, crop: bool
+) -> np.ndarray:
+    from PIL import Image
+
+    image, (ox, oy) = _PICTURES.get(array, crop=crop)
+    a, b, tx, d, e, ty = _affine(motion, box)
+    size = (box[2] - box[0], box[3] - box[1])
+    coeffs = (a, b, tx - ox, d, e, ty - oy)
+    return np.asarray(
+        image.transform(size, Image.Transform.AFFINE, coeffs, Image.Resampling.BILINEAR)
+    )
+
+
 def moved_field(
     field: np.ndarray, motion: Similarity | None, box: tuple[int, int, int, int]
 ) -> np.ndarray:
@@ -102,14 +165,8 @@ def moved_field(
     x0, y0, x1, y1 = box
     if motion is None:
         return np.array(field[y0:y1, x0:x1], np.float32)
-    from PIL import Image
-
-    size = (x1 - x0, y1 - y0)
-    weight = Image.fromarray(np.asarray(field, np.float32), mode="F")
-    weight = weight.transform(
-        size, Image.Transform.AFFINE, _affine(motion, box), Image.Resampling.BILINEAR
-    )
-    return np.clip(np.asarray(weight, dtype=np.float32), 0.0, 1.0)
+    moved = _transformed(field, motion, box, crop=True)
+    return np.clip(moved.astype(np.float32), 0.0, 1.0)
 
 
 def moved_layer(
@@ -125,10 +182,253 @@ def moved_layer(
             np.ascontiguousarray(source[y0:y1, x0:x1]),
             np.ascontiguousarray(mask[y0:y1, x0:x1]),
         )
+    return _transformed(source, motion, box, crop=False), moved_field(mask, motion, box)
+
+
+# --------------------------------------------------------------------------- mouth, creases
+
+
+def _to_box(motion: Similarity | None, box: tuple[int, int, int, int]) -> Similarity:
+    """The shot's frame -> the pixels of ``box`` of this frame: ``motion`` (None: none),
+    then the box's corner taken to the origin."""
+    from elasticgl.face.frame import Similarity
+
+    moved = Similarity() if motion is None else motion
+    return Similarity(1.0, 0.0, (-box[0], -box[1])).compose(moved)
+
+
+@dataclass(eq=False)
+class ShotMouth:
+    """A segment's mouth layer at strength 1 (the part chosen once, as the detail is), its
+    interior made once on the segment's first frame (donor or source chosen and its colours
+    matched there), then the whole layer moved with the head to each frame."""
+
+    layer: MouthLayer
+    start: int
+    interior: MouthInterior | None = None  # made on the shot's first frame
+
+    def prepare(self, image: np.ndarray) -> None:
+        """Make the interior for the shot's first frame ``image`` (uint8 (H, W, 3)), once."""
+        if self.interior is None and self.layer.source is not None and self.layer.opens:
+            self.interior = self.layer.source.prepare(image)
+
+
+@dataclass(eq=False)
+class ShotCreases:
+    """A segment's crease layer: its spec at strength 1, prepared once on the segment's
+    first frame (the map, the skin, the light), cut to where the map reaches, then moved
+    with the head to each frame."""
+
+    spec: CreaseSpec
+    start: int
+    prepared: PreparedCreases | None = None
+    origin: tuple[int, int] = (0, 0)  # the top-left corner of ``prepared``'s map in the frame
+    regions: np.ndarray | None = None  # (n, 5) each region's (P_x, P_y, k, theta, g)
+    planes: np.ndarray | None = None  # (h, w, 4) the map's (w, b, s, region index)
+
+    def prepare(self, image: np.ndarray) -> None:
+        """Prepare the layer for the shot's first frame ``image`` (uint8 (H, W, 3)), once,
+        keeping the part of the map its support reaches (and a pixel more)."""
+        if self.prepared is not None:
+            return
+        from elasticgl.core.creases import PreparedCreases
+
+        full = self.spec.prepare(image)
+        ys, xs = np.nonzero(full.map[..., 7] > 0)
+        if len(xs) == 0:
+            x0, y0, x1, y1 = 0, 0, 1, 1
+        else:
+            height, width = full.shape
+            x0, y0 = max(int(xs.min()) - 2, 0), max(int(ys.min()) - 2, 0)
+            x1, y1 = min(int(xs.max()) + 3, width), min(int(ys.max()) + 3, height)
+        self.prepared = PreparedCreases(full.map[y0:y1, x0:x1], full.shading)
+        self.origin = (x0, y0)
+        # the regions' own values (centre, wavelength, angle, selectivity) once each, and
+        # each pixel's region: moving the map then resamples 4 planes, not 8
+        values, index = np.unique(
+            self.prepared.map[..., 1:6].reshape(-1, 5), axis=0, return_inverse=True
+        )
+        self.regions = values.astype(np.float64)
+        planes = np.concatenate(
+            [
+                self.prepared.map[..., [0, 6, 7]],
+                index.reshape(self.prepared.shape)[..., None].astype(np.float32),
+            ],
+            axis=-1,
+        )
+        self.planes = np.ascontiguousarray(planes, dtype=np.float32)
+
+
+@dataclass(frozen=True)
+class FrameLayers:
+    """The mouth and crease layers of one frame: each its shot's, moved by ``motion`` (from
+    the shot's first frame), at the frame's strength (0: left out)."""
+
+    mouth: tuple[ShotMouth, Similarity | None, float] | None = None
+    creases: tuple[tuple[ShotCreases, Similarity | None, float], ...] = ()
+
+
+def moved_mouth(
+    layer: MouthLayer,
+    interior: MouthInterior | None,
+    motion: Similarity | None,
+    box: tuple[int, int, int, int],
+) -> MouthLayer:
+    """``layer`` (and ``interior``, made on the shot's first frame) moved by ``motion``
+    into the pixels of ``box``: the seam's centre and the jaw's points moved, its axis
+    turned, its lengths (the seams' offsets, the half chord, the IOD, the drop) scaled, the
+    side vectors moved as the others are, and the interior's crops resampled (bilinear)."""
+    from elasticgl.core.mouth import JawDrop, MouthSeam
+    from elasticgl.face.track import moved_controls
+
+    if motion is None and box[:2] == (0, 0):  # the shot's first frame, whole: as it is
+        return type(layer)(layer.seam, layer.upper, layer.lower, layer.jaw, interior, None)
+    m = _to_box(motion, box)
+    seam = layer.seam
+    centre = m.apply(np.array(seam.centre))
+    axis = m.apply_vectors(np.array(seam.axis)) / m.s
+    moved_seam = MouthSeam(
+        (float(centre[0]), float(centre[1])),
+        (float(axis[0]), float(axis[1])),
+        seam.half * m.s,
+        tuple(c * m.s for c in seam.upper),
+        tuple(c * m.s for c in seam.lower),
+        seam.iod * m.s,
+    )
+    jaw = layer.jaw
+    if jaw is not None:
+        origin, chin = m.apply(np.array(jaw.origin)), m.apply(np.array(jaw.chin))
+        jaw = JawDrop(
+            (float(origin[0]), float(origin[1])),
+            jaw.half * m.s,
+            (float(chin[0]), float(chin[1])),
+            jaw.drop * m.s,
+            jaw.neck * m.s,
+        )
+    return type(layer)(
+        moved_seam,
+        moved_controls(layer.upper, m),
+        moved_controls(layer.lower, m),
+        jaw,
+        None if interior is None else moved_interior(interior, m),
+        None,
+    )
+
+
+def moved_interior(interior: MouthInterior, m: Similarity) -> MouthInterior:
+    """The interior's crops moved by ``m`` (bilinear, transparent beyond them)."""
     from PIL import Image
 
-    coeffs = _affine(motion, box)
+    from elasticgl.core.mouth import MouthInterior
+
+    height, width = interior.upper.shape[:2]
+    ox, oy = interior.origin
+    corners = m.apply(
+        np.array([[ox, oy], [ox + width, oy], [ox, oy + height], [ox + width, oy + height]])
+    )
+    x0, y0 = (int(np.floor(v)) - 1 for v in corners.min(axis=0))
+    x1, y1 = (int(np.ceil(v)) + 1 for v in corners.max(axis=0))
+    inv = m.inverse()
+    (a, b), (d, e) = inv.linear
+    tx, ty = inv.apply(np.array([x0, y0], float))
+    coeffs = (a, b, tx - ox, d, e, ty - oy)
     size = (x1 - x0, y1 - y0)
-    bilinear = Image.Resampling.BILINEAR
-    moved = Image.fromarray(source).transform(size, Image.Transform.AFFINE, coeffs, bilinear)
-    return np.asarray(moved), moved_field(mask, motion, box)
+
+    def move(crop: np.ndarray) -> np.ndarray:
+        planes = [
+            np.asarray(
+                Image.fromarray(np.ascontiguousarray(crop[..., c]), mode="F").transform(
+                    size, Image.Transform.AFFINE, coeffs, Image.Resampling.BILINEAR
+                ),
+                dtype=np.float32,
+            )
+            for c in range(4)
+        ]
+        return np.clip(np.stack(planes, axis=-1), 0.0, 1.0)
+
+    return MouthInterior(
+        (float(x0), float(y0)),
+        move(interior.upper),
+        move(interior.lower),
+        interior.cavity,
+        interior.source,
+    )
+
+
+def moved_creases(
+    shot: ShotCreases, motion: Similarity | None, box: tuple[int, int, int, int], strength: float
+) -> PreparedCreases:
+    """The shot's prepared creases moved by ``motion`` into the pixels of ``box`` at
+    ``strength``: each pixel's map values from the shot's first frame at ``motion^-1``
+    (the weights, the bulge and the support bilinear; the region, and with it its centre,
+    wavelength, fold angle and selectivity, from the nearest pixel), the centres moved,
+    the wavelengths scaled and the fold angles turned with the face; the shading's lengths
+    scaled. Only the part of ``box`` the shot's map reaches is resampled."""
+    import dataclasses
+    import math
+
+    from PIL import Image
+
+    from elasticgl.core.creases import PreparedCreases
+
+    assert shot.prepared is not None and shot.planes is not None and shot.regions is not None
+    shading = shot.prepared.shading
+    if motion is None:  # the shot's first frame: the map as prepared, cut to the box
+        return PreparedCreases(_pasted(shot, box), shading.with_strength(float(strength)))
+    m = _to_box(motion, box)
+    h, w = shot.prepared.shape
+    ox, oy = shot.origin
+    corners = m.apply(np.array([[ox, oy], [ox + w, oy], [ox, oy + h], [ox + w, oy + h]], float))
+    width, height = box[2] - box[0], box[3] - box[1]
+    x0, y0 = (max(int(np.floor(v)) - 1, 0) for v in corners.min(axis=0))
+    x1 = min(int(np.ceil(corners[:, 0].max())) + 1, width)
+    y1 = min(int(np.ceil(corners[:, 1].max())) + 1, height)
+    out = np.zeros((height, width, 8), np.float32)
+    if x1 > x0 and y1 > y0:
+        inv = m.inverse()
+        (a, b), (d, e) = inv.linear
+        tx, ty = inv.apply(np.array([x0, y0], float))
+        coeffs = (a, b, tx - ox, d, e, ty - oy)
+        size = (x1 - x0, y1 - y0)
+        part = out[y0:y1, x0:x1]
+        for c, channel in enumerate((0, 6, 7, -1)):
+            plane = Image.fromarray(shot.planes[..., c], mode="F")
+            rule = Image.Resampling.NEAREST if channel < 0 else Image.Resampling.BILINEAR
+            moved = np.asarray(plane.transform(size, Image.Transform.AFFINE, coeffs, rule))
+            if channel >= 0:
+                part[..., channel] = moved
+                continue
+            regions = shot.regions.copy()
+            regions[:, 0:2] = m.apply(regions[:, 0:2])
+            regions[:, 2] /= m.s
+            regions[:, 3] = np.mod(regions[:, 3] + m.angle, math.pi)
+            part[..., 1:6] = regions[np.clip(moved.astype(np.intp), 0, len(regions) - 1)]
+        part[..., 7] = (part[..., 7] > 0).astype(np.float32)
+    shading = dataclasses.replace(
+        shading,
+        strength=float(strength),
+        bulge=shading.bulge * m.s,
+        bulge_step=max(shading.bulge_step * m.s, 1.0),
+    )
+    return PreparedCreases(out, shading)
+
+
+def _pasted(shot: ShotCreases, box: tuple[int, int, int, int]) -> np.ndarray:
+    """The shot's map over ``box`` of its own first frame (0 where it was cut away), the
+    centres in the box's pixels."""
+    assert shot.prepared is not None
+    x0, y0, x1, y1 = box
+    out = np.zeros((y1 - y0, x1 - x0, 8), np.float32)
+    source = shot.prepared.map
+    ox, oy = shot.origin
+    h, w = source.shape[:2]
+    ax0, ay0 = max(ox, x0), max(oy, y0)
+    ax1, ay1 = min(ox + w, x1), min(oy + h, y1)
+    if ax0 < ax1 and ay0 < ay1:
+        out[ay0 - y0 : ay1 - y0, ax0 - x0 : ax1 - x0] = source[
+            ay0 - oy : ay1 - oy, ax0 - ox : ax1 - ox
+        ]
+    if x0 or y0:
+        out[..., 1] -= x0
+        out[..., 2] -= y0
+    return out

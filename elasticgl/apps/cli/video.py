@@ -8,10 +8,13 @@ from pathlib import Path
 from typing import Any, Literal
 
 from elasticgl.apps.cli.common import (
+    CREASES_HELP,
     Subparsers,
     add_au_option,
+    add_mouth_options,
     add_protect_options,
     add_quiet,
+    crease_strength,
     face_choice,
     field_step,
     nonnegative_float,
@@ -35,8 +38,9 @@ def add_parser(sub: Subparsers) -> None:
         description=(
             "Follow the faces of the clip IN (full detection on the first frame, after a cut "
             "and where tracking is lost; the shape predictor in the last face box otherwise), "
-            "smooth their landmarks over time, place the expression once per shot and carry "
-            "it with the head, and write OUT: the same frame count, size, frame rate and "
+            "smooth their landmarks over time, place the expression (and choose its detail, "
+            "mouth and crease layers) once per shot and carry it with the head, decoding the "
+            "clip once, and write OUT: the same frame count, size, frame rate and "
             "timestamps, the audio streams copied as they are. Frames with no face pass "
             "unchanged. OUT is written to a temporary file and renamed when complete: an "
             "error or Ctrl-C leaves nothing behind."
@@ -84,6 +88,8 @@ def add_parser(sub: Subparsers) -> None:
         metavar="N|all",
         help="which face, largest first at each detection (default 0), or 'all'",
     )
+    add_mouth_options(p)
+    p.add_argument("--creases", type=crease_strength, default=1.0, metavar="S", help=CREASES_HELP)
     p.add_argument(
         "--no-detail",
         action="store_true",
@@ -150,6 +156,18 @@ def _check(args: argparse.Namespace) -> None:
         raise UserError(f"--quality must be from 0 to 100, got {args.quality}")
     if args.quality is not None and args.lossless:
         raise UserError("give --quality or --lossless, not both")
+    from elasticgl.face.mouth_spec import check_mouth_mode
+
+    check_mouth_mode(args.mouth, where="--mouth")
+    named = args.mouth in ("auto", "closed", "procedural") or args.mouth.startswith("donor:")
+    if args.mouth_landmarks is not None and named:
+        raise UserError(
+            "--mouth-landmarks gives the --mouth PHOTO's points: it needs --mouth PHOTO"
+        )
+    if not named:  # read before the clip is decoded; its landmarks found once
+        from elasticgl.face.mouth import read_mouth_photo
+
+        args.mouth_landmarks = read_mouth_photo(args.mouth, args.mouth_landmarks)[1]
 
 
 def _crf(args: argparse.Namespace) -> int | None:
@@ -168,7 +186,7 @@ def _expression(
     expression builder (:func:`elasticgl.expression.build_expression`), once per segment."""
     from elasticgl.face.presets import load_preset, preset_input_files
     from elasticgl.io.timeline import NEUTRAL, load_timeline
-    from elasticgl.jobs.clip import ClipExpression
+    from elasticgl.jobs.clip_plan import ClipExpression
 
     # (the points' values, name) -> Expression: keyed by value, not id(), as each segment
     # hands a fresh view whose id can be a freed view's
@@ -189,24 +207,29 @@ def _expression(
                 action_units=units,
                 faces=(points,),
                 use_detail=not args.no_detail,
-                mouth="closed",  # a clip renders the closed variants (docs/mouth.md)
+                mouth=args.mouth,
+                mouth_landmarks=args.mouth_landmarks,
                 protect_face=False,  # the segment's field is made once, at its strongest
+                creases=args.creases,
             )
             built_for[key] = build_expression(request, shape=shape)
         return built_for[key]
 
     def placer(presets: dict[str, Any], strongest: float) -> Any:
         def place(points: Any) -> dict[str, Any]:
-            parts, every, origin = {}, [], ""
+            parts, every, origin, mouth = {}, [], "", None
             for name, preset in presets.items():
                 built = build(points, name, preset)
                 _say(built.messages, shown)
                 parts[name] = built.controls
                 every += built.controls
                 origin = origin or built.origin
+                mouth = mouth or built.mouth
             fields.clear()
-            fields[_key(points)] = _segment_mobility(args, protect, points, shape, every, strongest)
-            _check_folds(args, origin, every, shape, strongest, fields[_key(points)], shown)
+            fields[_key(points)] = _segment_mobility(
+                args, protect, points, shape, every, strongest, mouth
+            )
+            _check_folds(args, origin, every, shape, strongest, fields[_key(points)], shown, mouth)
             return parts
 
         return place
@@ -225,6 +248,27 @@ def _expression(
 
         return None if args.no_detail else detail
 
+    def layer(presets: dict[str, Any], what: str) -> Any:
+        def one(points: Any) -> dict[str, Any]:
+            out = {}
+            for name, preset in presets.items():
+                value = getattr(build(points, name, preset), what)
+                if value is not None:
+                    out[name] = value
+            return out
+
+        return one
+
+    def expression(presets: dict[str, Any], strongest: float, weights: Any) -> Any:
+        return ClipExpression(
+            placer(presets, strongest),
+            weights,
+            detailer(presets),
+            mobility,
+            mouth=None if args.mouth == "closed" else layer(presets, "mouth"),
+            creases=None if args.creases == 0 else layer(presets, "creases"),
+        )
+
     if args.timeline is not None:
         timeline = load_timeline(args.timeline)
         presets = {n: load_preset(n) for n in timeline.presets if n != NEUTRAL}
@@ -232,16 +276,12 @@ def _expression(
         for name in presets:
             files += list(preset_input_files(name))
         strongest = max((abs(k.intensity) for k in timeline.keys), default=0.0)
-        return ClipExpression(
-            placer(presets, strongest), timeline.weights, detailer(presets), mobility
-        ), files
+        return expression(presets, strongest, timeline.weights), files
     strength = 1.0 if args.intensity is None else float(args.intensity)
     if args.preset is not None or units:
         preset = None if args.preset is None else load_preset(args.preset)
         files = [] if args.preset is None else list(preset_input_files(args.preset))
-        chosen = {"preset": preset}
-        place, detail = placer(chosen, strength), detailer(chosen)
-        return ClipExpression(place, lambda _t: {"preset": strength}, detail, mobility), files
+        return expression({"preset": preset}, strength, lambda _t: {"preset": strength}), files
     return None, [args.controls]
 
 
@@ -260,6 +300,7 @@ def _segment_mobility(
     shape: tuple[int, int],
     controls: Any,
     strength: float,
+    mouth: Any = None,
 ) -> tuple[Any, Any]:
     """A segment's (protect mask's field, face's fade) on its first frame (docs/method.md
     4.12), each None where it protects nothing: as wide as the segment's strongest frame
@@ -267,13 +308,15 @@ def _segment_mobility(
     builder's :func:`~elasticgl.expression.mobility_field`. The mask's stays where it is
     in the frame; the fade moves with the head (:func:`elasticgl.jobs.clip.plan_clip`)."""
     from elasticgl.core.controls import scale_controls
-    from elasticgl.expression import mobility_field
+    from elasticgl.expression import face_motion, mobility_field
 
-    if not controls or strength <= 0:
+    if not (controls or mouth is not None) or strength <= 0:
         return None, None
-    scaled = scale_controls(controls, strength)
-    fixed = mobility_field(protect, (), shape, scaled)[0] if protect is not None else None
-    face = None if args.no_fade else mobility_field(None, (points,), shape, scaled)[0]
+    # the mouth's sides and its jaw move the face too: the fade is as wide as they need
+    layer = None if mouth is None else mouth.scaled(strength)
+    moving, jaw = face_motion(scale_controls(controls, strength), layer)
+    fixed = mobility_field(protect, (), shape, moving, jaw=jaw)[0] if protect is not None else None
+    face = None if args.no_fade else mobility_field(None, (points,), shape, moving, jaw=jaw)[0]
     return fixed, face
 
 
@@ -285,6 +328,7 @@ def _check_folds(
     strength: float,
     fields: tuple[Any, Any],
     shown: list[str],
+    mouth: Any = None,
 ) -> None:
     """The fold check of a segment's expression at the strongest ``strength`` the clip asks
     of it, with its mobility on its first frame (once per segment): refused unless
@@ -309,6 +353,22 @@ def _check_folds(
             raise fold_refusal(origin, report, scaled)
         shown.append("folds")
         warn(f"{origin}: {report.describe(scaled)}")
+        return
+    if mouth is None:
+        return
+    from elasticgl.core.mouth import find_side_folds
+
+    sides = find_side_folds(
+        scaled, mouth.scaled(strength), shape, step=FOLD_STEP, mobility=mobility
+    )
+    if sides.folds:  # as render says it (check_expression)
+        if not args.allow_folds:
+            raise UserError(
+                f"{origin}: {sides.describe()}; the render would smear there: weaken it "
+                "(--intensity), or give --allow-folds to render it anyway"
+            )
+        shown.append("folds")
+        warn(f"{origin}: {sides.describe()}")
 
 
 def _say(messages: Any, shown: list[str]) -> None:
@@ -322,28 +382,32 @@ def _say(messages: Any, shown: list[str]) -> None:
 def _scene_expression(
     args: argparse.Namespace,
     scene: Any,
-    track: Any,
     shape: tuple[int, int],
     shown: list[str],
     protect: Any,
 ) -> Any:
-    """The --controls ``scene`` (parsed before the clip is tracked) as a ClipExpression: its
-    vectors are in the pixels of the first frame with a face, and are carried to each
-    segment by that face's motion. Its protect mask (--protect, or the scene's own
-    ``protect``) stays where it is in the frame; a scene's pixel vectors get no face fade
-    (as for a still)."""
+    """The --controls ``scene`` (parsed before the clip is decoded) as a ClipExpression:
+    its vectors are pixels of the clip's first frame with a face, and belong to the face
+    they were written for there (the one nearest to them, :func:`owner_of`): they are
+    carried by that face's motion and no other face gets them (with ``--face all`` too).
+    Its protect mask (--protect, or the scene's own ``protect``) stays where it is in the
+    frame; a scene's pixel vectors get no face fade (as for a still)."""
     from elasticgl.expression import ExpressionRequest, build_expression
     from elasticgl.face.track import head_motion, moved_controls
-    from elasticgl.jobs.clip import ClipExpression
+    from elasticgl.jobs.clip_plan import ClipExpression
 
-    reference = next((faces[0].points for faces in track.faces if faces), None)
     strength = 1.0 if args.intensity is None else float(args.intensity)
     mask = protect if protect is not None else scene.protect
     fields: dict[bytes, Any] = {}  # the points' values -> (fixed, None)
+    reference: list[Any] = []  # the owner's landmarks on the first frame with a face
+
+    def owner(faces: Any) -> int:
+        index = owner_of(scene.controls, faces)
+        reference.append(faces[index])
+        return index
 
     def place(points: Any) -> dict[str, Any]:
-        assert reference is not None
-        moved = moved_controls(scene.controls, head_motion(reference, points))
+        moved = moved_controls(scene.controls, head_motion(reference[0], points))
         request = ExpressionRequest(scene=scene, scene_controls=moved, use_detail=False)
         built = build_expression(request, shape=shape)
         _say(built.messages, shown)
@@ -361,7 +425,26 @@ def _scene_expression(
     def mobility(points: Any) -> tuple[Any, Any]:
         return fields.get(_key(points), (None, None))
 
-    return ClipExpression(place, lambda _t: {"scene": strength}, mobility=mobility)
+    return ClipExpression(place, lambda _t: {"scene": strength}, mobility=mobility, owner=owner)
+
+
+def owner_of(controls: Any, faces: Any) -> int:
+    """Which of ``faces`` ((68, 2) landmarks each) pixel ``controls`` were written for: the
+    face whose landmarks' mean is nearest to the vectors' mean point, in each face's own
+    interocular distances (a vector placed on a face lies within about one of its centre)."""
+    import numpy as np
+
+    from elasticgl.face.frame import interocular_distance
+
+    if not controls or len(faces) == 1:
+        return 0
+    centre = np.mean([[c.x, c.y] for c in controls], axis=0)
+    distances = [
+        float(np.hypot(*(np.asarray(f).mean(axis=0) - centre)))
+        / max(interocular_distance(np.asarray(f)), 1e-9)
+        for f in faces
+    ]
+    return int(np.argmin(distances))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -371,7 +454,7 @@ def run(args: argparse.Namespace) -> int:
     from elasticgl.io.clip import CONTAINERS, check_clip_output, containers, probe_clip
     from elasticgl.io.images import check_not_input
     from elasticgl.io.scene import load_scene
-    from elasticgl.jobs.clip import plan_clip, render_clip, track_clip
+    from elasticgl.jobs import clip
 
     _check(args)
     out: Path = args.output
@@ -388,43 +471,34 @@ def run(args: argparse.Namespace) -> int:
     shape = (info.height, info.width)
     protect = protect_picture(args.protect, shape, of="the clip's frames")
     expression, files = _expression(args, shape, shown, protect)
-    check_not_input(out, args.input, *files, *([args.protect] if args.protect else []))
-    # every user file is read before pass 1 (minutes on a long clip) and before any GL
-    scene = load_scene(args.controls) if expression is None else None
+    mouth_photo = [] if args.mouth_landmarks is None else [Path(args.mouth)]
+    check_not_input(
+        out, args.input, *files, *mouth_photo, *([args.protect] if args.protect else [])
+    )
+    # every user file is read before the clip is decoded and before any GL
+    if expression is None:
+        scene = load_scene(args.controls)
+        expression = _scene_expression(args, scene, shape, shown, protect)
     detector = DlibDetector()
     face: int | Literal["all"] = "all" if args.face == ALL_FACES else int(args.face)
     tracker = FaceTracker(detector, face=face)
     progress = args.progress if args.progress is not None else None
-    track = track_clip(args.input, tracker, progress=progress, label=f"{args.input.name} tracking")
-    if expression is None:
-        expression = _scene_expression(args, scene, track, shape, shown, protect)
-    details: list[Any] = []
-    mobilities: list[Any] = []
-    plan = plan_clip(
-        track, expression, smooth=not args.no_smooth, details=details, mobilities=mobilities
-    )
     with open_renderer() as renderer:
-        biggest = max((len(p) for p in plan if p), default=0)
-        if biggest > renderer.capacity:
-            raise UserError(
-                f"{args.input}: {biggest} control vectors in one frame do not fit this GPU "
-                f"({renderer.capacity} at most)"
-            )
-        report = render_clip(
+        report = clip.video_clip(
             args.input,
             out,
-            plan,
+            expression,
+            tracker,
             renderer=renderer,
+            smooth=not args.no_smooth,
             crf=_crf(args),
             lossless=args.lossless,
             iterations=args.iterations,
             field_step=args.field_step,
             progress=progress,
             label=out.name,
-            details=details,
-            mobilities=mobilities,
         )
-    stats = track.stats
+    stats = tracker.stats
     if not args.quiet:
         sound = f"audio copied ({report.audio_packets} packets)" if info.audio else "no audio"
         note(
@@ -432,7 +506,7 @@ def run(args: argparse.Namespace) -> int:
             f"{float(info.rate):.4g} fps): {report.rendered} rendered, {report.no_face} with no "
             f"face (unchanged), {report.unchanged} at strength 0 (unchanged); {stats.searches} "
             f"face searches, {stats.cuts} cuts, {stats.lost} tracking losses; {sound}; "
-            f"{report.fps:.1f} fps rendering"
+            f"{report.fps:.1f} fps"
         )
     wrote(args, out, shape=(info.height, info.width), frames=report.frames)
     if report.frames == 0:

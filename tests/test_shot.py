@@ -1,0 +1,178 @@
+"""A video shot's layers moved with the head (elasticgl.jobs.shot): the mouth (its seam, side
+vectors, jaw and interior crops) and the crease map, made once on the shot's first frame.
+
+The face is moved by a known similarity; the render of the moved face with the layers moved
+by :func:`moved_mouth` / :func:`moved_creases` must equal the first render moved the same
+way, within the error of resampling the picture twice (bilinear), and the first frame's
+layers must render exactly what ``render`` renders."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.gl
+
+SIZE = 160
+
+
+def _bilinear(img: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """``img`` (H, W, C) float sampled at pixel positions (xs, ys), edge-clamped."""
+    h, w = img.shape[:2]
+    x = np.clip(xs - 0.5, 0, w - 1)
+    y = np.clip(ys - 0.5, 0, h - 1)
+    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+    x1, y1 = np.minimum(x0 + 1, w - 1), np.minimum(y0 + 1, h - 1)
+    fx, fy = (x - x0)[..., None], (y - y0)[..., None]
+    top = img[y0, x0] * (1 - fx) + img[y0, x1] * fx
+    bottom = img[y1, x0] * (1 - fx) + img[y1, x1] * fx
+    return top * (1 - fy) + bottom * fy
+
+
+def _motion():
+    """A turn of 4 degrees and a zoom of 4 % about the frame's centre, and a shift (3, -2)."""
+    from elasticgl.face.frame import Similarity
+
+    s, angle = 1.04, np.radians(4.0)
+    c = np.array([SIZE / 2, SIZE / 2])
+    rot = Similarity(s, angle)
+    t = c + np.array([3.0, -2.0]) - rot.apply(c)
+    return Similarity(s, angle, (float(t[0]), float(t[1])))
+
+
+def _moved(img: np.ndarray, motion) -> np.ndarray:
+    """``img`` moved by ``motion``: output pixel p samples ``img`` at motion^-1(p)."""
+    jj, ii = np.mgrid[0:SIZE, 0:SIZE] + 0.5
+    back = motion.inverse().apply(np.stack([ii, jj], axis=-1))
+    return _bilinear(img.astype(np.float64), back[..., 0], back[..., 1])
+
+
+@pytest.fixture(scope="module")
+def face():
+    """Hopper's face, 160 x 160, and its bundled landmarks there."""
+    from PIL import Image
+
+    from elasticgl.resources import data_dir
+
+    photo = Image.open(data_dir() / "hopper.jpg").convert("RGB")
+    half = photo.resize((photo.width // 2, photo.height // 2), Image.Resampling.LANCZOS)
+    image = np.ascontiguousarray(np.asarray(half)[48 : 48 + SIZE, 54 : 54 + SIZE])
+    text = (data_dir() / "hopper.landmarks.json").read_text(encoding="utf-8")
+    points = np.array(json.loads(text)["landmarks"], np.float64) * 0.5 - [54.0, 48.0]
+    return image, points
+
+
+@pytest.fixture(scope="module")
+def expression(face):
+    from elasticgl.expression import ExpressionRequest, build_expression
+
+    image, points = face
+    request = ExpressionRequest(
+        presets=(("happy", 1.0),), faces=(points,), use_detail=False, protect_face=False,
+        creases=1.0,
+    )  # fmt: skip
+    built = build_expression(request, shape=image.shape)
+    assert built.mouth is not None and built.mouth.opens and built.creases is not None
+    return built
+
+
+def test_the_first_frame_s_layers_render_what_render_renders(face, expression, renderer):
+    from elasticgl.jobs.shot import ShotCreases, ShotMouth, moved_creases, moved_mouth
+
+    image, _points = face
+    still = renderer.render(
+        image, expression.controls, mouth=expression.mouth, creases=expression.creases
+    )
+    mouth, creases = ShotMouth(expression.mouth, 0), ShotCreases(expression.creases, 0)
+    mouth.prepare(image)
+    creases.prepare(image)
+    box = (0, 0, SIZE, SIZE)
+    assert creases.prepared is not None and creases.prepared.shape < (SIZE, SIZE)  # cut
+    frame = renderer.render(
+        image,
+        expression.controls,
+        mouth=moved_mouth(expression.mouth, mouth.interior, None, box),
+        creases=moved_creases(creases, None, box, expression.creases.strength),
+    )
+    np.testing.assert_array_equal(frame, still)
+    plain = renderer.render(image, expression.controls)
+    assert np.abs(still.astype(int) - plain).max() > 60  # the layers are there
+
+
+def test_moved_layers_render_the_first_render_moved(face, expression, renderer):
+    """The moved face, rendered with the moved vectors and layers, against the first
+    render moved (bilinear): over the pixels the mouth and the creases change, the error is
+    the resampling's (the input moved against the input's own resampling, ``base``) plus
+    at most 2.5 levels (measured 1.2: the GPU's bilinear sampling of the moved crops and
+    map against the reference's); layers left unmoved miss by far more."""
+    from elasticgl.face.track import moved_controls
+    from elasticgl.jobs.shot import ShotCreases, ShotMouth, moved_creases, moved_mouth
+
+    image, _points = face
+    motion = _motion()
+    mouth, creases = ShotMouth(expression.mouth, 0), ShotCreases(expression.creases, 0)
+    mouth.prepare(image)
+    creases.prepare(image)
+    box = (0, 0, SIZE, SIZE)
+    strength = expression.creases.strength
+    first = renderer.render(
+        image,
+        expression.controls,
+        mouth=moved_mouth(expression.mouth, mouth.interior, None, box),
+        creases=moved_creases(creases, None, box, strength),
+    )
+    plain = renderer.render(image, expression.controls).astype(np.float64)
+    layers = np.abs(first - plain).max(axis=2) > 8  # what the mouth and creases change
+    where = _moved(layers[..., None].astype(np.float64), motion)[..., 0] > 0.5
+    assert where.sum() > 300
+    moved_image = np.clip(np.round(_moved(image, motion)), 0, 255).astype(np.uint8)
+    controls = moved_controls(expression.controls, motion)
+    got = renderer.render(
+        moved_image,
+        controls,
+        mouth=moved_mouth(expression.mouth, mouth.interior, motion, box),
+        creases=moved_creases(creases, motion, box, strength),
+    )
+    expected = _moved(first, motion)
+    base = np.abs(_moved(plain, motion) - renderer.render(moved_image, controls)).mean(axis=2)
+    err = np.abs(got - expected).mean(axis=2)
+    assert err[where].mean() < base[where].mean() + 2.5, (err[where].mean(), base[where].mean())
+    # the check's own check: the layers as made on the first frame, not moved
+    still = renderer.render(
+        moved_image,
+        controls,
+        mouth=moved_mouth(expression.mouth.scaled(1.0), mouth.interior, None, box),
+        creases=moved_creases(creases, None, box, strength),
+    )
+    wrong = np.abs(still - expected).mean(axis=2)
+    assert wrong[where].mean() > err[where].mean() + 5.0, (wrong[where].mean(), err[where].mean())
+
+
+def test_moved_creases_carry_the_map_with_the_face(face, expression):
+    """A map value moved: weights resampled, centres moved, wavelengths and angles with the
+    face; a box's pixels are the frame's offset by its corner."""
+    from elasticgl.jobs.shot import ShotCreases, moved_creases
+
+    image, _points = face
+    shot = ShotCreases(expression.creases, 0)
+    shot.prepare(image)
+    assert shot.prepared is not None
+    motion = _motion()
+    full = moved_creases(shot, None, (0, 0, SIZE, SIZE), 1.0).map
+    box = (16, 8, 144, 152)
+    got = moved_creases(shot, motion, box, 0.5)
+    assert got.shape == (144, 128) and got.strength == 0.5
+    assert got.shading.bulge == pytest.approx(shot.prepared.shading.bulge * motion.s)
+    # a pixel well inside a region: its values are the first frame's at motion^-1, moved
+    ys, xs = np.nonzero(full[..., 0] > 0.5)
+    j, i = int(np.median(ys)), int(np.median(xs))
+    x, y = motion.apply(np.array([i + 0.5, j + 0.5]))
+    k, m = int(y) - box[1], int(x) - box[0]
+    value, source = got.map[k, m], full[j, i]
+    moved_centre = motion.apply(source[1:3].astype(np.float64)) - [box[0], box[1]]
+    np.testing.assert_allclose(value[1:3], moved_centre, atol=1e-3)
+    assert value[3] == pytest.approx(source[3] / motion.s, rel=1e-5)
+    assert value[4] == pytest.approx((source[4] + motion.angle) % np.pi, abs=1e-5)
+    assert value[7] == 1.0
