@@ -103,3 +103,60 @@ def test_live_face_carries_the_reference_vectors_with_the_head():
     assert np.abs(shift - (12.0, 0.0)).max() < 0.05 * iod
     assert not live.update(np.full_like(image, 128)) and live.controls(controls) is None
     assert live.no_face == 1
+
+
+class _Source:
+    """Frames of one grey level each, at 10 fps (the recording's rate)."""
+
+    fps = 10.0
+    size = (48, 32)
+
+    def __init__(self) -> None:
+        self.level = 0
+
+    def read(self) -> np.ndarray:
+        self.level += 20
+        return np.full((32, 48, 3), self.level, np.uint8)
+
+    def close(self) -> None:
+        pass
+
+
+class _Face:
+    no_face = 0
+
+    def update(self, frame: np.ndarray) -> bool:
+        return True
+
+
+def test_the_recording_plays_as_long_as_the_frames_were_shown(tmp_path):
+    """Frames shown at an uneven, slower and faster than the source's rate: the recording
+    lasts what the showing lasted (first capture to last, plus one frame) and each of its
+    frames is the one on screen at that time, not one frame per shown frame."""
+    from elasticgl.apps.preview.live import LiveFeed
+    from elasticgl.io.clip import ClipReader, probe_clip
+
+    clock = _Clock()
+    path = tmp_path / "rec.mp4"
+    feed = LiveFeed(_Source(), _Face(), record=path, clock=clock)
+    captured = [0.0, 0.25, 0.3, 0.32, 0.9, 1.4]  # seconds: slow, and two in one slot
+    shown = []
+    for t in captured:
+        clock.t = t
+        assert feed.poll()
+        clock.t = t + 0.04  # rendered and shown a little later
+        assert feed.frame is not None
+        shown.append(int(feed.frame[0, 0, 0]))
+        feed.shown_frame(feed.frame)
+    assert feed.close() == path
+    played = captured[-1] - captured[0] + 1 / _Source.fps
+    info = probe_clip(path)
+    with ClipReader(path) as reader:
+        frames = [f.rgb() for f in reader.frames()]
+    assert len(frames) / float(info.rate) == pytest.approx(played, abs=1e-9)  # 1.5 s
+    assert len(frames) == feed.recorded == 15
+    # frame k of the recording (at k / 10 s) is the frame on screen then: each from its
+    # capture's slot round(10 t), a frame within a filled slot (0.32 s) from the next one
+    slots = [0, 0, 1, 2, 3, 3, 3, 3, 3, 4, 4, 4, 4, 4, 5]
+    for k, frame in enumerate(frames):
+        assert abs(int(frame[..., 0].mean()) - shown[slots[k]]) <= 3, k  # lossy H.264

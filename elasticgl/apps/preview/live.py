@@ -243,8 +243,12 @@ class LiveFeed:
     """What the preview's app needs for live video: the source, the face following, the
     frame-rate meter and an optional recording of the rendered frames.
 
-    ``record``: a video file (``.mp4``, ...) the rendered frames are written to, at the
-    source's frame rate (closed by :meth:`close`, atomically).
+    ``record``: a video file (``.mp4``, ...) the rendered frames are written to at the
+    source's frame rate R, timed by when each shown frame was captured: a frame captured
+    ``t`` seconds after the first recorded one is the recording's frame ``round(t R)``,
+    and stays on until the next one's (a slow viewer's frames are held; a frame captured
+    within a slot already filled starts at the next), so the recording plays at the speed
+    it was seen (closed by :meth:`close`, atomically).
     """
 
     def __init__(
@@ -259,19 +263,27 @@ class LiveFeed:
         self.face = face
         self.meter = RateMeter(clock=clock)
         self.frame: np.ndarray | None = None  # the frame shown
+        self.captured: float | None = None  # when it was taken from the source (clock)
         self.shown = 0
+        self._clock = clock
         self._writer: Any = None
+        self._rate = float(getattr(source, "fps", 30.0))
+        self._first: float | None = None  # the first recorded frame's capture time
+        #: frames written to the recording (a shown frame may be written several times)
+        self.recorded = 0
+        self._held: np.ndarray | None = None  # the frame on screen, to hold until the next
         self.record_path = None if record is None else Path(record)
         if record is not None:
             from elasticgl.io.video import open_video
 
-            self._writer = open_video(record, fps=float(getattr(source, "fps", 30.0)))
+            self._writer = open_video(record, fps=self._rate)
 
     def poll(self) -> bool:
         """Take the source's next frame if there is one and follow its face; True if so."""
         frame = self.source.read()
         if frame is None:
             return False
+        self.captured = self._clock()
         self.face.update(frame)
         self.frame = frame
         return True
@@ -296,8 +308,22 @@ class LiveFeed:
         """A frame was rendered and shown: count it, record it."""
         self.shown += 1
         self.meter.tick()
-        if self._writer is not None:
-            self._writer.write(rendered[..., :3])
+        if self._writer is None:
+            return
+        taken = self._clock() if self.captured is None else self.captured
+        if self._first is None:
+            self._first = taken
+        slot = round((taken - self._first) * self._rate)  # its frame of the recording
+        picture = np.array(rendered[..., :3])
+        if slot < self.recorded:  # its slot is filled: it is on screen from the next one
+            self._held = picture
+            return
+        while self.recorded < slot and self._held is not None:  # the last frame stays on
+            self._writer.write(self._held)
+            self.recorded += 1
+        self._writer.write(picture)
+        self.recorded = slot + 1
+        self._held = picture
 
     def summary(self) -> str:
         """One line: frames shown, their rate, frames without a face."""
