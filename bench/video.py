@@ -18,13 +18,15 @@ H.264 (crf 18) with an AAC tone. Then, in turn (interleaved over ``--repeats``):
              decode once, track and plan, render, encode, on four threads
   serial     that pass with the stages one after another on one thread (what the threads
              gain)
-  ratio      video / plain; pass/plain the same without the start-up (seconds per frame)
+  ratio      video / plain; pass/plain the same without the start-up (seconds per frame);
+             cpu the pass's CPU time over plain's (all threads of the process: what a busy
+             machine's neighbours do not change much)
   stages     seconds each stage of the pass spent, on its own thread
 
 ``--live S`` measures the preview instead: ``elasticgl preview --source`` on a 640x480 clip
-made the same way at 60 fps (so that the clip is never what limits the rate), the happy
-preset applied, for S seconds in a hidden window (run it under ``xvfb-run -a``); it prints
-the frames per second the window showed over its last 2 s.
+made the same way at ``--live-rate`` fps (default 30, a camera's; the preview shows at most
+that), the happy preset applied, for S seconds in a hidden window (run it under
+``xvfb-run -a``); it prints the frames per second the window showed over its last 2 s.
 
 The figures are medians over the repeats. This machine has 2 cores shared by llvmpipe's
 threads, libx264's and Python: compare the columns of one run.
@@ -73,18 +75,19 @@ def make_clip(path: Path, height: int, frames: int, rate: int = 24) -> None:
     write_clip(path, (frame(k) for k in range(frames)), rate=rate, tone=440.0)
 
 
-def plain(src: Path, out: Path) -> float:
-    """Seconds to decode and re-encode ``src`` into ``out`` (audio copied)."""
+def plain(src: Path, out: Path) -> tuple[float, float]:
+    """Seconds to decode and re-encode ``src`` into ``out`` (audio copied): wall clock, and
+    the CPU time of this process's threads (a busy machine's neighbours left out)."""
     from elasticgl.io.clip import AudioPacket, ClipReader, ClipWriter
 
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     with ClipReader(src) as reader, ClipWriter(out, reader) as writer:
         for item in reader:
             if isinstance(item, AudioPacket):
                 writer.copy(item)
             else:
                 writer.write(item)
-    return time.perf_counter() - start
+    return time.perf_counter() - start, time.process_time() - cpu
 
 
 def command(src: Path, out: Path, preset: str, extra: list[str]) -> float:
@@ -101,9 +104,10 @@ def command(src: Path, out: Path, preset: str, extra: list[str]) -> float:
 
 def one_pass(
     src: Path, out: Path, preset: str, extra: list[str], renderer, detector, *, threads: bool
-) -> tuple[float, dict[str, float]]:
-    """Seconds of the pass alone (the model loaded and the context made before), and the
-    seconds each stage spent (on its own thread, so they overlap when ``threads``)."""
+) -> tuple[float, dict[str, float], float]:
+    """Seconds of the pass alone (the model loaded and the context made before), the
+    seconds each stage spent (on its own thread, so they overlap when ``threads``) and the
+    pass's CPU seconds (all its threads, llvmpipe's and libx264's included)."""
     from elasticgl.apps.cli.command import build_parser
     from elasticgl.apps.cli.video import _expression
     from elasticgl.face.track import FaceTracker
@@ -115,32 +119,33 @@ def one_pass(
     )
     info = probe_clip(src)
     expression, _files = _expression(args, (info.height, info.width), [], None)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     report = video_clip(
         src, out, expression, FaceTracker(detector), renderer=renderer, threads=threads
     )
-    wall = time.perf_counter() - start
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
     if report.rendered != report.frames:
         print(f"  note: {report.frames - report.rendered} frames not rendered", file=sys.stderr)
-    return wall, report.stages
+    return wall, report.stages, cpu
 
 
-def live(seconds: float) -> float:
-    """Frames per second of ``preview --source`` on a 640x480 clip with the happy preset."""
+def live(seconds: float, rate: int = 30) -> float:
+    """Frames per second of ``preview --source`` on a 640x480 clip at ``rate`` fps (a
+    camera's) with the happy preset."""
     from elasticgl.apps.preview.live import ClipSource, LiveFace, LiveFeed
     from elasticgl.apps.preview.window import Window
     from elasticgl.face.track import DlibDetector, FaceTracker
 
     with tempfile.TemporaryDirectory() as tmp:
         clip = Path(tmp) / "live.mp4"
-        make_clip(clip, 480, 120, rate=60)  # 854x480: cropped to 640x480 below
+        make_clip(clip, 480, 4 * rate, rate=rate)  # 854x480: cropped to 640x480 below
         from elasticgl.io.clip import ClipReader, write_clip
 
         with ClipReader(clip) as reader:
             frames = [f.rgb()[:, 107:747] for f in reader.frames()]
-        write_clip(clip.with_suffix(".mkv"), frames, rate=60)
+        write_clip(clip.with_suffix(".mkv"), frames, rate=rate)
         source = ClipSource(clip.with_suffix(".mkv"))
-        face = LiveFace(FaceTracker(DlibDetector(), fps=60.0), fps=60.0)
+        face = LiveFace(FaceTracker(DlibDetector(), fps=float(rate)), fps=float(rate))
         while face.reference is None:
             frame = source.read()
             if frame is not None:
@@ -173,24 +178,33 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--preset", default="happy")
     parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--live", type=float, default=None, metavar="S")
-    parser.add_argument("--no-detail", action="store_true", help="the warp alone")
+    parser.add_argument("--live-rate", type=int, default=30, metavar="FPS", help="the clip's rate")
+    parser.add_argument("--no-detail", action="store_true", help="without the detail layer")
+    parser.add_argument(
+        "--warp-alone",
+        action="store_true",
+        help="the warp alone: --no-detail --mouth closed --creases 0",
+    )
     args = parser.parse_args(argv)
     if args.live is not None:
-        print(f"preview --source, 640x480, happy: {live(args.live):.1f} fps")
+        shown = live(args.live, args.live_rate)
+        print(f"preview --source ({args.live_rate} fps clip), 640x480, happy: {shown:.1f} fps")
         return 0
 
     from elasticgl.face.track import DlibDetector
     from elasticgl.gpu.renderer import Renderer
 
-    extra = ["--no-detail"] if args.no_detail else []
+    extra = ["--no-detail"] if args.no_detail or args.warp_alone else []
+    if args.warp_alone:
+        extra += ["--mouth", "closed", "--creases", "0"]
     heights = [int(s) for s in args.sizes.split(",")]
-    layers = "the warp alone" if args.no_detail else "the detail, mouth and crease layers"
+    layers = " ".join(extra) or "the defaults: the detail, mouth and crease layers"
     print(
         f"{args.frames} frames a clip, preset {args.preset} ({layers}), medians of {args.repeats}"
     )
     header = (
         f"{'size':>10} {'plain':>7} {'video':>7} {'pass':>7} {'serial':>7} {'ratio':>6}"
-        f" {'pass/plain':>10}   stages (s: decode track prepare render encode)"
+        f" {'pass/plain':>10} {'cpu':>5}   stages (s: decode track prepare render encode)"
     )
     print(header)
     with tempfile.TemporaryDirectory() as tmp, Renderer() as renderer:
@@ -202,15 +216,18 @@ def main(argv: list[str] | None = None) -> int:
             times: dict[str, list[float]] = {}
             stages: dict[str, float] = {}
             for _ in range(args.repeats):
-                times.setdefault("plain", []).append(plain(src, folder / "plain.mp4"))
+                wall, cpu = plain(src, folder / "plain.mp4")
+                times.setdefault("plain", []).append(wall)
+                times.setdefault("plain cpu", []).append(cpu)
                 times.setdefault("video", []).append(
                     command(src, folder / "ours.mp4", args.preset, extra)
                 )
-                wall, stages = one_pass(
+                wall, stages, cpu = one_pass(
                     src, folder / "pass.mp4", args.preset, extra, renderer, detector, threads=True
                 )
                 times.setdefault("pass", []).append(wall)
-                wall, _ = one_pass(
+                times.setdefault("pass cpu", []).append(cpu)
+                wall, _, _ = one_pass(
                     src, folder / "serial.mp4", args.preset, extra, renderer, detector,
                     threads=False,
                 )  # fmt: skip
@@ -222,10 +239,11 @@ def main(argv: list[str] | None = None) -> int:
                 f"{stages.get(k, 0.0):.2f}"
                 for k in ("decode", "track", "prepare", "render", "encode")
             )
+            cpu_ratio = med["pass cpu"] / med["plain cpu"]
             print(
                 f"{width:>5}x{height:<4} {fps['plain']:7.1f} {fps['video']:7.1f} "
                 f"{fps['pass']:7.1f} {fps['serial']:7.1f} {med['video'] / med['plain']:6.2f} "
-                f"{med['pass'] / med['plain']:10.2f}   {spent}",
+                f"{med['pass'] / med['plain']:10.2f} {cpu_ratio:5.2f}   {spent}",
                 flush=True,
             )
     return 0

@@ -266,24 +266,10 @@ class _Job:
 
 def _start_shot(item: ClipFrame, plan: FramePlan) -> None:
     """Make the layers of the shots that start on ``item`` (once each, on its RGB)."""
-    width, height = item.frame.width, item.frame.height
-    shots = []
-    if plan.detail is not None and plan.detail.shot.prepared is None:
-        shots.append(plan.detail.shot)
-    mouth = plan.layers.mouth
-    starting = [c for c, _m, _s in plan.layers.creases if c.prepared is None]
-    if not shots and not starting and (mouth is None or mouth[0].start != item.index):
-        return
-    full = item.rgb()
-    for shot in shots:
-        shot.prepared = shot.spec.prepare((height, width), target=full)
-        ys, xs = np.nonzero(shot.prepared[1] > 0)
-        if len(xs):
-            shot.extent = (xs.min() - 2.0, ys.min() - 2.0, xs.max() + 3.0, ys.max() + 3.0)
-    if mouth is not None and mouth[0].start == item.index:
-        mouth[0].prepare(full)
-    for creases in starting:
-        creases.prepare(full)
+    if plan.starts:
+        full = item.rgb()
+        for shot in plan.starts:
+            shot.prepare(full)
 
 
 def _mouth_extent(
@@ -327,9 +313,9 @@ def _prepare(crop: bool) -> Callable[[ClipFrame, FramePlan], _Job | None]:
     """A frame's job from its plan: the layers moved to it, the box cut out."""
 
     def prepare(item: ClipFrame, plan: FramePlan) -> _Job | None:
+        _start_shot(item, plan)
         if not plan.renders:
             return None
-        _start_shot(item, plan)
         controls = plan.controls
         width, height = item.frame.width, item.frame.height
         layer = plan.detail

@@ -92,6 +92,8 @@ class FramePlan:
     detail: FrameDetail | None = None
     mobility: FrameMobility | None = None
     layers: FrameLayers = field(default_factory=FrameLayers)
+    #: the shots' layers whose first frame this is (made on it, whatever its strength)
+    starts: tuple[ShotDetail | ShotMouth | ShotCreases, ...] = ()
 
     @property
     def renders(self) -> bool:
@@ -278,6 +280,8 @@ class ClipPlanner:
         if not segment.placed:
             self._place(segment, index)
             segment.start = smoothed
+            made = (segment.detail, segment.mouth, segment.creases)
+            pending.plan.starts += tuple(one[1] for one in made if one is not None)
         self._raw.pop((segment.track, index), None)
         k, segment.count = segment.count, segment.count + 1
         if segment.owned:

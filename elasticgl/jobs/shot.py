@@ -27,13 +27,22 @@ if TYPE_CHECKING:
 class ShotDetail:
     """A segment's detail layer: chosen once (the part whose strength times its detail's
     strength is largest over the segment), prepared once on the segment's first frame
-    (:meth:`DetailSpec.prepare <elasticgl.face.detail.DetailSpec.prepare>`, by the render
-    pass), then moved with the head to each frame."""
+    (:meth:`DetailSpec.prepare <elasticgl.face.detail.DetailSpec.prepare>`), then moved
+    with the head to each frame."""
 
     spec: DetailSpec
     start: int  # the frame it is prepared on
     prepared: tuple[np.ndarray, np.ndarray] | None = None  # (source, mask) of that frame
     extent: tuple[float, float, float, float] | None = None  # the mask's box there
+
+    def prepare(self, image: np.ndarray) -> None:
+        """Prepare the layer on the shot's first frame ``image`` (uint8 (H, W, 3)), once."""
+        if self.prepared is not None:
+            return
+        self.prepared = self.spec.prepare(image.shape[:2], target=image)
+        ys, xs = np.nonzero(self.prepared[1] > 0)
+        if len(xs):
+            self.extent = (xs.min() - 2.0, ys.min() - 2.0, xs.max() + 3.0, ys.max() + 3.0)
 
 
 @dataclass(frozen=True)
