@@ -155,15 +155,35 @@ _PICTURES = _Pictures()
 def _transformed(
     array: np.ndarray, motion: Similarity, box: tuple[int, int, int, int], *, crop: bool
 ) -> np.ndarray:
+    """``array`` (of the shot's first frame) moved by ``motion``, over ``box`` (bilinear);
+    with ``crop``, only where its nonzero part lands is resampled (0 elsewhere)."""
     from PIL import Image
 
     image, (ox, oy) = _PICTURES.get(array, crop=crop)
-    a, b, tx, d, e, ty = _affine(motion, box)
-    size = (box[2] - box[0], box[3] - box[1])
+    width, height = box[2] - box[0], box[3] - box[1]
+    x0, y0, x1, y1 = 0, 0, width, height
+    if crop:  # the box's part that the kept picture's rectangle lands on
+        w, h = image.size
+        corners = motion.apply(np.array([[ox, oy], [ox + w, oy], [ox, oy + h], [ox + w, oy + h]]))
+        x0 = min(max(int(np.floor(corners[:, 0].min())) - 1 - box[0], 0), width)
+        y0 = min(max(int(np.floor(corners[:, 1].min())) - 1 - box[1], 0), height)
+        x1 = max(min(int(np.ceil(corners[:, 0].max())) + 1 - box[0], width), x0)
+        y1 = max(min(int(np.ceil(corners[:, 1].max())) + 1 - box[1], height), y0)
+    if x1 <= x0 or y1 <= y0:  # it lands outside the box
+        return np.zeros((height, width, *np.asarray(image).shape[2:]), np.asarray(image).dtype)
+    part_box = (box[0] + x0, box[1] + y0, box[0] + x1, box[1] + y1)
+    a, b, tx, d, e, ty = _affine(motion, part_box)
     coeffs = (a, b, tx - ox, d, e, ty - oy)
-    return np.asarray(
-        image.transform(size, Image.Transform.AFFINE, coeffs, Image.Resampling.BILINEAR)
+    moved = np.asarray(
+        image.transform(
+            (x1 - x0, y1 - y0), Image.Transform.AFFINE, coeffs, Image.Resampling.BILINEAR
+        )
     )
+    if (x0, y0, x1, y1) == (0, 0, width, height):
+        return moved
+    out = np.zeros((height, width, *moved.shape[2:]), moved.dtype)
+    out[y0:y1, x0:x1] = moved
+    return out
 
 
 def moved_field(
