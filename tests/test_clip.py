@@ -693,3 +693,55 @@ def test_scene_vectors_stay_on_the_face_they_were_written_for(tmp_path, capsys):
         split = 128 + 2 * k
         assert (diff[:, :split] > 30).sum() > 50, k  # the left face moved
         assert diff[:, split + 4 :].max() <= 2, k  # and nothing on the right
+
+
+def test_a_large_frame_rendered_in_its_box_is_the_whole_frame_s_render(tmp_path):
+    """In a frame of 200,000 pixels or more only the box the vectors and layers reach is
+    warped and put back into the YUV planes: with the detail, the open mouth and the
+    creases moved into the box's pixels it matches the whole frame's render, within the
+    force field grid's offset (a box corner is not the frame's): measured at most 3
+    levels, 0.006 on average."""
+    from PIL import Image
+
+    from elasticgl.apps.cli.command import build_parser
+    from elasticgl.apps.cli.video import _expression
+    from elasticgl.face.track import DlibDetector, FaceTracker
+    from elasticgl.gpu.renderer import Renderer
+    from elasticgl.io.clip import write_clip
+    from elasticgl.jobs.clip import CROP_MIN_PIXELS, video_clip
+    from elasticgl.resources import data_dir
+
+    photo = np.asarray(Image.open(data_dir() / "hopper.jpg").convert("RGB"))
+    frames = []
+    for k in range(4):
+        canvas = np.empty((600, 720, 3), np.uint8)
+        canvas[:] = photo[0, 0]
+        canvas[:, 100 + 2 * k : 612 + 2 * k] = photo
+        frames.append(canvas)
+    assert 600 * 720 >= CROP_MIN_PIXELS
+    path = tmp_path / "large.mkv"
+    write_clip(path, frames, rate=24, lossless=True)
+    out = {}
+    with Renderer() as renderer:
+        for crop in (True, False):
+            target = tmp_path / f"out{crop}.mkv"
+            argv = ["video", str(path), "-o", str(target), "--preset", "happy"]
+            args = build_parser().parse_args(argv)
+            expression, _files = _expression(args, (600, 720), [], None)
+            report = video_clip(
+                path,
+                target,
+                expression,
+                FaceTracker(DlibDetector()),
+                renderer=renderer,
+                lossless=True,
+                crop=crop,
+            )
+            assert report.rendered == 4
+            out[crop] = _decoded(target)
+    for k in (0, 3):
+        boxed, whole = out[True][k].astype(int), out[False][k].astype(int)
+        moved = np.abs(whole - frames[k]).max(axis=2) > 30
+        assert moved.sum() > 3000  # the expression (the mouth's teeth among it)
+        diff = np.abs(boxed - whole).max(axis=2)
+        assert diff.mean() < 0.05 and diff.max() <= 4, (k, diff.mean(), diff.max())  # 0.006, 3
