@@ -160,14 +160,21 @@ def live(seconds: float, rate: int = 30) -> float:
         )
         feed = LiveFeed(source, face)
         window.app.live = feed
-        end = time.perf_counter() + seconds
+        start, cpu = time.perf_counter(), time.process_time()
+        end = start + seconds
         try:
             while time.perf_counter() < end:
                 window.frame()
         finally:
+            cpu = time.process_time() - cpu
             window.close()
             feed.close()
         print(f"  {feed.summary()}")
+        per_frame = cpu / max(feed.shown, 1)
+        print(
+            f"  CPU {1000 * per_frame:.1f} ms per shown frame (all of this process's threads: "
+            f"on two idle cores at least {1 / per_frame:.1f} fps were it all on one)"
+        )
         return feed.meter.fps
 
 
