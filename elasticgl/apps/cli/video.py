@@ -242,6 +242,11 @@ def _expression(
             out = {}
             for name, preset in presets.items():
                 spec = build(points, name, preset).detail
+                if spec is not None and getattr(spec, "transfer", "bands") != "bands":
+                    import dataclasses  # a ratio layer is not moved with the head: bands
+
+                    _say((("note", f"{name}: the detail layer is carried as bands"),), shown)
+                    spec = dataclasses.replace(spec, transfer="bands")
                 if spec is not None:
                     out[name] = spec
             return out
