@@ -146,7 +146,13 @@ def main(argv: list[str] | None = None) -> int:
                 preset = load_preset(name)
                 placed = preset.place(pts, intensity=args.intensity, use_detail=False, mouth=True)
                 both, layer = face_mouth.mouth_layer(
-                    image, pts, placed.controls, placed.sides, placed.jaw, mode=args.mouth
+                    image,
+                    pts,
+                    placed.controls,
+                    placed.sides,
+                    placed.jaw,
+                    mode=args.mouth,
+                    close=placed.close,
                 )
                 result = renderer.render(image, both, mouth=layer)
                 target = out / f"{path.stem}_{name}.png"

@@ -347,12 +347,14 @@ class FrameRenderer:
         _, lead = max(opening, key=lambda pair: pair[0])
         if lead.name not in self._mouth_sources:
             _, unit = mouth_geometry(
-                self.landmarks, lead.controls, lead.sides, lead.jaw, mode=self.mouth
-            )
+                self.landmarks, lead.controls, lead.sides, lead.jaw, mode=self.mouth,
+                close=lead.close,
+            )  # fmt: skip
             self._mouth_sources[lead.name] = None if unit is None else unit.source
         both, layer = mouth_geometry(
-            self.landmarks, union.controls, union.sides, union.jaw, mode=self.mouth
-        )
+            self.landmarks, union.controls, union.sides, union.jaw, mode=self.mouth,
+            close=union.close,
+        )  # fmt: skip
         if layer is None:
             return None
         return both, dataclasses.replace(layer, source=self._mouth_sources[lead.name])

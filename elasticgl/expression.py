@@ -350,7 +350,9 @@ def _place(
     placed = preset.place(points, use_detail=False, mouth=mouth)
     try:
         controls = scale_controls(placed.controls, intensity)
-        placed = replace(placed, controls=controls, jaw=placed.jaw * intensity)
+        placed = replace(
+            placed, controls=controls, jaw=placed.jaw * intensity, close=placed.close * intensity
+        )
     except ValueError:
         pts = np.asarray(points, dtype=np.float64)
         raise placement_error(preset, pts, placed.frame, intensity) from None
@@ -683,7 +685,13 @@ def _mouth_layer(
         photo = read_mouth_photo(value, landmarks)
     points = request.faces[0]
     return mouth_geometry(
-        points, tuple(placed.controls), placed.sides, placed.jaw, mode=mode, photo=photo
+        points,
+        tuple(placed.controls),
+        placed.sides,
+        placed.jaw,
+        mode=mode,
+        photo=photo,
+        close=placed.close,
     )
 
 

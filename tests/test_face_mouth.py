@@ -43,6 +43,14 @@ def test_mouth_closed_is_the_closed_variant_exactly(hopper, name):
     opened = preset.place(pts, use_detail=False, mouth=True)
     if preset.mouth is None:
         assert opened.controls == closed.controls and not opened.opens
+    elif preset.mouth.close_only:
+        # a closed-lip expression (sad, anger): every vector on both sides, and on a face
+        # whose lips start closed no layer at all: the one-sided render
+        assert opened.controls == closed.controls and opened.sides == ()
+        both, layer = fm.mouth_geometry(
+            pts, opened.controls, opened.sides, opened.jaw, close=opened.close
+        )
+        assert layer is None and both == closed.controls
     else:
         assert opened.opens and len(opened.sides) == len(opened.controls)
 

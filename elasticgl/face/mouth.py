@@ -36,6 +36,8 @@ from elasticgl.core.controls import ControlVector
 from elasticgl.core.dtypes import to_float
 from elasticgl.core.mouth import CLOSED_GAP, MouthInterior, MouthLayer, MouthSeam
 
+#: where along the chord (t) a mouth spec records its opened gap (``MouthSpec.profile``)
+PROFILE_T = np.linspace(-1.0, 1.0, 21)
 #: the crop reaches this far (IOD) above the upper seam and below the lower one; an
 #: opening's sheets land within it (its lips apart by less than 0.6 IOD).
 CROP_REACH = 0.6
@@ -50,6 +52,16 @@ TONGUE = 0.1
 CAVITY_LAB = np.array([0.5, 0.9, 0.6])
 #: the tongue's: the lips' Lab times this
 TONGUE_LAB = np.array([0.8, 0.95, 0.8])
+#: the mouth's corners inside the lips (the cheeks' inner side, in the lips' shadow): the
+#: lips' Lab times this, faded in from CORNER_FROM to 1 of the way to each corner (|t|)
+CORNER_LAB = np.array([0.8, 0.95, 0.9])
+CORNER_FROM = 0.45
+#: a photo's interior fades out between these fractions of the way to the corners (|t|),
+#: where the corner fill (CORNER_LAB) takes over from its dark corners
+PHOTO_FADE = (0.7, 0.98)
+#: a photo's interior is sampled from this far (IOD) inside its inner lips, so that a
+#: landmark a little off the lip edge brings no band of lip into the opening
+LIP_MARGIN = 0.012
 
 
 _P = ParamSpec("_P")
@@ -103,12 +115,22 @@ def lab_to_srgb(lab: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class FaceColours:
-    """Lab means (and the skin's spread) of a face's skin, lips and sclera."""
+    """Lab means (and the skin's spread) of a face's skin, lips and sclera; ``skin_high``
+    the lightness of its lit skin (the cheeks' 90th percentile; None: the mean plus 1.28
+    spreads, as a normal spread would give)."""
 
     skin: np.ndarray
     skin_std: np.ndarray
     lips: np.ndarray
     sclera: np.ndarray
+    skin_high: float | None = None
+
+    @property
+    def highlight(self) -> float:
+        """The lit skin's lightness (L*)."""
+        if self.skin_high is not None:
+            return float(self.skin_high)
+        return float(self.skin[0] + 1.28 * self.skin_std[0])
 
 
 def _polygon_mask(shape: tuple[int, int], polygon: np.ndarray) -> np.ndarray:
@@ -162,13 +184,19 @@ def face_colours(image: np.ndarray, points: np.ndarray) -> FaceColours:
         sclera = lab[eyes][bright].mean(axis=0)
     else:
         sclera = np.array([min(skin[0] + 20.0, 88.0), 0.0, 4.0])
-    return FaceColours(skin, np.maximum(skin_std, 1e-3), lip, sclera)
+    high = float(np.quantile(lab[cheeks][:, 0], 0.9)) if cheeks.sum() >= 4 else None
+    return FaceColours(skin, np.maximum(skin_std, 1e-3), lip, sclera, high)
 
 
 def match_colour(lab: np.ndarray, source: FaceColours, target: FaceColours) -> np.ndarray:
     """Move Lab colours (..., 3) from ``source``'s light onto ``target``'s.
 
-    Lightness: shifted by the skins' means, scaled by their spread (0.7-1.4 times).
+    Lightness: shifted by the skins' means; below the skin's mean scaled by their spread
+    (0.7-1.4 times), above it by the ratio of their lit skins' rise over the mean
+    (:attr:`FaceColours.highlight`), never more than 1 nor than the spreads' ratio: a
+    donor's white teeth keep their shading but are no whiter than the subject's own
+    light allows (a sepia print with a deep shadow has a wide spread, not whiter
+    teeth). A face matched to itself is unchanged.
     Colour: the sclera is the white of each photo, so its ``(a, b)`` is the light's cast;
     a colour's offset from the source's white is scaled by how saturated the target's
     skin is against its white relative to the source's (0 on a grey photo, at most 1.5),
@@ -177,7 +205,10 @@ def match_colour(lab: np.ndarray, source: FaceColours, target: FaceColours) -> n
     lab = np.asarray(lab, dtype=np.float64)
     ratio = float(np.clip(target.skin_std[0] / source.skin_std[0], 0.7, 1.4))
     out = np.empty_like(lab)
-    out[..., 0] = target.skin[0] + (lab[..., 0] - source.skin[0]) * ratio
+    rel = lab[..., 0] - source.skin[0]
+    lit = (target.highlight - target.skin[0]) / max(source.highlight - source.skin[0], 1e-3)
+    above = float(np.clip(min(ratio, lit), 0.5, 1.0))
+    out[..., 0] = target.skin[0] + rel * np.where(rel > 0, above, ratio)
     chroma_s = float(np.hypot(*(source.skin[1:] - source.sclera[1:])))
     chroma_t = float(np.hypot(*(target.skin[1:] - target.sclera[1:])))
     saturation = float(np.clip(chroma_t / max(chroma_s, 1e-3), 0.0, 1.5))
@@ -237,7 +268,7 @@ def _premultiply(rgb: np.ndarray, alpha: np.ndarray) -> np.ndarray:
     return out
 
 
-def _ramp(x: np.ndarray, edge: np.ndarray | float, width: float = 1.0) -> np.ndarray:
+def _ramp(x: np.ndarray, edge: np.ndarray | float, width: np.ndarray | float = 1.0) -> np.ndarray:
     """1 below ``edge``, 0 above, a linear ramp ``width`` px wide (anti-aliased)."""
     return np.clip((edge - x) / width + 0.5, 0.0, 1.0)
 
@@ -295,8 +326,9 @@ def procedural_interior(
     alpha_l = np.maximum(teeth_l, tongue) * (grid.v_lower > -1.0)
     rgb_u = lab_to_srgb(lab_u)
     rgb_u, alpha_u, rgb_l, alpha_l = _with_own_opening(
-        image, grid, rgb_u, alpha_u, rgb_l, alpha_l, iod, tongue_lab
+        image, seam, grid, rgb_u, alpha_u, rgb_l, alpha_l, tongue_lab
     )
+    rgb_l, alpha_l = _with_corners(grid, rgb_l, alpha_l, colours)
     return MouthInterior(
         grid.origin,
         _premultiply(rgb_u, alpha_u),
@@ -322,20 +354,64 @@ def _own_open(grid: CropGrid, iod: float) -> bool:
     return bool(grid.gap.max() >= CLOSED_GAP * iod)
 
 
+def own_split(image: np.ndarray, seam: MouthSeam, grid: CropGrid) -> np.ndarray:
+    """Where the neutral's own upper teeth end: (h, w) pixels below the upper seam.
+
+    Along each of 81 chords across the own opening the split is the darkest point (the
+    luminance smoothed over a tenth of the gap) between 0.35 and 0.95 of the way to the
+    lower lip: the dark line between the rows of teeth, or the lower lip's shadow when
+    only the upper teeth show (they then ride the upper face whole, not cut in half);
+    smoothed along the chord, 0.5 of the gap where the lips are under 2 px apart.
+    """
+    from elasticgl.core.reference import bilinear_sample
+
+    lum = to_float(image)[..., :3] @ np.array([0.2126, 0.7152, 0.0722])
+    ts = np.linspace(-1.0, 1.0, 81)
+    fractions = np.linspace(0.35, 0.95, 25)
+    su = seam.seam("upper", ts)[0]
+    gap = np.maximum(seam.gap(ts), 0.0)
+    o = su[:, None] + fractions[None, :] * gap[:, None]
+    pts = seam.to_image(np.repeat(ts, len(fractions)), o.ravel())
+    values = bilinear_sample(lum[..., None], pts)[:, 0].reshape(len(ts), len(fractions))
+    kernel = np.ones(3) / 3.0
+    smooth = np.stack([np.convolve(np.pad(r, 1, mode="edge"), kernel, "valid") for r in values])
+    f = fractions[np.argmin(smooth, axis=1)]
+    f = np.where(gap >= 2.0, f, 0.5)
+    f = np.convolve(np.pad(f, 4, mode="edge"), np.ones(9) / 9.0, "valid")
+    split: np.ndarray = np.interp(grid.t, ts, f) * grid.gap
+    return split
+
+
+def _with_corners(
+    grid: CropGrid, rgb_l: np.ndarray, alpha_l: np.ndarray, colours: FaceColours
+) -> tuple[np.ndarray, np.ndarray]:
+    """The lower crop over the mouth's corners inside the lips (CORNER_LAB), so that an
+    opening's corners are the lips' shadow, not black wedges of cavity."""
+    fill = np.clip((np.abs(grid.t) - CORNER_FROM) / (1.0 - CORNER_FROM), 0.0, 1.0)
+    fill = fill * fill * (3.0 - 2.0 * fill) * (grid.v_lower > -1.0)
+    colour = lab_to_srgb(colours.lips * CORNER_LAB)
+    alpha = alpha_l + (1.0 - alpha_l) * fill
+    rgb = (rgb_l * alpha_l[..., None] + colour * ((1.0 - alpha_l) * fill)[..., None]) / np.maximum(
+        alpha, 1e-6
+    )[..., None]
+    return rgb, alpha
+
+
 def _with_own_opening(
     image: np.ndarray,
+    seam: MouthSeam,
     grid: CropGrid,
     rgb_u: np.ndarray,
     alpha_u: np.ndarray,
     rgb_l: np.ndarray,
     alpha_l: np.ndarray,
-    iod: float,
     tongue_lab: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Where the neutral's own lips are apart its pixels between them are the interior
-    (its own teeth), split at the opening's middle; the other layers then stay out (they
-    would be a second row of teeth): beyond the opening the cavity shows, and a tongue
-    behind the lower teeth."""
+    (its own teeth), split where its upper teeth end (:func:`own_split`); the other
+    layers then stay out (they would be a second row of teeth): beyond the opening the
+    cavity shows, and a tongue behind the lower teeth."""
+    iod = seam.iod
     if not _own_open(grid, iod):
         return rgb_u, alpha_u, rgb_l, alpha_l
     src = to_float(image)[..., :3]
@@ -344,11 +420,11 @@ def _with_own_opening(
     px = np.clip(xs + int(grid.origin[0]), 0, width - 1)
     py = np.clip(ys + int(grid.origin[1]), 0, height - 1)
     own = src[py, px]
-    half = grid.gap / 2.0
+    split = own_split(image, seam, grid)
     inside = (np.abs(grid.t) < 1.0) & (grid.gap > 0)
-    own_u = _ramp(grid.v_upper, half) * inside * (grid.v_upper > -1.0)
-    own_l = _ramp(grid.v_lower, half) * inside * (grid.v_lower > -1.0)
-    tongue_rgb, tongue = _tongue(grid, tongue_lab, iod, half)
+    own_u = _ramp(grid.v_upper, split) * inside * (grid.v_upper > -1.0)
+    own_l = _ramp(grid.v_lower, grid.gap - split) * inside * (grid.v_lower > -1.0)
+    tongue_rgb, tongue = _tongue(grid, tongue_lab, iod, grid.gap - split)
     # premultiplied "over": own teeth over the tongue
     alpha_l = own_l + (1.0 - own_l) * tongue
     rgb_l = (
@@ -367,6 +443,7 @@ def interior_from_photo(
     their_colours: FaceColours,
     *,
     source: str,
+    profile: np.ndarray | None = None,
 ) -> MouthInterior:
     """The interior of ``photo`` (whose inner lips are apart, seam ``their_seam``) mapped
     onto ``seam``.
@@ -374,30 +451,42 @@ def interior_from_photo(
     Column by column (``t`` along each chord), the upper crop at ``v_U`` px below the
     upper seam samples the photo ``v_U * k`` below its upper inner lip, ``k`` the IOD
     ratio, down to the middle of its opening; the lower crop likewise from its lower
-    inner lip up. Colours are moved into the subject's light (:func:`match_colour`);
-    the neutral's own opening, if any, comes first (:func:`procedural_interior`).
+    inner lip up. With ``profile``, the opened mouth's gap (pixels) at ``PROFILE_T``,
+    ``k`` shrinks per column (to 0.4 of itself at most) where the opened gap is taller
+    than the photo's, so that its teeth reach the middle of the opening there too (no
+    wedge of cavity between two short rows toward the corners). Colours are moved into
+    the subject's light (:func:`match_colour`); the neutral's own opening, if any, comes
+    first (:func:`procedural_interior`).
     """
     from elasticgl.core.reference import bilinear_sample
 
     grid = crop_grid(seam, image.shape[:2])
-    k = their_seam.iod / seam.iod
     t = grid.t.ravel()
+    k = np.full(t.shape, their_seam.iod / seam.iod)
     su_d = their_seam.seam("upper", t)[0]
     sl_d = their_seam.seam("lower", t)[0]
     half_d = (sl_d - su_d) / 2.0
+    if profile is not None:
+        half_s = np.interp(t, PROFILE_T, np.asarray(profile, dtype=np.float64)) / 2.0
+        k_col = np.clip(half_d / np.maximum(half_s, 1e-6), 0.4 * k, k)  # per column
+        k = np.where(half_s > 0.5, k_col, k)
     src = to_float(photo)[..., :3]
     layers = []
+    margin = LIP_MARGIN * their_seam.iod
     for v, start, sign in ((grid.v_upper.ravel(), su_d, 1.0), (grid.v_lower.ravel(), sl_d, -1.0)):
-        pts = their_seam.to_image(t, start + sign * v * k)
+        pts = their_seam.to_image(t, start + sign * (v * k + margin))
         rgb = bilinear_sample(src, pts)
         lab = match_colour(srgb_to_lab(np.clip(rgb, 0, 1)), their_colours, colours)
-        alpha = _ramp(v * k, half_d, k) * (np.abs(t) < 0.98) * (v > -1.0) * (half_d > 0)
+        fade = np.clip((np.abs(t) - PHOTO_FADE[0]) / (PHOTO_FADE[1] - PHOTO_FADE[0]), 0.0, 1.0)
+        fade = 1.0 - fade * fade * (3.0 - 2.0 * fade)
+        alpha = _ramp(v * k, half_d, k) * fade * (v > -1.0) * (half_d > 0)
         layers.append((lab_to_srgb(lab).reshape(*grid.shape, 3), alpha.reshape(grid.shape)))
     (rgb_u, alpha_u), (rgb_l, alpha_l) = layers
     cavity = lab_to_srgb(colours.lips * CAVITY_LAB)
     rgb_u, alpha_u, rgb_l, alpha_l = _with_own_opening(
-        image, grid, rgb_u, alpha_u, rgb_l, alpha_l, seam.iod, colours.lips * TONGUE_LAB
+        image, seam, grid, rgb_u, alpha_u, rgb_l, alpha_l, colours.lips * TONGUE_LAB
     )
+    rgb_l, alpha_l = _with_corners(grid, rgb_l, alpha_l, colours)
     return MouthInterior(
         grid.origin,
         _premultiply(rgb_u, alpha_u),
@@ -415,13 +504,15 @@ def interior_for(
     *,
     opening: tuple[float, float],
     photo: tuple[np.ndarray, np.ndarray, str] | None = None,
+    profile: np.ndarray | None = None,
 ) -> MouthInterior:
     """The interior ``mode`` names (``auto``, ``procedural``, ``donor:NAME``, or ``photo``
     given as ``(image, landmarks, label)``), for an opened mouth of shape ``opening``
     (the lips' gap at the middle and the mouth's width, IOD).
 
     ``auto``: the photo when one is given (the same person's), else the bundled donor
-    nearest the opening's shape (:func:`elasticgl.face.donors.choose_donor`).
+    nearest the opening's shape (:func:`elasticgl.face.donors.choose_donor`). ``profile``:
+    the opened gap along the chord (:func:`interior_from_photo`).
     """
     from elasticgl.core.mouth import seam_from_landmarks
     from elasticgl.face.donors import choose_donor, load_donor
@@ -436,7 +527,7 @@ def interior_for(
         if their_seam.gap(np.array([0.0]))[0] >= CLOSED_GAP * their_seam.iod:
             return interior_from_photo(
                 image, seam, colours, their_image, their_seam,
-                face_colours(their_image, their_points), source=label,
+                face_colours(their_image, their_points), source=label, profile=profile,
             )  # fmt: skip
     if mode.startswith("donor:"):
         donor = load_donor(mode.split(":", 1)[1])
@@ -444,8 +535,9 @@ def interior_for(
         donor = choose_donor(opening)
     their = FaceColours(donor.skin, donor.skin_std, donor.lips, donor.sclera)
     return interior_from_photo(
-        image, seam, colours, donor.image, donor.seam, their, source=f"donor:{donor.name}"
-    )
+        image, seam, colours, donor.image, donor.seam, their, source=f"donor:{donor.name}",
+        profile=profile,
+    )  # fmt: skip
 
 
 def split_sides(
@@ -478,6 +570,7 @@ class MouthSpec:
     seam: MouthSeam
     opening: tuple[float, float]
     photo: tuple[np.ndarray, np.ndarray, str] | None = None
+    profile: tuple[float, ...] | None = None
 
     @property
     def photo_path(self) -> Path | None:
@@ -500,6 +593,7 @@ class MouthSpec:
             self.mode,
             opening=self.opening,
             photo=self.photo,
+            profile=None if self.profile is None else np.array(self.profile),
         )
 
 
@@ -535,26 +629,33 @@ def mouth_geometry(
     *,
     mode: str = "auto",
     photo: tuple[np.ndarray, np.ndarray, str] | None = None,
+    close: float = 0.0,
 ) -> tuple[tuple[ControlVector, ...], MouthLayer | None]:
     """The controls that move both sides and the mouth layer of an expression placed on a
-    face (``sides`` one per control, ``jaw`` the drop in pixels; docs/mouth.md), its
-    interior left to a :class:`MouthSpec` that the pipeline prepares on the image.
+    face (``sides`` one per control, ``jaw`` the drop in pixels, ``close`` the fraction
+    of the face's own opening the lower lip closes; docs/mouth.md), its interior left to
+    a :class:`MouthSpec` that the pipeline prepares on the image.
 
-    ``mode="closed"``, or an expression that does not open, gives back every control as
-    moving both sides and no layer: the one-sided render, exactly.
+    ``mode="closed"``, or an expression that does not open (nor closes an open start),
+    gives back every control as moving both sides and no layer: the one-sided render,
+    exactly.
     """
     from elasticgl.core.mouth import MouthLayer, jaw_from_landmarks, seam_from_landmarks
     from elasticgl.face.frame import interocular_distance
+    from elasticgl.face.mouth_shape import closure_vectors
 
-    opens = jaw > 0 or any(s != "both" for s in sides)
+    opens = jaw > 0 or close > 0 or any(s != "both" for s in sides)
     if mode == "closed" or not opens:
         return tuple(controls), None
     both, upper, lower = split_sides(tuple(controls), sides)
     pts = np.asarray(points, dtype=np.float64)
     seam = seam_from_landmarks(pts, interocular_distance(pts))
+    lower = lower + closure_vectors(pts, seam, both, close)
+    if not (jaw > 0 or upper or lower):
+        return tuple(controls), None
     jaw_drop = jaw_from_landmarks(pts, seam, jaw) if jaw > 0 else None
     layer = MouthLayer(seam, upper, lower, jaw_drop)
-    spec = MouthSpec(mode, pts, seam, _opening(both, layer), photo)
+    spec = MouthSpec(mode, pts, seam, _opening(both, layer), photo, _profile(both, layer))
     return both, MouthLayer(seam, upper, lower, jaw_drop, None, spec)
 
 
@@ -567,12 +668,28 @@ def mouth_layer(
     *,
     mode: str = "auto",
     photo: tuple[np.ndarray, np.ndarray, str] | None = None,
+    close: float = 0.0,
 ) -> tuple[tuple[ControlVector, ...], MouthLayer | None]:
     """:func:`mouth_geometry` with its interior made for ``image`` now."""
-    both, layer = mouth_geometry(points, controls, sides, jaw, mode=mode, photo=photo)
+    both, layer = mouth_geometry(points, controls, sides, jaw, mode=mode, photo=photo, close=close)
     if layer is None or layer.source is None:
         return both, layer
     return both, layer.with_interior(layer.source.prepare(image))
+
+
+def _profile(both: tuple[ControlVector, ...], layer: MouthLayer) -> tuple[float, ...]:
+    """The opened mouth's gap (pixels, >= 0) at ``PROFILE_T`` along the chord: the lower
+    sheet's seam point minus the upper's, along the normal."""
+    from elasticgl.core.mouth import sheet
+
+    seam = layer.seam
+    pu = seam.to_image(PROFILE_T, seam.seam("upper", PROFILE_T)[0])
+    pl = seam.to_image(PROFILE_T, seam.seam("lower", PROFILE_T)[0])
+    with np.errstate(under="ignore"):
+        du, _ = sheet(pu, both, layer, "upper")
+        dl, _ = sheet(pl, both, layer, "lower")
+    gap = np.maximum(((pl + dl) - (pu + du)) @ np.array(seam.normal), 0.0)
+    return tuple(float(g) for g in gap)
 
 
 def _opening(both: tuple[ControlVector, ...], layer: MouthLayer) -> tuple[float, float]:

@@ -157,6 +157,8 @@ class PlacedExpression:
     jaw : the jaw drop in pixels (0: none)
     creases : each control's crease strength (its vector's ``creases = S``), one per
         control; empty: every one 1 (:mod:`elasticgl.face.crease_vectors`)
+    close : how much of the face's own opening (its parted lips) the lower lip closes,
+        a fraction (0: none; docs/mouth.md); intensity scales it as it scales the jaw
     """
 
     controls: tuple[ControlVector, ...]
@@ -168,11 +170,13 @@ class PlacedExpression:
     sides: tuple[str, ...] = ()
     jaw: float = 0.0
     creases: tuple[float, ...] = ()
+    close: float = 0.0
 
     @property
     def opens(self) -> bool:
-        """Whether the expression parts the lips (some control on one side, or a jaw drop)."""
-        return self.jaw > 0 or any(s != "both" for s in self.sides)
+        """Whether the expression may need a two-sided render: some control on one side, a
+        jaw drop, or lips that close over an open start."""
+        return self.jaw > 0 or self.close > 0 or any(s != "both" for s in self.sides)
 
     def scaled(self, intensity: float) -> PlacedExpression:
         """A copy with every d0, the jaw drop and the detail strength multiplied by
@@ -182,7 +186,11 @@ class PlacedExpression:
         if detail is not None:
             detail = detail.with_strength(scale_strength(detail.strength, s))
         return replace(
-            self, controls=scale_controls(self.controls, s), detail=detail, jaw=self.jaw * s
+            self,
+            controls=scale_controls(self.controls, s),
+            detail=detail,
+            jaw=self.jaw * s,
+            close=self.close * s,
         )
 
 
@@ -220,6 +228,7 @@ def combine(
     sides: list[str] = []
     creases: list[float] = []
     jaw = 0.0
+    close = 0.0
     notes: list[str] = []
     best: tuple[float, int] | None = None
     with_detail = 0
@@ -228,6 +237,7 @@ def combine(
         sides.extend(p.sides or ("both",) * len(p.controls))
         creases.extend(p.creases or (1.0,) * len(p.controls))
         jaw += w * p.jaw
+        close += w * p.close
         notes.extend(n for n in p.notes if n not in notes)
         if p.detail is not None:
             with_detail += 1
@@ -253,6 +263,7 @@ def combine(
         sides=tuple(sides) if any(s != "both" for s in sides) else (),
         jaw=jaw,
         creases=tuple(creases) if any(c != 1.0 for c in creases) else (),
+        close=close,
     )
 
 
@@ -319,15 +330,21 @@ def place_preset(
                 "made for a neutral face (its goal vectors move toward its shape)"
             )
     sides: tuple[str, ...] = ()
-    jaw = 0.0
+    jaw = close = 0.0
     if opening:
         assert preset.mouth is not None
-        sides = tuple(
-            v.side or default_side(v.anchor.indices)
-            for v, kept in zip(vectors, keep, strict=True)
-            if kept
-        )
+        if not preset.mouth.close_only:  # a closed-lip expression's vectors move both sides
+            sides = tuple(
+                v.side or default_side(v.anchor.indices)
+                for v, kept in zip(vectors, keep, strict=True)
+                if kept
+            )
         jaw = preset.mouth.jaw * frame.s
+        close = preset.mouth.close
+        if preset.mouth.gap > 0:
+            from elasticgl.face.mouth_shape import jaw_for_gap
+
+            jaw = jaw_for_gap(pts, controls, sides, jaw, preset.mouth.gap, close=close)
     creases = tuple(v.creases for v, kept in zip(vectors, keep, strict=True) if kept)
     return PlacedExpression(
         controls,
@@ -339,6 +356,7 @@ def place_preset(
         sides=sides,
         jaw=jaw,
         creases=creases if any(c != 1.0 for c in creases) else (),
+        close=close,
     )
 
 

@@ -430,7 +430,9 @@ class Preset:
         if s != 1.0:
             try:
                 controls = scale_controls(placed.controls, s)
-                placed = replace(placed, controls=controls, jaw=placed.jaw * s)
+                placed = replace(
+                    placed, controls=controls, jaw=placed.jaw * s, close=placed.close * s
+                )
             except ValueError:
                 pts = np.asarray(landmarks, dtype=np.float64)
                 raise placement_error(self, pts, placed.frame, s) from None
@@ -576,7 +578,8 @@ class Preset:
         for o in origin:
             if o is None:
                 vector = next(anchored)
-                if self.mouth is not None:  # an edited vector moves both lips, as drawn
+                if self.mouth is not None and not self.mouth.close_only:
+                    # an edited vector moves both lips, as drawn
                     vector = replace(vector, side="both")
                 vectors.append(vector)
                 continue
