@@ -22,6 +22,7 @@ Sources (``--mouth``):
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import os
@@ -540,21 +541,6 @@ def interior_for(
     )  # fmt: skip
 
 
-def split_sides(
-    controls: tuple[ControlVector, ...], sides: tuple[str, ...]
-) -> tuple[tuple[ControlVector, ...], tuple[ControlVector, ...], tuple[ControlVector, ...]]:
-    """``controls`` sorted by side: (both, upper, lower); no sides: all move both."""
-    if not sides:
-        return controls, (), ()
-    if len(sides) != len(controls):
-        raise ValueError(f"{len(controls)} controls but {len(sides)} sides")
-    pick = {
-        side: tuple(c for c, s in zip(controls, sides, strict=True) if s == side)
-        for side in ("both", "upper", "lower")
-    }
-    return pick["both"], pick["upper"], pick["lower"]
-
-
 @dataclass(frozen=True, eq=False)
 class MouthSpec:
     """How to make a mouth layer's interior for the image it is rendered on (the
@@ -640,23 +626,18 @@ def mouth_geometry(
     gives back every control as moving both sides and no layer: the one-sided render,
     exactly.
     """
-    from elasticgl.core.mouth import MouthLayer, jaw_from_landmarks, seam_from_landmarks
-    from elasticgl.face.frame import interocular_distance
-    from elasticgl.face.mouth_shape import closure_vectors
+    from elasticgl.face.mouth_shape import opened_layer
 
-    opens = jaw > 0 or close > 0 or any(s != "both" for s in sides)
-    if mode == "closed" or not opens:
+    if mode == "closed":
         return tuple(controls), None
-    both, upper, lower = split_sides(tuple(controls), sides)
-    pts = np.asarray(points, dtype=np.float64)
-    seam = seam_from_landmarks(pts, interocular_distance(pts))
-    lower = lower + closure_vectors(pts, seam, both, close)
-    if not (jaw > 0 or upper or lower):
-        return tuple(controls), None
-    jaw_drop = jaw_from_landmarks(pts, seam, jaw) if jaw > 0 else None
-    layer = MouthLayer(seam, upper, lower, jaw_drop)
-    spec = MouthSpec(mode, pts, seam, _opening(both, layer), photo, _profile(both, layer))
-    return both, MouthLayer(seam, upper, lower, jaw_drop, None, spec)
+    both, layer = opened_layer(points, controls, sides, jaw, close=close)
+    if layer is None:
+        return both, None
+    spec = MouthSpec(
+        mode, np.asarray(points, dtype=np.float64), layer.seam, _opening(both, layer), photo,
+        _profile(both, layer),
+    )  # fmt: skip
+    return both, dataclasses.replace(layer, source=spec)
 
 
 def mouth_layer(

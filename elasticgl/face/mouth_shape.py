@@ -36,6 +36,50 @@ CLOSE_SIGMA = 0.2
 CLOSE_REACH = 1.4
 
 
+def split_sides(
+    controls: tuple[ControlVector, ...], sides: tuple[str, ...]
+) -> tuple[tuple[ControlVector, ...], tuple[ControlVector, ...], tuple[ControlVector, ...]]:
+    """``controls`` sorted by side: (both, upper, lower); no sides: all move both."""
+    if not sides:
+        return controls, (), ()
+    if len(sides) != len(controls):
+        raise ValueError(f"{len(controls)} controls but {len(sides)} sides")
+    pick = {
+        side: tuple(c for c, s in zip(controls, sides, strict=True) if s == side)
+        for side in ("both", "upper", "lower")
+    }
+    return pick["both"], pick["upper"], pick["lower"]
+
+
+def opened_layer(
+    points: np.ndarray,
+    controls: Sequence[ControlVector],
+    sides: Sequence[str],
+    jaw: float,
+    *,
+    close: float = 0.0,
+) -> tuple[tuple[ControlVector, ...], MouthLayer | None]:
+    """The controls that move both sides and the mouth layer (no interior source) of an
+    expression placed on the face ``points``: ``sides`` one per control, ``jaw`` the
+    drop in pixels, ``close`` the fraction of the face's own opening the lower lip
+    closes (:func:`closure_vectors`). None when nothing opens nor closes: every control
+    then moves both sides, the one-sided render exactly."""
+    from elasticgl.core.mouth import jaw_from_landmarks, seam_from_landmarks
+    from elasticgl.face.frame import interocular_distance
+
+    controls = tuple(controls)
+    if not (jaw > 0 or close > 0 or any(s != "both" for s in sides)):
+        return controls, None
+    both, upper, lower = split_sides(controls, tuple(sides))
+    pts = np.asarray(points, dtype=np.float64)
+    seam = seam_from_landmarks(pts, interocular_distance(pts))
+    lower = lower + closure_vectors(pts, seam, both, close)
+    if not (jaw > 0 or upper or lower):
+        return controls, None
+    jaw_drop = jaw_from_landmarks(pts, seam, jaw) if jaw > 0 else None
+    return both, MouthLayer(seam, upper, lower, jaw_drop)
+
+
 def model_gap(points: np.ndarray, both: Sequence[ControlVector], layer: MouthLayer | None) -> float:
     """The inner lips' opening after the sheets move them, IOD (the neutral's own gap
     included); with no layer, the neutral's own gap moved by ``both``."""
@@ -72,12 +116,9 @@ def jaw_for_gap(
     """The jaw drop (pixels, at least ``jaw``) that parts the lips of the face ``points``
     by ``gap`` IOD (:func:`model_gap`), moved by ``controls`` on ``sides``, after the
     lower lip closes ``close`` of the face's own opening (:func:`closure_vectors`)."""
-    from elasticgl.face.mouth import mouth_geometry
 
     def gap_with(drop: float) -> tuple[float, float]:
-        both, layer = mouth_geometry(
-            points, tuple(controls), tuple(sides), drop, mode="auto", close=close
-        )
+        both, layer = opened_layer(points, controls, sides, drop, close=close)
         iod = 1.0 if layer is None else layer.seam.iod
         return model_gap(points, both, layer), iod
 
