@@ -327,7 +327,7 @@ def procedural_interior(
     alpha_l = np.maximum(teeth_l, tongue) * (grid.v_lower > -1.0)
     rgb_u = lab_to_srgb(lab_u)
     rgb_u, alpha_u, rgb_l, alpha_l = _with_own_opening(
-        image, seam, grid, rgb_u, alpha_u, rgb_l, alpha_l, tongue_lab
+        image, seam, grid, rgb_u, alpha_u, rgb_l, alpha_l
     )
     rgb_l, alpha_l = _with_corners(grid, rgb_l, alpha_l, colours)
     return MouthInterior(
@@ -406,12 +406,12 @@ def _with_own_opening(
     alpha_u: np.ndarray,
     rgb_l: np.ndarray,
     alpha_l: np.ndarray,
-    tongue_lab: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Where the neutral's own lips are apart its pixels between them are the interior
-    (its own teeth), split where its upper teeth end (:func:`own_split`); the other
-    layers then stay out (they would be a second row of teeth): beyond the opening the
-    cavity shows, and a tongue behind the lower teeth."""
+    (its own teeth), split where its upper teeth end (:func:`own_split`). Its own upper
+    part replaces the upper layer (another would be a second row of upper teeth); its
+    own lower part lies over the lower layer, which shows where the jaw drops further
+    than the lips were apart."""
     iod = seam.iod
     if not _own_open(grid, iod):
         return rgb_u, alpha_u, rgb_l, alpha_l
@@ -425,13 +425,13 @@ def _with_own_opening(
     inside = (np.abs(grid.t) < 1.0) & (grid.gap > 0)
     own_u = _ramp(grid.v_upper, split) * inside * (grid.v_upper > -1.0)
     own_l = _ramp(grid.v_lower, grid.gap - split) * inside * (grid.v_lower > -1.0)
-    tongue_rgb, tongue = _tongue(grid, tongue_lab, iod, grid.gap - split)
-    # premultiplied "over": own teeth over the tongue
-    alpha_l = own_l + (1.0 - own_l) * tongue
-    rgb_l = (
-        own * own_l[..., None] + tongue_rgb * ((1.0 - own_l) * tongue)[..., None]
-    ) / np.maximum(alpha_l, 1e-6)[..., None]
-    return own, own_u, rgb_l, alpha_l
+    # "over": its own lower teeth over the other lower layer (a donor's lower teeth and
+    # mouth, or procedural ones and a tongue), which shows where the jaw drops further
+    alpha = own_l + (1.0 - own_l) * alpha_l
+    rgb = (own * own_l[..., None] + rgb_l * ((1.0 - own_l) * alpha_l)[..., None]) / np.maximum(
+        alpha, 1e-6
+    )[..., None]
+    return own, own_u, rgb, alpha
 
 
 @_no_underflow
@@ -485,7 +485,7 @@ def interior_from_photo(
     (rgb_u, alpha_u), (rgb_l, alpha_l) = layers
     cavity = lab_to_srgb(colours.lips * CAVITY_LAB)
     rgb_u, alpha_u, rgb_l, alpha_l = _with_own_opening(
-        image, seam, grid, rgb_u, alpha_u, rgb_l, alpha_l, colours.lips * TONGUE_LAB
+        image, seam, grid, rgb_u, alpha_u, rgb_l, alpha_l
     )
     rgb_l, alpha_l = _with_corners(grid, rgb_l, alpha_l, colours)
     return MouthInterior(

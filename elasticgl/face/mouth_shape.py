@@ -32,8 +32,8 @@ PRESS = 0.02
 #: the closing vectors' radius down the face: at least this (IOD), and at least
 #: CLOSE_REACH times the widest own opening (so the lower lip rises nearly rigidly and
 #: the sheet's determinant stays above 1 - 0.61 / CLOSE_REACH)
-CLOSE_SIGMA = 0.2
-CLOSE_REACH = 1.4
+CLOSE_SIGMA = 0.3
+CLOSE_REACH = 2.5
 
 
 def split_sides(
