@@ -1,0 +1,252 @@
+"""How far a face's lips part or close (face/mouth_shape.py), its presets' figures on every
+test face, and the interior's parts that follow the opening's shape (face/mouth.py)."""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from elasticgl.core.mouth import CLOSED_GAP, MouthInterior, seam_from_landmarks, sheet
+from elasticgl.face import mouth as fm
+from elasticgl.face import mouth_shape as msh
+from elasticgl.face.frame import interocular_distance
+from elasticgl.face.landmarks import detector_available, sample_landmarks
+from elasticgl.face.presets import load_preset
+from elasticgl.io.images import read_image
+from elasticgl.resources import data_dir
+
+FACES = Path(__file__).parent / "data"
+#: the real test photographs (tests/data), their landmarks detected
+DETECTED = (
+    "king_neutral",
+    "turned_neutral",
+    "obama3_neutral",
+    "obama_smiling",
+    "biden_turned_smiling",
+)
+needs_detector = pytest.mark.skipif(
+    not detector_available(), reason="the elasticgl[landmarks] extra is absent"
+)
+
+
+@cache
+def face(name: str) -> tuple[np.ndarray, np.ndarray]:
+    """A test face's image and landmarks: bundled (hopper, astronaut) or detected."""
+    if name in ("hopper", "astronaut"):
+        suffix = "jpg" if name == "hopper" else "png"
+        return read_image(data_dir() / f"{name}.{suffix}")[..., :3], sample_landmarks(name)
+    from elasticgl.face.landmarks import detect_landmarks
+
+    image = read_image(FACES / f"{name}.jpg")[..., :3]
+    return image, detect_landmarks(image)
+
+
+def every_face() -> list:
+    return ["hopper", "astronaut", *(pytest.param(n, marks=needs_detector) for n in DETECTED)]
+
+
+def placed_layer(name: str, preset: str, intensity: float = 1.0):  # type: ignore[no-untyped-def]
+    _, pts = face(name)
+    placed = load_preset(preset).place(pts, use_detail=False, mouth=True, intensity=intensity)
+    both, layer = msh.opened_layer(
+        pts, placed.controls, placed.sides, placed.jaw, close=placed.close
+    )
+    return pts, both, layer
+
+
+def lips_apart(pts, both, layer, t: np.ndarray) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """The opened gap (IOD) between the seams at ``t``: lower sheet's minus upper sheet's."""
+    seam = layer.seam
+    pu = seam.to_image(t, seam.seam("upper", t)[0])
+    pl = seam.to_image(t, seam.seam("lower", t)[0])
+    with np.errstate(under="ignore"):
+        du = sheet(pu, both, layer, "upper")[0]
+        dl = sheet(pl, both, layer, "lower")[0]
+    gap: np.ndarray = ((pl + dl) - (pu + du)) @ np.array(seam.normal) / seam.iod
+    return gap
+
+
+@pytest.mark.parametrize("name", every_face())
+def test_happy_shows_teeth_and_surprise_drops_the_jaw_on_every_face(name):
+    """Issue 22: at intensity 1 happy's inner lips are >= 0.15 IOD apart (the jaw drops what
+    the lip lift leaves short) and surprise's chin drops >= 0.3 IOD, the turned and
+    the smiling faces included."""
+    pts, both, layer = placed_layer(name, "happy")
+    assert layer is not None
+    assert msh.model_gap(pts, both, layer) >= 0.15
+    pts, both, layer = placed_layer(name, "surprise")
+    chin = pts[8:9]
+    with np.errstate(under="ignore"):
+        drop = sheet(chin, both, layer, "lower")[0] @ np.array(layer.seam.normal)
+    assert drop[0] / layer.seam.iod >= 0.3
+
+
+def test_jaw_for_gap_reaches_the_gap_and_never_lowers_the_jaw():
+    _, pts = face("hopper")
+    placed = load_preset("happy").place(pts, use_detail=False, mouth=True)
+    jaw = msh.jaw_for_gap(pts, placed.controls, placed.sides, 0.0, 0.3)
+    both, layer = msh.opened_layer(pts, placed.controls, placed.sides, jaw)
+    assert msh.model_gap(pts, both, layer) == pytest.approx(0.3, abs=2e-3)
+    # already apart further than asked: the jaw stays
+    assert msh.jaw_for_gap(pts, placed.controls, placed.sides, jaw, 0.1) == jaw
+
+
+@pytest.mark.parametrize("name", ["astronaut", pytest.param("obama_smiling", marks=needs_detector)])
+@pytest.mark.parametrize("preset", ["sad", "anger"])
+def test_closed_lip_presets_close_an_open_start(name, preset):
+    """From a smile with the teeth showing, sad and anger carry the lower lip up to the
+    upper one: the sheets overlap along the whole opening (the interior is covered, not
+    squashed), by about PRESS and nowhere by more than 0.05 IOD (the lower lip is not
+    swallowed), and neither sheet folds."""
+    from elasticgl.core.mouth import find_side_folds
+
+    pts, both, layer = placed_layer(name, preset)
+    assert layer is not None and layer.lower and not layer.upper and layer.jaw is None
+    t = np.linspace(-0.9, 0.9, 37)
+    own = layer.seam.gap(t) / layer.seam.iod
+    assert own.max() > 0.1  # the start's lips are apart
+    apart = lips_apart(pts, both, layer, t)
+    opened = own > 0.03
+    assert apart[opened].max() <= 0.0
+    assert apart.min() >= -0.05
+    image, _ = face(name)
+    folds = find_side_folds(both, layer, image.shape[:2])
+    assert min(folds.upper, folds.lower) > 0.05
+
+
+def test_closing_is_continuous_with_intensity():
+    """An animation from a smile to sad closes the lips step by step: the gap at the middle
+    falls monotonically from the start's own, by about a tenth each tenth of intensity."""
+    gaps = []
+    for s in np.linspace(0.0, 1.0, 11):
+        pts, both, layer = placed_layer("astronaut", "sad", float(s))
+        if layer is None:
+            seam = seam_from_landmarks(pts, interocular_distance(pts))
+            gaps.append(float(seam.gap(np.array([0.0]))[0] / seam.iod))
+            continue
+        gaps.append(float(lips_apart(pts, both, layer, np.array([0.0]))[0]))
+    steps = np.diff(gaps)
+    assert (steps < 0).all()
+    assert steps.min() > 2.0 * steps.mean()  # no step is more than twice the mean step
+
+
+def test_fear_opens_from_closed_lips_on_an_open_start():
+    """fear closes the start's own opening first, then parts the lips by its least gap."""
+    pts, both, layer = placed_layer("astronaut", "fear")
+    assert msh.model_gap(pts, both, layer) == pytest.approx(0.13, abs=5e-3)
+
+
+def test_closure_vectors_are_empty_on_closed_lips():
+    _, pts = face("hopper")
+    seam = seam_from_landmarks(pts, interocular_distance(pts))
+    assert seam.gap(np.linspace(-1, 1, 9)).max() == 0.0
+    assert msh.closure_vectors(pts, seam, (), 1.0) == ()
+    _, pts = face("astronaut")
+    seam = seam_from_landmarks(pts, interocular_distance(pts))
+    assert msh.closure_vectors(pts, seam, (), 0.0) == ()
+    vectors = msh.closure_vectors(pts, seam, (), 1.0)
+    assert vectors and all(c.d0 > 0 for c in vectors)
+    up = -np.array(seam.normal)
+    assert all(np.allclose(c.direction, up) for c in vectors)  # up the face
+
+
+@pytest.mark.gl
+@pytest.mark.parametrize(("intensity", "covered"), [(1.0, True), (0.5, False)])
+def test_a_closed_smile_shows_no_interior(gl, intensity, covered):
+    """sad on the smiling astronaut rendered twice, every interior layer and the cavity
+    magenta, then green: at intensity 1 no pixel differs by more than 2 levels (the lips
+    cover the interior; the lip edge's anti-aliasing may blend a trace); at 0.5 the lips
+    are half way and hundreds do (the test sees the interior when there is one)."""
+    image, pts = face("astronaut")
+    placed = load_preset("sad").place(pts, use_detail=False, mouth=True, intensity=intensity)
+    both, layer = fm.mouth_layer(
+        image, pts, placed.controls, placed.sides, placed.jaw, close=placed.close
+    )
+    assert layer is not None and layer.interior is not None
+    renders = []
+    for colour in ((1.0, 0.0, 1.0), (0.0, 1.0, 0.0)):
+        paint = np.zeros_like(layer.interior.upper)
+        paint[1:-1, 1:-1] = (*colour, 1.0)
+        painted = MouthInterior(layer.interior.origin, paint, paint, colour)
+        renders.append(gl.render(image, both, mouth=layer.with_interior(painted)).astype(int))
+    seen = (np.abs(renders[0] - renders[1]).max(axis=2) > 2).sum()
+    if covered:
+        assert seen == 0
+    else:
+        assert seen > 100
+
+
+def test_own_split_follows_the_dark_line_between_the_rows():
+    """An open mouth whose own upper teeth end at 0.7 of the opening (a dark line there):
+    the split is at 0.7 of the gap, so the upper teeth ride the upper face whole."""
+    image, pts = face("astronaut")
+    seam = seam_from_landmarks(pts, interocular_distance(pts))
+    grid = fm.crop_grid(seam, image.shape[:2])
+    assert grid.gap.max() >= CLOSED_GAP * seam.iod
+    painted = image.copy()
+    x0, y0 = int(grid.origin[0]), int(grid.origin[1])
+    frac = np.where(grid.gap > 0, grid.v_upper / np.maximum(grid.gap, 1e-9), -1.0)
+    level = np.where(np.abs(frac - 0.7) < 0.08, 30, 220).astype(np.uint8)
+    h, w = grid.shape
+    painted[y0 : y0 + h, x0 : x0 + w] = level[..., None]
+    split = fm.own_split(painted, seam, grid)
+    middle = (np.abs(grid.t) < 0.5) & (grid.gap > 0.1 * seam.iod)
+    np.testing.assert_allclose(split[middle] / grid.gap[middle], 0.7, atol=0.04)
+
+
+def test_a_wide_skin_spread_never_whitens_the_teeth():
+    """A sepia print with a deep shadow has a wide lightness spread: a donor's teeth, 25 L*
+    above its skin, land at most 25 above the subject's skin (they were clipped to white
+    when the spread's ratio scaled the highlights too); shadows still scale by it."""
+    source = fm.FaceColours(
+        np.array([60.0, 15.0, 20.0]), np.array([10.0, 3.0, 4.0]),
+        np.array([50.0, 20.0, 12.0]), np.array([75.0, 3.0, 5.0]),
+    )  # fmt: skip
+    target = dataclasses.replace(
+        source, skin=np.array([64.0, 3.0, 10.0]), skin_std=np.array([22.0, 0.5, 1.0])
+    )
+    lab = np.array([[85.0, 2.0, 8.0], [20.0, 10.0, 5.0]])
+    moved = fm.match_colour(lab, source, target)
+    assert moved[0, 0] <= 64.0 + 25.0 + 1e-9
+    assert moved[1, 0] == pytest.approx(64.0 - 40.0 * 1.4)  # the spreads' ratio, clipped
+
+
+def test_a_donor_interior_fills_a_taller_opening_toward_the_corners():
+    """With the opened gap's profile, a donor's upper teeth reach the middle of an opening
+    taller than its own (no wedge of cavity between two short rows); without it they
+    stop at the donor's own half opening."""
+    from elasticgl.face.donors import load_donor
+
+    image, pts = face("hopper")
+    seam = seam_from_landmarks(pts, interocular_distance(pts))
+    colours = fm.face_colours(image, pts)
+    donor = load_donor("smile")
+    theirs = fm.FaceColours(donor.skin, donor.skin_std, donor.lips, donor.sclera)
+    profile = np.full(len(fm.PROFILE_T), 0.3 * seam.iod)
+    grid = fm.crop_grid(seam, image.shape[:2])
+    at = (np.abs(np.abs(grid.t) - 0.6) < 0.03) & (np.abs(grid.v_upper - 0.1 * seam.iod) < 1.0)
+    assert at.any()
+    alpha = {}
+    for key, prof in (("plain", None), ("profile", profile)):
+        interior = fm.interior_from_photo(
+            image, seam, colours, donor.image, donor.seam, theirs, source="donor:smile",
+            profile=prof,
+        )  # fmt: skip
+        alpha[key] = interior.upper[..., 3][at].mean()
+    assert alpha["profile"] > 0.9 and alpha["plain"] < 0.5
+
+
+def test_the_mouth_corners_are_filled_not_cavity():
+    """Between the seams toward the corners the lower crop is opaque (the corner fill),
+    so an opening's corners show the lips' shadow, never black wedges."""
+    image, pts = face("astronaut")
+    seam = seam_from_landmarks(pts, interocular_distance(pts))
+    interior = fm.procedural_interior(image, pts, seam)
+    grid = fm.crop_grid(seam, image.shape[:2])
+    corner = (np.abs(grid.t) > 0.93) & (np.abs(grid.t) < 0.99) & (grid.v_lower > 0)
+    corner &= grid.v_lower < 0.2 * seam.iod
+    assert corner.any() and interior.lower[..., 3][corner].min() > 0.95
