@@ -10,9 +10,9 @@ the unit normal pointing down the face. A point ``y`` has ``t = (y - c) . e / a`
 Seams. The upper inner lip (48, 60, 61, 62, 63, 64, 54) and the lower one (48, 60, 67, 66,
 65, 64, 54) are each a quartic ``o = s(t)`` fitted by least squares (the lower one is
 ``max(s_L, s_U)``, so the lips never cross; lips nowhere ``CLOSED_GAP`` apart are closed,
-and both seams are their mean). The upper side of the face is ``o <= s_U(t)``,
-the lower side ``o >= s_L(t)``, inside the slab ``|t| < 1``; the neutral's own opening (if
-any) lies between.
+and both seams are their mean; open ones are moved ``OPEN_MARGIN (1 - t^2)`` apart). The
+upper side of the face is ``o <= s_U(t)``, the lower side ``o >= s_L(t)``, inside the slab
+``|t| < 1``; the neutral's own opening (if any) lies between.
 
 Fields. The vectors that move both sides give ``d_b``; the upper side's give ``d_u``, the
 lower side's ``d_l`` and the jaw drop ``d_j``. Each side has one smooth sheet
@@ -72,6 +72,10 @@ SEAM_DEGREE = 4
 #: a neutral whose inner lips are nowhere further apart than this (IOD) is closed: both
 #: seams become their mean, so a landmark's noise opens no sliver of interior.
 CLOSED_GAP = 0.06
+#: an open neutral's seams lie this far (IOD, times ``1 - t^2``) outside the fitted inner
+#: lips: the landmarks sit a pixel or two inside the lips' edge, and the teeth there would
+#: otherwise ride the lips (specks of teeth between lips that close over them).
+OPEN_MARGIN = 0.012
 #: landmarks of the upper and lower inner lips, carried to the outer corners.
 UPPER_SEAM = (48, 60, 61, 62, 63, 64, 54)
 LOWER_SEAM = (48, 60, 67, 66, 65, 64, 54)
@@ -196,6 +200,10 @@ def seam_from_landmarks(points: np.ndarray, iod: float) -> MouthSeam:
     t = np.linspace(-1.0, 1.0, 201)
     if (_poly(lower, t)[0] - _poly(upper, t)[0]).max() < CLOSED_GAP * iod:
         upper = lower = tuple((a + b) / 2.0 for a, b in zip(upper, lower, strict=True))
+    else:  # open: each seam OPEN_MARGIN (1 - t^2) further out, onto the lips' edge
+        m = OPEN_MARGIN * iod
+        upper = (upper[0] - m, upper[1], upper[2] + m, *upper[3:])
+        lower = (lower[0] + m, lower[1], lower[2] - m, *lower[3:])
     return MouthSeam(
         (float(centre[0]), float(centre[1])),
         (float(axis[0]), float(axis[1])),
