@@ -1,9 +1,13 @@
-"""Regenerate docs/images/mouth_before_after.png: `python docs/make_mouth_images.py`.
+"""Regenerate docs/images/mouth_before_after.png and mouth_close.png:
+`python docs/make_mouth_images.py`.
 
 The bundled faces only (Grace Hopper, public domain; the astronaut, public domain): for
 happy and surprise, the closed variant (``--mouth closed``, what elasticgl rendered before
 the mouth could open) beside the two-sided render with the automatic interior, the mouth
-and chin enlarged 2x.
+and chin enlarged 2x. mouth_close.png: the smiling astronaut with sad, anger and fear,
+before (sad and anger: the one-sided warp, which squashes her teeth into a strip; fear:
+the sheets with no closing, ``close = 0``) beside today's render, whose lower lip closes
+over the teeth first.
 """
 
 from __future__ import annotations
@@ -22,6 +26,8 @@ from elasticgl.io.images import read_image, write_image
 from elasticgl.resources import data_dir
 
 OUT = Path(__file__).resolve().parent / "images" / "mouth_before_after.png"
+CLOSE_OUT = OUT.parent / "mouth_close.png"
+CLOSING = ("sad", "anger", "fear")
 FACES = (("hopper", "hopper.jpg"), ("astronaut", "astronaut.png"))
 PRESETS = ("happy", "surprise")
 ZOOM = 2
@@ -57,21 +63,51 @@ def main() -> None:
                 )
                 opened = preset.place(pts, use_detail=False, mouth=True)
                 both, layer = face_mouth.mouth_layer(
-                    image, pts, opened.controls, opened.sides, opened.jaw
+                    image, pts, opened.controls, opened.sides, opened.jaw, close=opened.close
                 )
                 source = layer.interior.source if layer and layer.interior else "closed"
                 out = renderer.render(image, both, mouth=layer)
                 panels.append(panel(out, pts, f"{name}: lips part ({source})"))
-            gap = np.full((panels[0].shape[0], 6, 3), 255, np.uint8)
-            row = panels[0]
-            for p in panels[1:]:
-                row = np.concatenate([row, gap, p], axis=1)
-            rows.append(row)
+            rows.append(_row(panels))
+        closing = _closing(renderer)
     gap = np.full((6, rows[0].shape[1], 3), 255, np.uint8)
     sheet = np.concatenate([rows[0], gap, rows[1]], axis=0)
     OUT.parent.mkdir(parents=True, exist_ok=True)
     write_image(OUT, sheet)
+    write_image(CLOSE_OUT, closing)
     print(OUT)
+    print(CLOSE_OUT)
+
+
+def _row(panels: list[np.ndarray]) -> np.ndarray:
+    gap = np.full((panels[0].shape[0], 6, 3), 255, np.uint8)
+    row = panels[0]
+    for p in panels[1:]:
+        row = np.concatenate([row, gap, p], axis=1)
+    return row
+
+
+def _closing(renderer: Renderer) -> np.ndarray:
+    """The smiling astronaut: each closing preset before and now (module docstring)."""
+    image = read_image(data_dir() / "astronaut.png")
+    pts = sample_landmarks("astronaut")
+    panels = [panel(image, pts, "astronaut: smiling")]
+    for name in CLOSING:
+        preset = load_preset(name)
+        opened = preset.place(pts, use_detail=False, mouth=True)
+        if preset.mouth is not None and not preset.mouth.close_only:
+            both, layer = face_mouth.mouth_layer(
+                image, pts, opened.controls, opened.sides, opened.jaw
+            )
+            before = renderer.render(image, both, mouth=layer)
+        else:
+            before = renderer.render(image, preset.place(pts, use_detail=False).controls)
+        panels.append(panel(before, pts, f"{name}: before"))
+        both, layer = face_mouth.mouth_layer(
+            image, pts, opened.controls, opened.sides, opened.jaw, close=opened.close
+        )
+        panels.append(panel(renderer.render(image, both, mouth=layer), pts, f"{name}: closes"))
+    return _row(panels)
 
 
 if __name__ == "__main__":

@@ -176,8 +176,12 @@ def _mean_poly(coeffs: Sequence[float]) -> float:
     return float(sum(c / (k + 1) for k, c in enumerate(coeffs) if k % 2 == 0))
 
 
-def seam_from_landmarks(points: np.ndarray, iod: float) -> MouthSeam:
-    """The seam of a face with 68 landmarks ``points`` (68, 2) and its IOD in pixels."""
+def seam_from_landmarks(
+    points: np.ndarray, iod: float, *, open_margin: float = OPEN_MARGIN
+) -> MouthSeam:
+    """The seam of a face with 68 landmarks ``points`` (68, 2) and its IOD in pixels; an
+    open mouth's seams lie ``open_margin`` IOD (times ``1 - t^2``) outside its fitted
+    inner lips (0 for a photo whose interior is sampled from its inner lips inward)."""
     pts = np.asarray(points, dtype=np.float64)
     left, right = pts[48], pts[54]
     chord = right - left
@@ -201,7 +205,7 @@ def seam_from_landmarks(points: np.ndarray, iod: float) -> MouthSeam:
     if (_poly(lower, t)[0] - _poly(upper, t)[0]).max() < CLOSED_GAP * iod:
         upper = lower = tuple((a + b) / 2.0 for a, b in zip(upper, lower, strict=True))
     else:  # open: each seam OPEN_MARGIN (1 - t^2) further out, onto the lips' edge
-        m = OPEN_MARGIN * iod
+        m = open_margin * iod
         upper = (upper[0] - m, upper[1], upper[2] + m, *upper[3:])
         lower = (lower[0] + m, lower[1], lower[2] - m, *lower[3:])
     return MouthSeam(

@@ -62,7 +62,7 @@ def load_donor(name: str) -> Donor:
     image = read_image(_folder() / meta["image"])
     points = np.zeros((68, 2))
     points[48:68] = np.array(meta["mouth_landmarks_48_67"], dtype=np.float64)
-    seam = seam_from_landmarks(points, float(meta["iod"]))
+    seam = seam_from_landmarks(points, float(meta["iod"]), open_margin=0.0)
     return Donor(
         name,
         image[..., :3],

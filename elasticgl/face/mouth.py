@@ -524,7 +524,9 @@ def interior_for(
         return procedural_interior(image, points, seam, colours=colours)
     if photo is not None and mode in ("auto", "photo"):
         their_image, their_points, label = photo
-        their_seam = seam_from_landmarks(their_points, interocular_distance(their_points))
+        their_seam = seam_from_landmarks(
+            their_points, interocular_distance(their_points), open_margin=0.0
+        )
         if their_seam.gap(np.array([0.0]))[0] >= CLOSED_GAP * their_seam.iod:
             return interior_from_photo(
                 image, seam, colours, their_image, their_seam,
