@@ -5,12 +5,14 @@
                           [--recogniser-python PY] [--no-recognise]
 
 Faces: each ``--image`` (default: the two bundled faces) and every .jpg/.png in
-``--faces-dir``; presets: every bundled preset with a ``[mouth]`` table (docs/mouth.md).
+``--faces-dir``; presets: every bundled preset with a ``[mouth]`` table (docs/mouth.md: those
+that open the mouth, and those that close an open start).
 For each render it prints
 
   - gap     the inner lips' opening in IOD: the mean, over the pairs 61/67, 62/66 and
             63/65, of the lower point moved by the lower sheet minus the upper point moved
-            by the upper sheet, along the mouth's normal (the model's own figure)
+            by the upper sheet, along the mouth's normal (the model's own figure; below 0:
+            the lips pressed together, the sheets overlapping)
   - jaw     how far the chin (landmark 8) moves down the face, IOD
   - det U/L the smallest Jacobian determinant of each sheet (the fold margin; <= 0 folds)
   - det     the one-sided fold check's smallest determinant of the vectors moving both
