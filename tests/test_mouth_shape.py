@@ -250,3 +250,32 @@ def test_the_mouth_corners_are_filled_not_cavity():
     corner = (np.abs(grid.t) > 0.93) & (np.abs(grid.t) < 0.99) & (grid.v_lower > 0)
     corner &= grid.v_lower < 0.2 * seam.iod
     assert corner.any() and interior.lower[..., 3][corner].min() > 0.95
+
+
+@pytest.mark.gl
+def test_an_animation_closes_a_smile_continuously(gl):
+    """animate from the smiling astronaut to sad: the first frame is the input, and each
+    step changes the mouth about as much as the one before (the lower lip rises step by
+    step: no pop when the layer appears, no flash of interior)."""
+    import itertools
+
+    from elasticgl.animate import frames
+    from elasticgl.io.timeline import Timeline
+
+    image, pts = face("astronaut")
+    timeline = Timeline.from_presets(["sad"], duration=1.0, ease="linear", loop="once")
+    clip = list(frames(image, timeline, fps=8, landmarks=pts, renderer=gl, mouth="auto"))
+    assert np.array_equal(clip[0][..., :3], image)
+    c = pts[48:68].mean(axis=0).astype(int)
+    region = (slice(c[1] - 25, c[1] + 25), slice(c[0] - 35, c[0] + 35))
+    steps = [
+        np.abs(b[region].astype(float) - a[region]).mean() for a, b in itertools.pairwise(clip)
+    ]
+    assert max(steps) < 3.0 * np.median(steps)
+    # and the last frame has its lips closed: the still render of sad, the closing included
+    placed = load_preset("sad").place(pts, mouth=True)
+    both, layer = fm.mouth_layer(
+        image, pts, placed.controls, placed.sides, placed.jaw, close=placed.close
+    )
+    still = gl.render(image, both, detail=placed.detail, mouth=layer)
+    assert np.abs(clip[-1].astype(int) - still).max() <= 1
