@@ -201,7 +201,8 @@ def test_own_split_follows_the_dark_line_between_the_rows():
 def test_a_wide_skin_spread_never_whitens_the_teeth():
     """A sepia print with a deep shadow has a wide lightness spread: a donor's teeth, 25 L*
     above its skin, land at most 25 above the subject's skin (they were clipped to white
-    when the spread's ratio scaled the highlights too); shadows still scale by it."""
+    when the spreads' ratio, 1.4, scaled them), and its dark mouth 40 below, not 56; a
+    flatter photo still shrinks them."""
     source = fm.FaceColours(
         np.array([60.0, 15.0, 20.0]), np.array([10.0, 3.0, 4.0]),
         np.array([50.0, 20.0, 12.0]), np.array([75.0, 3.0, 5.0]),
@@ -212,7 +213,11 @@ def test_a_wide_skin_spread_never_whitens_the_teeth():
     lab = np.array([[85.0, 2.0, 8.0], [20.0, 10.0, 5.0]])
     moved = fm.match_colour(lab, source, target)
     assert moved[0, 0] <= 64.0 + 25.0 + 1e-9
-    assert moved[1, 0] == pytest.approx(64.0 - 40.0 * 1.4)  # the spreads' ratio, clipped
+    assert moved[1, 0] == pytest.approx(64.0 - 40.0)  # never stretched
+    flat = dataclasses.replace(target, skin_std=np.array([8.0, 0.5, 1.0]))
+    shrunk = fm.match_colour(lab, source, flat)
+    assert shrunk[1, 0] == pytest.approx(64.0 - 40.0 * 0.8)
+    assert shrunk[0, 0] < moved[0, 0]
 
 
 def test_a_donor_interior_fills_a_taller_opening_toward_the_corners():

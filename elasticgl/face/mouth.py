@@ -192,19 +192,20 @@ def face_colours(image: np.ndarray, points: np.ndarray) -> FaceColours:
 def match_colour(lab: np.ndarray, source: FaceColours, target: FaceColours) -> np.ndarray:
     """Move Lab colours (..., 3) from ``source``'s light onto ``target``'s.
 
-    Lightness: shifted by the skins' means; below the skin's mean scaled by their spread
-    (0.7-1.4 times), above it by the ratio of their lit skins' rise over the mean
-    (:attr:`FaceColours.highlight`), never more than 1 nor than the spreads' ratio: a
-    donor's white teeth keep their shading but are no whiter than the subject's own
-    light allows (a sepia print with a deep shadow has a wide spread, not whiter
-    teeth). A face matched to itself is unchanged.
+    Lightness: shifted by the skins' means; below the skin's mean scaled by their spreads'
+    ratio (0.7-1 times), above it by the ratio of their lit skins' rise over the mean
+    (:attr:`FaceColours.highlight`), never more than 1 nor than the spreads' ratio. A
+    contrast is shrunk for a flat photo but never stretched: a sepia print with a deep
+    shadow on half the face has a wide spread, not whiter teeth nor a blacker mouth (the
+    donor's white teeth keep their shading, no whiter than the subject's own light).
+    A face matched to itself is unchanged.
     Colour: the sclera is the white of each photo, so its ``(a, b)`` is the light's cast;
     a colour's offset from the source's white is scaled by how saturated the target's
     skin is against its white relative to the source's (0 on a grey photo, at most 1.5),
     then added to the target's white. A grey photo's interior is grey, a sepia one's sepia.
     """
     lab = np.asarray(lab, dtype=np.float64)
-    ratio = float(np.clip(target.skin_std[0] / source.skin_std[0], 0.7, 1.4))
+    ratio = float(np.clip(target.skin_std[0] / source.skin_std[0], 0.7, 1.0))
     out = np.empty_like(lab)
     rel = lab[..., 0] - source.skin[0]
     lit = (target.highlight - target.skin[0]) / max(source.highlight - source.skin[0], 1e-3)
