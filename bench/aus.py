@@ -33,7 +33,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from elasticgl import Renderer, find_folds
+from elasticgl import Renderer
+from elasticgl.expression import ExpressionRequest, build_expression
 from elasticgl.core.grid import pixel_centres
 from elasticgl.core.reference import displacement
 from elasticgl.face.action_units import UnitSpec, load_library, parse_intensity
@@ -41,7 +42,7 @@ from elasticgl.face.detail import Region, rasterize_mask
 from elasticgl.face.frame import interocular_distance
 from elasticgl.face.landmarks import bundled_faces, detect_landmarks, detect_landmarks_mirrored
 from elasticgl.face.landmarks import load_landmarks
-from elasticgl.face.measures import check_expression
+from elasticgl.face.measures import check_expression, measure
 from elasticgl.face.unit_expressions import compose
 from elasticgl.face.contact_sheet import TILE, face_crop, labelled_grid
 from elasticgl.io.images import read_image, write_image
@@ -58,17 +59,46 @@ def faces(folder: Path | None) -> dict[str, tuple[Path, np.ndarray]]:
     return out
 
 
-def fold_margin(spec: UnitSpec, points: np.ndarray, shape: tuple[int, int]) -> str:
-    """The first intensity (steps of 0.1, 1.1-2.0) that folds; '1.0!' when 1 does.
+def request(preset, points: np.ndarray, path: Path, intensity: float = 1.0) -> ExpressionRequest:
+    """What ``elasticgl render PATH --au UNIT`` asks for: the mouth opens (auto), creases at
+    the command's default 1, the face's fade, no detail."""
+    return ExpressionRequest(
+        presets=((preset, 1.0),),
+        faces=(points,),
+        intensity=intensity,
+        use_detail=False,
+        image_path=path,
+        creases=1.0,
+    )
 
-    Intensities above 1 scale the placed d0 (``--intensity`` on top of E)."""
-    placed = compose([spec]).place(points, use_detail=False)
+
+def fold_margin(preset, points: np.ndarray, path: Path, shape: tuple[int, int]) -> str:
+    """The first intensity (steps of 0.1, 1.0-2.0) at which the warp or, for a unit that
+    opens the mouth, either of its sheets folds; '1.0!' when 1 does (``--intensity`` on top
+    of E: it scales every d0 and the jaw drop)."""
     for k in range(10, 21):
         s = k / 10
-        controls = [c.scaled(s) for c in placed.controls]
-        if controls and find_folds(controls, shape, step=2.0).folds:
+        expr = build_expression(request(preset, points, path, s), shape=shape)
+        if not expr.controls:
+            return ">2.0"
+        mouth = expr.mouth_folds
+        if expr.fold_report.folds or (mouth is not None and mouth.folds):
             return f"{s:.1f}" + ("!" if k == 10 else "")
     return ">2.0"
+
+
+def own_opening(expr, points: np.ndarray) -> dict[str, float]:
+    """The warp's own change of the inner-lip gap and of the chin's drop (IOD): the inner
+    lips 61-63 moved by the upper sheet, 65-67 and the chin 8 by the lower one (docs/mouth.md),
+    measured as ``check`` measures."""
+    from elasticgl.core.mouth import sheet
+
+    moved = np.array(points, dtype=np.float64)
+    for side, idx in (("upper", [61, 62, 63]), ("lower", [65, 66, 67, 8])):
+        d, _ = sheet(moved[idx], expr.controls, expr.mouth, side, mobility=expr.mobility)
+        moved[idx] = moved[idx] + d
+    before, after = measure(points), measure(moved)
+    return {k: after[k] - before[k] for k in ("mouth_opening", "jaw_drop")}
 
 
 def gaze_leak(controls, points: np.ndarray, shape: tuple[int, int]) -> tuple[float, float]:
@@ -120,7 +150,14 @@ def main(argv: list[str] | None = None) -> int:
                 spec = UnitSpec(n, None, intensity)
                 preset = compose([spec], library=library)
                 placed = preset.place(points, image_path=image_path, use_detail=False)
-                result = renderer.warp(image, placed.controls) if placed.controls else image
+                expr = build_expression(request(preset, points, image_path), shape=image.shape)
+                result = renderer.render(
+                    image,
+                    expr.controls,
+                    mouth=expr.mouth,
+                    mobility=expr.mobility,
+                    creases=expr.creases,
+                )
                 entry: dict = {}
                 verdict, changes = "-", ""
                 if preset.check:
@@ -145,6 +182,10 @@ def main(argv: list[str] | None = None) -> int:
                         verdict, changes = "FAIL", f"({exc})"
                     if verdict == "FAIL":
                         failed += 1
+                if expr.mouth is not None:
+                    own = own_opening(expr, points)
+                    changes += " | warp: " + " ".join(f"{k} {v:+.3f}" for k, v in own.items())
+                    entry["own"] = own
                 if library.unit(n).region == "gaze" and placed.controls:
                     ratio, pixels = gaze_leak(placed.controls, points, shape)
                     iod = interocular_distance(points)
@@ -153,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
                         f"{pixels:.2f} px ({pixels / iod:.4f} IOD)"
                     )
                     entry["leak"] = {"ratio": ratio, "px": pixels, "iod": pixels / iod}
-                margin = "-" if args.no_margins else fold_margin(spec, points, shape)
+                margin = "-" if args.no_margins else fold_margin(preset, points, image_path, shape)
                 entry["fold_margin"] = margin
                 entry["verdict"] = verdict
                 print(f"{face:<22} AU{n:<3} {verdict:<5} {margin:>5}  {changes}")

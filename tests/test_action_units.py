@@ -417,3 +417,108 @@ def test_units_on_a_preset_replace_its_own_per_side():
     assert plain.vectors == ue.compose(au.parse_units(["12"])).vectors
     with pytest.raises(UserError, match="--au 13: unknown action unit 13"):
         ue.with_units(happy, ["13"])
+
+
+# --------------------------------------------------------------------------- units that open
+
+
+def test_opening_units_compose_one_jaw():
+    lib = au.load_library()
+    assert {u.number for u in lib if u.mouth is not None} == {25, 26, 27}
+    jaw26, jaw27 = lib.unit(26).mouth.jaw, lib.unit(27).mouth.jaw
+    assert lib.unit(25).mouth.jaw == 0.0 and 0.0 < jaw26 < jaw27
+    assert au.composed_mouth(au.parse_units(["12", "4"])) is None
+    assert au.composed_mouth(au.parse_units(["25"])).jaw == 0.0  # opens: the lips part
+    assert au.composed_mouth(au.parse_units(["26:0.5"])).jaw == pytest.approx(jaw26 / 2)
+    assert au.composed_mouth(au.parse_units(["R26"])).jaw == pytest.approx(jaw26 / 2)
+    assert au.composed_mouth(au.parse_units(["26", "27B"])).jaw == pytest.approx(
+        max(jaw26, 0.4 * jaw27)
+    )
+    assert au.composed_mouth(au.parse_units(["26:0"])) is None
+    assert ue.compose(au.parse_units(["6", "26"])).mouth.jaw == pytest.approx(jaw26)
+    with pytest.raises(UserError, match=r"AU26\): \[mouth\]: a unit takes only 'jaw'"):
+        au.parse_library(
+            {"version": 1, "unit": [{**_unit_table(26), "mouth": {"jaw": 0.1, "source": "auto"}}]},
+            path=Path("lib.toml"),
+        )
+
+
+def _unit_table(number: int) -> dict:
+    return {
+        "number": number,
+        "name": "a unit",
+        "region": "jaw",
+        "moves": "the jaw",
+        "vector": [{"anchor": 8, "angle": 270.0, "sigma": 0.3, "d0": 0.1}],
+    }
+
+
+def test_opening_units_on_a_preset_take_the_larger_jaw():
+    from elasticgl.face.presets import load_preset
+
+    surprise = load_preset("surprise")
+    jaw27 = au.load_library().unit(27).mouth.jaw
+    assert surprise.mouth is not None and surprise.mouth.jaw < jaw27
+    assert ue.with_units(surprise, ["27"]).mouth.jaw == pytest.approx(jaw27)
+    assert ue.with_units(surprise, ["27A"]).mouth == surprise.mouth  # 0.2 x 27: smaller
+    assert ue.with_units(load_preset("sad"), ["26"]).mouth.jaw == pytest.approx(
+        au.load_library().unit(26).mouth.jaw
+    )
+    assert ue.with_units(load_preset("sad"), ["12"]).mouth is None
+
+
+def _opening(face: str, code: str, mouth: str = "auto") -> tuple[dict[str, float], object]:
+    """The warp's own change of the inner-lip gap and the chin's drop (IOD) for ``code`` on
+    a bundled face: the inner lips and the chin moved by their sheets (docs/mouth.md), or by
+    the one-sided field when the mouth stays closed."""
+    from elasticgl.core.mouth import sheet
+    from elasticgl.expression import ExpressionRequest, build_expression
+    from elasticgl.face.measures import measure
+
+    image_path, points_path = bundled_faces()[face]
+    points = load_landmarks(points_path)
+    shape = read_image(image_path).shape
+    request = ExpressionRequest(
+        action_units=(code,), faces=(points,), use_detail=False, mouth=mouth
+    )
+    expr = build_expression(request, shape=shape)
+    moved = points.copy()
+    for side, idx in (("upper", [61, 62, 63]), ("lower", [65, 66, 67, 8])):
+        if expr.mouth is None:
+            d = displacement(points[idx], expr.controls)
+            if expr.mobility is not None:
+                cols, rows = points[idx, 0].astype(int), points[idx, 1].astype(int)
+                d = d * expr.mobility[rows, cols][:, None]
+        else:
+            d, _ = sheet(points[idx], expr.controls, expr.mouth, side, mobility=expr.mobility)
+        moved[idx] = points[idx] + d
+    before, after = measure(points), measure(moved)
+    return {k: after[k] - before[k] for k in ("mouth_opening", "jaw_drop")}, expr
+
+
+@pytest.mark.parametrize("face", ["hopper", "astronaut"])
+def test_25_26_27_open_the_mouth_and_26_drops_the_jaw(face):
+    """Issue 24: 25 parts the lips, 26 drops the jaw >= 0.3 IOD at E, 27 further, through the
+    mouth opening (the inner lips move apart on their sheets); neither sheet folds."""
+    gap25, _ = _opening(face, "25")
+    gap26, expr26 = _opening(face, "26")
+    gap27, expr27 = _opening(face, "27")
+    assert expr26.mouth is not None and expr26.mouth.jaw is not None
+    assert gap25["mouth_opening"] >= 0.06 and abs(gap25["jaw_drop"]) < 0.01
+    assert gap26["jaw_drop"] >= 0.3 and gap26["mouth_opening"] >= 0.2
+    assert gap27["jaw_drop"] > gap26["jaw_drop"]
+    assert gap27["mouth_opening"] > gap26["mouth_opening"]
+    for expr in (expr26, expr27):
+        assert not expr.fold_report.folds and not expr.mouth_folds.folds
+
+
+@pytest.mark.parametrize("code", ["25", "26", "27"])
+def test_mouth_closed_keeps_the_opening_units_closed(code):
+    """``--mouth closed``: no mouth layer; the one-sided field moves the inner lips apart by
+    less than the seam's closed gap (they stretch, they do not part)."""
+    from elasticgl.core.mouth import CLOSED_GAP
+
+    gap, expr = _opening("hopper", code, mouth="closed")
+    assert expr.mouth is None
+    opened, _ = _opening("hopper", code)
+    assert gap["mouth_opening"] < CLOSED_GAP < opened["mouth_opening"]

@@ -32,6 +32,8 @@ The library file (TOML, UTF-8)::
     ...
     [unit.check]                      # what `elasticgl check` must see move at E
     mouth_corner_rise = 0.03
+    # [unit.mouth]                    # a unit that opens the mouth (25, 26, 27):
+    # jaw = 0.2                       #   the jaw drop at E, IOD (docs/mouth.md)
 
     [[rule]]                          # two units acting on one feature
     units = [5, 43]
@@ -49,6 +51,10 @@ feature named by a rule whose two units are both present, per side of the face:
 - ``first``: the first unit of the rule moves the feature, the other's vectors on it are
   dropped (AU5 and AU7: the upper lid is AU5's, AU7 keeps the lower lid);
 - ``max``: two units that do the same thing (AU43, AU45): only the stronger acts on it.
+
+A unit with a ``[unit.mouth]`` table opens the mouth (docs/mouth.md): with it its vectors
+move the side of the mouth seam their anchors say, and the composition drops the jaw by the
+largest of the units' ``jaw`` times its intensity (one jaw; :func:`composed_mouth`).
 
 A unilateral code (``R12``) keeps a mirrored vector's own side (``L``: its twin, by
 :meth:`~elasticgl.face.presets.PresetVector.mirrored`), a vector on the midline at half
@@ -69,6 +75,7 @@ from typing import Any, Literal
 
 from elasticgl.errors import UserError
 from elasticgl.face.measures import DIRECTION_MIN, Requirement, parse_check
+from elasticgl.face.mouth_spec import PresetMouth, parse_mouth
 from elasticgl.face.preset_model import PresetVector
 from elasticgl.face.vector_format import parse_vector
 from elasticgl.io.tomlfile import check_keys, load_toml
@@ -90,7 +97,7 @@ CHECK_MIN_INTENSITY = 0.4
 
 Side = Literal["L", "R"]
 TOP_KEYS = ("version", "unit", "rule")
-UNIT_KEYS = ("number", "name", "region", "moves", "sides", "vector", "check")
+UNIT_KEYS = ("number", "name", "region", "moves", "sides", "vector", "check", "mouth")
 RULE_KEYS = ("units", "feature", "mode", "why")
 
 _CODE = re.compile(r"^(?:AU)?([LR])?(\d{1,3})([A-E])?$", re.IGNORECASE)
@@ -112,6 +119,7 @@ class ActionUnit:
     check : what ``elasticgl check`` must see change at intensity E, both sides
     one_sided : a unit that acts on one side only (46 wink), written for the right
     unsided : a unit without L/R codes (gaze: both eyes turn together)
+    mouth : its ``[unit.mouth]`` table (a unit that opens the mouth), else None
     """
 
     number: int
@@ -123,6 +131,7 @@ class ActionUnit:
     check: tuple[Requirement, ...] = ()
     one_sided: bool = False
     unsided: bool = False
+    mouth: PresetMouth | None = None
 
     def sided(self, side: Side | None) -> list[tuple[PresetVector, str | None, str]]:
         """(vector, feature, side of the face) for the unit on ``side`` (None: both).
@@ -274,6 +283,13 @@ def parse_unit_table(table: Any, *, where: str) -> ActionUnit:
         vectors.append(parse_vector(rest, where=at))
         features.append(feature)
     check = parse_check(table["check"], where=f"{where}: [check]") if "check" in table else ()
+    mouth = None
+    if "mouth" in table:
+        mouth = parse_mouth(table["mouth"], where=f"{where}: [mouth]")
+        if mouth.source is not None:
+            raise UserError(
+                f"{where}: [mouth]: a unit takes only 'jaw' (the source is the render's)"
+            )
     return ActionUnit(
         number=number,
         name=_text(table, "name", where=where),
@@ -284,6 +300,7 @@ def parse_unit_table(table: Any, *, where: str) -> ActionUnit:
         check=check,
         one_sided=sides == "one",
         unsided=sides == "none",
+        mouth=mouth,
     )
 
 
@@ -530,6 +547,21 @@ def composed_vectors(
             out.append(_scaled(replace(v, mirror=True) if paired else v, w))
         k += 2 if paired else 1
     return tuple(out)
+
+
+def composed_mouth(
+    specs: Sequence[UnitSpec], library: UnitLibrary | None = None
+) -> PresetMouth | None:
+    """The mouth opening of ``specs``: None when no unit opens the mouth, else one jaw drop,
+    the largest of the opening units' ``jaw`` times its intensity (half on one side: the jaw
+    is on the midline). A unit at intensity 0 opens nothing."""
+    lib = load_library() if library is None else library
+    drops = [
+        unit.mouth.jaw * spec.intensity * (1.0 if spec.side is None else 0.5)
+        for spec in specs
+        if spec.intensity > 0.0 and (unit := lib.unit(spec.number)).mouth is not None
+    ]
+    return PresetMouth(jaw=max(drops)) if drops else None
 
 
 def composed_check(

@@ -100,7 +100,7 @@ from typing import TYPE_CHECKING, Any
 from elasticgl.errors import UserError
 from elasticgl.face.landmarks import bundled_faces
 from elasticgl.face.measures import Requirement, parse_check
-from elasticgl.face.mouth_spec import parse_mouth
+from elasticgl.face.mouth_spec import PresetMouth, parse_mouth
 from elasticgl.io.tomlfile import check_keys, get_number, load_toml
 from elasticgl.resources import preset_dir
 from elasticgl.face.vector_format import (  # re-exported: the [[vector]] format
@@ -326,8 +326,14 @@ def parse_preset(data: Mapping[str, Any], *, path: Path) -> Preset:
     units: tuple[str, ...] = ()
     unit_vectors: tuple[PresetVector, ...] = ()
     unit_check: tuple[Requirement, ...] = ()
+    unit_mouth: PresetMouth | None = None
     if "units" in data:  # FACS action units (docs/aus.md): their vectors come first
-        from elasticgl.face.action_units import composed_check, composed_vectors, parse_units
+        from elasticgl.face.action_units import (
+            composed_check,
+            composed_mouth,
+            composed_vectors,
+            parse_units,
+        )
 
         codes = data["units"]
         if not isinstance(codes, list) or not all(isinstance(c, str) for c in codes):
@@ -336,6 +342,7 @@ def parse_preset(data: Mapping[str, Any], *, path: Path) -> Preset:
         units = tuple(s.code for s in specs)
         unit_vectors = composed_vectors(specs)
         unit_check = composed_check(specs)
+        unit_mouth = composed_mouth(specs)
     detail = None
     if "detail" in data:
         detail = _parse_detail(data["detail"], where=f"{path}: [detail]", base=path.parent)
@@ -355,6 +362,8 @@ def parse_preset(data: Mapping[str, Any], *, path: Path) -> Preset:
         creases = float(value)
     if units and "check" not in data:  # the units' own checks
         check = unit_check
+    # its own [mouth] table states its mouth; without one, its units' opening
+    mouth = parse_mouth(data["mouth"], where=f"{path}: [mouth]") if "mouth" in data else unit_mouth
     return Preset(
         name,
         description,
@@ -365,7 +374,7 @@ def parse_preset(data: Mapping[str, Any], *, path: Path) -> Preset:
         units=units,
         unit_vectors=len(unit_vectors),
         creases=creases,
-        mouth=parse_mouth(data["mouth"], where=f"{path}: [mouth]") if "mouth" in data else None,
+        mouth=mouth,
     )
 
 
@@ -459,7 +468,12 @@ def preset_of_units(
     checks, named like ``AU6+12C`` unless ``name`` is given, described by the units' names
     unless ``description`` is (the one place a preset is made of units: :func:`units_preset`,
     :func:`elasticgl.face.unit_expressions.compose`)."""
-    from elasticgl.face.action_units import composed_check, composed_vectors, format_units
+    from elasticgl.face.action_units import (
+        composed_check,
+        composed_mouth,
+        composed_vectors,
+        format_units,
+    )
 
     if description is None:
         parts = [f"AU{s.key} {library.unit(s.number).name}" for s in specs]
@@ -472,6 +486,7 @@ def preset_of_units(
         check=composed_check(specs, library),
         units=tuple(s.code for s in specs),
         unit_vectors=len(vectors),
+        mouth=composed_mouth(specs, library),
     )
 
 

@@ -14,12 +14,14 @@ from elasticgl.face.action_units import (
     UnitLibrary,
     UnitSpec,
     composed_check,
+    composed_mouth,
     composed_vectors,
     format_units,
     load_library,
     parse_units,
 )
 from elasticgl.face.measures import Requirement
+from elasticgl.face.mouth_spec import PresetMouth
 from elasticgl.face.preset_format import preset_of_units
 from elasticgl.face.presets import Preset
 
@@ -166,6 +168,8 @@ def with_units(
       ``[check]`` and the added units' checks apply when the codes only add units; when
       they change one of its units the check is the units' own
       (:func:`~elasticgl.face.action_units.composed_check`).
+    - The mouth: the preset's (its ``[mouth]`` table, or its units' opening) and the added
+      units' opening make one jaw, the larger drop (the interior's source is the preset's).
     - Any other preset: its vectors and the units' vectors summed (no rule can apply: its
       vectors name no features); its check and the units' checks.
 
@@ -196,6 +200,7 @@ def with_units(
         check = _merged_check(preset.check, composed_check(merged, lib))
     return replace(
         preset,
+        mouth=_merged_mouth(preset.mouth, composed_mouth(extra, lib)),
         name=f"{preset.name}+AU{format_units(extra)}",
         vectors=vectors + own,
         check=check,
@@ -218,3 +223,10 @@ def _merged_check(
         elif old is None or abs(r.amount) > abs(old.amount):
             out[r.measure] = r
     return tuple(r for m, r in out.items() if m not in dropped)
+
+
+def _merged_mouth(own: PresetMouth | None, added: PresetMouth | None) -> PresetMouth | None:
+    """One mouth of a preset's and added units': the larger jaw drop, the preset's source."""
+    if own is None or added is None:
+        return own if added is None else added
+    return PresetMouth(jaw=max(own.jaw, added.jaw), source=own.source)
