@@ -216,8 +216,42 @@ def main(argv: list[str] | None = None) -> int:
     for n in numbers:
         cells = [v if v != "FAIL" else "**fail**" for v in table[n]]
         print(f"| AU{n} {library.unit(n).name} | " + " | ".join(cells) + " |")
+    print()
+    print("\n".join(unit_table(results, library, numbers)))
     print(f"check: {checked - failed} of {checked} pass; sheets in {args.out}")
     return 1 if failed else 0
+
+
+def _margin_key(margin: str) -> float:
+    return 9.0 if margin.startswith(">") else float(margin.rstrip("!"))
+
+
+def unit_table(results: dict[str, dict], library, numbers: list[int]) -> list[str]:
+    """The docs/aus.md table, one row per unit: its check, how many faces pass, the least
+    fold margin over the faces and the faces it fails on (the gaze units: the leak)."""
+    lines = [
+        "| AU | `[unit.check]` | passes | least fold margin | fails on |",
+        "|---|---|---|---|---|",
+    ]
+    for n in numbers:
+        unit = library.unit(n)
+        cells = [(face, units[str(n)]) for face, units in results.items() if str(n) in units]
+        check = ", ".join(dict.fromkeys(f"{r.key} {r.text}" for r in unit.check)) or "-"
+        verdicts = [e["verdict"] for _, e in cells]
+        passes = f"{verdicts.count('pass')} of {len(verdicts)}" if unit.check else "- (no measure)"
+        margins = [e["fold_margin"] for _, e in cells if e["fold_margin"] != "-"]
+        margin = min(margins, key=_margin_key) if margins else "-"
+        fails = ", ".join(face for face, e in cells if e["verdict"] == "FAIL")
+        leaks = [e["leak"] for _, e in cells if "leak" in e]
+        if leaks:
+            worst = max(leaks, key=lambda leak: leak["ratio"])
+            fails = (
+                f"outside the eye openings up to {worst['ratio']:.0%} of the iris motion "
+                f"({max(leak['px'] for leak in leaks):.1f} px, "
+                f"{max(leak['iod'] for leak in leaks):.3f} IOD)"
+            )
+        lines.append(f"| {n} | {check} | {passes} | {margin} | {fails} |")
+    return lines
 
 
 def _tile(zoom: int) -> tuple[int, int]:

@@ -4,8 +4,9 @@ docs/images/aus/auNN.jpg: for every action unit of the bundled library, the regi
 on (brows, eyes, nose, mouth, chin) before and after the unit at intensity E, on the
 obama3_neutral.jpg test photograph (tests/data, long side 384 px, US government, public
 domain; landmarks detected with dlib), magnified 3x over the photo (eyes 4x, gaze 6x).
-Each render is what ``elasticgl render FACE --au NN`` writes (the warp alone; units carry
-no detail).
+Each render is what ``elasticgl render FACE --au NN`` writes (the expression builder: the
+face's fade, the crease layer at the command's default 1, and for 25, 26 and 27 the mouth
+opening; units carry no detail).
 """
 
 from __future__ import annotations
@@ -13,7 +14,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from elasticgl import Renderer, find_folds
+from elasticgl import Renderer
+from elasticgl.expression import ExpressionRequest, build_expression
 from elasticgl.face.action_units import UnitSpec, load_library
 from elasticgl.face.frame import interocular_distance
 from elasticgl.face.landmarks import detect_landmarks
@@ -55,12 +57,21 @@ def main() -> int:
     with Renderer() as renderer:
         for unit in library:
             preset = compose([UnitSpec(unit.number)], library=library)
-            controls = preset.place(points, image_path=FACE).controls
-            report = find_folds(controls, image.shape[:2], step=2.0)
-            if report.folds:
-                print(f"AU{unit.number}: {report.describe(controls)}", file=sys.stderr)
+            request = ExpressionRequest(
+                presets=((preset, 1.0),),
+                faces=(points,),
+                use_detail=False,
+                image_path=FACE,
+                creases=1.0,
+            )
+            expr = build_expression(request, shape=image.shape)
+            report, sides = expr.fold_report, expr.mouth_folds
+            if report.folds or (sides is not None and sides.folds):
+                print(f"AU{unit.number}: folds", file=sys.stderr)
                 status = 1
-            result = renderer.warp(image, controls)
+            result = renderer.render(
+                image, expr.controls, mouth=expr.mouth, mobility=expr.mobility, creases=expr.creases
+            )
             (x0, x1), (y0, y1) = _box(unit.region)
             # magnified over the photo (the box is (x1 - x0) IOD wide): more for small parts
             zoom = ZOOM.get(unit.region, 3.0)
