@@ -79,7 +79,7 @@ def fold_margin(preset, points: np.ndarray, path: Path, shape: tuple[int, int]) 
     for k in range(10, 21):
         s = k / 10
         expr = build_expression(request(preset, points, path, s), shape=shape)
-        if not expr.controls:
+        if not expr.controls and expr.mouth is None:
             return ">2.0"
         mouth = expr.mouth_folds
         if expr.fold_report.folds or (mouth is not None and mouth.folds):

@@ -259,3 +259,30 @@ def test_batch_au_errors(face, capsys, au, message):
     argv = ["batch", str(face / "face.png"), "--landmarks", str(face / "face.json")]
     assert main([*argv, "--au", au, "-o", str(face / "out")]) == 2
     assert message in _error_line(capsys)
+
+
+@pytest.mark.gl
+def test_aus_sheet_tiles_are_what_render_au_writes(face):
+    """A sheet's tile is the crop of what ``render --au`` writes: for AU26 the mouth opens
+    (the tile differs from the closed variant's crop inside the mouth, not at the eyes)."""
+    from elasticgl.face.contact_sheet import face_crop
+
+    out = face / "sheet.png"
+    argv = ["aus", str(face / "face.png"), "--landmarks", str(face / "face.json")]
+    assert main([*argv, "--sheet", str(out), "--units", "26", "--columns", "2", "-q"]) == 0
+    points = load_landmarks(face / "face.json")
+    opened = np.asarray(face_crop(_render(face, "open", "--au", "26"), points, TILE))
+    closed = np.asarray(
+        face_crop(_render(face, "closed", "--au", "26", "--mouth", "closed"), points, TILE)
+    )
+    sheet = read_image(out)
+    w, h = TILE
+    ink = (sheet < 250).any(axis=2)
+    top = np.nonzero(ink.sum(axis=1) > 0.9 * 2 * w)[0][0]
+    tile = sheet[top : top + h, 4 + w + 4 : 4 + 2 * w + 4].astype(np.float64)
+    # the sheet is the same render, cropped (PNG of a resampled crop: equal to a level)
+    assert np.abs(tile - opened).max() <= 1.0
+    mouth = (slice(int(0.55 * h), int(0.8 * h)), slice(int(0.3 * w), int(0.7 * w)))
+    eyes = (slice(int(0.1 * h), int(0.4 * h)), slice(int(0.15 * w), int(0.85 * w)))
+    assert np.abs(tile[mouth] - closed[mouth]).mean() > 5.0
+    assert np.abs(tile[eyes] - closed[eyes]).mean() < 0.5

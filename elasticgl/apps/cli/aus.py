@@ -95,6 +95,7 @@ def _nearest(args: argparse.Namespace, library: object) -> int:
 def _sheet(args: argparse.Namespace, library: object) -> int:
     import numpy as np
 
+    from elasticgl.expression import ExpressionRequest, build_expression
     from elasticgl.face.action_units import UnitLibrary, UnitSpec, parse_intensity, parse_unit
     from elasticgl.face.unit_expressions import compose
     from elasticgl.face.landmarks import landmarks_for_image
@@ -122,9 +123,25 @@ def _sheet(args: argparse.Namespace, library: object) -> int:
     tiles = [(f"{photo.name}\n(the photo)", face_crop(image, points, tile))]
     with open_renderer() as renderer:
         for spec in specs:
-            preset = compose([spec], library=library)
-            placed = preset.place(points, image_path=photo, use_detail=False)
-            result = renderer.warp(image, placed.controls) if placed.controls else image
+            # what 'render PHOTO --au CODE' writes: the face's fade, creases at 1, the
+            # mouth opening of 25-27 (docs/mouth.md)
+            request = ExpressionRequest(
+                presets=((compose([spec], library=library), 1.0),),
+                faces=(points,),
+                use_detail=False,
+                image_path=photo,
+                creases=1.0,
+            )
+            expr = build_expression(request, shape=image.shape)
+            result = image
+            if expr.controls or expr.mouth is not None:  # 25, 26: every vector on a side
+                result = renderer.render(
+                    image,
+                    expr.controls,
+                    mouth=expr.mouth,
+                    mobility=expr.mobility,
+                    creases=expr.creases,
+                )
             unit = library.unit(spec.number)
             tiles.append((f"AU{spec.code}\n{unit.name}", face_crop(result, points, tile)))
     sheet = labelled_grid(
