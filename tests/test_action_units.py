@@ -522,3 +522,32 @@ def test_mouth_closed_keeps_the_opening_units_closed(code):
     assert expr.mouth is None
     opened, _ = _opening("hopper", code)
     assert gap["mouth_opening"] < CLOSED_GAP < opened["mouth_opening"]
+
+
+@pytest.mark.parametrize("face", ["hopper", "astronaut"])
+@pytest.mark.parametrize("number", [61, 62])
+def test_sideways_gaze_moves_nothing_outside_the_eyes(face, number):
+    """Issue 24: the irises move inside the eyes and nothing outside them: outside the eye
+    openings (the polygons 36-41, 42-47) the largest displacement is under 2 % of the
+    largest inside, and the irises move by at least 0.025 IOD (a visible shift)."""
+    from elasticgl.face.detail import Region, rasterize_mask
+    from elasticgl.face.frame import interocular_distance
+
+    image_path, points_path = bundled_faces()[face]
+    points = load_landmarks(points_path)
+    shape = read_image(image_path).shape[:2]
+    controls = ue.compose([au.UnitSpec(number)]).place(points, use_detail=False).controls
+    iod = interocular_distance(points)
+    inside = rasterize_mask(shape, [Region(points[36:42], 0.0), Region(points[42:48], 0.0)]) > 0.5
+    lo = np.floor(points[17:48].min(axis=0) - 0.5 * iod).astype(int)
+    hi = np.ceil(points[17:48].max(axis=0) + 0.5 * iod).astype(int)
+    ys, xs = np.mgrid[lo[1] : hi[1], lo[0] : hi[0]]
+    probe = np.stack([xs.ravel(), ys.ravel()], axis=1) + 0.5
+    with np.errstate(under="ignore"):  # far Gaussian tails underflow to 0: harmless
+        d = np.hypot(*displacement(probe, controls).T)
+    mask = inside[ys.ravel(), xs.ravel()]
+    assert d[~mask].max() < 0.02 * d[mask].max()
+    centres = np.array([points[36:42].mean(axis=0), points[42:48].mean(axis=0)])
+    shift = displacement(centres, controls)
+    assert np.all(np.abs(shift[:, 0]) >= 0.025 * iod) and np.all(np.abs(shift[:, 1]) < 0.01 * iod)
+    assert np.all(np.sign(shift[:, 0]) == (1 if number == 61 else -1))
