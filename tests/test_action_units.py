@@ -221,11 +221,15 @@ def test_wink_is_the_right_eye_and_l46_the_left():
 
 
 def test_gaze_moves_both_irises_the_same_way():
-    for code, direction in (("61", (1, 0)), ("62", (-1, 0)), ("63", (0, -1)), ("64", (0, 1))):
+    """Both irises the same way, on a face of 100 px IOD: sideways by more than 2.5 px; up
+    and down by more than 1.5 px (toward a lid the field must fall to zero within the eye,
+    which compresses the iris: a smaller shift keeps it fold-free and inside the eye)."""
+    cases = (("61", (1, 0), 2.5), ("62", (-1, 0), 2.5), ("63", (0, -1), 1.5), ("64", (0, 1), 1.5))
+    for code, direction, least in cases:
         centres = np.array([FACE[36:42].mean(axis=0), FACE[42:48].mean(axis=0)])
         d = _field(ue.compose(au.parse_units([code])), probe=centres)
         for v in d:
-            assert np.dot(v, direction) > 2.5, code
+            assert np.dot(v, direction) > least, code
             assert abs(v[0] * direction[1] - v[1] * direction[0]) < 1e-6, code
 
 
@@ -524,12 +528,16 @@ def test_mouth_closed_keeps_the_opening_units_closed(code):
     assert gap["mouth_opening"] < CLOSED_GAP < opened["mouth_opening"]
 
 
+#: Each gaze unit's direction on screen and its least iris shift at E (IOD).
+GAZE = {61: ((1, 0), 0.025), 62: ((-1, 0), 0.025), 63: ((0, -1), 0.012), 64: ((0, 1), 0.012)}
+
+
 @pytest.mark.parametrize("face", ["hopper", "astronaut"])
-@pytest.mark.parametrize("number", [61, 62])
-def test_sideways_gaze_moves_nothing_outside_the_eyes(face, number):
+@pytest.mark.parametrize("number", sorted(GAZE))
+def test_gaze_moves_nothing_outside_the_eyes(face, number):
     """Issue 24: the irises move inside the eyes and nothing outside them: outside the eye
     openings (the polygons 36-41, 42-47) the largest displacement is under 2 % of the
-    largest inside, and the irises move by at least 0.025 IOD (a visible shift)."""
+    largest inside, and the irises move the unit's way by a visible shift."""
     from elasticgl.face.detail import Region, rasterize_mask
     from elasticgl.face.frame import interocular_distance
 
@@ -548,6 +556,8 @@ def test_sideways_gaze_moves_nothing_outside_the_eyes(face, number):
     mask = inside[ys.ravel(), xs.ravel()]
     assert d[~mask].max() < 0.02 * d[mask].max()
     centres = np.array([points[36:42].mean(axis=0), points[42:48].mean(axis=0)])
-    shift = displacement(centres, controls)
-    assert np.all(np.abs(shift[:, 0]) >= 0.025 * iod) and np.all(np.abs(shift[:, 1]) < 0.01 * iod)
-    assert np.all(np.sign(shift[:, 0]) == (1 if number == 61 else -1))
+    direction, least = GAZE[number]
+    shift = displacement(centres, controls) / iod
+    along = shift @ np.array(direction, dtype=np.float64)
+    across = shift @ np.array([-direction[1], direction[0]], dtype=np.float64)
+    assert np.all(along >= least) and np.all(np.abs(across) < 0.01)
