@@ -190,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
                     ratio, pixels = gaze_leak(placed.controls, points, shape)
                     iod = interocular_distance(points)
                     changes = (
-                        f"leak outside the eyes: {ratio:.0%} of the iris motion, "
+                        f"leak outside the eyes: {ratio:.1%} of the iris motion, "
                         f"{pixels:.2f} px ({pixels / iod:.4f} IOD)"
                     )
                     entry["leak"] = {"ratio": ratio, "px": pixels, "iod": pixels / iod}
@@ -246,7 +246,7 @@ def unit_table(results: dict[str, dict], library, numbers: list[int]) -> list[st
         if leaks:
             worst = max(leaks, key=lambda leak: leak["ratio"])
             fails = (
-                f"outside the eye openings up to {worst['ratio']:.0%} of the iris motion "
+                f"outside the eye openings up to {worst['ratio']:.1%} of the iris motion "
                 f"({max(leak['px'] for leak in leaks):.1f} px, "
                 f"{max(leak['iod'] for leak in leaks):.3f} IOD)"
             )
