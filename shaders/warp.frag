@@ -18,6 +18,7 @@
 //                       (docs/method.md 4.12), Jacobian m J + d (grad m)^T; 0: d(y)
 //                       (MOUTH: each sheet's D_side, m D_side)
 //   MOUTH               1: the two-sided warp of docs/mouth.md (mouth.glsl): lips that part
+//   MAX_MOUTHS          the faces the Mouths block holds (core.mouths.MAX_MOUTHS; MOUTH)
 // requires: FIELD_FROM_TEXTURE, OUTPUT_POSITIONS, NEWTON_TOLERANCE, MOBILITY, MOUTH
 #include "controls.glsl"
 
@@ -130,25 +131,31 @@ const float MIN_DAMPING = 1.0 / 64.0;  // backtracking halves the step at most 6
 void main() {
     vec2 x = gl_FragCoord.xy;
     bool conv_u, conv_l;
-    vec2 yu = solve_sheet(true, x, conv_u);
-    // outside the slab the sheets are one map (T = 0): y_U solves the lower sheet too
+    vec2 yu = solve_sheet(-1, x, conv_u);
+    // a pixel no face owns is the upper sheet's (the sheets are one map there): y_L = y_U
+    int face = owner_of(yu);
     vec2 yl = yu;
     conv_l = conv_u;
-    if (abs(dot(yu - mouth_centre, mouth_axis)) < mouth_half) yl = solve_sheet(false, x, conv_l);
+    if (face >= 0) yl = solve_sheet(face, x, conv_l);
 #if OUTPUT_POSITIONS
     frag = vec4(yu, yl);
 #else
-    float vu, vl;
-    float cu = side_coverage(true, yu, vu);
-    float cl = side_coverage(false, yl, vl);
     vec4 upper = texture(neutral, yu / image_size);
+    if (face < 0) {
+        frag = upper;
+        status = vec4(conv_u ? 0.0 : 1.0, 0.0, 0.0, 0.0);
+        return;
+    }
+    float vu, vl;
+    float cu = side_coverage(face, true, yu, vu);
+    float cl = side_coverage(face, false, yl, vl);
     vec4 lower = texture(neutral, yl / image_size);
     if (cu >= 1.0) {
-        frag = upper;  // the upper face (and everything outside the slab): no blend
+        frag = upper;  // the upper face: no blend
     } else if (cu + cl >= 1.0) {
         frag = cu * upper + (1.0 - cu) * lower;  // the upper lip in front of the lower
     } else {
-        vec4 inside = vec4(interior_colour(yu, yl, vu, vl), 1.0);
+        vec4 inside = vec4(interior_colour(face, yu, yl, vu, vl), 1.0);
         frag = cu * upper + cl * lower + (1.0 - cu - cl) * inside;
     }
     // the pixel's own side must converge; the other sheet's solve only shades the interior

@@ -17,6 +17,7 @@ from elasticgl.gpu.shader_loader import (
     set_uniform,
     shader_files,
 )
+from elasticgl.core.mouths import MAX_MOUTHS
 from elasticgl.gpu import passes
 from elasticgl.gpu.passes import copy, creases, detail, detail_ratio, warp
 from elasticgl.resources import shader_dir
@@ -40,9 +41,12 @@ def test_warp_shader_compiles_under_every_define_set(gl, from_texture, positions
             "NEWTON_TOLERANCE": NEWTON_TOLERANCE,
             "MOBILITY": mobility,
             "MOUTH": mouth,
+            "MAX_MOUTHS": MAX_MOUTHS,
         },
     )
     assert "Controls" in program
+    # the mouths' seams, jaws and interiors are one std140 block of MAX_MOUTHS faces
+    assert ("Mouths" in program) == bool(mouth)
     release(gl.ctx, program)
 
 
@@ -94,6 +98,7 @@ def test_warp_and_detail_shaders_declare_their_defines():
         "NEWTON_TOLERANCE",
         "MOBILITY",
         "MOUTH",
+        "MAX_MOUTHS",
     }
     assert requires("detail_blend.frag") == {"HAS_COARSER", "FINAL"}
     assert requires("field.frag") == {"MAX_CONTROLS"}
@@ -112,6 +117,7 @@ def test_a_missing_define_fails_before_compiling(gl):
                 "NEWTON_TOLERANCE": NEWTON_TOLERANCE,
                 "MOBILITY": 0,
                 "MOUTH": 0,
+                "MAX_MOUTHS": MAX_MOUTHS,
             },
         )
     with pytest.raises(ShaderError, match=r"missing define 'MAX_CONTROLS' \(required by controls"):
@@ -285,6 +291,7 @@ def test_the_newton_tolerance_comes_from_python_only():
             "NEWTON_TOLERANCE": NEWTON_TOLERANCE,
             "MOBILITY": 0,
             "MOUTH": 0,
+            "MAX_MOUTHS": MAX_MOUTHS,
         },
     )
     assert f"#define NEWTON_TOLERANCE {NEWTON_TOLERANCE!r}" in source.text

@@ -42,6 +42,7 @@ from elasticgl.gpu.passes import DetailPass, WarpPass
 from elasticgl.gpu.passes.creases import CreasePass
 from elasticgl.gpu.passes.detail_ratio import RatioPass
 from elasticgl.core.grid import DETAIL_MODES
+from elasticgl.core.mouths import as_layers
 
 if TYPE_CHECKING:
     from elasticgl.core.mouth import InteriorSource, MouthInterior, MouthLayer
@@ -85,8 +86,9 @@ class Pipeline:
         self._creases_held: PreparedCreases | None = None
         #: statistic: how many times a crease map was uploaded (:meth:`set_creases`)
         self.crease_uploads = 0
-        # the mouth interior made for (source, image upload), kept (set_controls)
-        self._interior: tuple[InteriorSource, int, MouthInterior] | None = None
+        # the mouth interiors made for (source, image upload), one per face, kept
+        # (set_controls)
+        self._interiors: list[tuple[InteriorSource, int, MouthInterior]] = []
 
     @property
     def size(self) -> tuple[int, int]:
@@ -164,26 +166,37 @@ class Pipeline:
         self.uploads += 1
 
     def set_controls(
-        self, controls: Sequence[ControlVector], mouth: MouthLayer | None = None
+        self,
+        controls: Sequence[ControlVector],
+        mouth: MouthLayer | Sequence[MouthLayer] | None = None,
     ) -> None:
-        """Set the control vectors and the mouth layer (uploaded only when they change).
+        """Set the control vectors and the mouth layers, one per face (uploaded only when
+        they change).
 
         A layer without an interior gets its source's, made for the current image once
         (kept while the source and the image are the same; a drag or an animation that
         only rescales the layer reuses it).
         """
-        if mouth is not None and mouth.interior is None and mouth.source is not None:
-            if mouth.opens:
-                mouth = mouth.with_interior(self._mouth_interior(mouth.source))
-        self.warp_pass.set_controls(controls, mouth)
+        layers = tuple(
+            layer.with_interior(self._mouth_interior(layer.source))
+            if layer.interior is None and layer.source is not None and layer.opens
+            else layer
+            for layer in as_layers(mouth)
+        )
+        kept = {id(layer.source) for layer in layers}
+        self._interiors = [one for one in self._interiors if id(one[0]) in kept]
+        self.warp_pass.set_controls(controls, layers)
 
     def _mouth_interior(self, source: InteriorSource) -> MouthInterior:
-        key = (source, self.uploads)  # which upload `source` holds
-        if self._interior is None or self._interior[0] is not source or self._interior[1] != key[1]:
-            if self._image is None:
-                raise RuntimeError("no image: call set_image() before a mouth layer")
-            self._interior = (source, key[1], source.prepare(self._image))
-        return self._interior[2]
+        for held, upload, interior in self._interiors:  # which upload `source` holds
+            if held is source and upload == self.uploads:
+                return interior
+        if self._image is None:
+            raise RuntimeError("no image: call set_image() before a mouth layer")
+        self._interiors = [one for one in self._interiors if one[0] is not source]
+        made = source.prepare(self._image)
+        self._interiors.append((source, self.uploads, made))
+        return made
 
     @property
     def has_detail(self) -> bool:
@@ -334,7 +347,7 @@ class Pipeline:
         detail_strength: float = 1.0,
         iterations: int | None = None,
         field_step: FieldStep = "auto",
-        mouth: MouthLayer | None = None,
+        mouth: MouthLayer | Sequence[MouthLayer] | None = None,
         mobility: np.ndarray | None = None,
         creases: PreparedCreases | None = None,
     ) -> moderngl.Texture:

@@ -38,6 +38,7 @@ from elasticgl.core.controls import (
     scale_strength,
 )
 from elasticgl.core.folds import FOLD_STEP, FOLDS, FoldCache, FoldReport
+from elasticgl.core.mouths import as_layers
 from elasticgl.errors import ConvergenceWarning, FoldWarning, UserError
 from elasticgl.gpu.gl import ContextUse, renderer_string
 from elasticgl.gpu.pipeline import Pipeline
@@ -94,7 +95,7 @@ class Frame:
     detail_strength: float
     iterations: int | None
     field_step: FieldStep
-    mouth: MouthLayer | None = None
+    mouth: tuple[MouthLayer, ...] = ()
     mobility: np.ndarray | None = None
     creases: PreparedCreases | None = None
 
@@ -284,7 +285,7 @@ class Renderer:
         detail_strength: float | None = None,
         iterations: int | None = None,
         field_step: FieldStep = "auto",
-        mouth: MouthLayer | None = None,
+        mouth: MouthLayer | Sequence[MouthLayer] | None = None,
         mobility: np.ndarray | None = None,
         creases: CreaseSource | PreparedCreases | None = None,
     ) -> np.ndarray:
@@ -309,9 +310,11 @@ class Renderer:
         iterations, field_step
             As :meth:`warp`.
         mouth
-            A mouth layer that parts the lips (docs/mouth.md), its side vectors and jaw
-            drop scaled by ``intensity`` too; None (or one that does not open) renders
-            exactly the one-sided warp.
+            A mouth layer that parts the lips (docs/mouth.md), or one per face (at most
+            :data:`~elasticgl.core.mouths.MAX_MOUTHS`, their regions apart:
+            :func:`elasticgl.core.mouths.separate`), side vectors and jaw drops scaled by
+            ``intensity`` too; None (or layers that do not open) renders exactly the
+            one-sided warp.
         mobility
             float (H, W) in [0, 1] of the image's size, or None: the protect mask's
             mobility (docs/method.md 4.12; :attr:`elasticgl.expression.Expression.mobility`),
@@ -388,7 +391,7 @@ class Renderer:
         image: np.ndarray,
         controls: Sequence[ControlVector],
         intensity: float,
-        mouth: MouthLayer | None = None,
+        mouth: MouthLayer | Sequence[MouthLayer] | None = None,
         mobility: np.ndarray | None = None,
     ) -> bool:
         """Warn with a :class:`FoldWarning` when ``controls`` at ``intensity`` fold (or a
@@ -397,16 +400,16 @@ class Renderer:
         intensity = float(intensity)
         if shape is None or len(shape) < 2 or not (math.isfinite(intensity) and intensity >= 0):
             return False  # submit() names what is wrong
-        if mouth is not None and mouth.opens and intensity > 0:
-            from elasticgl.core.mouth import find_side_folds
+        layers = tuple(layer for layer in as_layers(mouth) if layer.opens)
+        if layers and intensity > 0:
+            from elasticgl.core.mouths import find_faces_folds
 
             moved = scale_controls(controls, intensity)
-            sides = find_side_folds(
-                moved, mouth.scaled(intensity), (shape[0], shape[1]), mobility=mobility
-            )
-            if sides.folds:
-                warnings.warn(FoldWarning(sides.describe(), sides), stacklevel=3)
-                return True
+            opened = tuple(layer.scaled(intensity) for layer in layers)
+            for sides in find_faces_folds(moved, opened, (shape[0], shape[1]), mobility=mobility):
+                if sides.folds:
+                    warnings.warn(FoldWarning(sides.describe(), sides), stacklevel=3)
+                    return True
         report = self.fold_report(shape, controls, intensity, mobility)
         if report.folds:
             scaled = scale_controls(controls, intensity)
@@ -424,7 +427,7 @@ class Renderer:
         detail_strength: float | None = None,
         iterations: int | None = None,
         field_step: FieldStep = "auto",
-        mouth: MouthLayer | None = None,
+        mouth: MouthLayer | Sequence[MouthLayer] | None = None,
         mobility: np.ndarray | None = None,
         creases: CreaseSource | PreparedCreases | None = None,
     ) -> Frame:
@@ -470,10 +473,11 @@ class Renderer:
                     with self.current():
                         self.pipeline.check_image(image)
                 folds = creases.prepared(image)
+        layers = as_layers(mouth)
         if intensity != 1.0:
-            mouth = None if mouth is None else mouth.scaled(intensity)
+            layers = tuple(layer.scaled(intensity) for layer in layers)
         frame = Frame(
-            image, controls, prepared, strength, iterations, field_step, mouth, mobility, folds
+            image, controls, prepared, strength, iterations, field_step, layers, mobility, folds
         )
         with self.current():
             self._draw(frame)
@@ -582,7 +586,7 @@ class Renderer:
         *,
         iterations: int | None = None,
         field_step: FieldStep = "auto",
-        mouth: MouthLayer | None = None,
+        mouth: MouthLayer | Sequence[MouthLayer] | None = None,
         mobility: np.ndarray | None = None,
     ) -> np.ndarray:
         """The GPU's inverse map for an image of ``shape = (H, W)``.

@@ -29,12 +29,20 @@ from elasticgl.core.controls import (
     pack_std140,
 )
 from elasticgl.core.mouth import MouthInterior, MouthLayer, mouth_tiles
+from elasticgl.core.mouths import (
+    MAX_MOUTHS,
+    MOUTHS_BLOCK_BYTES,
+    as_layers,
+    interior_atlas,
+    pack_mouths,
+)
 from elasticgl.core.tiles import TILE, moving_tiles, reach_margin, tile_rects
 from elasticgl.gpu.context import max_texture_size, release, uniform_block_capacity
 from elasticgl.gpu.shader_loader import ProgramSet, ProgramSource
 from elasticgl.gpu.shader_loader import set_uniform as _set
 
 _BINDING = 0
+_MOUTHS_BINDING = 1  # the Mouths block (mouth.glsl)
 #: Rectangles per row of the rectangle texture (rects.vert's RECTS_PER_ROW).
 RECTS_PER_ROW = 256
 # texture units: the image, the field's two textures, the rectangles
@@ -84,6 +92,7 @@ def variant_source(key: Variant, capacity: int) -> ProgramSource:
         "NEWTON_TOLERANCE": NEWTON_TOLERANCE,
         "MOBILITY": int(mobility),
         "MOUTH": int(kind == "mouth"),
+        "MAX_MOUTHS": MAX_MOUTHS,
     }
     if positions:
         return "fullscreen.vert", "warp.frag", defines
@@ -143,10 +152,14 @@ class WarpPass:
         self.ctx = ctx
         self.capacity = capacity or uniform_block_capacity(ctx, STD140_BYTES_PER_CONTROL)
         self.controls: tuple[ControlVector, ...] = ()
-        #: the two-sided layer (docs/mouth.md), None: the plain warp; its side vectors
-        #: follow ``controls`` in the uniform buffer
-        self.mouth: MouthLayer | None = None
-        self.interior: MouthInterior | None = None
+        #: the two-sided layers, one per face (docs/mouth.md, core/mouths.py), (): the
+        #: plain warp; their side vectors follow ``controls`` in the uniform buffer, their
+        #: seams and jaws fill the Mouths block
+        self.mouths: tuple[MouthLayer, ...] = ()
+        self.interiors: tuple[MouthInterior, ...] = ()
+        self._atlas_size = (1.0, 1.0)
+        self._atlas_offsets: tuple[tuple[int, int], ...] = ()
+        self._mouths_key: tuple[object, ...] | None = None
         self._interior_textures: tuple[moderngl.Texture, moderngl.Texture] | None = None
         self._uploaded: tuple[object, ...] | None = None
         self._field_textures: tuple[moderngl.Texture, moderngl.Texture] | None = None
@@ -179,6 +192,7 @@ class WarpPass:
         self._mobility: moderngl.Texture | None = None
         self._mobility_data: np.ndarray | None = None
         self.ubo = ctx.buffer(reserve=self.capacity * STD140_BYTES_PER_CONTROL)
+        self.mouths_ubo = ctx.buffer(reserve=MOUTHS_BLOCK_BYTES)
         try:
             # the default programs compile now, so errors surface at construction
             self.programs: ProgramSet[Variant] = ProgramSet(
@@ -188,12 +202,14 @@ class WarpPass:
                 keys=VARIANTS[:4],
             )
         except BaseException:
-            release(ctx, self.ubo)
+            release(ctx, self.ubo, self.mouths_ubo)
             raise
 
     def _vertex_array(self, program: moderngl.Program) -> moderngl.VertexArray:
         if "Controls" in program:  # the copy has no Controls block
             program["Controls"].binding = _BINDING  # type: ignore[union-attr]
+        if "Mouths" in program:
+            program["Mouths"].binding = _MOUTHS_BINDING  # type: ignore[union-attr]
         return self.ctx.vertex_array(program, [])
 
     def _program(
@@ -238,28 +254,44 @@ class WarpPass:
         self.programs.reload()
         self._grid_controls = None  # evaluate the field again with the new program
 
-    def set_controls(
-        self, controls: Sequence[ControlVector], mouth: MouthLayer | None = None
-    ) -> None:
-        """Upload the vectors (and a mouth layer's side vectors) if they changed.
+    @property
+    def mouth(self) -> MouthLayer | None:
+        """The first (largest) face's layer in use, None: the plain warp."""
+        return self.mouths[0] if self.mouths else None
 
-        ``mouth`` is used only when it opens (:attr:`MouthLayer.opens`) and has an
-        interior; otherwise the render is the plain warp, bit for bit.
+    def set_controls(
+        self,
+        controls: Sequence[ControlVector],
+        mouth: MouthLayer | Sequence[MouthLayer] | None = None,
+    ) -> None:
+        """Upload the vectors (and the mouth layers' side vectors and seams) if they changed.
+
+        ``mouth`` is one layer or one per face (at most
+        :data:`~elasticgl.core.mouths.MAX_MOUTHS`, regions apart:
+        :func:`elasticgl.core.mouths.separate`); a layer is used only when it opens
+        (:attr:`MouthLayer.opens`) and has an interior; without one the render is the
+        plain warp, bit for bit.
         """
         controls = tuple(controls)
-        interior = None if mouth is None else mouth.interior
-        if mouth is not None and (not mouth.opens or interior is None):
-            mouth = None
-        sides = () if mouth is None else (*mouth.upper, *mouth.lower)
+        layers = tuple(
+            layer for layer in as_layers(mouth) if layer.opens and layer.interior is not None
+        )
+        if len(layers) > MAX_MOUTHS:
+            raise ValueError(f"{len(layers)} mouths do not fit the Mouths block ({MAX_MOUTHS} max)")
+        sides = tuple(c for layer in layers for c in (*layer.upper, *layer.lower))
         total = len(controls) + len(sides)
         if total > self.capacity:
             raise ValueError(
                 f"{total} control vectors do not fit this GPU's uniform block "
                 f"({self.capacity} max, from GL_MAX_UNIFORM_BLOCK_SIZE)"
             )
-        if mouth is not None and interior is not self.interior:
-            self._set_interior(interior)  # type: ignore[arg-type]
-        self.mouth = mouth
+        interiors = tuple(layer.interior for layer in layers if layer.interior is not None)
+        offsets = self._set_interiors(interiors) if layers else ()
+        mouths_key = (layers, len(controls), offsets, tuple(id(i) for i in interiors))
+        if layers and mouths_key != self._mouths_key:  # self.interiors holds those ids
+            self.mouths_ubo.write(pack_mouths(layers, len(controls), offsets))
+            self._mouths_key = mouths_key
+        self.mouths = layers
         key = (controls, sides)
         if key == self._uploaded and self.uploads:
             self.controls = controls
@@ -270,43 +302,33 @@ class WarpPass:
         self._uploaded = key
         self.uploads += 1
 
-    def _set_interior(self, interior: MouthInterior) -> None:
+    def _set_interiors(self, interiors: tuple[MouthInterior, ...]) -> tuple[tuple[int, int], ...]:
+        """Upload the faces' crops as two atlases (only when the interiors changed) and
+        return each crop's offset in them."""
+        same = len(interiors) == len(self.interiors) and all(
+            a is b for a, b in zip(interiors, self.interiors, strict=True)
+        )
+        if same and self._interior_textures is not None:
+            return self._atlas_offsets
         release(self.ctx, *(self._interior_textures or ()))
         self._interior_textures = None
+        upper, lower, offsets = interior_atlas(interiors)
         textures = []
-        for crop in (interior.upper, interior.lower):
-            height, width = crop.shape[:2]
-            tex = self.ctx.texture((width, height), 4, np.ascontiguousarray(crop), dtype="f4")
+        for atlas in (upper, lower):
+            height, width = atlas.shape[:2]
+            tex = self.ctx.texture((width, height), 4, np.ascontiguousarray(atlas), dtype="f4")
             tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
             tex.repeat_x = tex.repeat_y = False
             textures.append(tex)
         self._interior_textures = (textures[0], textures[1])
-        self.interior = interior
+        self._atlas_size = (float(upper.shape[1]), float(upper.shape[0]))
+        self._atlas_offsets = offsets
+        self.interiors = interiors
+        return offsets
 
     def _set_mouth_uniforms(self, program: moderngl.Program) -> None:
-        layer, interior = self.mouth, self.interior
-        assert layer is not None and interior is not None and self._interior_textures
-        seam = layer.seam
-        _set(program, "mouth_centre", seam.centre)
-        _set(program, "mouth_axis", seam.axis)
-        _set(program, "mouth_half", seam.half)
-        _set(program, "seam_upper", tuple(seam.upper))
-        _set(program, "seam_lower", tuple(seam.lower))
-        _set(program, "mouth_split", (seam.split_offset, seam.split_width))
-        _set(program, "mouth_iod", seam.iod)
-        jaw = layer.jaw
-        if jaw is None:
-            _set(program, "jaw_a", (0.0, 0.0, 1.0, 0.0))
-            _set(program, "jaw_b", (0.0, 0.0, 1.0))
-        else:
-            _set(program, "jaw_a", (*jaw.origin, jaw.half, jaw.drop))
-            _set(program, "jaw_b", (*jaw.chin, jaw.neck))
-        first = len(self.controls)
-        _set(
-            program,
-            "side_ranges",
-            (first, len(layer.upper), first + len(layer.upper), len(layer.lower)),
-        )
+        assert self.mouths and self._interior_textures
+        _set(program, "mouth_count", len(self.mouths))
         for unit, name, tex in zip(
             _UNIT_INTERIOR,
             ("interior_upper", "interior_lower"),
@@ -315,16 +337,16 @@ class WarpPass:
         ):
             tex.use(location=unit)
             _set(program, name, unit)
-        _set(program, "interior_origin", interior.origin)
-        height, width = interior.upper.shape[:2]
-        _set(program, "interior_size", (float(width), float(height)))
-        _set(program, "cavity_colour", interior.cavity)
+        _set(program, "interior_atlas", self._atlas_size)
 
     def _ensure_field(self, width: int, height: int, step: float) -> FieldGrid:
         reach = sum(c.d0 for c in self.controls)
-        if self.mouth is not None:  # the sheets' inverses may land further out
-            reach += sum(c.d0 for c in (*self.mouth.upper, *self.mouth.lower))
-            reach += 0.0 if self.mouth.jaw is None else self.mouth.jaw.drop
+        if self.mouths:  # the sheets' inverses may land further out
+            reach += max(
+                sum(c.d0 for c in (*layer.upper, *layer.lower))
+                + (0.0 if layer.jaw is None else layer.jaw.drop)
+                for layer in self.mouths
+            )
         margin = step * math.ceil(min(max(reach, 2 * step), 128.0) / step)
         grid = FieldGrid.covering(width, height, step, margin)
         limit = max_texture_size(self.ctx)
@@ -439,11 +461,13 @@ class WarpPass:
                 f"the mobility field is {self._mobility.size}, the image {(width, height)}"  # type: ignore[union-attr]
             )
         kinds = (
-            ["warp"] if self.mouth is None else ["mouth"] if output_positions else ["warp", "mouth"]
+            ["warp"] if not self.mouths else ["mouth"] if output_positions else ["warp", "mouth"]
         )
         vaos = [self._program(kind, from_texture, output_positions, masked) for kind in kinds]
         target.use()
         self.ubo.bind_to_uniform_block(_BINDING)
+        if self.mouths:
+            self.mouths_ubo.bind_to_uniform_block(_MOUTHS_BINDING)
         source.use(location=0)
         if masked:
             assert self._mobility is not None
@@ -553,7 +577,7 @@ class WarpPass:
         """Classify the tiles for the current vectors and upload their rectangles: the
         plain warp's moving tiles, then the two-sided warp's (docs/mouth.md), then the
         still ones."""
-        key = (self.controls, self.mouth, width, height, field_step, self.tiles, self.tile)
+        key = (self.controls, self.mouths, width, height, field_step, self.tiles, self.tile)
         if key != self._rects_key or self._rects is None:
             shape = (-(-height // self.tile), -(-width // self.tile))
             margin = reach_margin(field_step)
@@ -562,10 +586,9 @@ class WarpPass:
             else:
                 mask = np.ones(shape, dtype=bool)
             two_sided = np.zeros(shape, dtype=bool)
-            if self.mouth is not None:
-                two_sided = mouth_tiles(
-                    self.mouth, width, height, margin=margin + 1.0, tile=self.tile
-                )
+            for layer in self.mouths:
+                two_sided |= mouth_tiles(layer, width, height, margin=margin + 1.0, tile=self.tile)
+            if self.mouths:
                 if not self.tiles:
                     two_sided[:] = True
             plain = tile_rects(mask & ~two_sided, width, height, self.tile)
@@ -645,13 +668,15 @@ class WarpPass:
         self._release_status()
         release(self.ctx, *(self._interior_textures or ()))
         self._interior_textures = None
-        self.interior = None
+        self.interiors = ()
+        self.mouths = ()
+        self._mouths_key = None
         self.set_mobility(None)
         if self._source_fbo is not None:
             release(self.ctx, self._source_fbo[1])
             self._source_fbo = None
         self.programs.release()
-        release(self.ctx, self.ubo)
+        release(self.ctx, self.ubo, self.mouths_ubo)
 
     def _release_status(self) -> None:
         release(self.ctx, *self._status_fbos.values(), self._status)
