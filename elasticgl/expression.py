@@ -123,9 +123,11 @@ class ExpressionRequest:
         one more part of the blend. Not with a scene.
     mouth
         ``--mouth``: ``auto`` (default), ``closed``, ``procedural``, ``donor:NAME`` or a
-        photo's path (the same person with the lips apart); a preset with a ``[mouth]``
-        table then opens the mouth of face 0 (docs/mouth.md). ``closed``: every preset's
-        closed variant, the render of before.
+        photo's path (the same person with the lips apart: face 0's; the other faces take
+        ``auto``); a preset with a ``[mouth]`` table then opens the mouth of every face
+        (at most :data:`elasticgl.core.mouths.MAX_MOUTHS`; a face whose mouth region meets
+        a larger face's keeps its closed variant, with a note; docs/mouth.md). ``closed``:
+        every preset's closed variant, the render of before.
     mouth_landmarks
         The mouth photo's landmarks (an array or a file); default: bundled or detected.
     creases
@@ -242,9 +244,10 @@ class Expression:
         ``"note"``.
     placed
         The per-face :class:`~elasticgl.face.presets.PlacedExpression` values (presets only).
-    mouth
-        The mouth layer that parts face 0's lips (docs/mouth.md), intensity applied, its
-        interior made on the image by the pipeline; None: the one-sided render.
+    mouths
+        The mouth layers that part the lips, one per opened face, largest first
+        (docs/mouth.md), intensity applied, their interiors made on the image by the
+        pipeline; (): the one-sided render. :attr:`mouth` is the first.
     mobility
         float32 (H, W) in [0, 1]: what multiplies the displacement (the protect mask and the
         face's fade, docs/method.md 4.12), or None where nothing is protected. Read-only.
@@ -258,7 +261,7 @@ class Expression:
     face_notes: tuple[tuple[str, ...], ...] = ()
     messages: tuple[tuple[str, str], ...] = ()
     placed: tuple[PlacedExpression, ...] = field(default=(), repr=False)
-    mouth: MouthLayer | None = field(default=None, repr=False)
+    mouths: tuple[MouthLayer, ...] = field(default=(), repr=False)
     mobility: np.ndarray | None = field(default=None, repr=False, compare=False)
     creases: CreaseSpec | None = None
 
@@ -270,16 +273,23 @@ class Expression:
         finds it too."""
         return FOLDS.check(self.controls, self.shape, step=FOLD_STEP, mobility=self.mobility)
 
+    @property
+    def mouth(self) -> MouthLayer | None:
+        """The largest opened face's mouth layer (None: no mouth opens)."""
+        return self.mouths[0] if self.mouths else None
+
     @functools.cached_property
     def mouth_folds(self) -> SideFolds | None:
-        """The mouth layer's per-side fold check (None without a layer), computed once."""
-        if self.mouth is None:
+        """The mouths' per-side fold check, computed once: the face whose sheets come
+        nearest a fold (every face's is checked; None without a layer)."""
+        if not self.mouths:
             return None
-        from elasticgl.core.mouth import find_side_folds
+        from elasticgl.core.mouths import find_faces_folds
 
-        return find_side_folds(
-            self.controls, self.mouth, self.shape, step=FOLD_STEP, mobility=self.mobility
+        checks = find_faces_folds(
+            self.controls, self.mouths, self.shape, step=FOLD_STEP, mobility=self.mobility
         )
+        return min(checks, key=lambda one: min(one.upper, one.lower))
 
     @property
     def notes(self) -> tuple[str, ...]:
@@ -453,7 +463,7 @@ def build_expression(
     requested = _with_action_units(request, presets or {})
     messages: list[tuple[str, str]] = []
     detail: DetailSpec | None = None
-    mouth: MouthLayer | None = None
+    mouth: tuple[MouthLayer, ...] = ()
     face_notes: tuple[tuple[str, ...], ...] = ()
     placed: tuple[PlacedExpression, ...] = ()
     if requested:
@@ -462,28 +472,19 @@ def build_expression(
             (cache[p] if isinstance(p, str) and p in cache else _load_preset(p), float(w))
             for p, w in requested
         ]
-        blend = len(loaded) > 1
         opening = mouth_mode(request.mouth) != "closed"
-        per_face = []
-        for k_face, points in enumerate(request.faces):
-            parts = [
-                _place(
-                    preset,
-                    points,
-                    intensity * weight if blend else intensity,
-                    request,
-                    mouth=opening and k_face == 0,  # one mouth layer: the largest face's
-                )
-                for preset, weight in loaded
-            ]
-            if blend:
-                from elasticgl.face.presets import combine
-
-                per_face.append(combine(parts))
-            else:
-                per_face.append(parts[0])
-        placed = tuple(per_face)
+        per_face = [
+            _place_face(loaded, points, intensity, request, mouth=opening)
+            for points in request.faces
+        ]
         name = "+".join(p.name for p, _ in loaded)
+        controls: tuple[ControlVector, ...] = ()
+        if opening:
+            per_face, controls, mouths = _open_mouths(request, per_face, loaded, intensity)
+            for k, why in mouths[1]:
+                messages.append(("note", f"{name}: face {k} keeps its mouth closed: {why}"))
+            mouth = mouths[0]
+        placed = tuple(per_face)
         for k, one in enumerate(placed):
             prefix = f"face {k}: " if len(placed) > 1 else ""
             messages.extend(("warning", f"{name}: {prefix}{text}") for text in one.notes)
@@ -493,10 +494,9 @@ def build_expression(
             messages.append(
                 ("note", f"{name}: the detail pass is applied to face 0 (the largest) only")
             )
-        controls = tuple(result.controls) if result is not None else ()
+        if not mouth:
+            controls = tuple(result.controls) if result is not None else ()
         detail = result.detail if result is not None else None
-        if result is not None and result.opens:
-            controls, mouth = _mouth_layer(request, result, loaded[0][0])
         first = loaded[0][0]
         origin = request.label or str(first.path or first.name)
         provenance_presets = tuple(p.name for p, _ in loaded)
@@ -567,7 +567,7 @@ def build_expression(
         detail_mode=None if detail is None else str(getattr(detail, "transfer", "bands")),
         landmarks=request.landmark_source,
         layers=_unit_layer(request)
-        + (() if mouth is None else (("mouth", _mouth_label(mouth)),))
+        + (() if not mouth else (("mouth", "+".join(_mouth_label(m) for m in mouth)),))
         + layers,
         protect=protected,
     )
@@ -580,21 +580,24 @@ def build_expression(
         face_notes=face_notes,
         messages=tuple(messages),
         placed=placed,
-        mouth=mouth,
+        mouths=mouth,
         mobility=mobility,
         creases=creases,
     )
 
 
 def face_motion(
-    controls: Sequence[ControlVector], mouth: MouthLayer | None
+    controls: Sequence[ControlVector], mouth: MouthLayer | Sequence[MouthLayer] | None
 ) -> tuple[tuple[ControlVector, ...], float]:
     """What moves the face, for the width of its fade (:func:`mobility_field`): ``controls``
-    with a mouth layer's side vectors, and its jaw drop in pixels (0 without one)."""
-    if mouth is None:
+    with the mouth layers' side vectors, and the largest jaw drop in pixels (0 without)."""
+    from elasticgl.core.mouths import as_layers
+
+    layers = as_layers(mouth)
+    if not layers:
         return tuple(controls), 0.0
-    jaw = 0.0 if mouth.jaw is None else float(mouth.jaw.drop)
-    return (*controls, *mouth.upper, *mouth.lower), jaw
+    jaw = max(0.0 if m.jaw is None else float(m.jaw.drop) for m in layers)
+    return (*controls, *(c for m in layers for c in (*m.upper, *m.lower))), jaw
 
 
 def mobility_field(
@@ -666,11 +669,69 @@ def mouth_mode(value: str) -> str:
     return "photo"
 
 
+def _place_face(
+    loaded: Sequence[tuple[Preset, float]],
+    points: np.ndarray,
+    intensity: float,
+    request: ExpressionRequest,
+    *,
+    mouth: bool,
+) -> PlacedExpression:
+    """The presets (a blend: each at ``intensity * weight``, summed) placed on one face."""
+    blend = len(loaded) > 1
+    parts = [
+        _place(preset, points, intensity * weight if blend else intensity, request, mouth=mouth)
+        for preset, weight in loaded
+    ]
+    if not blend:
+        return parts[0]
+    from elasticgl.face.presets import combine
+
+    return combine(parts)
+
+
+def _open_mouths(
+    request: ExpressionRequest,
+    placed: Sequence[PlacedExpression],
+    loaded: Sequence[tuple[Preset, float]],
+    intensity: float,
+) -> tuple[
+    list[PlacedExpression],
+    tuple[ControlVector, ...],
+    tuple[tuple[MouthLayer, ...], tuple[tuple[int, str], ...]],
+]:
+    """Open every face's mouth that can (:func:`elasticgl.core.mouths.separate`): the faces'
+    placements (a face left closed placed again as its closed variant), the controls that
+    move both sides of every face, and ``(layers, closed)``: the opened faces' layers,
+    largest first, and each face left closed with the reason."""
+    from elasticgl.core.mouths import separate
+
+    geometry = [
+        _mouth_layer(request, one, loaded[0][0], k) if one.opens else (tuple(one.controls), None)
+        for k, one in enumerate(placed)
+    ]
+    kept, closed = separate([layer for _, layer in geometry])
+    faces = list(placed)
+    for k, _ in closed:
+        faces[k] = _place_face(loaded, request.faces[k], intensity, request, mouth=False)
+    controls: list[ControlVector] = []
+    layers: list[MouthLayer] = []
+    for k, one in enumerate(faces):
+        both, layer = geometry[k]
+        if k in kept and layer is not None:
+            controls.extend(both)
+            layers.append(layer)
+        else:
+            controls.extend(one.controls)
+    return faces, tuple(controls), (tuple(layers), closed)
+
+
 def _mouth_layer(
-    request: ExpressionRequest, placed: PlacedExpression, preset: Preset
+    request: ExpressionRequest, placed: PlacedExpression, preset: Preset, face: int = 0
 ) -> tuple[tuple[ControlVector, ...], MouthLayer | None]:
-    """The controls that move both sides and the layer that opens face 0's mouth; with
-    ``--mouth auto`` a preset's ``[mouth] source`` (a path relative to the preset) counts."""
+    """The controls that move both sides and the layer that opens ``face``'s mouth; with
+    ``--mouth auto`` a preset's ``[mouth] source`` (a path relative to the preset) counts.
+    A photo is of face 0's person: the other faces take ``auto``."""
     from elasticgl.face.mouth import mouth_geometry, read_mouth_photo
 
     value, landmarks = request.mouth, request.mouth_landmarks
@@ -681,9 +742,11 @@ def _mouth_layer(
             value = str(Path(preset.path).parent / named)
     mode = mouth_mode(value)
     photo = None
-    if mode == "photo":
+    if mode == "photo" and face > 0:
+        mode = "auto"
+    elif mode == "photo":
         photo = read_mouth_photo(value, landmarks)
-    points = request.faces[0]
+    points = request.faces[face]
     return mouth_geometry(
         points,
         tuple(placed.controls),

@@ -23,6 +23,7 @@ from elasticgl.errors import FoldWarning, UserError
 
 if TYPE_CHECKING:
     from elasticgl.core.controls import ControlVector
+    from elasticgl.core.mouth import MouthLayer
 
 from elasticgl.face.mouth import moved_landmarks
 from elasticgl.jobs.fields import field_paths, flo_bytes, npy_bytes, push_forward
@@ -229,7 +230,7 @@ class Worker:
             protect_face=not spec.no_fade,
             creases=spec.creases,
         )
-        mouth = None
+        mouth: tuple[MouthLayer, ...] = ()
         creases = None
         if task.expression == "scene":
             if spec.controls is None:
@@ -264,7 +265,7 @@ class Worker:
                 shape=image.shape,
             )
             controls, detail = built.controls, built.detail
-            mouth, mobility = built.mouth, built.mobility
+            mouth, mobility = built.mouths, built.mobility
             creases = built.creases
             provenance = _provenance_json(built.provenance)
             notes = tuple(
@@ -331,7 +332,7 @@ class Worker:
         )
         controls = jitter_controls(controls, spec.jitter, item.seed)
         renderer = self.renderer
-        count = len(controls) + (0 if mouth is None else len(mouth.upper) + len(mouth.lower))
+        count = len(controls) + sum(len(m.upper) + len(m.lower) for m in mouth)
         if count > renderer.capacity:
             raise UserError(
                 f"{task.input_path}: {count} control vectors do not fit this GPU's "
@@ -347,11 +348,12 @@ class Worker:
             if not spec.allow_folds:
                 raise UserError(f"{what}; refused (it would smear; --allow-folds renders it)")
             fold_warning = what
-        if fold_warning is None and mouth is not None and mouth.opens:
-            from elasticgl.core.mouth import find_side_folds
+        if fold_warning is None and mouth:
+            from elasticgl.core.mouths import find_faces_folds
 
             shape = (int(array.shape[0]), int(array.shape[1]))
-            sides = find_side_folds(controls, mouth, shape, mobility=mobility)
+            checks = find_faces_folds(controls, mouth, shape, mobility=mobility)
+            sides = min(checks, key=lambda one: min(one.upper, one.lower))
             if sides.folds:
                 what = f"{task.input_path}: {item_label(task)}: {sides.describe()}"
                 if not spec.allow_folds:
@@ -389,13 +391,9 @@ class Worker:
             controls=_controls_json(controls),
             landmarks=_points_json(points),
             output_landmarks=_points_json(
-                None
-                if points is None
-                else push_forward(points, controls)
-                if mouth is None
-                else moved_landmarks(points, controls, mouth)
+                None if points is None else _moved_landmarks(points, controls, mouth)
             ),
-            mouth="" if mouth is None else str(getattr(mouth.source, "label", "auto")),
+            mouth="+".join(str(getattr(m.source, "label", "auto")) for m in mouth),
             fold_margin=round(report.min_det, 6) if report is not None else 1.0,
             # the crease strength used: the job's, times the presets' (0: no layer)
             creases=0.0 if creases is None else creases.strength,
@@ -477,3 +475,26 @@ def manifest_columns(spec: JobSpec) -> tuple[str, ...]:
     """The manifest's columns for ``spec``: :data:`COLUMNS`, then ``au<unit>`` for each
     ``--au`` unit (``au12``, ``auR14``) holding that item's intensity of it."""
     return (*COLUMNS, *(f"au{key}" for key in spec.unit_keys))
+
+
+def _moved_landmarks(
+    points: np.ndarray, controls: tuple[ControlVector, ...], mouths: tuple[MouthLayer, ...]
+) -> np.ndarray:
+    """Where the render takes each face's landmarks (68 per face, faces one after
+    another): a face whose mouth opens by its own layer's sheets (the layer whose seam
+    starts at its mouth corners), any other by the one-sided map."""
+    from elasticgl.face.landmarks import N_LANDMARKS
+
+    pts = np.asarray(points, dtype=np.float64)
+    if not mouths:
+        return push_forward(pts, controls)
+    out = []
+    for face in np.split(pts, len(pts) // N_LANDMARKS):
+        centre = (face[48] + face[54]) / 2.0
+        layer = next((m for m in mouths if np.allclose(m.seam.centre, centre, atol=1e-6)), None)
+        out.append(
+            push_forward(face, controls)
+            if layer is None
+            else moved_landmarks(face, controls, layer)
+        )
+    return np.concatenate(out)

@@ -592,8 +592,7 @@ def check_expression(
     expression's own, once-computed fold reports (the warp's, then the mouth's sheets'): a
     folding warp is refused (one line naming the vectors) unless ``allow_folds``, which
     warns instead."""
-    layer = expression.mouth
-    sides = 0 if layer is None else len(layer.upper) + len(layer.lower)
+    sides = sum(len(layer.upper) + len(layer.lower) for layer in expression.mouths)
     check_capacity(image_path, expression.controls, capacity, sides=sides)
     report = expression.fold_report
     if report.folds:
@@ -636,7 +635,7 @@ def render_still(
     image: np.ndarray,
     controls: Sequence[ControlVector],
     detail: DetailSpec | None,
-    mouth: MouthLayer | None = None,
+    mouth: MouthLayer | Sequence[MouthLayer] | None = None,
     mobility: np.ndarray | None = None,
     creases: CreaseSpec | None = None,
 ) -> np.ndarray:
@@ -646,7 +645,9 @@ def render_still(
 
     from elasticgl.errors import FoldWarning
 
-    sides = 0 if mouth is None else len(mouth.upper) + len(mouth.lower)
+    from elasticgl.core.mouths import as_layers
+
+    sides = sum(len(layer.upper) + len(layer.lower) for layer in as_layers(mouth))
     check_capacity(image_path, controls, renderer.capacity, sides=sides)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FoldWarning)  # expression_for has said it, by name

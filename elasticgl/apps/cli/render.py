@@ -165,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
             image,
             controls,
             detail,
-            expression.mouth,
+            expression.mouths,
             expression.mobility,
             expression.creases,
         )
