@@ -18,8 +18,10 @@ which both of its sides are the one map and its coverage is 0 or 1); the first s
 and is composed from face ``k``'s coverages and interior as one face's is; any other pixel
 is the neutral at ``y_U``. With one face this is :func:`elasticgl.core.mouth.warp`.
 
-Two faces whose regions overlap would each cut the other's lips, so :func:`separate` keeps
-the first of them open and closes the other; at most :data:`MAX_MOUTHS` open per render.
+Two faces whose slabs cross inside their regions would each cut the other's lips, so
+:func:`separate` keeps the first of them open and closes the other (fields that merely
+overlap are fine: one face's parts add to the other's sheets as any vector does); at most
+:data:`MAX_MOUTHS` open per render.
 """
 
 from __future__ import annotations
@@ -38,7 +40,6 @@ from elasticgl.core.mouth import (
     SideFolds,
     composite,
     coverage,
-    find_side_folds,
     interior_colour,
     sheet,
     support_box,
@@ -115,8 +116,24 @@ def _inside(points: np.ndarray, box: Box) -> np.ndarray:
     )
 
 
-def _overlap(a: Box, b: Box) -> bool:
-    return a[0] <= b[2] and b[0] <= a[2] and a[1] <= b[3] and b[1] <= a[3]
+def _zone_points(layer: MouthLayer, count: int = 33) -> np.ndarray:
+    """Points (count^2, 2) over where ``layer`` may own a pixel: its slab's part inside
+    its region (the region's corners' offsets from the chord bound it across)."""
+    seam = layer.seam
+    x0, y0, x1, y1 = mouth_region(layer)
+    corners = np.array([(x0, y0), (x1, y0), (x0, y1), (x1, y1)])
+    _, o = seam.frame(corners)
+    t, o = np.meshgrid(np.linspace(-1.0, 1.0, count), np.linspace(o.min(), o.max(), count))
+    pts = seam.to_image(t.ravel(), o.ravel())
+    inside: np.ndarray = pts[_inside(pts, (x0, y0, x1, y1))]
+    return inside
+
+
+def _zones_meet(a: MouthLayer, b: MouthLayer) -> bool:
+    """Whether the places where ``a`` and ``b`` may own a pixel meet (sampled both ways)."""
+    return bool(
+        (owners(_zone_points(a), [b]) == 0).any() or (owners(_zone_points(b), [a]) == 0).any()
+    )
 
 
 def separate(
@@ -125,22 +142,23 @@ def separate(
     """Which of the faces' ``layers`` (largest face first; None: that face stays closed)
     open in one render: ``(indices, closed)``, ``closed`` naming each face left closed
     and why. A face opens when it opens at all, fewer than :data:`MAX_MOUTHS` opened
-    before it and its region overlaps no region opened before it."""
+    before it and the place where it may own a pixel (its slab within its region) meets no
+    such place of a face opened before it. (Their fields may overlap: each face's parts
+    add to the others' sheets as any vector does.)"""
     kept: list[int] = []
-    regions: list[Box] = []
     closed: list[tuple[int, str]] = []
+    opened: dict[int, MouthLayer] = {}
     for k, layer in enumerate(layers):
         if layer is None or not layer.opens:
             continue
-        region = mouth_region(layer)
-        near = next((j for j, r in zip(kept, regions, strict=True) if _overlap(r, region)), None)
+        near = next((j for j in kept if _zones_meet(opened[j], layer)), None)
         if near is not None:
             closed.append((k, f"its mouth is too close to face {near}'s to open beside it"))
         elif len(kept) >= MAX_MOUTHS:
             closed.append((k, f"at most {MAX_MOUTHS} mouths open in one render"))
         else:
             kept.append(k)
-            regions.append(region)
+            opened[k] = layer
     return tuple(kept), tuple(closed)
 
 
@@ -214,7 +232,8 @@ def warp_faces(
         cu = coverage(ym, upper(ym)[1], layer.seam, "upper")
         cl = coverage(yl, lower(yl)[1], layer.seam, "lower")
         assert layer.interior is not None
-        inside = interior_colour(layer.interior, layer.seam, ym, yl)
+        with np.errstate(under="ignore"):  # exp(-depth) far inside: 0
+            inside = interior_colour(layer.interior, layer.seam, ym, yl)
         if src.shape[2] == 4:
             inside = np.concatenate([inside, np.ones((len(inside), 1))], axis=1)
         out[mine] = composite(out[mine], reference.bilinear_sample(src, yl), inside, cu, cl)
@@ -229,12 +248,37 @@ def find_faces_folds(
     step: float = 2.0,
     mobility: np.ndarray | None = None,
 ) -> tuple[SideFolds, ...]:
-    """Each face's fold check on both of its sheets (:func:`~elasticgl.core.mouth.find_side_folds`
-    over its own support). Near face ``k`` the other faces' parts are 0 (their regions do
-    not overlap), so its sheets there are one face's sheets on ``controls``."""
-    return tuple(
-        find_side_folds(controls, layer, shape, step=step, mobility=mobility) for layer in layers
-    )
+    """Each face's fold check: ``det(I + grad D)`` of ``D_U`` and of its ``D_L,k`` sampled
+    on a grid of ``step`` over its support box (where its sheets differ from the rest),
+    every face's parts included; with one face,
+    :func:`~elasticgl.core.mouth.find_side_folds`."""
+    height, width = shape
+    out = []
+    for k, layer in enumerate(layers):
+        box = support_box(layer)
+        x0, y0 = max(box[0], 0.0) if box else 0.0, max(box[1], 0.0) if box else 0.0
+        x1 = min(box[2], float(width)) if box else 0.0
+        y1 = min(box[3], float(height)) if box else 0.0
+        if box is None or x0 >= x1 or y0 >= y1:
+            out.append(SideFolds(1.0, 1.0, None))
+            continue
+        gx, gy = np.meshgrid(np.arange(x0 + 0.5, x1, step), np.arange(y0 + 0.5, y1, step))
+        pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
+        worst: list[tuple[float, tuple[float, float] | None]] = []
+        for face in (-1, k):
+            low, at = np.inf, None
+            for start in range(0, len(pts), 1 << 14):
+                chunk = pts[start : start + (1 << 14)]
+                with np.errstate(under="ignore"):
+                    _, jac = face_sheet(chunk, controls, layers, face, mobility=mobility)
+                det = (1 + jac[:, 0, 0]) * (1 + jac[:, 1, 1]) - jac[:, 0, 1] * jac[:, 1, 0]
+                j = int(np.argmin(det))
+                if det[j] < low:
+                    low, at = float(det[j]), (float(chunk[j, 0]), float(chunk[j, 1]))
+            worst.append((low, at))
+        where = worst[0][1] if worst[0][0] <= worst[1][0] else worst[1][1]
+        out.append(SideFolds(worst[0][0], worst[1][0], where))
+    return tuple(out)
 
 
 # ------------------------------------------------------------------------ for the shader
