@@ -47,7 +47,7 @@ def _built(preset: str = "surprise", mouth_mode: str = "auto"):
 
 
 def test_every_face_gets_its_own_mouth_layer():
-    image, faces, built = _built()
+    _, faces, built = _built()
     assert len(built.mouths) == 2
     for layer, pts in zip(built.mouths, faces, strict=True):
         assert layer.opens and layer.jaw is not None and layer.jaw.drop > 0
@@ -77,7 +77,11 @@ def test_faces_too_close_or_too_many_keep_their_mouths_closed():
         shift = np.array([200.0 * k, 0.0])
         seam = first.seam
         moved = mouth.MouthSeam(
-            tuple(np.array(seam.centre) + shift), seam.axis, seam.half, seam.upper, seam.lower,
+            tuple(np.array(seam.centre) + shift),
+            seam.axis,
+            seam.half,
+            seam.upper,
+            seam.lower,
             seam.iod,
         )
         upper = (ControlVector(moved.centre[0], moved.centre[1] - 3.0, 4.0, 2.0, angle=90.0),)
@@ -89,7 +93,7 @@ def test_faces_too_close_or_too_many_keep_their_mouths_closed():
 
 def test_one_face_is_the_one_face_warp(rng):
     """With one layer, warp_faces is core.mouth.warp (the owner rule changes nothing)."""
-    image, faces, built = _built()
+    image, _, built = _built()
     layer = built.mouths[1]
     layer = layer.with_interior(layer.source.prepare(image))
     crop = (slice(40, 112), slice(SIDE, 2 * SIDE))
