@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import functools
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -480,7 +480,16 @@ def build_expression(
         name = "+".join(p.name for p, _ in loaded)
         controls: tuple[ControlVector, ...] = ()
         if opening:
-            per_face, controls, mouths = _open_mouths(request, per_face, loaded, intensity)
+            first = loaded[0][0]
+            per_face, controls, mouths = _open_mouths(
+                request,
+                per_face,
+                named=first.mouth.source if first.mouth is not None else None,
+                base=None if first.path is None else Path(first.path).parent,
+                reclose=lambda k: _place_face(
+                    loaded, request.faces[k], intensity, request, mouth=False
+                ),
+            )
             for k, why in mouths[1]:
                 messages.append(("note", f"{name}: face {k} keeps its mouth closed: {why}"))
             mouth = mouths[0]
@@ -542,6 +551,14 @@ def build_expression(
             controls = scaled_scene_controls(controls, intensity, origin)
             if detail is not None:
                 detail = detail.with_strength(scale_strength(detail.strength, intensity))
+        if scene.mouth_table is None and scene.sides:
+            messages.append(
+                ("warning", f"{origin}: 'side' parts the lips only with a [mouth] table")
+            )
+        elif scene.mouth_table is not None and mouth_mode(request.mouth) != "closed":
+            controls, mouth, closed = _scene_mouths(request, scene, controls, intensity, origin)
+            for k, why in closed:
+                messages.append(("note", f"{origin}: face {k} keeps its mouth closed: {why}"))
         provenance_presets, weights = (), ()
         scene_name = str(scene.path) if scene.path is not None else "<scene>"
     else:
@@ -693,27 +710,33 @@ def _place_face(
 def _open_mouths(
     request: ExpressionRequest,
     placed: Sequence[PlacedExpression],
-    loaded: Sequence[tuple[Preset, float]],
-    intensity: float,
+    *,
+    named: str | None,
+    base: Path | None,
+    reclose: Callable[[int], PlacedExpression],
 ) -> tuple[
     list[PlacedExpression],
     tuple[ControlVector, ...],
     tuple[tuple[MouthLayer, ...], tuple[tuple[int, str], ...]],
 ]:
     """Open every face's mouth that can (:func:`elasticgl.core.mouths.separate`): the faces'
-    placements (a face left closed placed again as its closed variant), the controls that
-    move both sides of every face, and ``(layers, closed)``: the opened faces' layers,
-    largest first, and each face left closed with the reason."""
+    placements (a face left closed as ``reclose(k)`` gives it: its closed variant), the
+    controls that move both sides of every face, and ``(layers, closed)``: the opened
+    faces' layers, largest first, and each face left closed with the reason. ``named`` is
+    the interior's source a preset's or scene's ``[mouth]`` table names (relative paths
+    from ``base``)."""
     from elasticgl.core.mouths import separate
 
     geometry = [
-        _mouth_layer(request, one, loaded[0][0], k) if one.opens else (tuple(one.controls), None)
+        _mouth_layer(request, one, k, named=named, base=base)
+        if one.opens
+        else (tuple(one.controls), None)
         for k, one in enumerate(placed)
     ]
     kept, closed = separate([layer for _, layer in geometry])
     faces = list(placed)
     for k, _ in closed:
-        faces[k] = _place_face(loaded, request.faces[k], intensity, request, mouth=False)
+        faces[k] = reclose(k)
     controls: list[ControlVector] = []
     layers: list[MouthLayer] = []
     for k, one in enumerate(faces):
@@ -727,19 +750,23 @@ def _open_mouths(
 
 
 def _mouth_layer(
-    request: ExpressionRequest, placed: PlacedExpression, preset: Preset, face: int = 0
+    request: ExpressionRequest,
+    placed: PlacedExpression,
+    face: int,
+    *,
+    named: str | None,
+    base: Path | None,
 ) -> tuple[tuple[ControlVector, ...], MouthLayer | None]:
     """The controls that move both sides and the layer that opens ``face``'s mouth; with
-    ``--mouth auto`` a preset's ``[mouth] source`` (a path relative to the preset) counts.
-    A photo is of face 0's person: the other faces take ``auto``."""
+    ``--mouth auto`` the ``[mouth]`` table's ``named`` source (a path relative to
+    ``base``) counts. A photo is of face 0's person: the other faces take ``auto``."""
     from elasticgl.face.mouth import mouth_geometry, read_mouth_photo
 
     value, landmarks = request.mouth, request.mouth_landmarks
-    named = preset.mouth.source if preset.mouth is not None else None
     if value == "auto" and named is not None:
         value, landmarks = named, None
-        if mouth_mode(named) == "photo" and preset.path is not None:
-            value = str(Path(preset.path).parent / named)
+        if mouth_mode(named) == "photo" and base is not None:
+            value = str(base / named)
     mode = mouth_mode(value)
     photo = None
     if mode == "photo" and face > 0:
@@ -756,6 +783,46 @@ def _mouth_layer(
         photo=photo,
         close=placed.close,
     )
+
+
+def _scene_mouths(
+    request: ExpressionRequest,
+    scene: Scene,
+    controls: tuple[ControlVector, ...],
+    intensity: float,
+    origin: str,
+) -> tuple[tuple[ControlVector, ...], tuple[MouthLayer, ...], tuple[tuple[int, str], ...]]:
+    """A scene with a ``[mouth]`` table on the image's faces (``request.faces``; none: it
+    renders closed): each vector goes to its nearest face with its side
+    (:mod:`elasticgl.face.scene_mouth`), each face with vectors drops its jaw by ``jaw``
+    IOD times ``intensity``; returns the controls that move both sides, the opened faces'
+    layers and the faces left closed (:func:`_open_mouths`)."""
+    from elasticgl.face.frame import interocular_distance
+    from elasticgl.face.mouth_spec import parse_mouth
+    from elasticgl.face.placement import PlacedExpression
+    from elasticgl.face.scene_mouth import vector_sides
+
+    table = parse_mouth(scene.mouth_table, where=f"{origin}: [mouth]")
+    if not request.faces or not controls:
+        return controls, (), ()
+    owner, sides = vector_sides(controls, scene.sides, request.faces)
+    placed = []
+    for k, points in enumerate(request.faces):
+        mine = [i for i, face in enumerate(owner) if face == k]
+        jaw = table.jaw * interocular_distance(points) * intensity if mine else 0.0
+        placed.append(
+            PlacedExpression(
+                tuple(controls[i] for i in mine), sides=tuple(sides[i] for i in mine), jaw=jaw
+            )
+        )
+    _, both, (layers, closed) = _open_mouths(
+        request,
+        placed,
+        named=table.source,
+        base=None if scene.path is None else scene.path.parent,
+        reclose=lambda k: replace(placed[k], sides=(), jaw=0.0),
+    )
+    return both, layers, closed
 
 
 def _mouth_label(layer: MouthLayer) -> str:

@@ -12,6 +12,11 @@ d0 = 7.0                    # pixels, >= 0
 angle = 120.0               # degrees CCW on screen from +x ... or:
 # toward = [220.0, 270.0]   # the paper's direction point P2
 # sigma_q = 8.0             # optional, across the direction (E1)
+# side = "lower"            # optional, with [mouth]: the side of the mouth seam it moves
+
+[mouth]                     # optional: the lips may part (docs/mouth.md), as a preset's
+jaw = 0.3                   # the jaw drop, interocular distances (default 0)
+# source = "donor:open"     # the interior's source under --mouth auto
 
 [detail]                    # optional, see elasticgl.face.detail
 """
@@ -29,8 +34,10 @@ from elasticgl.errors import UserError
 from elasticgl.io.tomlfile import check_keys, get_number, get_point, load_toml, write_toml
 
 SCENE_VERSION = 1
-CONTROL_KEYS = ("x", "y", "sigma", "d0", "angle", "toward", "sigma_q")
-TOP_KEYS = ("version", "image", "protect", "description", "control", "detail")
+CONTROL_KEYS = ("x", "y", "sigma", "d0", "angle", "toward", "sigma_q", "side")
+TOP_KEYS = ("version", "image", "protect", "description", "control", "detail", "mouth")
+#: the values of a vector's ``side``: which side of the mouth seam it moves
+SIDES = ("upper", "lower", "both")
 
 
 @dataclass(frozen=True)
@@ -47,6 +54,11 @@ class Scene:
     detail_table: dict[str, Any] | None = None
     #: a protect mask (white = keep still, docs/method.md 4.12), relative paths resolved
     protect: Path | None = None
+    #: each vector's ``side`` ("upper", "lower", "both"), None where it names none (then
+    #: its position on the nearest face decides: elasticgl.face.scene_mouth); () for none
+    sides: tuple[str | None, ...] = ()
+    #: the raw ``[mouth]`` table (parsed in the face layer, as a preset's), or None: closed
+    mouth_table: dict[str, Any] | None = None
 
 
 def parse_control(table: Any, *, where: str) -> ControlVector:
@@ -95,6 +107,12 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
     controls = tuple(
         parse_control(table, where=f"{path}: control #{k + 1}") for k, table in enumerate(raw)
     )
+    sides = tuple(
+        parse_side(table, where=f"{path}: control #{k + 1}") for k, table in enumerate(raw)
+    )
+    mouth = data.get("mouth")
+    if mouth is not None and not isinstance(mouth, dict):
+        raise UserError(f"{path}: 'mouth' must be a table ([mouth] with jaw, source)")
     image = data.get("image")
     if image is not None and not isinstance(image, str):
         raise UserError(f"{path}: 'image' must be a string path, got {image!r}")
@@ -110,11 +128,22 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
         image=(path.parent / image) if image else None,
         detail_table=detail,
         protect=(path.parent / protect) if protect else None,
+        sides=sides if any(side is not None for side in sides) else (),
+        mouth_table=mouth,
     )
 
 
-def control_to_table(c: ControlVector) -> dict[str, Any]:
-    """A :class:`ControlVector` as a ``[[control]]`` table (round-trips exactly)."""
+def parse_side(table: dict[str, Any], *, where: str) -> str | None:
+    """A ``[[control]]`` table's ``side``, None where it names none."""
+    side = table.get("side")
+    if side is not None and side not in SIDES:
+        raise UserError(f'{where}: \'side\' must be "upper", "lower" or "both", got {side!r:.40}')
+    return side
+
+
+def control_to_table(c: ControlVector, side: str | None = None) -> dict[str, Any]:
+    """A :class:`ControlVector` (and its ``side``, if named) as a ``[[control]]`` table
+    (round-trips exactly)."""
     table: dict[str, Any] = {"x": c.x, "y": c.y, "sigma": c.sigma, "d0": c.d0}
     if c.toward is not None:
         table["toward"] = [c.toward[0], c.toward[1]]
@@ -122,6 +151,8 @@ def control_to_table(c: ControlVector) -> dict[str, Any]:
         table["angle"] = c.angle
     if c.sigma_q != c.sigma:
         table["sigma_q"] = c.sigma_q
+    if side is not None:
+        table["side"] = side
     return table
 
 
@@ -156,18 +187,24 @@ def save_scene(
     image: str | None = None,
     detail_table: dict[str, Any] | None = None,
     base_dir: str | os.PathLike[str] | None = None,
+    sides: Sequence[str | None] = (),
+    mouth_table: dict[str, Any] | None = None,
 ) -> None:
     """Write a scene file atomically; numbers round-trip exactly.
 
     ``base_dir`` is the folder that ``detail_table``'s relative paths (its ``source``) are
     relative to, usually the folder of the scene file it came from: they are rewritten
     relative to the new file's folder (absolute paths stay absolute). None: they are
-    written as given (already relative to ``path``'s folder).
+    written as given (already relative to ``path``'s folder). ``sides`` (one per vector,
+    None: unnamed) and ``mouth_table`` (a ``[mouth]`` table) are written when given.
     """
     data: dict[str, Any] = {"version": SCENE_VERSION}
     if image:
         data["image"] = image
-    data["control"] = [control_to_table(c) for c in controls]
+    named = list(sides) + [None] * (len(controls) - len(sides))
+    data["control"] = [control_to_table(c, side) for c, side in zip(controls, named, strict=True)]
+    if mouth_table:
+        data["mouth"] = dict(mouth_table)
     if detail_table:
         if base_dir is not None:
             detail_table = rebase_detail_table(

@@ -568,9 +568,16 @@ def expression_for(
     else:
         if args.controls is None:
             raise nothing_to_apply(image_path)
+        from elasticgl.io.scene import load_scene
+
+        scene = load_scene(args.controls)
+        mouth = getattr(args, "mouth", None) or "auto"
+        if scene.mouth_table is not None and mouth != "closed" and faces is None:
+            faces = face_landmarks(args, image_path, image)  # a scene's mouth opens on them
         request = ExpressionRequest(
-            scene=args.controls,
+            scene=scene,
             scene_controls=None if scene_controls is None else tuple(scene_controls),
+            faces=tuple(faces) if scene.mouth_table is not None and faces is not None else (),
             intensity=args.intensity,
             detail_strength=args.detail_strength,
             use_detail=not args.no_detail,
@@ -578,6 +585,8 @@ def expression_for(
             image_path=image_path,
             label=str(args.controls),
             protect=protect,
+            mouth=mouth,
+            mouth_landmarks=getattr(args, "mouth_landmarks", None),
         )
     expression = build_expression(request, shape=image.shape)
     for level, text in expression.messages:
