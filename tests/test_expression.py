@@ -69,12 +69,15 @@ def test_several_faces_are_combined_once(points):
     )
     assert len(both.face_notes) == 2
     assert combine_faces(both.placed).controls == both.controls
-    # with the mouth open, face 0 alone opens (one mouth layer): face 1 is its closed variant
+    # with the mouth open, each face opens its own mouth (core/mouths.py): one layer per
+    # face, in face order, each the layer that face alone gets
     opened = _build(points, faces=(points, other), use_detail=True)
     first = _build(points, use_detail=True)
-    assert opened.mouth is not None and opened.mouth == first.mouth
-    assert opened.controls == first.controls + two.controls
-    assert dict(opened.provenance.layers)["mouth"] == "auto"
+    second = _build(other, use_detail=True)
+    assert first.mouth is not None and second.mouth is not None
+    assert opened.mouths == (first.mouth, second.mouth)
+    assert opened.controls == first.controls + second.controls
+    assert dict(opened.provenance.layers)["mouth"] == "auto+auto"  # one source per face
 
 
 def test_provenance_records_what_was_asked(points):
