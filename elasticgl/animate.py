@@ -311,13 +311,16 @@ class FrameRenderer:
         self.mouth = mouth
         self._mouth_sources: dict[str, Any] = {}  # one interior source per opening preset
 
-    def submit(self, weights: Mapping[str, float]) -> None:
-        """Issue the render of the frame with these preset weights (does not wait)."""
+    def submit(self, weights: Mapping[str, float], opening: float = 1.0) -> None:
+        """Issue the render of the frame with these preset weights (does not wait);
+        ``opening`` scales the mouth layer on top of them (a timeline key's ``opening``)."""
         controls, spec, w = self._union(weights)
         layer = None
         opened = self._mouth_layer(weights)
         if opened is not None:
             controls, layer = opened
+            if opening != 1.0:
+                layer = layer.scaled(opening)
         self._frame = self.renderer.submit(
             self.image,
             controls,
@@ -578,7 +581,7 @@ def _generate(
         )
         try:
             for t in times:
-                source.submit(timeline.weights(t))
+                source.submit(timeline.weights(t), timeline.opening(t))
                 frame = source.read()
                 yield frame
                 del frame  # keep nothing of a frame once it is handed on

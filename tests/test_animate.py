@@ -592,3 +592,42 @@ def test_presets_are_placed_by_the_expression_builder(monkeypatch):
     np.testing.assert_allclose(
         [c.d0 for c in at], [c.d0 for c in built.controls], rtol=1e-12, atol=1e-12
     )
+
+
+# --- the mouth's opening, keyed (docs/mouth.md) ------------------------------------------------
+
+
+def test_a_timeline_keys_the_mouth_opening(gl, face):
+    """A key's ``opening`` scales the mouth layer on top of the weights: at opening 0 the
+    lips stay together (the frame is the render of the vectors that move both sides), at 1
+    the frame is the still of the open preset, and between them the opening grows."""
+    image, points = face
+    timeline = Timeline(
+        [
+            Key(0.0, "surprise", opening=0.0),
+            Key(1.0, "surprise", opening=1.0, ease="linear"),
+        ]
+    )
+    assert timeline.opening(0.0) == 0.0 and timeline.opening(1.0) == 1.0
+    assert timeline.opening(0.25) == pytest.approx(0.25)
+    out = list(
+        frames(image, timeline, fps=3, landmarks=points, renderer=gl, detail=False, mouth="auto")
+    )
+    times = timeline.frame_times(3)
+    assert len(out) == 3 and times[0] == 0.0 and times[-1] == 1.0
+    from elasticgl.expression import ExpressionRequest, build_expression
+
+    built = build_expression(
+        ExpressionRequest(
+            presets=(("surprise", 1.0),), faces=(points,), protect_face=False, use_detail=False
+        ),
+        shape=image.shape,
+    )
+    assert built.mouth is not None
+    shut = gl.render(image, built.controls)
+    opened = gl.render(image, built.controls, mouth=built.mouth)
+    np.testing.assert_array_equal(out[0], shut)  # opening 0: the lips together
+    np.testing.assert_array_equal(out[-1], opened)  # opening 1: the open still
+    middle = built.mouth.scaled(timeline.opening(times[1]))
+    np.testing.assert_array_equal(out[1], gl.render(image, built.controls, mouth=middle))
+    assert 0 < mae(out[1], shut) < mae(out[2], shut)

@@ -425,3 +425,22 @@ def test_load_timeline_not_utf8(tmp_path):
     path.write_bytes(b"version = 1\n# \xff\xfe\n")
     with pytest.raises(UserError, match=str(path)):
         load_timeline(path)
+
+
+def test_opening_is_a_key_field_eased_like_the_weights(tmp_path):
+    """A key's ``opening`` (default 1) scales the mouth on top of the weights."""
+    path = tmp_path / "t.toml"
+    path.write_text(
+        'version = 1\n[[key]]\nt = 0\npreset = "surprise"\nopening = 0\n'
+        '[[key]]\nt = 2\npreset = "surprise"\nopening = 1.5\nease = "linear"\n'
+    )
+    tl = load_timeline(path)
+    assert [k.opening for k in tl.keys] == [0.0, 1.5]
+    assert tl.opening(0.0) == 0.0 and tl.opening(1.0) == pytest.approx(0.75)
+    assert tl.opening(2.0) == 1.5
+    assert Timeline([Key(1, "happy")]).opening(0.5) == 1.0  # keys that name none
+    with pytest.raises(
+        UserError, match=r"t\.toml: \[\[key\]\] #1: opening must be a number in \[0, 2\]"
+    ):
+        path.write_text('version = 1\n[[key]]\nt = 1\npreset = "happy"\nopening = 3\n')
+        load_timeline(path)

@@ -43,6 +43,9 @@ MAX_SECONDS = 86_400.0
 MAX_FRAMES = 1_000_000
 FPS_RANGE = (0.01, 1000.0)
 
+#: A key's ``opening`` is at most this: the preview's slider goes to 1.5.
+MAX_OPENING = 2.0
+
 #: The preset with no vectors: the unchanged input face.
 NEUTRAL = "neutral"
 
@@ -173,6 +176,11 @@ MAX_INTENSITY = 1000.0
 class Key:
     """At time ``t`` (seconds, >= 0) the face shows ``preset`` at ``intensity``.
 
+    ``opening`` (0 to :data:`MAX_OPENING`, default 1) scales how far an opening preset
+    parts the lips on top of its weight (its side vectors and jaw drop, docs/mouth.md):
+    0 keeps the lips together while the rest of the face moves; between keys it moves
+    along the later key's easing curve, as the weights do.
+
     ``ease`` (a name in :data:`EASINGS`) is the curve used to arrive at this key from the
     previous one; the first key's ``ease`` is unused. ``intensity`` may be any finite number
     up to :data:`MAX_INTENSITY` either way (above 1 exaggerates, below 0 inverts). Invalid
@@ -183,6 +191,7 @@ class Key:
     preset: str
     intensity: float = 1.0
     ease: EasingName = "smoothstep"
+    opening: float = 1.0
 
     def __post_init__(self) -> None:
         t = _number(self.t, "t")
@@ -199,8 +208,12 @@ class Key:
                 f"(got {intensity:g})"
             )
         get_easing(self.ease)
+        opening = _number(self.opening, "opening")
+        if not (math.isfinite(opening) and 0.0 <= opening <= MAX_OPENING):
+            raise UserError(f"opening must be a number in [0, {MAX_OPENING:g}] (got {opening:g})")
         object.__setattr__(self, "t", t)
         object.__setattr__(self, "intensity", intensity)
+        object.__setattr__(self, "opening", opening)
 
 
 def _round_half_up(x: float) -> int:
@@ -338,6 +351,19 @@ class Timeline:
         out[b.preset] += e * b.intensity
         return out
 
+    def opening(self, t: float) -> float:
+        """The mouth's opening at wall time ``t``: between key ``a`` and the next ``b``,
+        ``(1 - e) a.opening + e b.opening`` with :meth:`weights`' ``e``; 1 for a timeline
+        whose keys name none."""
+        u = self.key_time(t)
+        keys = self.keys
+        i = bisect.bisect_right(self._times, u) - 1
+        if i >= len(keys) - 1:
+            return keys[-1].opening
+        a, b = keys[max(i, 0)], keys[max(i, 0) + 1]
+        e = EASINGS[b.ease]((u - a.t) / (b.t - a.t))
+        return float((1.0 - e) * a.opening + e * b.opening)
+
     def frame_count(self, fps: float) -> int:
         """Frames in a video of one period at ``fps``: ``round(duration * fps)``, at least 2.
 
@@ -419,7 +445,7 @@ class Timeline:
 
 #: Fields allowed at the top of a timeline file and in each ``[[key]]`` table.
 FILE_FIELDS = ("version", "loop", "hold", "fps", "duration", "key")
-KEY_FIELDS = ("t", "preset", "intensity", "ease")
+KEY_FIELDS = ("t", "preset", "intensity", "ease", "opening")
 
 
 def _check_fields(table: dict[str, Any], allowed: Sequence[str], where: str) -> None:
