@@ -110,3 +110,44 @@ def test_face_index_must_be_nonnegative_and_needs_detection(photos, capsys):
     )
     assert code == 2
     assert "not with --landmarks" in capsys.readouterr().err
+
+
+# --- the mouth source per row (docs/mouth.md) ------------------------------------------------
+
+
+@pytest.mark.gl
+def test_batch_manifest_records_each_rows_mouth_source(tmp_path):
+    """The manifest's ``mouth`` column names the interior's source of each row: the one
+    ``--mouth`` picks for a preset that opens, nothing for one that does not or for
+    ``--mouth closed``; a scene with a [mouth] table opens on the photo's face too."""
+    import csv
+
+    from elasticgl.face.landmarks import bundled_faces, load_landmarks
+
+    image_path, landmarks_path = bundled_faces()["hopper"]
+
+    def rows(*extra: str) -> dict[str, dict[str, str]]:
+        out = tmp_path / f"out{len(list(tmp_path.iterdir()))}"
+        args = ["batch", str(image_path), "--landmarks", str(landmarks_path), *extra]
+        assert main([*args, "--creases", "0", "--manifest", "-o", str(out), "-q"]) == 0
+        with (out / "manifest.csv").open(newline="") as handle:
+            return {row["preset"]: row for row in csv.DictReader(handle)}
+
+    auto = rows("--preset", "surprise", "--preset", "sad")
+    assert auto["surprise"]["mouth"] not in ("", "closed") and auto["sad"]["mouth"] == ""
+    donor = rows("--preset", "surprise", "--mouth", "donor:open")
+    assert "open" in donor["surprise"]["mouth"]
+    closed = rows("--preset", "surprise", "--mouth", "closed")
+    assert closed["surprise"]["mouth"] == ""
+    assert closed["surprise"]["output_sha256"] != auto["surprise"]["output_sha256"]
+    pts = load_landmarks(landmarks_path)
+    scene = tmp_path / "lips.toml"
+    scene.write_text(
+        "version = 1\n[mouth]\njaw = 0.2\n"
+        f"[[control]]\nx = {float(pts[57][0])!r}\ny = {float(pts[57][1])!r}\n"
+        "sigma = 16.0\nd0 = 7.0\nangle = 270.0\n"
+    )
+    (row,) = rows("--controls", str(scene)).values()
+    assert row["mouth"] not in ("", "closed")
+    (row,) = rows("--controls", str(scene), "--mouth", "closed").values()
+    assert row["mouth"] == ""

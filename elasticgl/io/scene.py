@@ -133,6 +133,12 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
     )
 
 
+def has_mouth(path: str | os.PathLike[str] | None) -> bool:
+    """Whether the scene file at ``path`` has a ``[mouth]`` table (its lips may part, on
+    the photo's faces); False for None. Errors as :func:`load_scene`."""
+    return path is not None and load_scene(path).mouth_table is not None
+
+
 def parse_side(table: dict[str, Any], *, where: str) -> str | None:
     """A ``[[control]]`` table's ``side``, None where it names none."""
     side = table.get("side")

@@ -723,10 +723,14 @@ def _check(spec: JobSpec, where: str) -> None:
     if not spec.presets and not spec.action_units:
         if spec.detail is not None:
             raise UserError("--detail needs --preset")
+        from elasticgl.io.scene import has_mouth
+
+        opens = has_mouth(spec.controls)  # a scene's mouth opens on the landmarks' faces
         if any(i.landmarks is not None for i in spec.inputs) and spec.controls is not None:
-            raise UserError("--landmarks needs --preset")
-        if any(i.face for i in spec.inputs):
-            raise UserError("--face needs --preset")
+            if not opens:
+                raise UserError("--landmarks needs --preset (or a scene with a [mouth] table)")
+        if any(i.face for i in spec.inputs) and not opens:
+            raise UserError("--face needs --preset (or a scene with a [mouth] table)")
     if spec.variants > 1 and not spec.jitter.active:
         raise UserError(
             f"{where}: --variants {spec.variants} needs --jitter SPREAD (or they are equal)"
@@ -735,7 +739,8 @@ def _check(spec: JobSpec, where: str) -> None:
         raise UserError("--detail-landmarks gives the --detail photo's points: it needs --detail")
     if spec.flo and not spec.export_field:
         raise UserError("--flo needs --export-field")
-    if spec.export_field and spec.presets and spec.mouth != "closed":
+    scene_mouth = not spec.presets and has_mouth(spec.controls)
+    if spec.export_field and (spec.presets or scene_mouth) and spec.mouth != "closed":
         raise UserError(
             "--export-field writes one source position per pixel, which a mouth that opens "
             "does not have between the lips: add --mouth closed (docs/mouth.md)"

@@ -241,11 +241,18 @@ class Worker:
                 if self._scene is None:
                     self._scene = load_scene(spec.controls)
                 assert self._original is not None
+                scene_faces: tuple[np.ndarray, ...] = ()
+                if self._scene.mouth_table is not None and spec.mouth != "closed":
+                    from elasticgl.face.landmarks import N_LANDMARKS
+
+                    found = self._points(task, scale)  # a scene's mouth opens on its faces
+                    scene_faces = tuple(np.split(found, len(found) // N_LANDMARKS))
                 built = build_expression(
-                    replace(common, scene=self._scene),
+                    replace(common, scene=self._scene, faces=scene_faces),
                     shape=image.shape,
                 )
                 controls, detail, mobility = built.controls, built.detail, built.mobility
+                mouth = built.mouths
                 provenance = _provenance_json(built.provenance)
                 notes = tuple(f"{task.input_path}: {text}" for _, text in built.messages)
         else:

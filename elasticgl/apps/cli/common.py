@@ -449,7 +449,10 @@ def check_expression_options(args: argparse.Namespace) -> None:
             raise UserError("--check needs --preset (its [check] table says what must move)")
         if args.detail is not None:
             raise UserError("--detail needs --preset")
-        if getattr(args, "crop", None) is None:
+        from elasticgl.io.scene import has_mouth
+
+        opens = has_mouth(args.controls)
+        if getattr(args, "crop", None) is None and not opens:  # a scene's mouth: its faces
             if args.landmarks is not None:
                 raise UserError("--landmarks needs --preset (or --crop face)")
             if args.face != 0:
