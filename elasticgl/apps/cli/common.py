@@ -423,10 +423,11 @@ def add_mouth_options(
         "--mouth",
         default=default,
         metavar="auto|closed|PHOTO|donor:NAME|procedural",
-        help="with --preset: a preset that opens the mouth parts the lips; its interior from "
-        "the face's own open mouth, a PHOTO of the same person with the lips apart, a bundled "
-        "donor (donor:astronaut, donor:smile, donor:open) or a drawn one (procedural); auto "
-        "(default) picks; closed renders every preset's closed variant",
+        help="with --preset (or a scene with a [mouth] table): a preset that opens the mouth "
+        "parts the lips of every face; its interior from the face's own open mouth, a PHOTO "
+        "of the same person with the lips apart (face 0's), a bundled donor (donor:astronaut, "
+        "donor:smile, donor:open) or a drawn one (procedural); auto (default) picks; closed "
+        "renders every preset's closed variant",
     )
     if not landmarks:
         return
