@@ -32,6 +32,7 @@ from elasticgl.core.dtypes import FLOAT_DTYPES, to_float, to_uint8
 
 if TYPE_CHECKING:
     from elasticgl.core.controls import ControlVector
+    from elasticgl.core.mouth import MouthLayer
     from elasticgl.expression import Expression
     from elasticgl.face.detail import DetailSpec
     from elasticgl.gpu.renderer import Renderer
@@ -167,9 +168,10 @@ def render(
         ndarray (H, W, 3) or (H, W, 4): uint8 [0, 255], or float32/float64 [0, 1].
     controls
         Control vectors in pixels, or an :class:`~elasticgl.expression.Expression` from
-        :func:`~elasticgl.expression.build_expression` (its vectors, detail and crease
-        layer, intensity already applied: give neither ``detail`` nor ``intensity`` with
-        it; ``ExpressionRequest(creases=S)`` asks for the creases, docs/method.md E7).
+        :func:`~elasticgl.expression.build_expression` (its vectors, detail, mouths and
+        crease layer, intensity already applied: give neither ``detail`` nor ``intensity``
+        with it; ``ExpressionRequest(creases=S)`` asks for the creases, docs/method.md E7;
+        every face's mouth opens as its layer says, docs/mouth.md).
     detail
         The detail source, its alignment and regions
         (:class:`~elasticgl.face.detail.DetailSpec`, docs/method.md 4.5), or None for the
@@ -200,12 +202,14 @@ def render(
     from elasticgl.expression import Expression
 
     creases = None
+    mouths: tuple[MouthLayer, ...] = ()
     if isinstance(controls, Expression):
         if detail is not None or intensity != 1.0:
             raise ValueError("an Expression carries its detail and intensity: give neither")
         detail = controls.detail
         mobility = controls.mobility  # its protect mask and face fade (docs/method.md 4.12)
         creases = controls.creases
+        mouths = controls.mouths
         controls = controls.controls
     else:
         mobility = None
@@ -220,5 +224,6 @@ def render(
         field_step=field_step,
         mobility=mobility,
         creases=creases,
+        mouth=mouths,
     )
     return _from_gpu(out, dtype)

@@ -135,3 +135,17 @@ def test_gpu_opens_both_mouths_as_the_reference_does(gl):
         x0, y0, x1, y1 = (int(v) for v in mouths.mouth_region(layers[k]))
         changed = np.abs(out.astype(int) - other)[max(y0, 0) : y1, max(x0, 0) : x1].max(axis=2)
         assert (changed > 30).sum() > 40, (k, (changed > 30).sum())
+
+
+@pytest.mark.gl
+def test_the_api_renders_every_faces_mouth(gl):
+    """``elasticgl.render(image, expression)`` opens the expression's mouths, as the
+    command line does (before, it dropped them and rendered the vectors of both sides
+    alone)."""
+    import elasticgl
+
+    image, _, built = _built()
+    out = elasticgl.render(image, built, renderer=gl)
+    want = gl.render(image, built.controls, mouth=built.mouths, mobility=built.mobility)
+    assert np.array_equal(out, want)
+    assert not np.array_equal(out, gl.render(image, built.controls, mobility=built.mobility))
