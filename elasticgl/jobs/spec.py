@@ -720,11 +720,11 @@ def _check(spec: JobSpec, where: str) -> None:
         if spec.controls is not None:
             raise UserError("--au places action units on the landmarks: not with --controls")
         spec.unit_combos  # noqa: B018  (the codes' one-line errors, before any render)
+    from elasticgl.io.scene import has_mouth
+
     if not spec.presets and not spec.action_units:
         if spec.detail is not None:
             raise UserError("--detail needs --preset")
-        from elasticgl.io.scene import has_mouth
-
         opens = has_mouth(spec.controls)  # a scene's mouth opens on the landmarks' faces
         if any(i.landmarks is not None for i in spec.inputs) and spec.controls is not None:
             if not opens:
@@ -739,7 +739,7 @@ def _check(spec: JobSpec, where: str) -> None:
         raise UserError("--detail-landmarks gives the --detail photo's points: it needs --detail")
     if spec.flo and not spec.export_field:
         raise UserError("--flo needs --export-field")
-    scene_mouth = not spec.presets and has_mouth(spec.controls)
+    scene_mouth = not spec.presets and not spec.action_units and has_mouth(spec.controls)
     if spec.export_field and (spec.presets or scene_mouth) and spec.mouth != "closed":
         raise UserError(
             "--export-field writes one source position per pixel, which a mouth that opens "
