@@ -13,7 +13,8 @@
 // interior in the Mouths block; the upper sheet D_U sums every face's upper part, face k's
 // lower sheet D_L,k takes face k's lower part instead; a pixel whose y_U lies in face k's
 // slab and region is face k's (the first such), any other pixel is the upper sheet's.
-// Needs MAX_MOUTHS (core.mouths.MAX_MOUTHS), injected from Python.
+// Needs MAX_MOUTHS, injected from Python: 1 for one face (the block's indices are then
+// constants, which llvmpipe reads faster), else core.mouths.MAX_MOUTHS.
 // requires: MOUTH, MAX_MOUTHS
 #if MOUTH
 // One face is MOUTH_VEC4S vec4 (packed by elasticgl.core.mouths.pack_mouths):
@@ -36,7 +37,11 @@ uniform sampler2D interior_upper;  // every face's premultiplied RGBA crop, side
 uniform sampler2D interior_lower;
 uniform vec2 interior_atlas;       // the atlases' size (texels)
 
+#if MAX_MOUTHS == 1
+vec4 mouth_vec(int face, int k) { return mouth_data[k]; }  // one face: constant offsets
+#else
 vec4 mouth_vec(int face, int k) { return mouth_data[MOUTH_VEC4S * face + k]; }
+#endif
 vec2 mouth_centre(int face) { return mouth_vec(face, 0).xy; }
 vec2 mouth_axis(int face) { return mouth_vec(face, 0).zw; }
 float mouth_half(int face) { return mouth_vec(face, 1).x; }

@@ -51,11 +51,12 @@ _UNIT_STATUS = 4
 _UNIT_INTERIOR = (5, 6)  # the mouth interior's upper and lower crops
 _UNIT_MOBILITY = 7
 
-#: A program variant: (``"field"``, ``"warp"``, ``"mouth"``, ``"copy"`` or ``"count"``,
-#: FIELD_FROM_TEXTURE, OUTPUT_POSITIONS, MOBILITY); ``"mouth"`` is warp.frag's two-sided
-#: warp (MOUTH = 1, docs/mouth.md). Colour warps, the copy and the count of pixels that did
-#: not converge draw rectangles (rects.vert); the positions output (for tests) covers the
-#: whole target.
+#: A program variant: (``"field"``, ``"warp"``, ``"mouth"``, ``"mouths"``, ``"copy"`` or
+#: ``"count"``, FIELD_FROM_TEXTURE, OUTPUT_POSITIONS, MOBILITY); ``"mouth"`` is warp.frag's
+#: two-sided warp of one face (MOUTH = 1, MAX_MOUTHS = 1, docs/mouth.md), ``"mouths"`` of
+#: several (MAX_MOUTHS = core.mouths.MAX_MOUTHS). Colour warps, the copy and the count of
+#: pixels that did not converge draw rectangles (rects.vert); the positions output (for
+#: tests) covers the whole target.
 Variant = tuple[str, bool, bool, bool]
 
 #: Every variant the pass can use (for tests/test_shader_loader.py); the first four compile eagerly.
@@ -67,7 +68,7 @@ VARIANTS: tuple[Variant, ...] = (
     ("count", False, False, False),
     *(
         (kind, from_texture, positions, mobility)
-        for kind in ("warp", "mouth")
+        for kind in ("warp", "mouth", "mouths")
         for mobility in (False, True)
         for positions in (False, True)
         for from_texture in (True, False)
@@ -91,8 +92,9 @@ def variant_source(key: Variant, capacity: int) -> ProgramSource:
         "OUTPUT_POSITIONS": int(positions),
         "NEWTON_TOLERANCE": NEWTON_TOLERANCE,
         "MOBILITY": int(mobility),
-        "MOUTH": int(kind == "mouth"),
-        "MAX_MOUTHS": MAX_MOUTHS,
+        "MOUTH": int(kind in ("mouth", "mouths")),
+        # one face's block is read at constant offsets (about 10 % faster on llvmpipe)
+        "MAX_MOUTHS": 1 if kind == "mouth" else MAX_MOUTHS,
     }
     if positions:
         return "fullscreen.vert", "warp.frag", defines
@@ -460,8 +462,13 @@ class WarpPass:
             raise ValueError(
                 f"the mobility field is {self._mobility.size}, the image {(width, height)}"  # type: ignore[union-attr]
             )
+        two_sided = "mouth" if len(self.mouths) == 1 else "mouths"  # one face or several
         kinds = (
-            ["warp"] if not self.mouths else ["mouth"] if output_positions else ["warp", "mouth"]
+            ["warp"]
+            if not self.mouths
+            else [two_sided]
+            if output_positions
+            else ["warp", two_sided]
         )
         vaos = [self._program(kind, from_texture, output_positions, masked) for kind in kinds]
         target.use()
@@ -495,7 +502,7 @@ class WarpPass:
                 texture_size = self._field_textures[0].size
                 _set(program, "field_size", (float(texture_size[0]), float(texture_size[1])))
                 _set(program, "field_nodes", (float(grid.columns), float(grid.rows)))
-            if kind == "mouth":
+            if kind == two_sided:
                 self._set_mouth_uniforms(program)
         vao = vaos[0]
         if output_positions:
