@@ -797,24 +797,13 @@ def _scene_mouths(
     (:mod:`elasticgl.face.scene_mouth`), each face with vectors drops its jaw by ``jaw``
     IOD times ``intensity``; returns the controls that move both sides, the opened faces'
     layers and the faces left closed (:func:`_open_mouths`)."""
-    from elasticgl.face.frame import interocular_distance
     from elasticgl.face.mouth_spec import parse_mouth
-    from elasticgl.face.placement import PlacedExpression
-    from elasticgl.face.scene_mouth import vector_sides
+    from elasticgl.face.scene_mouth import scene_placements
 
     table = parse_mouth(scene.mouth_table, where=f"{origin}: [mouth]")
     if not request.faces or not controls:
         return controls, (), ()
-    owner, sides = vector_sides(controls, scene.sides, request.faces)
-    placed = []
-    for k, points in enumerate(request.faces):
-        mine = [i for i, face in enumerate(owner) if face == k]
-        jaw = table.jaw * interocular_distance(points) * intensity if mine else 0.0
-        placed.append(
-            PlacedExpression(
-                tuple(controls[i] for i in mine), sides=tuple(sides[i] for i in mine), jaw=jaw
-            )
-        )
+    placed = scene_placements(controls, scene.sides, request.faces, table.jaw * intensity)
     _, both, (layers, closed) = _open_mouths(
         request,
         placed,

@@ -23,8 +23,9 @@ import numpy as np
 
 from elasticgl.core.controls import ControlVector
 from elasticgl.core.mouth import MouthSeam, seam_from_landmarks
+from elasticgl.face.placement import PlacedExpression
 
-__all__ = ["ON_SEAM", "nearest_faces", "position_side", "vector_sides"]
+__all__ = ["ON_SEAM", "nearest_faces", "position_side", "scene_placements", "vector_sides"]
 
 #: a vector within this many IOD of an inner-lip seam (the corners) moves both sides
 ON_SEAM = 0.03
@@ -91,3 +92,28 @@ def vector_sides(
     for c, k, side in zip(controls, owner, named, strict=True):
         out.append(side if side is not None else position_side((c.x, c.y), faces[k], seams[k]))
     return tuple(int(k) for k in owner), tuple(out)
+
+
+def scene_placements(
+    controls: Sequence[ControlVector],
+    sides: Sequence[str | None],
+    faces: Sequence[np.ndarray],
+    jaw: float,
+) -> list[PlacedExpression]:
+    """A scene's vectors as one placement per face (:func:`vector_sides`): each face's own
+    vectors with their sides, and a jaw drop of ``jaw`` IOD (the face's own) where the face
+    has any vector."""
+    from elasticgl.face.frame import interocular_distance
+
+    owner, named = vector_sides(controls, sides, faces)
+    placed = []
+    for k, points in enumerate(faces):
+        mine = [i for i, face in enumerate(owner) if face == k]
+        placed.append(
+            PlacedExpression(
+                tuple(controls[i] for i in mine),
+                sides=tuple(named[i] for i in mine),
+                jaw=jaw * interocular_distance(points) if mine else 0.0,
+            )
+        )
+    return placed
