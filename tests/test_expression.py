@@ -182,7 +182,7 @@ def test_a_bad_preset_is_reported_before_any_gl_context(no_gl, tmp_path, capsys)
 
 
 @pytest.mark.gl
-def test_the_api_renders_an_expression_as_its_controls_and_detail(renderer, points):
+def test_the_api_renders_an_expression_as_its_controls_detail_and_mouths(renderer, points):
     import elasticgl
     from elasticgl.io.images import read_image
 
@@ -192,8 +192,11 @@ def test_the_api_renders_an_expression_as_its_controls_and_detail(renderer, poin
         shape=image.shape,
     )
     assert built.detail is not None
+    assert built.mouths  # happy parts the lips: the API opens them, as render does
     out = elasticgl.render(image, built, renderer=renderer)
-    same = renderer.render(image, built.controls, detail=built.detail, mobility=built.mobility)
+    same = renderer.render(
+        image, built.controls, detail=built.detail, mobility=built.mobility, mouth=built.mouths
+    )
     assert np.array_equal(out, same) and not np.array_equal(out, image)
     assert built.mobility is not None  # the face's fade goes with the expression
     with pytest.raises(ValueError, match="carries its detail and intensity"):
