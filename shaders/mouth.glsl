@@ -38,8 +38,14 @@ uniform sampler2D interior_lower;
 uniform vec2 interior_atlas;       // the atlases' size (texels)
 
 #if MAX_MOUTHS == 1
-vec4 mouth_vec(int face, int k) { return mouth_data[k]; }  // one face: constant offsets
+// one face: its block read once per pixel into locals, then at constant offsets
+vec4 mouth_local[MOUTH_VEC4S];
+void load_mouths() {
+    for (int k = 0; k < MOUTH_VEC4S; ++k) mouth_local[k] = mouth_data[k];
+}
+vec4 mouth_vec(int face, int k) { return mouth_local[k]; }
 #else
+void load_mouths() {}
 vec4 mouth_vec(int face, int k) { return mouth_data[MOUTH_VEC4S * face + k]; }
 #endif
 vec2 mouth_centre(int face) { return mouth_vec(face, 0).xy; }
@@ -157,7 +163,11 @@ void add_face_part(int face, bool upper, vec2 p, inout vec2 d, inout mat2 J) {
 // D_U (lower_face < 0) or D_L,lower_face: every face's upper part but lower_face's lower
 void sheet_at(int lower_face, vec2 p, out vec2 d, out mat2 J) {
     field_at(p, d, J);
+#if MAX_MOUTHS == 1
+    add_face_part(0, lower_face != 0, p, d, J);  // one face: no loop
+#else
     for (int f = 0; f < mouth_count; ++f) add_face_part(f, f != lower_face, p, d, J);
+#endif
     apply_mobility(p, d, J);  // m D_side, m J_side + D_side (grad m)^T (MOBILITY)
 }
 

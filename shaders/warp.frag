@@ -129,6 +129,7 @@ const float MIN_DAMPING = 1.0 / 64.0;  // backtracking halves the step at most 6
 
 #if MOUTH
 void main() {
+    load_mouths();
     vec2 x = gl_FragCoord.xy;
     bool conv_u, conv_l;
     vec2 yu = solve_sheet(-1, x, conv_u);
