@@ -678,12 +678,9 @@ def expression_inputs(expression: Expression) -> tuple[Path, ...]:
 
 def mouth_mode(value: str) -> str:
     """``auto``, ``closed``, ``procedural``, ``donor:NAME``, or ``photo`` for a path."""
-    from elasticgl.face.mouth_spec import check_mouth_mode
+    from elasticgl.face.open_mouths import mouth_mode as mode
 
-    value = check_mouth_mode(value, where="--mouth")
-    if value in ("auto", "closed", "procedural") or value.startswith("donor:"):
-        return value
-    return "photo"
+    return mode(value)
 
 
 def _place_face(
@@ -719,69 +716,17 @@ def _open_mouths(
     tuple[ControlVector, ...],
     tuple[tuple[MouthLayer, ...], tuple[tuple[int, str], ...]],
 ]:
-    """Open every face's mouth that can (:func:`elasticgl.core.mouths.separate`): the faces'
-    placements (a face left closed as ``reclose(k)`` gives it: its closed variant), the
-    controls that move both sides of every face, and ``(layers, closed)``: the opened
-    faces' layers, largest first, and each face left closed with the reason. ``named`` is
-    the interior's source a preset's or scene's ``[mouth]`` table names (relative paths
-    from ``base``)."""
-    from elasticgl.core.mouths import separate
+    """:func:`elasticgl.face.open_mouths.open_mouths` on the request's faces and mouth."""
+    from elasticgl.face.open_mouths import open_mouths
 
-    geometry = [
-        _mouth_layer(request, one, k, named=named, base=base)
-        if one.opens
-        else (tuple(one.controls), None)
-        for k, one in enumerate(placed)
-    ]
-    kept, closed = separate([layer for _, layer in geometry])
-    faces = list(placed)
-    for k, _ in closed:
-        faces[k] = reclose(k)
-    controls: list[ControlVector] = []
-    layers: list[MouthLayer] = []
-    for k, one in enumerate(faces):
-        both, layer = geometry[k]
-        if k in kept and layer is not None:
-            controls.extend(both)
-            layers.append(layer)
-        else:
-            controls.extend(one.controls)
-    return faces, tuple(controls), (tuple(layers), closed)
-
-
-def _mouth_layer(
-    request: ExpressionRequest,
-    placed: PlacedExpression,
-    face: int,
-    *,
-    named: str | None,
-    base: Path | None,
-) -> tuple[tuple[ControlVector, ...], MouthLayer | None]:
-    """The controls that move both sides and the layer that opens ``face``'s mouth; with
-    ``--mouth auto`` the ``[mouth]`` table's ``named`` source (a path relative to
-    ``base``) counts. A photo is of face 0's person: the other faces take ``auto``."""
-    from elasticgl.face.mouth import mouth_geometry, read_mouth_photo
-
-    value, landmarks = request.mouth, request.mouth_landmarks
-    if value == "auto" and named is not None:
-        value, landmarks = named, None
-        if mouth_mode(named) == "photo" and base is not None:
-            value = str(base / named)
-    mode = mouth_mode(value)
-    photo = None
-    if mode == "photo" and face > 0:
-        mode = "auto"
-    elif mode == "photo":
-        photo = read_mouth_photo(value, landmarks)
-    points = request.faces[face]
-    return mouth_geometry(
-        points,
-        tuple(placed.controls),
-        placed.sides,
-        placed.jaw,
-        mode=mode,
-        photo=photo,
-        close=placed.close,
+    return open_mouths(
+        placed,
+        request.faces,
+        mouth=request.mouth,
+        mouth_landmarks=request.mouth_landmarks,
+        named=named,
+        base=base,
+        reclose=reclose,
     )
 
 

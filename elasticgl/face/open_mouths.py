@@ -1,0 +1,108 @@
+"""Every face's mouth opened (docs/mouth.md, "Several faces"): the expression builder's
+mouth step for presets and scenes alike, on the faces' placements."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from elasticgl.core.controls import ControlVector
+from elasticgl.core.mouth import MouthLayer
+from elasticgl.face.placement import PlacedExpression
+
+__all__ = ["face_layer", "mouth_mode", "open_mouths"]
+
+
+def mouth_mode(value: str) -> str:
+    """``auto``, ``closed``, ``procedural``, ``donor:NAME``, or ``photo`` for a path."""
+    from elasticgl.face.mouth_spec import check_mouth_mode
+
+    value = check_mouth_mode(value, where="--mouth")
+    if value in ("auto", "closed", "procedural") or value.startswith("donor:"):
+        return value
+    return "photo"
+
+
+def open_mouths(
+    placed: Sequence[PlacedExpression],
+    faces: Sequence[np.ndarray],
+    *,
+    mouth: str,
+    mouth_landmarks: np.ndarray | str | os.PathLike[str] | None,
+    named: str | None,
+    base: Path | None,
+    reclose: Callable[[int], PlacedExpression],
+) -> tuple[
+    list[PlacedExpression],
+    tuple[ControlVector, ...],
+    tuple[tuple[MouthLayer, ...], tuple[tuple[int, str], ...]],
+]:
+    """Open every face's mouth that can (:func:`elasticgl.core.mouths.separate`): the
+    faces' placements (a face left closed as ``reclose(k)`` gives it: its closed variant),
+    the controls that move both sides of every face, and ``(layers, closed)``: the opened
+    faces' layers, largest first, and each face left closed with the reason. ``mouth`` is
+    ``--mouth`` (``mouth_landmarks`` its photo's points); ``named`` is the interior's source
+    a preset's or scene's ``[mouth]`` table names (relative paths from ``base``)."""
+    from elasticgl.core.mouths import separate
+
+    geometry = [
+        face_layer(one, faces[k], k, mouth, mouth_landmarks, named=named, base=base)
+        if one.opens
+        else (tuple(one.controls), None)
+        for k, one in enumerate(placed)
+    ]
+    kept, closed = separate([layer for _, layer in geometry])
+    out = list(placed)
+    for k, _ in closed:
+        out[k] = reclose(k)
+    controls: list[ControlVector] = []
+    layers: list[MouthLayer] = []
+    for k, one in enumerate(out):
+        both, layer = geometry[k]
+        if k in kept and layer is not None:
+            controls.extend(both)
+            layers.append(layer)
+        else:
+            controls.extend(one.controls)
+    return out, tuple(controls), (tuple(layers), closed)
+
+
+def face_layer(
+    placed: PlacedExpression,
+    points: np.ndarray,
+    face: int,
+    mouth: str,
+    mouth_landmarks: np.ndarray | str | os.PathLike[str] | None,
+    *,
+    named: str | None,
+    base: Path | None,
+) -> tuple[tuple[ControlVector, ...], MouthLayer | None]:
+    """The controls that move both sides and the layer that opens face ``face``'s mouth
+    (its landmarks ``points``); with ``--mouth auto`` the ``[mouth]`` table's ``named``
+    source (a path relative to ``base``) counts. A photo is of face 0's person: the other
+    faces take ``auto``."""
+    from elasticgl.face.mouth import mouth_geometry, read_mouth_photo
+
+    value, landmarks = mouth, mouth_landmarks
+    if value == "auto" and named is not None:
+        value, landmarks = named, None
+        if mouth_mode(named) == "photo" and base is not None:
+            value = str(base / named)
+    mode = mouth_mode(value)
+    photo = None
+    if mode == "photo" and face > 0:
+        mode = "auto"
+    elif mode == "photo":
+        photo = read_mouth_photo(value, landmarks)
+    return mouth_geometry(
+        points,
+        tuple(placed.controls),
+        placed.sides,
+        placed.jaw,
+        mode=mode,
+        photo=photo,
+        close=placed.close,
+    )
