@@ -468,7 +468,8 @@ def test_opening_units_on_a_preset_take_the_larger_jaw():
     assert ue.with_units(load_preset("sad"), ["26"]).mouth.jaw == pytest.approx(
         au.load_library().unit(26).mouth.jaw
     )
-    assert ue.with_units(load_preset("sad"), ["12"]).mouth is None
+    # a unit that opens nothing keeps the preset's own [mouth] table (sad's closes the lips)
+    assert ue.with_units(load_preset("sad"), ["12"]).mouth == load_preset("sad").mouth
 
 
 def _opening(face: str, code: str, mouth: str = "auto") -> tuple[dict[str, float], object]:
