@@ -468,7 +468,10 @@ def test_opening_units_on_a_preset_take_the_larger_jaw():
     assert ue.with_units(load_preset("sad"), ["26"]).mouth.jaw == pytest.approx(
         au.load_library().unit(26).mouth.jaw
     )
-    assert ue.with_units(load_preset("sad"), ["12"]).mouth is None
+    # a unit that does not open keeps the preset's own table (sad's closes a smiling start)
+    sad = load_preset("sad")
+    assert ue.with_units(sad, ["12"]).mouth == sad.mouth
+    assert ue.with_units(load_preset("neutral"), ["12"]).mouth is None
 
 
 def _opening(face: str, code: str, mouth: str = "auto") -> tuple[dict[str, float], object]:
