@@ -131,6 +131,18 @@ void main() {
     vec2 x = gl_FragCoord.xy;
     bool conv_u, conv_l;
     vec2 yu = solve_sheet(true, x, conv_u);
+#if !OUTPUT_POSITIONS
+    float vu, vl;
+    float cu = side_coverage(true, yu, vu);
+    vec4 upper = texture(neutral, yu / image_size);
+    if (cu >= 1.0) {
+        // the upper face (and everything outside the slab): no blend, and the lower
+        // sheet's solve is not needed (most of the two-sided tiles end here)
+        frag = upper;
+        status = vec4(conv_u ? 0.0 : 1.0, 0.0, 0.0, 0.0);
+        return;
+    }
+#endif
     // outside the slab the sheets are one map (T = 0): y_U solves the lower sheet too
     vec2 yl = yu;
     conv_l = conv_u;
@@ -138,21 +150,16 @@ void main() {
 #if OUTPUT_POSITIONS
     frag = vec4(yu, yl);
 #else
-    float vu, vl;
-    float cu = side_coverage(true, yu, vu);
     float cl = side_coverage(false, yl, vl);
-    vec4 upper = texture(neutral, yu / image_size);
     vec4 lower = texture(neutral, yl / image_size);
-    if (cu >= 1.0) {
-        frag = upper;  // the upper face (and everything outside the slab): no blend
-    } else if (cu + cl >= 1.0) {
+    if (cu + cl >= 1.0) {
         frag = cu * upper + (1.0 - cu) * lower;  // the upper lip in front of the lower
     } else {
         vec4 inside = vec4(interior_colour(yu, yl, vu, vl), 1.0);
         frag = cu * upper + cl * lower + (1.0 - cu - cl) * inside;
     }
     // the pixel's own side must converge; the other sheet's solve only shades the interior
-    bool converged = cu >= 1.0 ? conv_u : (cl >= 1.0 ? conv_l : (conv_u && conv_l));
+    bool converged = cl >= 1.0 ? conv_l : (conv_u && conv_l);
     status = vec4(converged ? 0.0 : 1.0, 0.0, 0.0, 0.0);
 #endif
 }
