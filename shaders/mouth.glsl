@@ -107,11 +107,15 @@ void sheet_at(bool upper, vec2 p, out vec2 d, out mat2 J) {
     field_at(p, d, J);
     vec2 du = vec2(0.0), dl = vec2(0.0);
     mat2 ju = mat2(0.0), jl = mat2(0.0);
-    for (int k = 0; k < side_ranges.y; ++k) add_elastic_term(side_ranges.x + k, p, du, ju);
-    for (int k = 0; k < side_ranges.w; ++k) add_elastic_term(side_ranges.z + k, p, dl, jl);
-    add_jaw(p, dl, jl);
     vec2 grad;
     float m = side_weight(upper, p, grad);
+    for (int k = 0; k < side_ranges.y; ++k) add_elastic_term(side_ranges.x + k, p, du, ju);
+    // where m_side and its gradient are 0 (the upper face) the lower side's terms and the
+    // jaw are multiplied by 0: skipped, the sum is the same
+    if (m != 0.0 || grad != vec2(0.0)) {
+        for (int k = 0; k < side_ranges.w; ++k) add_elastic_term(side_ranges.z + k, p, dl, jl);
+        add_jaw(p, dl, jl);
+    }
     vec2 delta = dl - du;
     d += du + m * delta;
     J += ju + m * (jl - ju) + outerProduct(delta, grad);

@@ -298,3 +298,50 @@ def test_gpu_creases_follow_the_protect_masks_field(gl, rng, smooth_image, field
     finally:
         p.warp_pass.set_mobility(None)
         p.set_creases(None)
+
+
+def _all_corner_tiles(table, controls, tile):
+    """crease_tiles as first written: the force sum at every tile corner of the image."""
+    from elasticgl.core.reference import displacement
+    from elasticgl.gpu.passes.creases import TILE_MARGIN
+
+    height, width = table.shape[0] - 1, table.shape[1] - 1
+    rows, columns = -(-height // tile), -(-width // tile)
+    xs = np.minimum(np.arange(columns + 1) * tile, width).astype(np.float64)
+    ys = np.minimum(np.arange(rows + 1) * tile, height).astype(np.float64)
+    corners = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
+    skin = (corners - displacement(corners, controls)).reshape(rows + 1, columns + 1, 2)
+    quads = np.stack([skin[:-1, :-1], skin[:-1, 1:], skin[1:, :-1], skin[1:, 1:]])
+    low = np.floor(quads.min(axis=0) - TILE_MARGIN).astype(np.int64)
+    high = np.ceil(quads.max(axis=0) + TILE_MARGIN).astype(np.int64)
+    x0, x1 = np.clip(low[..., 0], 0, width), np.clip(high[..., 0], 0, width)
+    y0, y1 = np.clip(low[..., 1], 0, height), np.clip(high[..., 1], 0, height)
+    return (table[y1, x1] - table[y0, x1] - table[y1, x0] + table[y0, x0]) > 0
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_crease_tiles_near_the_support_only_are_the_tiles_of_every_corner(seed):
+    """The crease pass's tiles, found from the corners within reach of the support's box,
+    are those the force sum at every corner of the image finds."""
+    from elasticgl.gpu.passes.creases import crease_tiles, summed_area
+
+    rng = np.random.default_rng(seed)
+    height, width = 150, 230
+    support = np.zeros((height, width), bool)
+    if seed:  # seed 0: an empty support
+        top, left = rng.integers(0, height - 20), rng.integers(0, width - 30)
+        support[top : top + rng.integers(5, 40), left : left + rng.integers(5, 60)] = True
+    controls = [
+        ControlVector(
+            rng.uniform(0, width),
+            rng.uniform(0, height),
+            rng.uniform(6, 20),
+            rng.uniform(3, 30),
+            angle=rng.uniform(0, 360),
+        )
+        for _ in range(rng.integers(1, 6))
+    ]
+    table = summed_area(support)
+    got = crease_tiles(table, controls, tile=16)
+    assert np.array_equal(got, _all_corner_tiles(table, controls, 16))
+    assert got.any() == bool(seed)

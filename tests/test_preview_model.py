@@ -425,6 +425,38 @@ def test_the_preview_shows_a_kept_fold_report_at_once(files, monkeypatch):
     assert model.fold_warning == kept.describe(folding)
 
 
+def test_a_shown_fold_report_is_not_looked_up_again_while_nothing_changes(files, monkeypatch):
+    """Idle frames do not look the report up again (the lookup hashes the mobility field);
+    new vectors or a new mobility field do."""
+    from elasticgl.apps.preview import model as preview_model
+
+    image_path, _ = files
+    model = scene_model(image_path)
+    folding = (CONTROLS[0].replace(d0=3 * CONTROLS[0].sigma), CONTROLS[1])
+    model.check_folds(0.0, folding)
+    model.check_folds(1.0, folding)
+    warning = model.fold_warning
+    assert warning is not None
+    lookups = []
+    real = preview_model.FOLDS.get
+    monkeypatch.setattr(
+        preview_model.FOLDS, "get", lambda *a, **k: lookups.append(1) or real(*a, **k)
+    )
+    for now in (2.0, 3.0, 4.0):
+        model.check_folds(now, folding)
+    assert not lookups and model.fold_warning == warning
+    model.check_folds(5.0, CONTROLS[:2])  # other vectors: looked up (and checked later)
+    assert lookups
+    lookups.clear()
+    model.check_folds(6.0, CONTROLS[:2])
+    model.check_folds(6.1, CONTROLS[:2])
+    assert model.fold_warning is None
+    model.mobility = np.ones(model.image.shape[:2], np.float32)  # a new field: looked up
+    lookups.clear()
+    model.check_folds(7.0, CONTROLS[:2])
+    assert lookups
+
+
 def test_no_fold_check_during_a_drag_or_playback(files):
     image_path, _ = files
     model = scene_model(image_path)

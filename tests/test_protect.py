@@ -144,6 +144,31 @@ def test_a_mobility_of_another_size_is_refused(masked, rng, smooth_image):
         )
 
 
+@pytest.mark.gl
+def test_a_read_only_mobility_given_again_is_not_looked_at(masked, monkeypatch):
+    """The same read-only array that owns its memory is taken as unchanged without the
+    element-wise compare (the preview hands it every frame); a writeable one edited in
+    place is compared, and uploaded again."""
+    passes = masked.pipeline.warp_pass
+    frozen = random_mobility(3, (24, 32))
+    frozen.flags.writeable = False
+    passes.set_mobility(frozen)
+    uploads = passes.mobility_uploads
+    compared = []
+    real = np.array_equal
+    monkeypatch.setattr(np, "array_equal", lambda *a, **k: compared.append(1) or real(*a, **k))
+    passes.set_mobility(frozen)
+    assert not compared and passes.mobility_uploads == uploads
+    passes.set_mobility(frozen[:, :])  # a view: compared, the same values, no upload
+    assert compared and passes.mobility_uploads == uploads
+    editable = frozen.copy()
+    passes.set_mobility(editable)
+    editable[5, 5] = 0.25  # edited in place: seen
+    passes.set_mobility(editable)
+    assert passes.mobility_uploads == uploads + 1
+    assert passes._mobility_data is not None and passes._mobility_data[5, 5] == np.float32(0.25)
+
+
 # --------------------------------------------------------------------------- the preview
 
 

@@ -781,3 +781,20 @@ def test_f_frames_the_face_and_its_vectors_stay_grabbable(display, tmp_path):
         drag(window, window.app.image_to_window(c.x, c.y), (6.0, -4.0))
         moved = window.app.model.editor.controls[0]
         assert (moved.x, moved.y) == pytest.approx((c.x + 6 * ux, c.y - 4 * uy))
+
+
+@pytest.mark.parametrize(
+    "inner", [None, (51, 0, 922, 1024), (0, 0, 200, 100), (10, 20, 30, 40), (0, 5, 200, 90)]
+)
+def test_the_clear_strips_cover_what_the_image_does_not(inner):
+    """The window clears only around the image it then presents (opaque): the strips and
+    the image tile the framebuffer, without overlap."""
+    from elasticgl.apps.preview.window import _around
+
+    width, height = (1384, 1024) if inner == (51, 0, 922, 1024) else (200, 100)
+    cover = np.zeros((height, width), int)
+    rects = _around(inner, width, height) + ([] if inner is None else [inner])
+    for x, y, w, h in rects:
+        assert w > 0 and h > 0
+        cover[y : y + h, x : x + w] += 1
+    assert np.all(cover == 1)

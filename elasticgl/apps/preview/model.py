@@ -190,6 +190,9 @@ class PreviewModel:
         self._timeline_key: tuple[float, str] | None = None
         self._fold_pending: tuple[ControlVector, ...] | None = None  # waiting to rest
         self._fold_failed: tuple[ControlVector, ...] | None = None  # the check raised
+        # the vectors and mobility object whose report fold_warning shows (looking the
+        # report up again hashes the mobility field: milliseconds on every idle frame)
+        self._fold_shown: tuple[tuple[ControlVector, ...], Any, tuple[int, ...]] | None = None
         self._changed_at = 0.0
         self._recorder: Any = None
         self._record_start = 0.0
@@ -772,6 +775,14 @@ class PreviewModel:
         (``now``, a monotonic clock), never during a drag or playback."""
         if controls is None or self.editor.drag is not None or self.playing:
             return
+        shown = self._fold_shown
+        if (
+            shown is not None
+            and shown[1] is self.mobility
+            and shown[2] == self.image.shape
+            and shown[0] == controls
+        ):
+            return
         shape = self.image.shape[:2]
         # the results are the one fold cache's; what is kept here is only the debounce
         report = FOLDS.get(controls, shape, step=PREVIEW_FOLD_STEP, mobility=self.mobility)
@@ -792,3 +803,4 @@ class PreviewModel:
                 self._fold_failed = controls
                 return
         self.fold_warning = report.describe(controls) if report.folds else None
+        self._fold_shown = (controls, self.mobility, self.image.shape)

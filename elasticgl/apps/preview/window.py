@@ -108,6 +108,27 @@ class _GlfwLoader:
         """The window owns the context: glfw destroys it with the window."""
 
 
+#: The window's background (RGBA) around the image and under the panel.
+BACKGROUND = (0.11, 0.11, 0.12, 1.0)
+
+
+def _around(
+    inner: tuple[int, int, int, int] | None, width: int, height: int
+) -> list[tuple[int, int, int, int]]:
+    """The strips (x, y, w, h) of a ``width`` x ``height`` framebuffer outside ``inner`` (a
+    viewport; None: the whole framebuffer), so a clear skips what a later opaque draw fills."""
+    if inner is None:
+        return [(0, 0, width, height)]
+    x, y, w, h = inner
+    strips = [
+        (0, 0, x, height),  # left
+        (x + w, 0, width - x - w, height),  # right
+        (x, 0, w, y),  # below
+        (x, y + h, w, height - y - h),  # above
+    ]
+    return [s for s in strips if s[2] > 0 and s[3] > 0]
+
+
 class Window:
     """The preview window: a glfw window, its context and the passes around a
     :class:`~elasticgl.apps.preview.app.PreviewApp` (``window.app``).
@@ -373,10 +394,11 @@ class Window:
         ctx.screen.use()
         ctx.scissor = None
         ctx.viewport = (0, 0, fw, fh)
-        ctx.clear(0.11, 0.11, 0.12, 1.0)
         texture = self.pipeline.source if app.model.show_before else self.pipeline.output
         assert texture is not None
         visible = app.letterbox.visible(fh)
+        for strip in _around(visible, fw, fh):  # the present covers the rest, opaque
+            ctx.clear(*BACKGROUND, viewport=strip)
         if visible is not None:
             self.present.render(texture, app.letterbox.gl_viewport(fh), visible=visible)
         self.gui.render(imgui.get_draw_data(), (fw, fh))

@@ -78,10 +78,25 @@ def crease_tiles(
     skin points may lie in the support whose :func:`summed_area` is ``table``."""
     height, width = table.shape[0] - 1, table.shape[1] - 1
     rows, columns = -(-height // tile), -(-width // tile)
-    xs = np.minimum(np.arange(columns + 1) * tile, width).astype(np.float64)
-    ys = np.minimum(np.arange(rows + 1) * tile, height).astype(np.float64)
+    needed: np.ndarray = np.zeros((rows, columns), dtype=bool)
+    # only tiles within reach of the support's bounding box can meet it: a skin point is
+    # at most sum(d0) from its pixel (|d| <= sum d0 |F|, |F| <= 1), so the force sum is
+    # evaluated at those tiles' corners alone (the same values: it is pointwise)
+    filled_rows = np.flatnonzero(np.diff(table[:, -1]))
+    filled_columns = np.flatnonzero(np.diff(table[-1, :]))
+    if not len(filled_rows):
+        return needed
+    reach = sum(abs(c.d0) for c in controls) + TILE_MARGIN + 1.0
+    r0 = max(0, int((filled_rows[0] - reach) // tile))
+    r1 = min(rows, int((filled_rows[-1] + 1 + reach) // tile) + 1)
+    c0 = max(0, int((filled_columns[0] - reach) // tile))
+    c1 = min(columns, int((filled_columns[-1] + 1 + reach) // tile) + 1)
+    if r0 >= r1 or c0 >= c1:
+        return needed
+    xs = np.minimum(np.arange(c0, c1 + 1) * tile, width).astype(np.float64)
+    ys = np.minimum(np.arange(r0, r1 + 1) * tile, height).astype(np.float64)
     corners = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
-    skin = (corners - displacement(corners, controls)).reshape(rows + 1, columns + 1, 2)
+    skin = (corners - displacement(corners, controls)).reshape(len(ys), len(xs), 2)
     quads = np.stack([skin[:-1, :-1], skin[:-1, 1:], skin[1:, :-1], skin[1:, 1:]])
     low = np.floor(quads.min(axis=0) - TILE_MARGIN).astype(np.int64)
     high = np.ceil(quads.max(axis=0) + TILE_MARGIN).astype(np.int64)
@@ -90,7 +105,7 @@ def crease_tiles(
     y0 = np.clip(low[..., 1], 0, height)
     y1 = np.clip(high[..., 1], 0, height)
     inside = table[y1, x1] - table[y0, x1] - table[y1, x0] + table[y0, x0]
-    needed: np.ndarray = inside > 0
+    needed[r0:r1, c0:c1] = inside > 0
     return needed
 
 

@@ -178,6 +178,9 @@ class WarpPass:
         #: private copy of what it holds (an upload only on a change)
         self._mobility: moderngl.Texture | None = None
         self._mobility_data: np.ndarray | None = None
+        self._mobility_given: np.ndarray | None = None  # a read-only array held, see set_mobility
+        #: statistic: how many times a mobility field was uploaded (tests count it)
+        self.mobility_uploads = 0
         self.ubo = ctx.buffer(reserve=self.capacity * STD140_BYTES_PER_CONTROL)
         try:
             # the default programs compile now, so errors surface at construction
@@ -206,16 +209,26 @@ class WarpPass:
 
         ``mobility`` is float (H, W) in [0, 1], the size of the images rendered next;
         uploaded as an R32F texture only when it changed (compared element for element).
+        The array given last is taken as unchanged without a look when it is read-only and
+        owns its memory (nothing can write it in place): the preview hands the same one
+        every frame.
         """
         if mobility is None:
             release(self.ctx, self._mobility)
             self._mobility = None
             self._mobility_data = None
+            self._mobility_given = None
             return
+        if mobility is self._mobility_given and self._mobility is not None:
+            return
+        self._mobility_given = None
         data = np.ascontiguousarray(mobility, dtype=np.float32)
         if data.ndim != 2 or not np.all(np.isfinite(data)):
             raise ValueError(f"mobility must be a finite (H, W) array, got {data.shape}")
+        frozen = isinstance(mobility, np.ndarray) and mobility.base is None
+        frozen = frozen and not mobility.flags.writeable
         if self._mobility_data is not None and np.array_equal(data, self._mobility_data):
+            self._mobility_given = mobility if frozen else None
             return
         height, width = data.shape
         if self._mobility is None or self._mobility.size != (width, height):
@@ -224,8 +237,10 @@ class WarpPass:
             self._mobility = self.ctx.texture((width, height), 1, dtype="f4")
             self._mobility.filter = (moderngl.NEAREST, moderngl.NEAREST)
         self._mobility.write(data.tobytes())
+        self.mobility_uploads += 1
         self._mobility_data = data.copy()
         self._mobility_data.flags.writeable = False
+        self._mobility_given = mobility if frozen else None
 
     def reload_shaders(self) -> None:
         """Recompile every program from the shader files; swap them in only if all compile.
