@@ -31,12 +31,19 @@ alone, warp + detail, the detail pass alone, warp + detail + creases, the crease
 (docs/method.md E7) reading the warp's field textures and, beside it, evaluating the force
 sum per pixel from the Controls block instead (``creases/exact``), and the copy round trip
 of the same image (upload, copy pass, readback) with the warp's and warp + detail's round trips
-(upload, render, readback) beside it, as ratios.
+(upload, render, readback) beside it, as ratios. Beside the warp and the crease pass, their
+NumPy baselines in the same run: the numpy+cv2 warp above, and the crease layer's NumPy
+reference (``elasticgl.core.creases.crease_layer``) on the same warped frame, with
+NumPy / GPU.
 
 Last, the mouth layer (docs/mouth.md) on the same portrait: happy's and surprise's closed
 variant (the one-sided warp) against their two-sided render (``+mouth``), a new field each
 frame, the layer's own cost (the difference), the share of the image its two-sided tiles
-cover, and the interior's preparation on the CPU (once per image and source).
+cover, the interior's preparation on the CPU (once per image and source), and the NumPy
+baseline: both sheets' inverse (``elasticgl.core.mouth.sheet``, the damped Newton solve of
+``elasticgl.core.reference.newton_inverse``) at the pixels of the two-sided tiles, with
+NumPy / layer. The NumPy baselines take seconds: the layers' are timed once, the numpy+cv2
+warp of the portrait up to three times.
 
 Columns run interleaved, frame by frame, so drift on this noisy machine hits them alike;
 medians over --repeats after warm-up. Trust the same-run ratios over absolute numbers.
@@ -292,13 +299,31 @@ def portrait_table(renderer, photo: Path, repeats: int, detail_levels: int | Non
     share = moving_share(pipe)
     trip = med["upload"] + med["copy"] + med["readback"]
     levels = detail.levels if detail is not None else 0
+    # the NumPy baselines of the same frame (seconds each, so timed once to three times): the warp a
+    # user would write (numpy_cv2_baseline) and the crease layer's NumPy reference on the
+    # warped frame (elasticgl.core.creases.crease_layer)
+    from elasticgl.core.creases import crease_layer
+
+    assert pipe._creased is not None  # the frame the crease pass shades
+    warped = np.frombuffer(pipe._creased.read(), np.uint8).reshape(height, width, 4)
+    warped = warped.astype(np.float64)
+    crease_data = crease_map(points, image.shape[:2], image=image)
+    slow = max(1, min(3, repeats // 5))
+    numpy_ms = {
+        "warp": median_ms(lambda: numpy_cv2_baseline(image, list(placed.controls)), slow, 1),
+        "creases": median_ms(
+            lambda: crease_layer(warped, placed.controls, crease_data, shading), 1, 0
+        ),
+    }
     print(
         f"portrait {photo.name} {width}x{height}, happy preset: {len(placed.controls)} vectors, "
         f"detail {levels} levels; warp Newton on {share:.0%} of the tiles"
     )
     print(
         f"{'':>12} {'ms':>8} {'/copy':>7} {'round trip ms':>14} {'/copy trip':>10}"
-        "  (round trip = upload + pass + readback)"
+        f" {'NumPy ms':>9} {'NumPy/GPU':>9}"
+        "  (round trip = upload + pass + readback; NumPy: warp = numpy+cv2, creases ="
+        " core.creases.crease_layer)"
     )
     rows = [
         ("copy", med["copy"]),
@@ -311,9 +336,11 @@ def portrait_table(renderer, photo: Path, repeats: int, detail_levels: int | Non
     ]
     for name, ms in rows:
         round_trip = med["upload"] + ms + med["readback"]
+        base = numpy_ms.get(name)
+        versus = "" if base is None else f" {base:9.1f} {base / ms:8.1f}x"
         print(
             f"{name:>19} {ms:8.2f} {ms / med['copy']:6.2f}x {round_trip:14.2f} "
-            f"{round_trip / trip:9.2f}x"
+            f"{round_trip / trip:9.2f}x{versus}"
         )
     print(f"{'upload':>12} {med['upload']:8.2f}   {'readback':>10} {med['readback']:6.2f}")
     pipe.set_creases(None)
@@ -326,6 +353,9 @@ def mouth_table(renderer, photo: Path, repeats: int) -> None:  # type: ignore[no
     opening preset's closed variant (the one-sided warp) against its two-sided render, a
     new field every frame, and the interior's preparation (CPU, once per image)."""
     from elasticgl import load_preset
+    from elasticgl.core import mouth as face_mouth_core
+    from elasticgl.core import reference
+    from elasticgl.core.controls import DEFAULT_NEWTON_STEPS
     from elasticgl.core.mouth import mouth_tiles
     from elasticgl.face import mouth as face_mouth
     from elasticgl.face.landmarks import landmarks_for_image
@@ -343,7 +373,8 @@ def mouth_table(renderer, photo: Path, repeats: int) -> None:  # type: ignore[no
     print(f"mouth layer on {photo.name} {width}x{height} (warp: closed variant; +mouth: two-sided)")
     print(
         f"{'preset':>10} {'warp ms':>8} {'+mouth ms':>10} {'layer ms':>9} {'x warp':>7}"
-        f" {'mouth tiles':>12} {'interior ms':>12}"
+        f" {'mouth tiles':>12} {'interior ms':>12} {'NumPy ms':>9} {'NumPy/layer':>11}"
+        "  (NumPy: both sheets' inverse, core.mouth.sheet, on the two-sided tiles' pixels)"
     )
     for name in ("happy", "surprise"):
         preset = load_preset(name)
@@ -373,10 +404,31 @@ def mouth_table(renderer, photo: Path, repeats: int) -> None:  # type: ignore[no
         tiles = mouth_tiles(layer, width, height, margin=2.0, tile=pipe.warp_pass.tile)
         share = float(tiles.mean()) if mask is not None else 0.0
         extra = med["mouth"] - med["warp"]
+        pixels = _tile_pixels(tiles, width, height, pipe.warp_pass.tile)
+
+        def sheets(pixels=pixels, both=both, layer=layer) -> None:  # type: ignore[no-untyped-def]
+            for side in ("upper", "lower"):
+                reference.newton_inverse(
+                    pixels,
+                    lambda y, side=side: face_mouth_core.sheet(y, both, layer, side),
+                    iterations=DEFAULT_NEWTON_STEPS,
+                )
+
+        numpy = median_ms(sheets, 1, 0)
         print(
             f"{name:>10} {med['warp']:8.2f} {med['mouth']:10.2f} {extra:9.2f} "
-            f"{med['mouth'] / med['warp']:6.2f}x {share:11.0%} {prep:12.1f}"
+            f"{med['mouth'] / med['warp']:6.2f}x {share:11.0%} {prep:12.1f} {numpy:9.1f}"
+            f" {numpy / max(extra, 1e-3):10.1f}x"
         )
+
+
+def _tile_pixels(tiles: np.ndarray, width: int, height: int, tile: int) -> np.ndarray:
+    """float64 (N, 2): the centres of the pixels of the True ``tile``-pixel tiles."""
+    from elasticgl.core.grid import pixel_centres
+
+    mask = np.repeat(np.repeat(tiles, tile, axis=0), tile, axis=1)[:height, :width]
+    centres: np.ndarray = pixel_centres((height, width))[mask]
+    return centres
 
 
 def main() -> None:
