@@ -19,7 +19,10 @@ swap):
   - play      the neutral -> expression animation: warp every frame (draft)
   - play+detail  the same with the detail pass every frame (draft off)
 The crease layer (docs/method.md E7) is drawn in every scenario at ``--creases S``
-(default 1, as the window's; 0: without it).
+(default 1, as the window's; 0: without it). Beside the wall time, ``CPU ms`` is the median
+CPU time of this process per frame (every thread: llvmpipe renders on the CPU), steadier
+than the wall time when other programs share the cores; the X server's share of a swap is
+not in it.
 The target on the 2-core llvmpipe machine is >= 15 fps for drag and play at 512 px; on a
 ~900x1100 portrait (``--image``, ``--size 1024``) >= 30 fps for drag and play and >= 25 fps
 for play+detail.
@@ -104,16 +107,18 @@ def main() -> int:
             f"{window.app.letterbox.width}x{window.app.letterbox.height}"
         )
 
-        def measure(step) -> list[float]:  # type: ignore[no-untyped-def]
+        def measure(step) -> list[tuple[float, float]]:  # type: ignore[no-untyped-def]
             for k in range(8):
                 step(k)
                 window.frame()
             times = []
             for k in range(args.frames):
                 step(k)
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 window.frame()
-                times.append(1000.0 * (time.perf_counter() - t0))
+                times.append(
+                    (1000.0 * (time.perf_counter() - t0), 1000.0 * (time.process_time() - c0))
+                )
             return times
 
         results = {}
@@ -145,11 +150,13 @@ def main() -> int:
             window.frame()
         assert window.app.renders == renders, "a frame with no change must not render"
 
-        print(f"{'scenario':>12} {'median ms':>10} {'fps':>6} {'p90 ms':>8}")
-        for name, times in results.items():
+        print(f"{'scenario':>12} {'median ms':>10} {'fps':>6} {'p90 ms':>8} {'CPU ms':>7}")
+        for name, pairs in results.items():
+            times = [wall for wall, _ in pairs]
             med = statistics.median(times)
             p90 = sorted(times)[int(0.9 * (len(times) - 1))]
-            print(f"{name:>12} {med:10.1f} {1000.0 / med:6.1f} {p90:8.1f}")
+            cpu = statistics.median(cpu for _, cpu in pairs)
+            print(f"{name:>12} {med:10.1f} {1000.0 / med:6.1f} {p90:8.1f} {cpu:7.1f}")
     finally:
         window.close()
     return 0
