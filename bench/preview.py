@@ -19,8 +19,9 @@ swap):
   - play      the neutral -> expression animation: warp every frame (draft)
   - play+detail  the same with the detail pass every frame (draft off)
 ``--passes`` then runs them again with every pass bracketed by glFinish (the warp's field
-grid, its one-sided and two-sided (mouth) tiles, the detail, the creases and their CPU tile
-choice, the panel's CPU side, the present, the ImGui draw and the swap) and prints the
+grid and the mouth's side-field grid, its one-sided and two-sided (mouth) tiles, the
+detail, the creases and their CPU tile choice, the panel's CPU side, the present, the
+ImGui draw and the swap) and prints the
 median ms per frame of each: where a frame's time goes. Bracketed frames are slower (the
 passes no longer overlap), so read the split, not the sum, against the fps above.
 The crease layer (docs/method.md E7) is drawn in every scenario at ``--creases S``
@@ -210,6 +211,7 @@ def print_passes(window, frames: int) -> None:  # type: ignore[no-untyped-def]
 
     patches = [
         (warp, "_evaluate_field", timed("warp: field grid", warp._evaluate_field)),
+        (warp, "_ensure_sheets", timed("warp: mouth side-field grid", warp._ensure_sheets)),
         (warp, "_draw_rects", rects),
         (window, "_gui", timed("panel (CPU)", window._gui)),
         (window.present, "render", timed("present", window.present.render)),

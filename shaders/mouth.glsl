@@ -9,7 +9,7 @@
 // With MOBILITY each sheet is m D_side (docs/method.md 4.12).
 // Needs field_at (d_b), apply_mobility (warp.frag) and add_elastic_term (controls.glsl)
 // before it.
-// requires: MOUTH
+// requires: MOUTH, SHEET_GRID
 #if MOUTH
 uniform vec2 mouth_centre;      // the chord's midpoint (pixels)
 uniform vec2 mouth_axis;        // its unit direction e; n = (-e.y, e.x) points down the face
@@ -103,22 +103,55 @@ float side_weight(bool upper, vec2 p, out vec2 grad) {
     return m;
 }
 
-void sheet_at(bool upper, vec2 p, out vec2 d, out mat2 J) {
-    field_at(p, d, J);
-    vec2 du = vec2(0.0), dl = vec2(0.0);
-    mat2 ju = mat2(0.0), jl = mat2(0.0);
-    vec2 grad;
-    float m = side_weight(upper, p, grad);
+// the side fields at p: d_u, J_u (the upper side's vectors) and delta = d_l + d_j - d_u,
+// J_delta (the lower side's and the jaw's less the upper's); ``lower`` false: the lower
+// side's terms and the jaw are left out (where m_side and its gradient are 0 they are
+// multiplied by 0). SHEET_GRID: sampled from the side-field grid (sheet_fields.frag).
+#if SHEET_GRID
+uniform sampler2D sheet_tex0;   // (d_u, J_u[0]) on the side-field grid, LINEAR
+uniform sampler2D sheet_tex1;   // (J_u[1], delta)
+uniform sampler2D sheet_tex2;   // (J_delta[0], J_delta[1])
+uniform vec2 sheet_origin;      // node (0, 0) in pixels
+uniform float sheet_step;       // node spacing, pixels
+uniform vec2 sheet_nodes;       // the grid's nodes (columns, rows) = its textures' size
+
+void side_fields(vec2 p, bool lower, out vec2 du, out mat2 ju, out vec2 delta, out mat2 jd) {
+    // clamped to the grid (the fields are 0 on its border: it covers their support)
+    vec2 node = clamp((p - sheet_origin) / sheet_step, vec2(0.0), sheet_nodes - 1.0);
+    vec2 uv = (node + 0.5) / sheet_nodes;
+    vec4 a = texture(sheet_tex0, uv);
+    vec4 b = texture(sheet_tex1, uv);
+    vec4 c = texture(sheet_tex2, uv);
+    du = a.xy;
+    ju = mat2(a.zw, b.xy);
+    delta = b.zw;
+    jd = mat2(c.xy, c.zw);
+}
+#else
+void side_fields(vec2 p, bool lower, out vec2 du, out mat2 ju, out vec2 delta, out mat2 jd) {
+    du = vec2(0.0);
+    ju = mat2(0.0);
+    vec2 dl = vec2(0.0);
+    mat2 jl = mat2(0.0);
     for (int k = 0; k < side_ranges.y; ++k) add_elastic_term(side_ranges.x + k, p, du, ju);
-    // where m_side and its gradient are 0 (the upper face) the lower side's terms and the
-    // jaw are multiplied by 0: skipped, the sum is the same
-    if (m != 0.0 || grad != vec2(0.0)) {
+    if (lower) {
         for (int k = 0; k < side_ranges.w; ++k) add_elastic_term(side_ranges.z + k, p, dl, jl);
         add_jaw(p, dl, jl);
     }
-    vec2 delta = dl - du;
+    delta = dl - du;
+    jd = jl - ju;
+}
+#endif
+
+void sheet_at(bool upper, vec2 p, out vec2 d, out mat2 J) {
+    field_at(p, d, J);
+    vec2 grad;
+    float m = side_weight(upper, p, grad);
+    vec2 du, delta;
+    mat2 ju, jd;
+    side_fields(p, m != 0.0 || grad != vec2(0.0), du, ju, delta, jd);
     d += du + m * delta;
-    J += ju + m * (jl - ju) + outerProduct(delta, grad);
+    J += ju + m * jd + outerProduct(delta, grad);
     apply_mobility(p, d, J);  // m D_side, m J_side + D_side (grad m)^T (MOBILITY)
 }
 

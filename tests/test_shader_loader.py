@@ -25,10 +25,12 @@ pytestmark = pytest.mark.gl
 
 
 @pytest.mark.parametrize(
-    ("from_texture", "positions", "mobility", "mouth"),
-    list(itertools.product([0, 1], [0, 1], [0, 1], [0, 1])),
+    ("from_texture", "positions", "mobility", "mouth", "sheet_grid"),
+    list(itertools.product([0, 1], [0, 1], [0, 1], [0, 1], [0, 1])),
 )
-def test_warp_shader_compiles_under_every_define_set(gl, from_texture, positions, mobility, mouth):
+def test_warp_shader_compiles_under_every_define_set(
+    gl, from_texture, positions, mobility, mouth, sheet_grid
+):
     program = load_program(
         gl.ctx,
         "fullscreen.vert",
@@ -40,6 +42,7 @@ def test_warp_shader_compiles_under_every_define_set(gl, from_texture, positions
             "NEWTON_TOLERANCE": NEWTON_TOLERANCE,
             "MOBILITY": mobility,
             "MOUTH": mouth,
+            "SHEET_GRID": sheet_grid,
         },
     )
     assert "Controls" in program
@@ -94,6 +97,13 @@ def test_warp_and_detail_shaders_declare_their_defines():
         "NEWTON_TOLERANCE",
         "MOBILITY",
         "MOUTH",
+        "SHEET_GRID",
+    }
+    assert requires("sheet_fields.frag") == {
+        "MAX_CONTROLS",
+        "MOUTH",
+        "SHEET_GRID",
+        "NEWTON_TOLERANCE",
     }
     assert requires("detail_blend.frag") == {"HAS_COARSER", "FINAL"}
     assert requires("field.frag") == {"MAX_CONTROLS"}
@@ -285,6 +295,7 @@ def test_the_newton_tolerance_comes_from_python_only():
             "NEWTON_TOLERANCE": NEWTON_TOLERANCE,
             "MOBILITY": 0,
             "MOUTH": 0,
+            "SHEET_GRID": 0,
         },
     )
     assert f"#define NEWTON_TOLERANCE {NEWTON_TOLERANCE!r}" in source.text

@@ -31,6 +31,7 @@ from elasticgl.core.controls import (
 from elasticgl.core.mouth import MouthInterior, MouthLayer, mouth_tiles
 from elasticgl.core.tiles import TILE, moving_tiles, reach_margin, tile_rects
 from elasticgl.gpu.context import max_texture_size, release, uniform_block_capacity
+from elasticgl.gpu.sheet_grid import SheetFields
 from elasticgl.gpu.shader_loader import ProgramSet, ProgramSource
 from elasticgl.gpu.shader_loader import set_uniform as _set
 
@@ -43,9 +44,11 @@ _UNIT_STATUS = 4
 _UNIT_INTERIOR = (5, 6)  # the mouth interior's upper and lower crops
 _UNIT_MOBILITY = 7
 
-#: A program variant: (``"field"``, ``"warp"``, ``"mouth"``, ``"copy"`` or ``"count"``,
-#: FIELD_FROM_TEXTURE, OUTPUT_POSITIONS, MOBILITY); ``"mouth"`` is warp.frag's two-sided
-#: warp (MOUTH = 1, docs/mouth.md). Colour warps, the copy and the count of pixels that did
+#: A program variant: (``"field"``, ``"warp"``, ``"mouth"``, ``"mouthgrid"``, ``"sheets"``,
+#: ``"copy"`` or ``"count"``, FIELD_FROM_TEXTURE, OUTPUT_POSITIONS, MOBILITY); ``"mouth"`` is
+#: warp.frag's two-sided warp (MOUTH = 1, docs/mouth.md), ``"mouthgrid"`` the same sampling
+#: the side fields from their grid (SHEET_GRID = 1, :mod:`elasticgl.gpu.sheet_grid`),
+#: which ``"sheets"`` evaluates. Colour warps, the copy and the count of pixels that did
 #: not converge draw rectangles (rects.vert); the positions output (for tests) covers the
 #: whole target.
 Variant = tuple[str, bool, bool, bool]
@@ -59,12 +62,14 @@ VARIANTS: tuple[Variant, ...] = (
     ("count", False, False, False),
     *(
         (kind, from_texture, positions, mobility)
-        for kind in ("warp", "mouth")
+        for kind in ("warp", "mouth", "mouthgrid")
         for mobility in (False, True)
         for positions in (False, True)
         for from_texture in (True, False)
         if (kind, positions, mobility) != ("warp", False, False)
+        and (kind != "mouthgrid" or from_texture)
     ),
+    ("sheets", False, False, False),
 )
 
 
@@ -77,13 +82,25 @@ def variant_source(key: Variant, capacity: int) -> ProgramSource:
         return "rects.vert", "warp_copy.frag", {"RECTS_PER_ROW": RECTS_PER_ROW}
     if kind == "count":
         return "rects.vert", "status_count.frag", {"RECTS_PER_ROW": RECTS_PER_ROW}
+    if kind == "sheets":
+        return (
+            "fullscreen.vert",
+            "sheet_fields.frag",
+            {
+                "MAX_CONTROLS": capacity,
+                "MOUTH": 1,
+                "SHEET_GRID": 0,
+                "NEWTON_TOLERANCE": NEWTON_TOLERANCE,
+            },
+        )
     defines: dict[str, int | float] = {
         "MAX_CONTROLS": capacity,
         "FIELD_FROM_TEXTURE": int(from_texture),
         "OUTPUT_POSITIONS": int(positions),
         "NEWTON_TOLERANCE": NEWTON_TOLERANCE,
         "MOBILITY": int(mobility),
-        "MOUTH": int(kind == "mouth"),
+        "MOUTH": int(kind in ("mouth", "mouthgrid")),
+        "SHEET_GRID": int(kind == "mouthgrid"),
     }
     if positions:
         return "fullscreen.vert", "warp.frag", defines
@@ -181,6 +198,10 @@ class WarpPass:
         self._mobility_given: np.ndarray | None = None  # a read-only array held, see set_mobility
         #: statistic: how many times a mobility field was uploaded (tests count it)
         self.mobility_uploads = 0
+        #: the mouth layer's side fields on a grid (sampled by the two-sided warp on the
+        #: field-grid path; tests turn ``sheet_grid`` off to compare with the per-pixel sum)
+        self.sheets = SheetFields(ctx)
+        self.sheet_grid = True
         self.ubo = ctx.buffer(reserve=self.capacity * STD140_BYTES_PER_CONTROL)
         try:
             # the default programs compile now, so errors surface at construction
@@ -252,6 +273,7 @@ class WarpPass:
         """
         self.programs.reload()
         self._grid_controls = None  # evaluate the field again with the new program
+        self.sheets.forget()
 
     def set_controls(
         self, controls: Sequence[ControlVector], mouth: MouthLayer | None = None
@@ -453,8 +475,17 @@ class WarpPass:
             raise ValueError(
                 f"the mobility field is {self._mobility.size}, the image {(width, height)}"  # type: ignore[union-attr]
             )
+        two_sided = "mouth"
+        if self.mouth is not None and from_texture and self.sheet_grid:
+            self.ubo.bind_to_uniform_block(_BINDING)
+            if self._ensure_sheets():
+                two_sided = "mouthgrid"  # the side fields from their grid
         kinds = (
-            ["warp"] if self.mouth is None else ["mouth"] if output_positions else ["warp", "mouth"]
+            ["warp"]
+            if self.mouth is None
+            else [two_sided]
+            if output_positions
+            else ["warp", two_sided]
         )
         vaos = [self._program(kind, from_texture, output_positions, masked) for kind in kinds]
         target.use()
@@ -486,8 +517,10 @@ class WarpPass:
                 texture_size = self._field_textures[0].size
                 _set(program, "field_size", (float(texture_size[0]), float(texture_size[1])))
                 _set(program, "field_nodes", (float(grid.columns), float(grid.rows)))
-            if kind == "mouth":
+            if kind != "warp":
                 self._set_mouth_uniforms(program)
+            if kind == "mouthgrid":
+                self.sheets.bind(program)
         vao = vaos[0]
         if output_positions:
             vao.render(moderngl.TRIANGLES, vertices=3)
@@ -507,6 +540,19 @@ class WarpPass:
             self._draw_rects(vaos[1], moving, mouth, (width, height))
         target.use()
         self._counted = None if moving + mouth else 0
+
+    def _ensure_sheets(self) -> bool:
+        """The mouth layer's side fields on their grid (evaluated when the layer or its place
+        in the Controls block changed); False: the layer needs the per-pixel sum."""
+        assert self.mouth is not None
+        vao = self._program("sheets", False, False)
+        return self.sheets.ensure(
+            self.mouth,
+            len(self.controls),
+            vao.program,
+            lambda: vao.render(moderngl.TRIANGLES, vertices=3),
+            self._set_mouth_uniforms,
+        )
 
     def _source_framebuffer(self, source: moderngl.Texture) -> moderngl.Framebuffer:
         """A framebuffer around ``source`` to blit from (kept while the texture is)."""
@@ -665,6 +711,7 @@ class WarpPass:
         if self._source_fbo is not None:
             release(self.ctx, self._source_fbo[1])
             self._source_fbo = None
+        self.sheets.release()
         self.programs.release()
         release(self.ctx, self.ubo)
 

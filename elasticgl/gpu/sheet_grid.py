@@ -1,0 +1,180 @@
+"""The mouth layer's side fields on a grid of their own (docs/mouth.md, docs/method.md 4.3).
+
+The two-sided warp (warp.frag with MOUTH) needs, at every Newton step of every pixel, the
+upper side's field ``d_u`` and ``delta = d_l + d_j - d_u`` (the lower side's vectors and
+the jaw less the upper's), with their Jacobians. Summed per pixel that is several vectors
+and the jaw per step, most of the two-sided tiles' cost on software GL. Like the field pass
+for the vectors, :class:`SheetFields` evaluates them once per layer at the nodes of a grid
+over the layer's support box (``sheet_fields.frag``, three RGBA32F textures) and the warp
+samples them bilinearly (``SHEET_GRID = 1``): a drag of a vector re-evaluates nothing here,
+an animation once a frame (the layer scales).
+
+The grid's spacing keeps the bilinear error within :data:`SHEET_TOLERANCE` pixels, by the
+curvature bound of :func:`elasticgl.core.controls.auto_field_step` for the side vectors and
+the analogous bound for the jaw's profile; where that would need nodes finer than
+``FIELD_STEP_MIN`` (or too many), :func:`sheet_step` says None and the warp sums the side
+fields per pixel, as the exact path (``field_step="exact"``) always does.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import moderngl
+import numpy as np
+
+from elasticgl.core.controls import (
+    FIELD_STEP_MIN,
+    FIELD_STEP_RANGE,
+    FIELD_TOLERANCE,
+    auto_field_step,
+)
+from elasticgl.core.mouth import MouthLayer, support_box
+from elasticgl.gpu.context import max_texture_size, release
+from elasticgl.gpu.shader_loader import set_uniform as _set
+
+#: The side fields' interpolation error budget (pixels), on top of the vectors' field
+#: grid's (:data:`~elasticgl.core.controls.FIELD_TOLERANCE`, 0.08): together within the
+#: 0.1 px the two-sided warp's tolerances assume (tests/test_mouth.py).
+SHEET_TOLERANCE = 0.02
+#: At most this many nodes; a larger grid is left to the per-pixel sum.
+MAX_NODES = 1 << 22
+#: The texture units of the three side-field textures.
+UNITS = (8, 9, 10)
+
+
+def sheet_step(layer: MouthLayer) -> float | None:
+    """The side-field grid's spacing (pixels) for ``layer``, or None: sum per pixel.
+
+    Half the budget each to the side vectors and to the jaw: bilinear interpolation on a
+    grid of spacing h errs by at most ``h^2 / 8 (|f_xx| + |f_yy|)``.
+    """
+    budget = SHEET_TOLERANCE / 2.0
+    steps = []
+    sides = [c for c in (*layer.upper, *layer.lower) if c.d0 > 0]
+    if sides:
+        lo, _ = FIELD_STEP_RANGE
+        step = auto_field_step(sides)  # at FIELD_TOLERANCE; h scales as sqrt(tolerance)
+        if not step > lo:  # clamped: the bound asks for less than lo, how much is unknown
+            return None
+        steps.append(step * math.sqrt(budget / FIELD_TOLERANCE))
+    jaw = layer.jaw
+    if jaw is not None and jaw.drop > 0:
+        # d_j = drop a(p) top(o) neck(o) n (core.mouth.jaw_field), p along the axis in half
+        # widths: |a''| <= 8, |a'| <= 1.54; each smoothstep's |s''| <= 6 / width^2 and
+        # |s'| <= 1.5 / width, the top's and the neck's at different o. In any axes
+        # |f_xx| + |f_yy| <= |f_ee| + |f_nn| + 2 |f_en|.
+        width, neck = layer.seam.split_width, jaw.neck
+        curvature = jaw.drop * (
+            8.0 / jaw.half**2
+            + 6.0 / min(width, neck) ** 2
+            + 2.0 * 1.54 * 1.5 / (jaw.half * min(width, neck))
+        )
+        steps.append(math.sqrt(8.0 * budget / curvature))
+    if not steps:
+        return None
+    step = min(steps)
+    return step if step >= FIELD_STEP_MIN else None
+
+
+class SheetFields:
+    """Owns the side-field grid's textures; evaluates them for a layer when it changes.
+
+    Parameters
+    ----------
+    ctx
+        The context (not owned).
+    """
+
+    def __init__(self, ctx: moderngl.Context) -> None:
+        self.ctx = ctx
+        self._textures: tuple[moderngl.Texture, ...] = ()
+        self._fbo: moderngl.Framebuffer | None = None
+        self._key: tuple[object, ...] | None = None
+        #: (origin x, origin y, step, columns, rows) of the grid evaluated last
+        self.grid: tuple[float, float, float, int, int] | None = None
+        #: statistic: how many times the fields were evaluated (tests count it)
+        self.evaluations = 0
+
+    def ensure(
+        self,
+        layer: MouthLayer,
+        first: int,
+        program: moderngl.Program,
+        draw: Callable[[], None],
+        set_mouth_uniforms: Callable[[moderngl.Program], None],
+    ) -> bool:
+        """Evaluate ``layer``'s side fields unless they are the ones held; False when the
+        layer needs the per-pixel sum (:func:`sheet_step` None). ``first`` is the index of
+        the layer's first side vector in the Controls block; ``draw`` draws ``program``'s
+        full-viewport triangle."""
+        key = (layer.seam, layer.upper, layer.lower, layer.jaw, first)
+        if key == self._key:
+            return self.grid is not None
+        self._key = key
+        self.grid = None
+        step = sheet_step(layer)
+        box = None if step is None else support_box(layer, 2.0 * step)
+        if step is None or box is None:
+            return False
+        columns = math.ceil((box[2] - box[0]) / step) + 1
+        rows = math.ceil((box[3] - box[1]) / step) + 1
+        if columns * rows > MAX_NODES or max(columns, rows) > max_texture_size(self.ctx):
+            return False
+        if not self._textures or self._textures[0].size != (columns, rows):
+            self._release_textures()
+            self._textures = tuple(
+                self.ctx.texture((columns, rows), 4, dtype="f4") for _ in range(3)
+            )
+            for texture in self._textures:
+                texture.filter = (moderngl.LINEAR, moderngl.LINEAR)
+                texture.repeat_x = texture.repeat_y = False
+            self._fbo = self.ctx.framebuffer(color_attachments=list(self._textures))
+        assert self._fbo is not None
+        self._fbo.use()
+        self.ctx.viewport = (0, 0, columns, rows)
+        set_mouth_uniforms(program)
+        _set(program, "node_origin", (float(box[0]), float(box[1])))
+        _set(program, "node_step", float(step))
+        draw()
+        self.grid = (float(box[0]), float(box[1]), float(step), columns, rows)
+        self.evaluations += 1
+        return True
+
+    def bind(self, program: moderngl.Program) -> None:
+        """Bind the textures and the grid's uniforms for warp.frag (SHEET_GRID = 1)."""
+        assert self.grid is not None and self._textures
+        x0, y0, step, columns, rows = self.grid
+        for unit, texture, name in zip(
+            UNITS, self._textures, ("sheet_tex0", "sheet_tex1", "sheet_tex2"), strict=True
+        ):
+            texture.use(location=unit)
+            _set(program, name, unit)
+        _set(program, "sheet_origin", (x0, y0))
+        _set(program, "sheet_step", step)
+        _set(program, "sheet_nodes", (float(columns), float(rows)))
+
+    def read(self) -> np.ndarray:
+        """The held fields, float32 (rows, columns, 12) (tests)."""
+        assert self.grid is not None
+        _, _, _, columns, rows = self.grid
+        parts = [
+            np.frombuffer(t.read(), np.float32).reshape(rows, columns, 4) for t in self._textures
+        ]
+        return np.concatenate(parts, axis=2)
+
+    def forget(self) -> None:
+        """Evaluate again at the next :meth:`ensure` (new programs)."""
+        self._key = None
+        self.grid = None
+
+    def _release_textures(self) -> None:
+        release(self.ctx, self._fbo, *self._textures)
+        self._fbo = None
+        self._textures = ()
+
+    def release(self) -> None:
+        """Release the textures and the framebuffer."""
+        self._release_textures()
+        self.forget()
