@@ -114,14 +114,15 @@ uniform sampler2D sheet_tex2;   // (J_delta[0], J_delta[1])
 uniform vec2 sheet_origin;      // node (0, 0) in pixels
 uniform float sheet_step;       // node spacing, pixels
 uniform vec2 sheet_nodes;       // the grid's nodes (columns, rows) = its textures' size
+uniform float sheet_scale;      // this layer's amounts over the held fields' (<= 1)
 
 void side_fields(vec2 p, bool lower, out vec2 du, out mat2 ju, out vec2 delta, out mat2 jd) {
     // clamped to the grid (the fields are 0 on its border: it covers their support)
     vec2 node = clamp((p - sheet_origin) / sheet_step, vec2(0.0), sheet_nodes - 1.0);
     vec2 uv = (node + 0.5) / sheet_nodes;
-    vec4 a = texture(sheet_tex0, uv);
-    vec4 b = texture(sheet_tex1, uv);
-    vec4 c = texture(sheet_tex2, uv);
+    vec4 a = sheet_scale * texture(sheet_tex0, uv);
+    vec4 b = sheet_scale * texture(sheet_tex1, uv);
+    vec4 c = sheet_scale * texture(sheet_tex2, uv);
     du = a.xy;
     ju = mat2(a.zw, b.xy);
     delta = b.zw;

@@ -3,7 +3,8 @@
 // two-sided warp to sample bilinearly (SHEET_GRID = 1) instead of summing the side vectors
 // and the jaw per pixel and Newton step, as the field pass does for the vectors
 // (docs/method.md 4.3). Node (i, j) sits at sheet_origin + (i, j) * sheet_step pixels; it
-// gets d_u, J_u and delta = d_l + d_j - d_u, J_delta (mouth.glsl's side_fields, summed).
+// gets d_u, J_u and delta = d_l + d_j - d_u, J_delta (mouth.glsl's side_fields, summed),
+// times side_amounts (elasticgl/gpu/sheet_grid.py: the headroom for an animation).
 // requires: MAX_CONTROLS, MOUTH, SHEET_GRID, NEWTON_TOLERANCE
 #include "controls.glsl"
 
@@ -19,8 +20,9 @@ void apply_mobility(vec2 p, inout vec2 d, inout mat2 J) {}
 
 #include "mouth.glsl"
 
-uniform vec2 node_origin;  // node (0, 0) in pixels
-uniform float node_step;   // pixels
+uniform vec2 node_origin;    // node (0, 0) in pixels
+uniform float node_step;     // pixels
+uniform float side_amounts;  // the fields are stored times this (a power of two: exact)
 
 layout(location = 0) out vec4 sheet0;  // (d_u, J_u[0])
 layout(location = 1) out vec4 sheet1;  // (J_u[1], delta)
@@ -31,7 +33,7 @@ void main() {
     vec2 du, delta;
     mat2 ju, jd;
     side_fields(p, true, du, ju, delta, jd);
-    sheet0 = vec4(du, ju[0]);
-    sheet1 = vec4(ju[1], delta);
-    sheet2 = vec4(jd[0], jd[1]);
+    sheet0 = side_amounts * vec4(du, ju[0]);
+    sheet1 = side_amounts * vec4(ju[1], delta);
+    sheet2 = side_amounts * vec4(jd[0], jd[1]);
 }

@@ -13,7 +13,7 @@ import pytest
 from elasticgl.core import mouth, reference
 from elasticgl.core.controls import ControlVector
 from elasticgl.core.mouth import JawDrop, MouthInterior, MouthLayer, MouthSeam
-from elasticgl.gpu.sheet_grid import SHEET_TOLERANCE, sheet_step
+from elasticgl.gpu.sheet_grid import HEADROOM, SHEET_TOLERANCE, _with_amounts, sheet_step
 
 SHAPE = (160, 176)
 
@@ -153,7 +153,7 @@ def test_the_grid_warp_matches_the_per_pixel_sum_and_the_reference(
 
 
 @pytest.mark.gl
-def test_a_drag_does_not_evaluate_the_side_fields_again(gl, grid_pass, rng, smooth_image):
+def test_a_drag_or_an_animation_reuses_the_side_fields(gl, grid_pass, rng, smooth_image):
     image = smooth_image(rng, SHAPE)
     lay = layer(rng)
     gl.render(image, both(), mouth=lay, field_step="auto")
@@ -161,5 +161,31 @@ def test_a_drag_does_not_evaluate_the_side_fields_again(gl, grid_pass, rng, smoo
     moved = [both()[0], dataclasses.replace(both()[1], x=both()[1].x + 3.0)]
     gl.render(image, moved, mouth=lay, field_step="auto")
     assert grid_pass.sheets.evaluations == count  # the layer is the same
-    gl.render(image, moved, mouth=lay.scaled(0.5), field_step="auto")
-    assert grid_pass.sheets.evaluations == count + 1  # a new layer (an animation's frame)
+    # held at HEADROOM times the amounts where the grid allows it, else as they are
+    headroom = HEADROOM if sheet_step(_with_amounts(lay, HEADROOM)) is not None else 1.0
+    # (up to 1.3: JawDrop.scaled widens the neck beyond 24 / (2.5 * 7), another shape)
+    for factor in (0.5, min(0.9 * headroom, 1.3), 0.2):  # an animation's frames: held fields
+        out = gl.render(image, moved, mouth=lay.scaled(factor), field_step="auto")
+        assert grid_pass.sheets.evaluations == count
+        assert grid_pass.sheets.scale == pytest.approx(factor / headroom)
+        np.testing.assert_allclose(
+            grid_pass.sheets.read().reshape(-1, 12),
+            side_fields(nodes(grid_pass.sheets.grid), lay.scaled(factor)),
+            atol=2e-5 * max(1.0, 2.0 * factor * 7.0),
+        )
+    summed = _summed(gl, grid_pass, image, moved, lay.scaled(0.2))
+    assert np.abs(out.astype(float) - summed).max() <= 0.02 * 255 + 2.0
+    gl.render(image, moved, mouth=lay.scaled(1.2 * headroom), field_step="auto")
+    assert grid_pass.sheets.evaluations == count + 1  # beyond the headroom: evaluated again
+    other = dataclasses.replace(lay, upper=(dataclasses.replace(lay.upper[0], x=50.0),))
+    gl.render(image, moved, mouth=other, field_step="auto")
+    assert grid_pass.sheets.evaluations == count + 2  # another layer
+
+
+def _summed(gl, grid_pass, image, controls, lay):  # type: ignore[no-untyped-def]
+    """The render with the side fields summed per pixel (the grid off)."""
+    grid_pass.sheet_grid = False
+    try:
+        return gl.render(image, controls, mouth=lay, field_step="auto").astype(float)
+    finally:
+        grid_pass.sheet_grid = True

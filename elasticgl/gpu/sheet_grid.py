@@ -12,20 +12,20 @@ an animation once a frame (the layer scales).
 The grid's spacing keeps the bilinear error within :data:`SHEET_TOLERANCE` pixels, by the
 curvature bound of :func:`elasticgl.core.controls.auto_field_step` for the side vectors and
 the analogous bound for the jaw's profile; where that would need nodes finer than
-``FIELD_STEP_MIN`` (or too many), :func:`sheet_step` says None and the warp sums the side
-fields per pixel, as the exact path (``field_step="exact"``) always does.
+:data:`SHEET_STEP_MIN` (or too many), :func:`sheet_step` says None and the warp sums the
+side fields per pixel, as the exact path (``field_step="exact"``) always does.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import replace
 
 import moderngl
 import numpy as np
 
 from elasticgl.core.controls import (
-    FIELD_STEP_MIN,
     FIELD_STEP_RANGE,
     FIELD_TOLERANCE,
     auto_field_step,
@@ -38,8 +38,10 @@ from elasticgl.gpu.shader_loader import set_uniform as _set
 #: grid's (:data:`~elasticgl.core.controls.FIELD_TOLERANCE`, 0.08): together within the
 #: 0.1 px the two-sided warp's tolerances assume (tests/test_mouth.py).
 SHEET_TOLERANCE = 0.02
-#: At most this many nodes; a larger grid is left to the per-pixel sum.
-MAX_NODES = 1 << 22
+#: At most this many nodes, at least this spacing (pixels); a finer grid is left to the
+#: per-pixel sum. The grid covers the layer's support box only.
+MAX_NODES = 1 << 21
+SHEET_STEP_MIN = 0.25
 #: The texture units of the three side-field textures.
 UNITS = (8, 9, 10)
 
@@ -75,7 +77,46 @@ def sheet_step(layer: MouthLayer) -> float | None:
     if not steps:
         return None
     step = min(steps)
-    return step if step >= FIELD_STEP_MIN else None
+    return step if step >= SHEET_STEP_MIN else None
+
+
+#: A new layer's fields are evaluated at this many times its amounts where the grid allows.
+HEADROOM = 2.0
+
+
+def _shape(layer: MouthLayer) -> tuple[object, ...]:
+    """Everything of ``layer``'s side fields but its amounts (the vectors' ``d0``, the drop)."""
+    sides = tuple(replace(c, d0=1.0) for c in (*layer.upper, *layer.lower))
+    jaw = layer.jaw
+    return (layer.seam, len(layer.upper), sides, None if jaw is None else replace(jaw, drop=1.0))
+
+
+def _amounts(layer: MouthLayer) -> tuple[float, ...]:
+    drop = 0.0 if layer.jaw is None else layer.jaw.drop
+    return (*(c.d0 for c in (*layer.upper, *layer.lower)), drop)
+
+
+def _factor(amounts: tuple[float, ...], held: tuple[float, ...]) -> float | None:
+    """The one ``f`` with ``amounts == f * held`` (to 1e-12 relative), or None."""
+    pairs = [(a, h) for a, h in zip(amounts, held, strict=True) if a or h]
+    if not pairs or any(h == 0.0 for _, h in pairs):
+        return None
+    factor = pairs[0][0] / pairs[0][1]
+    if all(abs(a - factor * h) <= 1e-12 * abs(a) for a, h in pairs):
+        return factor
+    return None
+
+
+def _with_amounts(layer: MouthLayer, factor: float) -> MouthLayer:
+    """``layer`` with every side ``d0`` and the drop times ``factor``, the jaw's neck kept
+    (:meth:`MouthLayer.scaled` may widen it): exactly ``factor`` times the fields."""
+    jaw = None if layer.jaw is None else replace(layer.jaw, drop=layer.jaw.drop * factor)
+    return replace(
+        layer,
+        upper=tuple(replace(c, d0=c.d0 * factor) for c in layer.upper),
+        lower=tuple(replace(c, d0=c.d0 * factor) for c in layer.lower),
+        jaw=jaw,
+    )
 
 
 class SheetFields:
@@ -92,6 +133,9 @@ class SheetFields:
         self._textures: tuple[moderngl.Texture, ...] = ()
         self._fbo: moderngl.Framebuffer | None = None
         self._key: tuple[object, ...] | None = None
+        self._amounts: tuple[float, ...] | None = None  # the held fields' amounts
+        #: the layer's amounts over the held fields' (the warp multiplies the fields by it)
+        self.scale = 1.0
         #: (origin x, origin y, step, columns, rows) of the grid evaluated last
         self.grid: tuple[float, float, float, int, int] | None = None
         #: statistic: how many times the fields were evaluated (tests count it)
@@ -105,17 +149,33 @@ class SheetFields:
         draw: Callable[[], None],
         set_mouth_uniforms: Callable[[moderngl.Program], None],
     ) -> bool:
-        """Evaluate ``layer``'s side fields unless they are the ones held; False when the
-        layer needs the per-pixel sum (:func:`sheet_step` None). ``first`` is the index of
-        the layer's first side vector in the Controls block; ``draw`` draws ``program``'s
-        full-viewport triangle."""
-        key = (layer.seam, layer.upper, layer.lower, layer.jaw, first)
-        if key == self._key:
-            return self.grid is not None
-        self._key = key
+        """Make the held side fields ``layer``'s; False when the layer needs the per-pixel
+        sum (:func:`sheet_step` None). ``first`` is the index of the layer's first side
+        vector in the Controls block; ``draw`` draws ``program``'s full-viewport triangle.
+
+        The fields are linear in the side vectors' ``d0`` and the jaw's drop: a layer that
+        is the held one with every amount times ``f <= 1`` (an animation's frame, the
+        opening slider) reuses them at :attr:`scale` ``f`` (the error scales by ``f`` too).
+        A new layer is evaluated with :data:`HEADROOM` times its amounts where the grid
+        allows it, so that an animation on its way up re-evaluates a few times, not every
+        frame; a power of two, so the held layer itself gets the same values."""
+        shape = (_shape(layer), first)
+        amounts = _amounts(layer)
+        if shape == self._key and self._amounts is not None:
+            factor = _factor(amounts, self._amounts)
+            if factor is not None and factor <= 1.0:
+                self.scale = factor
+                return self.grid is not None
+        self._key = shape
         self.grid = None
-        step = sheet_step(layer)
-        box = None if step is None else support_box(layer, 2.0 * step)
+        held = _with_amounts(layer, HEADROOM)
+        step = sheet_step(held)
+        if step is None:
+            held = layer
+            step = sheet_step(layer)
+        self._amounts = _amounts(held)
+        self.scale = _factor(amounts, self._amounts) or 1.0
+        box = None if step is None else support_box(held, 2.0 * step)
         if step is None or box is None:
             return False
         columns = math.ceil((box[2] - box[0]) / step) + 1
@@ -135,6 +195,7 @@ class SheetFields:
         self._fbo.use()
         self.ctx.viewport = (0, 0, columns, rows)
         set_mouth_uniforms(program)
+        _set(program, "side_amounts", float(HEADROOM) if held is not layer else 1.0)
         _set(program, "node_origin", (float(box[0]), float(box[1])))
         _set(program, "node_step", float(step))
         draw()
@@ -153,20 +214,24 @@ class SheetFields:
             _set(program, name, unit)
         _set(program, "sheet_origin", (x0, y0))
         _set(program, "sheet_step", step)
+        _set(program, "sheet_scale", float(self.scale))
         _set(program, "sheet_nodes", (float(columns), float(rows)))
 
     def read(self) -> np.ndarray:
-        """The held fields, float32 (rows, columns, 12) (tests)."""
+        """The fields of the layer last ensured, float32 (rows, columns, 12) (tests): the
+        held ones times :attr:`scale`."""
         assert self.grid is not None
         _, _, _, columns, rows = self.grid
         parts = [
             np.frombuffer(t.read(), np.float32).reshape(rows, columns, 4) for t in self._textures
         ]
-        return np.concatenate(parts, axis=2)
+        fields: np.ndarray = np.concatenate(parts, axis=2) * np.float32(self.scale)
+        return fields
 
     def forget(self) -> None:
         """Evaluate again at the next :meth:`ensure` (new programs)."""
         self._key = None
+        self._amounts = None
         self.grid = None
 
     def _release_textures(self) -> None:
