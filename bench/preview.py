@@ -218,8 +218,9 @@ def print_passes(window, frames: int) -> None:  # type: ignore[no-untyped-def]
         (window.gui, "render", timed("ImGui draw", window.gui.render)),
         (glfw, "swap_buffers", timed("swap", glfw.swap_buffers)),
     ]
-    if pipe.detail_pass is not None:
-        patches.append((pipe.detail_pass, "render", timed("detail", pipe.detail_pass.render)))
+    for detail in (pipe.detail_pass, getattr(pipe, "ratio_pass", None)):
+        if detail is not None:
+            patches.append((detail, "render", timed("detail", detail.render)))
     if pipe.crease_pass is not None:
         crease = pipe.crease_pass
         patches.append((crease, "render", timed("creases (tiles included)", crease.render)))
