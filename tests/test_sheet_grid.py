@@ -175,8 +175,13 @@ def test_a_drag_or_an_animation_reuses_the_side_fields(gl, grid_pass, rng, smoot
         )
     summed = _summed(gl, grid_pass, image, moved, lay.scaled(0.2))
     assert np.abs(out.astype(float) - summed).max() <= 0.02 * 255 + 2.0
-    gl.render(image, moved, mouth=lay.scaled(1.2 * headroom), field_step="auto")
-    assert grid_pass.sheets.evaluations == count + 1  # beyond the headroom: evaluated again
+    bigger = lay.scaled(1.2 * headroom)  # beyond the headroom: evaluated again, or summed
+    gl.render(image, moved, mouth=bigger, field_step="auto")
+    if sheet_step(bigger) is not None:
+        assert grid_pass.sheets.evaluations == count + 1
+    else:
+        assert grid_pass.sheets.grid is None
+        count -= 1
     other = dataclasses.replace(lay, upper=(dataclasses.replace(lay.upper[0], x=50.0),))
     gl.render(image, moved, mouth=other, field_step="auto")
     assert grid_pass.sheets.evaluations == count + 2  # another layer

@@ -38,10 +38,12 @@ from elasticgl.gpu.shader_loader import set_uniform as _set
 #: grid's (:data:`~elasticgl.core.controls.FIELD_TOLERANCE`, 0.08): together within the
 #: 0.1 px the two-sided warp's tolerances assume (tests/test_mouth.py).
 SHEET_TOLERANCE = 0.02
-#: At most this many nodes, at least this spacing (pixels); a finer grid is left to the
-#: per-pixel sum. The grid covers the layer's support box only.
-MAX_NODES = 1 << 21
-SHEET_STEP_MIN = 0.25
+#: At most this many nodes, at least this spacing (pixels); a finer or larger grid is left
+#: to the per-pixel sum. The grid covers the layer's support box only; with several nodes
+#: a pixel its textures leave the cache and sampling them costs more than it saves
+#: (bench/warp.py's mouth rows on the 915x1016 portrait).
+MAX_NODES = 1 << 20
+SHEET_STEP_MIN = 0.4
 #: The texture units of the three side-field textures.
 UNITS = (8, 9, 10)
 
@@ -168,20 +170,24 @@ class SheetFields:
                 return self.grid is not None
         self._key = shape
         self.grid = None
-        held = _with_amounts(layer, HEADROOM)
-        step = sheet_step(held)
-        if step is None:
-            held = layer
-            step = sheet_step(layer)
+        self._amounts = amounts
+        self.scale = 1.0
+        chosen = None
+        for held in (_with_amounts(layer, HEADROOM), layer):
+            step = sheet_step(held)
+            box = None if step is None else support_box(held, 2.0 * step)
+            if step is None or box is None:
+                continue
+            columns = math.ceil((box[2] - box[0]) / step) + 1
+            rows = math.ceil((box[3] - box[1]) / step) + 1
+            if columns * rows <= MAX_NODES and max(columns, rows) <= max_texture_size(self.ctx):
+                chosen = (held, step, box, columns, rows)
+                break
+        if chosen is None:
+            return False
+        held, step, box, columns, rows = chosen
         self._amounts = _amounts(held)
         self.scale = _factor(amounts, self._amounts) or 1.0
-        box = None if step is None else support_box(held, 2.0 * step)
-        if step is None or box is None:
-            return False
-        columns = math.ceil((box[2] - box[0]) / step) + 1
-        rows = math.ceil((box[3] - box[1]) / step) + 1
-        if columns * rows > MAX_NODES or max(columns, rows) > max_texture_size(self.ctx):
-            return False
         if not self._textures or self._textures[0].size != (columns, rows):
             self._release_textures()
             self._textures = tuple(
