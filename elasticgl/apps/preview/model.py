@@ -190,9 +190,8 @@ class PreviewModel:
         self._timeline_key: tuple[float, str] | None = None
         self._fold_pending: tuple[ControlVector, ...] | None = None  # waiting to rest
         self._fold_failed: tuple[ControlVector, ...] | None = None  # the check raised
-        # the vectors and mobility object whose report fold_warning shows (looking the
-        # report up again hashes the mobility field: milliseconds on every idle frame)
-        self._fold_shown: tuple[tuple[ControlVector, ...], Any, tuple[int, ...]] | None = None
+        # (mobility, shape, vectors) of fold_warning: not looked up again (that hashes the field)
+        self._fold_shown: tuple[Any, ...] | None = None
         self._changed_at = 0.0
         self._recorder: Any = None
         self._record_start = 0.0
@@ -776,12 +775,7 @@ class PreviewModel:
         if controls is None or self.editor.drag is not None or self.playing:
             return
         shown = self._fold_shown
-        if (
-            shown is not None
-            and shown[1] is self.mobility
-            and shown[2] == self.image.shape
-            and shown[0] == controls
-        ):
+        if shown and shown[0] is self.mobility and shown[1:] == (self.image.shape, controls):
             return
         shape = self.image.shape[:2]
         # the results are the one fold cache's; what is kept here is only the debounce
@@ -803,4 +797,4 @@ class PreviewModel:
                 self._fold_failed = controls
                 return
         self.fold_warning = report.describe(controls) if report.folds else None
-        self._fold_shown = (controls, self.mobility, self.image.shape)
+        self._fold_shown = (self.mobility, self.image.shape, controls)
