@@ -34,9 +34,9 @@ from elasticgl.face.fit_solver import (
     _Sites,
     _cv_curves,
     _gram,
-    _make_fold_free,
     _search,
 )
+from elasticgl.face.fit_folds import _make_fold_free
 from elasticgl.face.frame import Similarity, canonical_to_image
 from elasticgl.face.frame import interocular_distance as _iod
 from elasticgl.face.head_motion import HeadMotion, estimate_head_motion, identity_motion

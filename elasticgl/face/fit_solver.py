@@ -9,16 +9,12 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from elasticgl.core.controls import ControlVector
 from elasticgl.face.frame import CANONICAL_SHAPE
 from elasticgl.face.landmark_schema import GROUPS, MIRROR_INDEX, N_LANDMARKS
 
-if TYPE_CHECKING:
-    pass
 
 #: Radii of the candidate vectors, in IOD (geometric, x1.5): from the lids' and lips' own
 #: scale (0.08 IOD, about 6 px on an 80 px IOD) to whole-cheek and jaw motion (0.4 IOD).
@@ -71,6 +67,10 @@ GRID_MARGIN = 0.1
 
 
 _GROUP_OF = {i: name for name, idx in GROUPS.items() for i in idx}
+
+#: An atom's side of the mouth seam (the two-sided fit): both, the upper face, the lower.
+BOTH, UPPER, LOWER = 0, 1, 2
+SIDE_NAMES = ("both", "upper", "lower")
 
 
 # --------------------------------------------------------------------------- atoms
@@ -156,21 +156,44 @@ class _Atoms:
     sites: _Sites
     p1: np.ndarray  # (C, 2) the vector's point, canonical frame
     p2: np.ndarray  # (C, 2) its mirrored twin's point (the site's for single atoms)
+    side: np.ndarray  # (C,) which side of the mouth seam it moves: BOTH, UPPER or LOWER
 
     @classmethod
-    def make(cls, sigmas: Sequence[float], sites: _Sites, q: np.ndarray) -> _Atoms:
-        site, twin, sig = [], [], []
-        pairs = [(int(i), int(sites.twin[i])) for i in np.nonzero(sites.left)[0]]
+    def make(
+        cls,
+        sigmas: Sequence[float],
+        sites: _Sites,
+        q: np.ndarray,
+        *,
+        allowed: np.ndarray | None = None,
+        site_side: np.ndarray | None = None,
+    ) -> _Atoms:
+        """Every allowed site (``allowed`` (S,) bool, default all) at every sigma, single
+        and mirrored; a site whose ``site_side`` (S,) is UPPER or LOWER also gets atoms that
+        move that side of the mouth only (a two-sided fit), besides those moving both."""
+        site, twin, sig, side = [], [], [], []
         n_sites = len(sites)
+        ok = np.ones(n_sites, dtype=bool) if allowed is None else np.asarray(allowed, bool)
+        own = np.zeros(n_sites, dtype=int) if site_side is None else np.asarray(site_side, int)
+        singles = [int(i) for i in range(n_sites) if ok[i]]
+        pairs = [
+            (int(i), int(sites.twin[i]))
+            for i in np.nonzero(sites.left)[0]
+            if ok[i] and ok[sites.twin[i]]
+        ]
         for s in sigmas:
-            for i in range(n_sites):
-                site.append(i)
-                twin.append(-1)
-                sig.append(s)
+            for i in singles:
+                for code in {BOTH, int(own[i])}:
+                    site.append(i)
+                    twin.append(-1)
+                    sig.append(s)
+                    side.append(code)
             for i, j in pairs:
-                site.append(i)
-                twin.append(j)
-                sig.append(s)
+                for code in {BOTH, int(own[i])} if own[i] == own[j] else {BOTH}:
+                    site.append(i)
+                    twin.append(j)
+                    sig.append(s)
+                    side.append(code)
         site_a, twin_a, sig_a = np.array(site), np.array(twin), np.array(sig, dtype=np.float64)
         paired = twin_a >= 0
         cost = np.where(paired, 2.0, 1.0)
@@ -182,24 +205,39 @@ class _Atoms:
         conflicts = same_sigma & ((uses.astype(np.float32) @ uses.T.astype(np.float32)) > 0)
         p1 = sites.position(q)[site_a]
         p2 = np.where(paired[:, None], sites.twin_position(q)[site_a], p1)
-        return cls(site_a, twin_a, sig_a, cost, bias, conflicts, sites, p1, p2)
+        side_a = np.array(side, dtype=int)
+        return cls(site_a, twin_a, sig_a, cost, bias, conflicts, sites, p1, p2, side_a)
 
     def __len__(self) -> int:
         return len(self.site)
 
-    def pair_atom(self, site: int, sigma: float) -> int:
+    def pair_atom(self, site: int, sigma: float, side: int = 0) -> int:
         """The index of the mirrored atom at ``site`` (canonical x < 0) with ``sigma``."""
-        hits = np.nonzero((self.site == site) & (self.twin >= 0) & (self.sigma == sigma))[0]
-        return int(hits[0])
+        hits = np.nonzero(
+            (self.site == site) & (self.twin >= 0) & (self.sigma == sigma) & (self.side == side)
+        )[0]
+        return int(hits[0]) if len(hits) else -1
 
-    def columns(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The design matrices ``(gx, gy)`` of shape (N, C) at canonical ``points`` (N, 2)."""
+    def columns(
+        self, points: np.ndarray, lower: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The design matrices ``(gx, gy)`` of shape (N, C) at canonical ``points`` (N, 2).
+
+        ``lower`` (N,): each row's ``m_side`` of the two-sided field (elasticgl.core.mouth:
+        the weight of the lower side's vectors on the sheet the row lies on); an UPPER atom's
+        column is then multiplied by ``1 - m``, a LOWER one's by ``m``.
+        """
         with np.errstate(under="ignore"):
             d1 = np.sum((points[:, None, :] - self.p1[None, :, :]) ** 2, axis=-1)
             g_site = np.exp(-d1 / (2.0 * self.sigma**2))
             d2 = np.sum((points[:, None, :] - self.p2[None, :, :]) ** 2, axis=-1)
             g_twin = np.exp(-d2 / (2.0 * self.sigma**2)) * (self.twin >= 0)
-        return g_site - g_twin, g_site + g_twin
+        gx, gy = g_site - g_twin, g_site + g_twin
+        if lower is not None and np.any(self.side != BOTH):
+            m = np.asarray(lower, dtype=np.float64)[:, None]
+            factor = np.where(self.side == UPPER, 1.0 - m, np.where(self.side == LOWER, m, 1.0))
+            gx, gy = gx * factor, gy * factor
+        return gx, gy
 
 
 # --------------------------------------------------------------------------- the solver
@@ -471,14 +509,16 @@ def _merge_mirrors(pursuit: _Pursuit, chosen: list[int]) -> list[int]:
                 and atoms.sites.twin[i] == j
                 and atoms.sites.left[i]
                 and atoms.sigma[a] == atoms.sigma[b]
+                and atoms.side[a] == atoms.side[b]
             ):
                 continue
             wa, wb = w[a], w[b] * np.array([-1.0, 1.0])
             size = max(float(np.hypot(*wa)), float(np.hypot(*wb)), 1e-300)
             mismatch = float(np.hypot(*(wa - wb))) / size
             if mismatch <= MIRROR_TOLERANCE:
-                pair = atoms.pair_atom(i, float(atoms.sigma[a]))
-                candidates.append((mismatch, a, b, pair))
+                pair = atoms.pair_atom(i, float(atoms.sigma[a]), int(atoms.side[a]))
+                if pair >= 0:
+                    candidates.append((mismatch, a, b, pair))
     for _mismatch, a, b, pair in sorted(candidates):
         if a not in chosen or b not in chosen:
             continue
@@ -608,104 +648,3 @@ def _cv_curves(
             last = np.searchsorted(spent, np.arange(budget + 1), side="right") - 1
             out[j] += sse[last]
     return np.sqrt(out / N_LANDMARKS)
-
-
-# --------------------------------------------------------------------------- folds
-
-
-def _canonical_controls(
-    atoms: _Atoms, chosen: Sequence[int], w: np.ndarray, q: np.ndarray
-) -> tuple[list[ControlVector], list[int]]:
-    """Control vectors in the canonical frame (IOD) and the atom each came from."""
-    controls, owner = [], []
-    for k, (c, (wx, wy)) in enumerate(zip(chosen, w, strict=True)):
-        d0 = math.hypot(wx, wy)
-        if d0 <= 0:
-            continue
-        s = float(atoms.sigma[c])
-        x, y = atoms.p1[c]
-        controls.append(ControlVector(x, y, s, d0, toward=(x + wx, y + wy)))
-        owner.append(k)
-        if atoms.twin[c] >= 0:
-            x, y = atoms.p2[c]
-            controls.append(ControlVector(x, y, s, d0, toward=(x - wx, y + wy)))
-            owner.append(k)
-    return controls, owner
-
-
-def _check_grid(q: np.ndarray, sigmas: Sequence[float]) -> np.ndarray:
-    """Points around the face, in the canonical frame, spaced 0.4 of the smallest sigma."""
-    lo = q.min(axis=0) - 2.0 * max(sigmas)
-    hi = q.max(axis=0) + 2.0 * max(sigmas)
-    step = min(sigmas) / 2.5
-    xs = np.arange(lo[0], hi[0] + step, step)
-    ys = np.arange(lo[1], hi[1] + step, step)
-    return np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
-
-
-def _min_det(controls: Sequence[ControlVector], grid: np.ndarray) -> tuple[float, np.ndarray]:
-    from elasticgl.core.reference import jacobian
-
-    if not controls:
-        return 1.0, grid[0]
-    jac = jacobian(grid, controls)
-    det = (1 + jac[:, 0, 0]) * (1 + jac[:, 1, 1]) - jac[:, 0, 1] * jac[:, 1, 0]
-    k = int(np.argmin(det))
-    return float(det[k]), grid[k]
-
-
-def _make_fold_free(
-    atoms: _Atoms,
-    chosen: list[int],
-    gx: np.ndarray,
-    gy: np.ndarray,
-    mx: np.ndarray,
-    my: np.ndarray,
-    q: np.ndarray,
-    lam: float,
-) -> tuple[np.ndarray, float, list[str]]:
-    """Ridge coefficients for ``chosen`` that keep the warp's determinant >= the bound."""
-    from elasticgl.core.reference import jacobian
-
-    penalty = lam * atoms.cost[chosen]
-    w = _ridge(gx, gy, mx, my, chosen, penalty)
-    if not chosen:
-        return w, 1.0, []
-    grid = _check_grid(q, atoms.sigma[chosen].tolist())
-    notes: list[str] = []
-    controls, owner = _canonical_controls(atoms, chosen, w, q)
-    det, where = _min_det(controls, grid)
-    raised: set[int] = set()
-    rounds = 0
-    while det < MIN_JACOBIAN_DET and rounds < MAX_SHRINK_ROUNDS:
-        rounds += 1
-        strength = np.zeros(len(chosen))
-        for c, k in zip(controls, owner, strict=True):
-            strength[k] += np.linalg.norm(jacobian(where[None], [c])[0], ord=2)
-        culprits = np.nonzero(strength >= 0.25 * strength.max())[0]
-        raised.update(int(k) for k in culprits)
-        penalty[culprits] = np.maximum(penalty[culprits], 1e-3) * 4.0
-        w = _ridge(gx, gy, mx, my, chosen, penalty)
-        controls, owner = _canonical_controls(atoms, chosen, w, q)
-        det, where = _min_det(controls, grid)
-    if raised:
-        notes.append(
-            f"fold check: raised the ridge weight of {len(raised)} vector(s) in {rounds} "
-            f"round(s) to keep det(I + grad d) >= {MIN_JACOBIAN_DET}"
-        )
-    if det < MIN_JACOBIAN_DET:
-        lo, hi = 0.0, 1.0
-        for _ in range(30):
-            mid = 0.5 * (lo + hi)
-            trial, _own = _canonical_controls(atoms, chosen, w * mid, q)
-            if _min_det(trial, grid)[0] >= MIN_JACOBIAN_DET:
-                lo = mid
-            else:
-                hi = mid
-        w = w * lo
-        controls, _own = _canonical_controls(atoms, chosen, w, q)
-        det, _where = _min_det(controls, grid)
-        notes.append(
-            f"fold check: scaled every strength by {lo:.3f} to keep det >= {MIN_JACOBIAN_DET}"
-        )
-    return w, det, notes

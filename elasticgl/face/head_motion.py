@@ -28,11 +28,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from elasticgl.face.frame import Similarity, fit_similarity, interocular_distance
 from elasticgl.face.landmarks import N_LANDMARKS
+
+if TYPE_CHECKING:
+    from elasticgl.face.fit_pose import HeadPose
 
 #: Tukey's biweight constant (95 % efficiency for Gaussian residuals), in units of sigma.
 TUKEY_C = 4.685
@@ -64,6 +68,8 @@ class HeadMotion:
         ``a(y) = A y + a0`` (neutral pixels) that the dense fit found left after
         ``similarity``, jointly with its vectors: content of the neutral photo at ``y``
         lies at ``y + d(y) + a(y)`` in the aligned expressive photo
+    pose : None, or the rigid 3-D head pose the fit removes instead of ``similarity``
+        (:mod:`elasticgl.face.fit_pose`; ``correction`` then applies after it)
     """
 
     similarity: Similarity
@@ -71,6 +77,7 @@ class HeadMotion:
     sigma_px: float
     aligned: bool = False
     correction: np.ndarray | None = None
+    pose: HeadPose | None = None
 
     @property
     def matrix(self) -> np.ndarray:
@@ -121,6 +128,12 @@ class HeadMotion:
         """One line: ``scale 0.961, rotation -3.01 deg, shift (12.1, -8.0) px``."""
         if self.aligned:
             return "none (--aligned: the photos are taken as registered)"
+        if self.pose is not None:
+            text = self.pose.describe()
+            if self.correction is not None:
+                size = float(np.linalg.norm(self.correction[:, :2], 2))
+                text += f"; joint with the dense fit, non-rigid part {100 * size:.1f}%"
+            return text
         tx, ty = self.shift
         used = int(np.count_nonzero(self.weights > 0.5))
         text = (
