@@ -28,6 +28,7 @@ from elasticgl.face.fit_solver import (
     MAX_CORRECTION,
     MAX_VECTORS,
     RESIDUAL_FLOOR,
+    SIDE_NAMES,
     SIGMA_SET,
     _Atoms,
     _GROUP_OF,
@@ -39,12 +40,26 @@ from elasticgl.face.fit_solver import (
 from elasticgl.face.fit_folds import _make_fold_free
 from elasticgl.face.frame import Similarity, canonical_to_image
 from elasticgl.face.frame import interocular_distance as _iod
+from elasticgl.face.fit_mouth import FitMouth, opens
+from elasticgl.face.fit_pose import estimate_head_pose
 from elasticgl.face.head_motion import HeadMotion, estimate_head_motion, identity_motion
-from elasticgl.face.landmark_schema import MIRROR_INDEX, N_LANDMARKS
+from elasticgl.face.landmark_schema import GROUPS, MIRROR_INDEX, N_LANDMARKS
+from elasticgl.face.measures import Pose, estimate_pose
+from elasticgl.face.mouth_spec import PresetMouth
 from elasticgl.face.presets import Anchor, Preset, PresetVector
 
 if TYPE_CHECKING:
     from elasticgl.face.flow import FaceFlow, FlowSamples
+    from elasticgl.face.placement import PlacedExpression
+
+#: The landmarks that carry no vector unless they move relative to the head: the face
+#: outline (jaw, ears) and the nose.
+RIGID_LANDMARKS: tuple[int, ...] = (*GROUPS["jaw"], *GROUPS["nose"])
+#: ... they move when their motion (head motion and jaw drop removed) is over this (IOD:
+#: a detector's precision) ...
+MOVING_IOD = 0.01
+#: ... and over this many times the RMS the head pose leaves on its stable landmarks.
+MOVING_FACTOR = 3.0
 
 
 # --------------------------------------------------------------------------- result
@@ -269,6 +284,8 @@ def fit(
     head_motion: HeadMotion | None = None,
     samples: FlowSamples | None = None,
     joint: bool = True,
+    pose: bool = True,
+    mouth: bool | None = None,
 ) -> FitResult:
     """Fit control vectors that warp a neutral face's landmarks onto an expressive one's.
 
@@ -297,6 +314,14 @@ def fit(
     joint
         With ``samples`` (and not ``aligned``): fit the head motion left after the robust
         similarity, an affine field, jointly with the vectors (not penalised).
+    pose
+        Remove the head motion as a rigid 3-D turn (:mod:`elasticgl.face.fit_pose`, from the
+        stable landmarks, started from the robust similarity); False: the similarity only.
+    mouth
+        None (default): open the mouth where the example's inner lips are apart
+        (:mod:`elasticgl.face.fit_mouth`: the vectors get their ``side``, the preset a
+        ``[mouth]`` table with the fitted jaw drop); True: always fit two-sided; False:
+        one-sided, as for a closed mouth.
 
     Returns
     -------
@@ -323,8 +348,15 @@ def fit(
             head_motion = identity_motion()
         elif head_motion is None:
             head_motion = estimate_head_motion(neutral, expressive)
+        if pose and not head_motion.aligned and head_motion.pose is None:
+            head_motion = replace(
+                head_motion,
+                pose=estimate_head_pose(
+                    neutral, expressive, head_motion.similarity, head_motion.weights
+                ),
+            )
         head = head_motion.similarity
-        target = head.apply(expressive)
+        target = remove_head_motion(head_motion, expressive)
         joint = joint and samples is not None and not head_motion.aligned
         frame = canonical_to_image(neutral)
         to_canonical = frame.inverse()
@@ -338,11 +370,27 @@ def fit(
             sites = _Sites.with_grid(q, GRID_SPACING, GRID_MARGIN)
         else:
             sites = _Sites.landmarks()
+        two_sided = opens(neutral, target) if mouth is None else bool(mouth)
+        fit_mouth = FitMouth.make(q) if two_sided else None
+        lower_m = jaw = None
+        jaw_drop = 0.0
+        if fit_mouth is not None:
+            lower_m = fit_mouth.row_weight(points)
+            jaw = fit_mouth.jaw_columns(points)
+            jaw_drop = fit_mouth.estimate_jaw(points, motion)
+            motion = motion - jaw_drop * jaw
+        still = _still_landmarks(motion[:N_LANDMARKS], head_motion)
         root = np.sqrt(_row_weights(samples))
         mx, my = motion[:, 0] * root, motion[:, 1] * root
 
-        atoms = _Atoms.make(sigmas, sites, q)
-        gx, gy = atoms.columns(points)
+        atoms = _Atoms.make(
+            sigmas,
+            sites,
+            q,
+            allowed=~(still[sites.anchor] & (np.hypot(*sites.offset.T) < GRID_SPACING)),
+            site_side=None if fit_mouth is None else fit_mouth.site_sides(sites.position(q)),
+        )
+        gx, gy = atoms.columns(points, lower_m)
         gx, gy = gx * root[:, None], gy * root[:, None]
         if joint:
             # the head motion left after the robust similarity, an affine field, is fitted
@@ -369,10 +417,11 @@ def fit(
             tt = float(mx @ mx + my @ my)
             kx, ky = _gram(gx), _gram(gy)
             chosen = _search(kx, ky, gx.T @ mx, gy.T @ my, tt, atoms, lam, budget)
-        w, min_det, notes = _make_fold_free(atoms, chosen, gx, gy, mx, my, q, lam)
+        layer = None if fit_mouth is None else fit_mouth.layer(jaw_drop)
+        w, min_det, notes = _make_fold_free(atoms, chosen, gx, gy, mx, my, q, lam, layer)
         if joint:
             head_motion = _with_correction(head_motion, raw, nuisance, chosen, w, frame)
-            target = head_motion.apply(expressive)
+            target = remove_head_motion(head_motion, expressive)
             assert samples is not None  # a joint fit is a dense fit
             samples = _corrected(samples, head_motion)
         if moving and budget_given is None and budget == 0:
@@ -383,6 +432,7 @@ def fit(
             )
 
         pvectors = []
+        face_pose = estimate_pose(neutral)
         for c, (wx, wy) in zip(chosen, w, strict=True):
             d0 = math.hypot(wx, wy)
             if d0 <= 1e-12:
@@ -394,31 +444,27 @@ def fit(
             label = f"{_GROUP_OF[i]} {i}" + (f" + {MIRROR_INDEX[i]}" if pair else "")
             if s >= N_LANDMARKS:
                 label = f"near {label}"
-            pvectors.append(
-                PresetVector(
-                    anchor=Anchor.of(i),
-                    sigma=float(atoms.sigma[c]),
-                    d0=float(d0),
-                    offset=offset,
-                    angle=float(math.degrees(math.atan2(-wy, wx))),
-                    mirror=bool(pair),
-                    label=label,
-                )
+            vector = PresetVector(
+                anchor=Anchor.of(i),
+                sigma=float(atoms.sigma[c]),
+                d0=float(d0),
+                offset=offset,
+                angle=float(math.degrees(math.atan2(-wy, wx))),
+                mirror=bool(pair),
+                label=label,
+                side=None if fit_mouth is None else SIDE_NAMES[int(atoms.side[c])],
             )
+            pvectors.append(frontalised(vector, face_pose))
         if description is None:
             description = f"fitted from an example pair by elasticgl fit ({len(pvectors)} vectors)"
-        preset = Preset(name=name, description=description, vectors=tuple(pvectors))
-        placed = preset.place(neutral, use_detail=False)
-        fitted = neutral.copy()
-        sample_fit = None
-        if samples is not None:
-            sample_fit = np.zeros_like(samples.points)
-        if placed.controls:
-            from elasticgl.core.reference import displacement
-
-            fitted = neutral + displacement(neutral, placed.controls)
-            if samples is not None:
-                sample_fit = displacement(samples.points, placed.controls)
+        preset = Preset(
+            name=name,
+            description=description,
+            vectors=tuple(pvectors),
+            mouth=None if fit_mouth is None else PresetMouth(jaw=round(jaw_drop, 4)),
+        )
+        placed = preset.place(neutral, use_detail=False, mouth=True)
+        fitted, sample_fit = _fitted(neutral, placed, samples)
         after = 100 * _rms(target - fitted) / iod_px
         if moving and budget_given is None and budget > 0 and after > AUTO_NOTE_PCT:
             notes.append(
@@ -446,6 +492,94 @@ def fit(
         )
 
 
+def _still_landmarks(motion: np.ndarray, head: HeadMotion) -> np.ndarray:
+    """(68,) bool: the jaw outline's and the nose's landmarks that do not move relative to
+    the head: their motion (canonical, IOD, the head motion and the jaw drop removed) is
+    under :data:`MOVING_IOD`, or under :data:`MOVING_FACTOR` times the RMS the head pose
+    leaves on its stable landmarks (the generic depth's error on this face). Vectors do
+    not sit there (nor on grid sites anchored there)."""
+    from elasticgl.face.fit_pose import STABLE
+
+    size = np.hypot(*np.asarray(motion, dtype=np.float64).T)
+    bar = MOVING_IOD
+    if not head.aligned:
+        bar = max(bar, MOVING_FACTOR * float(np.sqrt(np.mean(size[list(STABLE)] ** 2))))
+    still = np.zeros(N_LANDMARKS, dtype=bool)
+    rigid = list(RIGID_LANDMARKS)
+    still[rigid] = size[rigid] < bar
+    return still
+
+
+def remove_head_motion(head: HeadMotion, expressive: np.ndarray) -> np.ndarray:
+    """The expressive landmarks (68, 2) mapped onto the neutral photo: the rigid pose (or
+    the similarity) removed, then the dense fit's affine correction."""
+    if head.pose is None:
+        return head.apply(expressive)
+    points = head.pose.landmarks_to_neutral(expressive)
+    if head.correction is None:
+        return points
+    a = head.correction
+    out: np.ndarray = np.linalg.solve(np.eye(2) + a[:, :2], (points - a[:, 2]).T).T
+    return out
+
+
+def frontalised(vector: PresetVector, pose: Pose) -> PresetVector:
+    """``vector`` (fitted on a face of ``pose``) made frontal: placed on that face with its
+    pose's foreshortening (:func:`elasticgl.face.placement.place_vector`), it gives the
+    field that was fitted; on a frontal face, that field with the turn taken out."""
+    from elasticgl.face.frame import CANONICAL_SHAPE
+
+    r = 1.0
+    offset = np.array(vector.offset)
+    for _ in range(3):  # the side's scale depends on the (new) offset's x
+        x = float((vector.anchor.position(CANONICAL_SHAPE) + offset)[0])
+        r = pose.scale_at(x)
+        offset = np.array(vector.offset) * (1.0 / r, 1.0)
+    if r == 1.0 or vector.angle is None or vector.d0 is None:
+        return vector
+    theta = math.radians(vector.angle)
+    u = np.array([math.cos(theta) / r, -math.sin(theta)])
+    gain = 1.0 / float(np.hypot(*u))  # placement's gain for the new direction
+    return replace(
+        vector,
+        offset=(float(offset[0]), float(offset[1])),
+        angle=float(math.degrees(math.atan2(-u[1], u[0]))),
+        sigma=vector.sigma / gain,
+        d0=vector.d0 / gain,
+    )
+
+
+def _fitted(
+    neutral: np.ndarray, placed: PlacedExpression, samples: FlowSamples | None
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Where the placed preset takes the neutral landmarks, and its displacement at the
+    flow samples (two-sided when it opens the mouth, as a render reads it)."""
+    from elasticgl.core.reference import displacement
+
+    sample_fit = None if samples is None else np.zeros_like(samples.points)
+    if not placed.controls and not placed.opens:
+        return neutral.copy(), sample_fit
+    if not placed.opens:
+        fitted = neutral + displacement(neutral, placed.controls)
+        if samples is not None:
+            sample_fit = displacement(samples.points, placed.controls)
+        return fitted, sample_fit
+    from elasticgl.core.mouth import sheet
+    from elasticgl.face.mouth import mouth_geometry, moved_landmarks
+
+    both, layer = mouth_geometry(neutral, placed.controls, placed.sides, placed.jaw)
+    assert layer is not None
+    fitted = moved_landmarks(neutral, both, layer)
+    if samples is not None:
+        pts = samples.points
+        t, _o = layer.seam.frame(pts)
+        lower = (np.abs(t) < 1.0) & (layer.seam.offset("lower", pts) > 0)
+        up = sheet(pts, both, layer, "upper")[0]
+        down = sheet(pts, both, layer, "lower")[0]
+        sample_fit = np.where(lower[:, None], down, up)
+    return fitted, sample_fit
+
+
 def _with_correction(
     head: HeadMotion,
     raw: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
@@ -467,8 +601,12 @@ def _with_correction(
 
 
 def _corrected(samples: FlowSamples, head: HeadMotion) -> FlowSamples:
-    """The flow samples with the joint fit's head-motion correction removed."""
-    moved = head.apply(head.similarity.inverse().apply(samples.points + samples.motion))
+    """The flow samples with the joint fit's head-motion correction removed: an aligned
+    point ``p`` maps to ``(I + A)^-1 (p - a0)``."""
+    assert head.correction is not None
+    a = head.correction
+    ends = samples.points + samples.motion
+    moved = np.linalg.solve(np.eye(2) + a[:, :2], (ends - a[:, 2]).T).T
     return replace(samples, motion=moved - samples.points)
 
 
@@ -503,6 +641,10 @@ def fit_photos(
     neutral = _check_points(neutral_landmarks, "neutral landmarks")
     expressive = _check_points(expressive_landmarks, "expressive landmarks")
     head = identity_motion() if aligned else estimate_head_motion(neutral, expressive)
+    if options.get("pose", True) and not head.aligned:
+        head = replace(
+            head, pose=estimate_head_pose(neutral, expressive, head.similarity, head.weights)
+        )
     notes: list[str] = []
     if dense is None:
         dense = flow_module.flow_available()
@@ -513,7 +655,7 @@ def fit_photos(
     flow = samples = None
     if dense:
         shape = neutral_image.shape[:2]
-        aligned_image = _warp_affine(expressive_image, head.similarity, (shape[1], shape[0]))
+        aligned_image = align_photo(head, expressive_image, shape)
         flow = flow_module.face_flow(neutral_image, aligned_image, neutral)
         samples = flow_module.flow_samples(flow, neutral)
     result = fit(neutral, expressive, head_motion=head, samples=samples, **options)
@@ -529,6 +671,22 @@ def fit_photos(
                 neutral, expressive, head_motion=head, samples=samples, joint=False, **options
             )
     return replace(result, notes=(*notes, *result.notes), flow=flow)
+
+
+def align_photo(head: HeadMotion, image: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """The expressive photo on the neutral photo's grid (``shape`` (H, W, ...)) with the
+    head motion removed: the rigid pose's per-pixel map, or the similarity (and the dense
+    fit's correction), uint8 (H, W, 3)."""
+    h, w = int(shape[0]), int(shape[1])
+    if head.pose is None:
+        return _warp_affine(image, head.matrix, (w, h))
+    aligned = head.pose.align_image(image, (h, w))
+    if head.correction is None:
+        return aligned
+    # the correction maps neutral y to y + a(y) in the pose-aligned photo
+    a = head.correction
+    inverse = np.linalg.inv(np.eye(2) + a[:, :2])
+    return _warp_affine(aligned, np.hstack([inverse, -(inverse @ a[:, 2:])]), (w, h))
 
 
 def _warp_affine(

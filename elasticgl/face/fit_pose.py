@@ -181,16 +181,25 @@ def _robust(
     prior: np.ndarray,
     start: RigidPose,
     floor: float,
+    start_weights: np.ndarray | None = None,
 ) -> tuple[RigidPose, np.ndarray, float]:
-    """:func:`fit_rigid` reweighted by Tukey's biweight; the pose, the weights, the scale."""
+    """:func:`fit_rigid` reweighted by Tukey's biweight; the pose, the weights, the scale.
+
+    The first fit uses ``prior * start_weights`` (the robust similarity's, when it keeps at
+    least four of the prior's points); each round then re-estimates the residual scale
+    from the median over the prior's points (at least ``floor``), so that fewer than half
+    of them moved by the expression take no part.
+    """
     weights = prior.copy()
-    pose = fit_rigid(points3d, points2d, weights, start)
-    r = np.hypot(*(pose.project(points3d) - points2d).T)
+    if start_weights is not None and np.count_nonzero(prior * start_weights) >= 4:
+        weights = prior * start_weights
+    pose = start
     used = prior > 0
-    sigma = max(float(np.median(r[used])) / math.sqrt(2.0 * math.log(2.0)), floor)
+    sigma = floor
     for _ in range(ROUNDS):
         pose = fit_rigid(points3d, points2d, weights, pose)
         r = np.hypot(*(pose.project(points3d) - points2d).T)
+        sigma = max(float(np.median(r[used])) / math.sqrt(2.0 * math.log(2.0)), floor)
         cut = TUKEY_C * sigma
         new = prior * np.where(r < cut, (1.0 - (r / cut) ** 2) ** 2, 0.0)
         if np.count_nonzero(new) < 4:
@@ -336,13 +345,17 @@ def lift_neutral(
 
 
 def estimate_head_pose(
-    neutral: np.ndarray, expressive: np.ndarray, start: Similarity | None = None
+    neutral: np.ndarray,
+    expressive: np.ndarray,
+    start: Similarity | None = None,
+    start_weights: np.ndarray | None = None,
 ) -> HeadPose:
     """The rigid head motion from the neutral landmarks (68, 2) to the expressive ones.
 
     ``start`` is the robust similarity from the expressive landmarks onto the neutral ones
+    and ``start_weights`` (68,) its landmark weights
     (:func:`elasticgl.face.head_motion.estimate_head_motion`), the fit's starting point;
-    default: a similarity fitted to the stable landmarks.
+    default: a similarity fitted to the stable landmarks, all of them weighted.
     """
     from elasticgl.face.frame import fit_similarity
 
@@ -356,6 +369,6 @@ def estimate_head_pose(
     if start is None:
         start = fit_similarity(e, n, weights=prior)
     pose, weights, _sigma = _robust(
-        lifted, e, prior, _from_similarity(start.inverse()), MIN_SCALE_IOD * iod
+        lifted, e, prior, _from_similarity(start.inverse()), MIN_SCALE_IOD * iod, start_weights
     )
     return HeadPose(n, depth, pose, face, weights, iod)

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from elasticgl.face.fit_dense import FitResult, _describe, _pct, _warp_affine
+from elasticgl.face.fit_dense import FitResult, _describe, _pct, _warp_affine, align_photo
 
 if TYPE_CHECKING:
     from elasticgl.face.flow import FlowSamples
@@ -82,9 +82,10 @@ def draw_report(
     from PIL import Image, ImageDraw
 
     shape = neutral_image.shape[:2]
-    size = (shape[1], shape[0])
-    head_matrix = result.head.matrix if result.head is not None else result.head_motion
-    aligned = _warp_affine(expressive_image, head_matrix, size)
+    if result.head is not None:
+        aligned = align_photo(result.head, expressive_image, shape)
+    else:
+        aligned = _warp_affine(expressive_image, result.head_motion, (shape[1], shape[0]))
     x0, y0, x1, y1 = _crop_box(result, shape)
     scale = panel_height / (y1 - y0)
     panel_w = max(1, round((x1 - x0) * scale))

@@ -17,8 +17,10 @@ from elasticgl.face.landmark_schema import GROUPS, MIRROR_INDEX, N_LANDMARKS
 
 
 #: Radii of the candidate vectors, in IOD (geometric, x1.5): from the lids' and lips' own
-#: scale (0.08 IOD, about 6 px on an 80 px IOD) to whole-cheek and jaw motion (0.4 IOD).
-SIGMA_SET: tuple[float, ...] = (0.08, 0.12, 0.18, 0.27, 0.405)
+#: scale (0.08 IOD, about 6 px on an 80 px IOD) to a cheek's (0.27 IOD). Nothing wider: a
+#: 0.4 IOD vector on the mouth reaches the jaw line and the ears, which an expression
+#: hardly moves (a turned head does, and the head pose removes that first).
+SIGMA_SET: tuple[float, ...] = (0.08, 0.12, 0.18, 0.27)
 #: Ridge weights tried by cross-validation (dimensionless, see the module docstring).
 LAMBDA_GRID: tuple[float, ...] = (1e-3, 1e-2, 1e-1)
 #: Number of interleaved landmark folds (landmark i is in fold i mod CV_FOLDS).

@@ -170,20 +170,34 @@ def run(args: argparse.Namespace) -> int:
             description=f"{preset.description}: {result.vector_count} vectors, landmark "
             f"residual {result.rms_after_pct:.2f}% IOD (no warp: {result.rms_before_pct:.2f}%)",
         )
-        preset = _open_mouth(
-            preset, neutral, expressive, args.expressive, args.output, quiet=args.quiet
+        preset = _open_mouth(preset, neutral, args.expressive, args.output, quiet=args.quiet)
+    # the fitted vectors as an expression of their own (no detail): the builder's fold
+    # report on the photo's grid, and the report's render below; an opening preset is
+    # built as render builds it (its sheets, the example's interior)
+    if preset.mouth is not None:
+        from dataclasses import replace
+
+        expression = build_expression(
+            ExpressionRequest(
+                presets=((replace(preset, path=args.output.resolve()), 1.0),),
+                faces=(neutral,),
+                use_detail=False,
+                mouth=str(args.expressive),
+                mouth_landmarks=expressive,
+                label=str(args.output),
+            ),
+            shape=neutral_image.shape,
         )
-    # the fitted vectors as an expression of their own (pixel vectors, no detail): the
-    # builder's fold report on the photo's grid, and the report's render below
-    expression = build_expression(
-        ExpressionRequest(
-            scene=Scene(tuple(result.controls)),
-            scene_controls=tuple(result.controls),
-            use_detail=False,
-            label=str(args.output),
-        ),
-        shape=neutral_image.shape,
-    )
+    else:
+        expression = build_expression(
+            ExpressionRequest(
+                scene=Scene(tuple(result.controls)),
+                scene_controls=tuple(result.controls),
+                use_detail=False,
+                label=str(args.output),
+            ),
+            shape=neutral_image.shape,
+        )
     with np.errstate(under="ignore"):  # far from every vector the terms are exactly 0
         report = expression.fold_report
     if report.folds:  # the fit checks a canonical grid; this is the photo's own grid
@@ -194,23 +208,7 @@ def run(args: argparse.Namespace) -> int:
             print(line)
     wrote(args, args.output, what=f"{len(preset.vectors)} [[vector]] tables")
     if args.report is not None:
-        mouth = None
-        if preset.mouth is not None:  # the report shows the lips apart, as render does
-            from dataclasses import replace
-
-            opened = build_expression(
-                ExpressionRequest(
-                    presets=((replace(preset, path=args.output.resolve()), 1.0),),
-                    faces=(neutral,),
-                    use_detail=False,
-                    mouth=str(args.expressive),
-                    mouth_landmarks=expressive,
-                ),
-                shape=neutral_image.shape,
-            )
-            controls, mouth = opened.controls, opened.mouth
-        else:
-            controls = expression.controls
+        controls, mouth = expression.controls, expression.mouth
         with open_renderer() as renderer:
             warped = renderer.render(neutral_image, controls, mouth=mouth)
         title = f"elasticgl fit {args.neutral.name} -> {args.expressive.name}"
@@ -223,57 +221,46 @@ def run(args: argparse.Namespace) -> int:
 def _open_mouth(
     preset: Any,
     neutral: np.ndarray,
-    expressive: np.ndarray,
     photo: Path,
     output: Path,
     *,
     quiet: bool = False,
 ) -> Any:
-    """The fitted preset with a ``[mouth]`` table when the example's inner lips are apart
-    (docs/mouth.md): its vectors then move the sides their anchors are on, so the lips part
-    as the example's did, and the interior comes from the example (its path relative to
-    the preset). Closed examples leave the preset closed."""
+    """The fitted preset of an example whose inner lips are apart (it has a ``[mouth]``
+    table: its vectors have their sides and it has the fitted jaw drop) with the example as
+    the interior's source (its path relative to the preset, docs/mouth.md)."""
     import os
     from dataclasses import replace
 
-    from elasticgl.core.mouth import CLOSED_GAP
-    from elasticgl.face.measures import measure
-    from elasticgl.face.mouth_spec import MAX_JAW, PresetMouth
+    from elasticgl.face.mouth_spec import PresetMouth
 
-    gap = measure(expressive)["mouth_opening"] - measure(neutral)["mouth_opening"]
-    if gap < CLOSED_GAP:
+    if preset.mouth is None:
         return preset
     source = Path(os.path.relpath(photo.resolve(), output.resolve().parent)).as_posix()
-    opened = replace(preset, mouth=PresetMouth(jaw=0.0, source=source))
-    # what the fitted vectors open by themselves, on their own sides; the jaw drops the rest
-    parted = _model_gap(opened, neutral)
-    jaw = float(min(max(gap - parted, 0.0), MAX_JAW))
     if not quiet:
+        gap = _model_gap(preset, neutral)
         note(
-            f"{photo}: the example's lips are {gap:.2f} IOD further apart: the preset opens "
-            f"the mouth (its vectors {parted:.2f} IOD, jaw {jaw:.2f} IOD)"
+            f"{photo}: the example's lips are apart: the preset opens the mouth (inner lips "
+            f"{gap:.2f} IOD apart on the neutral face, jaw drop {preset.mouth.jaw:.2f} IOD) "
+            "and takes the interior from the example"
         )
-    return replace(preset, mouth=PresetMouth(jaw=round(jaw, 4), source=source))
+    return replace(preset, mouth=PresetMouth(jaw=preset.mouth.jaw, source=source))
 
 
 def _model_gap(preset: Any, neutral: np.ndarray) -> float:
-    """The inner lips' opening (IOD, the mean over 61/67, 62/66, 63/65) that ``preset``'s
-    sheets give the neutral face, along the mouth's normal."""
+    """The inner lips' opening (IOD, the mean over 61/67, 62/66, 63/65 along the mouth's
+    normal) that ``preset``'s two-sided render gives the neutral face."""
     import numpy as np
 
-    from elasticgl.core.mouth import sheet
-    from elasticgl.face.mouth import mouth_geometry
+    from elasticgl.face.fit_mouth import inner_gap
+    from elasticgl.face.mouth import mouth_geometry, moved_landmarks
 
     placed = preset.place(neutral, use_detail=False, mouth=True)
     both, layer = mouth_geometry(neutral, placed.controls, placed.sides, placed.jaw)
     if layer is None:
-        return 0.0
-    n = np.array(layer.seam.normal)
-    upper, lower = neutral[[61, 62, 63]], neutral[[67, 66, 65]]
+        return inner_gap(neutral)
     with np.errstate(under="ignore"):
-        moved_u = upper + sheet(upper, both, layer, "upper")[0]
-        moved_l = lower + sheet(lower, both, layer, "lower")[0]
-    return float(((moved_l - moved_u) @ n).mean()) / layer.seam.iod
+        return inner_gap(moved_landmarks(neutral, both, layer))
 
 
 def _landmarks(image_path: Path, image: np.ndarray, given: Path | None, which: str) -> np.ndarray:
