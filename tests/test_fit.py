@@ -421,7 +421,8 @@ def test_an_expression_that_moves_the_eye_corners_is_not_read_as_zoom(hopper):
         assert np.all(head.weights[corners] == 0.0)
     result = fit(hopper, Similarity(1.06, 0.1, (4.0, 2.0)).apply(expressive))
     assert result.rms_after_pct < 0.3 < result.rms_before_pct
-    assert "scale 0.943" in result.summary()[-1 - len(result.notes)]  # 1 / 1.06
+    head_line = next(line for line in result.summary() if line.startswith("head motion"))
+    assert "scale 0.943" in head_line  # 1 / 1.06
 
 
 def test_aligned_removes_no_head_motion(hopper, tmp_path, capsys):

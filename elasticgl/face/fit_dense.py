@@ -152,6 +152,33 @@ class FitResult:
             return float("nan")
         return 100.0 * self.samples.mean_error(self.sample_fit) / self.iod_px
 
+    def group_residuals(self) -> dict[str, float]:
+        """RMS of what the fit leaves unexplained (target minus fitted) per landmark group
+        (``GROUPS``: jaw, brows, nose, eyes, mouth), in IOD: a head turn the pose did not
+        remove, or motion the vectors were kept from fitting (a still jaw line), shows here."""
+        res = self.residuals / self.iod_px
+        return {
+            name: float(np.sqrt(np.mean(np.sum(res[list(idx)] ** 2, axis=1))))
+            for name, idx in GROUPS.items()
+        }
+
+    def unexplained_line(self) -> str:
+        """One line: the :meth:`group_residuals`."""
+        parts = "; ".join(f"{name} {value:.3f}" for name, value in self.group_residuals().items())
+        return f"left unexplained, landmark RMS per group in IOD: {parts}"
+
+    def mouth_line(self) -> str:
+        """One line on the opening of a two-sided fit: the inner lips' gap of the neutral,
+        the example (head motion removed) and the fit, and the jaw drop (IOD)."""
+        from elasticgl.face.fit_mouth import inner_gap
+
+        jaw = 0.0 if self.preset.mouth is None else self.preset.mouth.jaw
+        return (
+            f"mouth: inner lips {inner_gap(self.neutral):.3f} IOD apart (neutral), "
+            f"{inner_gap(self.target):.3f} (example), {inner_gap(self.fitted):.3f} (fit); "
+            f"jaw drop {jaw:.3f} IOD"
+        )
+
     @property
     def vector_count(self) -> int:
         """Placed control vectors (mirrored twins counted)."""
@@ -178,6 +205,9 @@ class FitResult:
             )
         head = self.head.describe() if self.head is not None else _describe(self.head_motion)
         lines.append(f"head motion removed: {head}")
+        lines.append(self.unexplained_line())
+        if self.preset.mouth is not None:
+            lines.append(self.mouth_line())
         lines += [f"note: {note}" for note in self.notes]
         return lines
 

@@ -162,7 +162,10 @@ def draw_report(
             + (result.head.describe() if result.head else _describe(result.head_motion)),
             grey,
         ),
+        (result.unexplained_line(), yellow),
     ]
+    if result.preset.mouth is not None:
+        lines.append((result.mouth_line(), grey))
     if result.samples is not None:
         lines.insert(
             1,
@@ -233,7 +236,7 @@ def _wrap(text: str, length: Any, width: float) -> list[str]:
     out = []
     while length(text) > width:
         cuts = [i for i in range(len(text)) if text.startswith(("; ", " ("), i)]
-        fits = [i for i in cuts if length(text[:i]) <= width and i > 0]
+        fits = [i for i in cuts if length(text[:i]) <= width and text[:i].strip()]
         if not fits:
             break
         cut = fits[-1]
