@@ -2,6 +2,7 @@
 
     python bench/fit.py [--pairs 20] [--repeats 9] [--blas-threads N] [--write-pair DIR]
                         [--only held-out|real|timing] [--real-out DIR] [--faces DIR]
+                        [--transfer NAME ...]
 
 Held-out expressions (--only held-out; needs EGL for the renders): --pairs synthetic pairs on
 hopper.jpg whose hidden vectors are NOT from the fit's dictionary: 4-8 vectors at random
@@ -18,7 +19,9 @@ pixels >= 80 %, worst >= 60 %, landmarks >= 90 %.
 Real pair (--only real): obama3_neutral.jpg -> obama_smiling.jpg in --faces DIR (default
 tests/data, the 384 px test copies; give a folder of larger copies for the figures of
 docs/fit.md), and the two-person pair obama3_neutral.jpg -> biden_turned_smiling.jpg (face
-distance); with --real-out DIR also the report and the fitted preset rendered on the neutral photo.
+distance); with --real-out DIR also the report, the fitted preset rendered on the neutral
+photo (the inner lips' gap and the share of the way the re-detected landmarks moved) and on
+the --transfer faces (default king_neutral).
 
 Timing (--only timing):
 Cases (all on the bundled hopper landmarks, 68 points, IOD 81.7 px):
@@ -256,11 +259,46 @@ def held_out(pairs: int, seed: int = 0) -> bool:
     return med_p >= 0.8 and worst_p >= 0.6 and worst_l >= 0.9
 
 
-def real_pair(faces: Path, out: Path | None) -> None:
-    """The real same-person pair and the two-person pair of the photos in ``faces``."""
+def _share(moved: np.ndarray, start: np.ndarray, goal: np.ndarray) -> float:
+    """How much of the way from ``start`` to ``goal`` the landmarks ``moved`` went:
+    ``1 - RMS(moved - goal) / RMS(start - goal)`` over the 68 landmarks."""
+
+    def rms(v: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(np.sum(v * v, axis=1))))
+
+    return 1.0 - rms(moved - goal) / rms(start - goal)
+
+
+def real_pair(faces: Path, out: Path | None, transfer: list[str]) -> None:
+    """The real same-person pair and the two-person pair of the photos in ``faces``.
+
+    Fits obama3_neutral -> obama_smiling (``fit_photos``, as ``elasticgl fit`` does; the
+    preset takes the example as its mouth's source) and renders the preset on the neutral
+    photo with ``elasticgl render``. On that render dlib re-detects the landmarks:
+
+    * the inner lips' gap (IOD, :func:`elasticgl.face.fit_mouth.inner_gap`) of the example
+      and of the render;
+    * the re-detection criterion: how much of the way from the neutral's landmarks to the
+      example's the render's went, ``1 - RMS(render - example) / RMS(neutral - example)``
+      over the 68 landmarks, with the example (and the render) aligned onto the neutral by
+      the robust similarity (:func:`~elasticgl.face.head_motion.estimate_head_motion`);
+      also against the example with the rigid head pose removed (what the fit aims at);
+    * per landmark group, what the fit left unexplained.
+
+    With ``out`` the report, the renders and the preset rendered on each ``transfer`` face
+    (names in ``faces``) are written there.
+    """
+    import subprocess
+
+    from elasticgl.apps.cli.fit import _open_mouth
     from elasticgl.face.fit import draw_report, fit_photos
+    from elasticgl.face.fit_dense import remove_head_motion
+    from elasticgl.face.fit_mouth import inner_gap
+    from elasticgl.face.head_motion import estimate_head_motion
     from elasticgl.face.identity import face_distance
+    from elasticgl.face.landmark_schema import GROUPS
     from elasticgl.face.landmarks import detect_landmarks
+    from elasticgl.face.presets import save_preset
     from elasticgl.io.images import read_image, write_image
 
     images = {n: read_image(faces / f"{n}.jpg") for n in ("obama3_neutral", "obama_smiling")}
@@ -271,13 +309,10 @@ def real_pair(faces: Path, out: Path | None) -> None:
             images["obama3_neutral"], marks["obama3_neutral"], images[other], marks[other]
         )
         print(f"obama3_neutral -> {other}: face distance {distance:.3f} (two people above 0.6)")
+    neutral, example = marks["obama3_neutral"], marks["obama_smiling"]
     start = time.perf_counter()
     result = fit_photos(
-        images["obama3_neutral"],
-        images["obama_smiling"],
-        marks["obama3_neutral"],
-        marks["obama_smiling"],
-        name="obama_smile",
+        images["obama3_neutral"], images["obama_smiling"], neutral, example, name="obama_smile"
     )
     print(f"obama3_neutral -> obama_smiling, dense fit in {time.perf_counter() - start:.1f} s:")
     for line in result.summary():
@@ -286,23 +321,58 @@ def real_pair(faces: Path, out: Path | None) -> None:
         print(
             f"    {v.label:<28} sigma {v.sigma:.3f}  d0 {v.d0:.3f}  angle {v.angle:7.1f}"
             + ("  mirror" if v.mirror else "")
+            + (f"  side {v.side}" if v.side else "")
         )
-    if out is not None:
-        from elasticgl import Renderer
+    if out is None:
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    preset_path = out / "obama_smile.toml"
+    preset = _open_mouth(result.preset, neutral, faces / "obama_smiling.jpg", preset_path)
+    save_preset(preset_path, preset)
 
-        out.mkdir(parents=True, exist_ok=True)
-        with Renderer() as renderer:
-            warped = renderer.warp(images["obama3_neutral"], result.controls)
-        write_image(out / "obama_fit_render.png", warped)
-        report = draw_report(
-            result,
-            images["obama3_neutral"],
-            images["obama_smiling"],
-            warped,
-            title="elasticgl fit obama3_neutral.jpg -> obama_smiling.jpg",
-        )
-        write_image(out / "obama_fit_report.png", report)
-        print(f"wrote {out / 'obama_fit_report.png'} and {out / 'obama_fit_render.png'}")
+    def render(face: str, target: Path) -> np.ndarray:
+        command = [sys.executable, "-m", "elasticgl", "render", str(faces / f"{face}.jpg")]
+        command += ["--preset", str(preset_path), "-q", "-o", str(target)]
+        subprocess.run(command, check=True)
+        return read_image(target)
+
+    warped = render("obama3_neutral", out / "obama_fit_render.png")
+    again = detect_landmarks(warped)
+    gap_example, gap_render = inner_gap(example), inner_gap(again)
+    print(
+        f"inner lips (IOD): neutral {inner_gap(neutral):.3f}, example {gap_example:.3f}, "
+        f"the fit's render {gap_render:.3f} (re-detected; the fit's model "
+        f"{inner_gap(result.fitted):.3f})"
+    )
+    similar = estimate_head_motion(neutral, example).similarity.apply(example)
+    rendered = estimate_head_motion(neutral, again).similarity.apply(again)
+    posed = remove_head_motion(result.head, example) if result.head else similar
+    print(
+        "re-detected landmarks moved "
+        f"{100 * _share(rendered, neutral, similar):.1f}% of the way from the neutral to "
+        "the example (similarity-aligned; the issue's bar 65%), "
+        f"{100 * _share(again, neutral, posed):.1f}% against the example with the rigid "
+        "head pose removed"
+    )
+    for name, idx in GROUPS.items():
+        k = list(idx)
+        by_sim = 100 * _share(rendered[k], neutral[k], similar[k])
+        by_pose = 100 * _share(again[k], neutral[k], posed[k])
+        print(f"    {name:<12} similarity-aligned {by_sim:6.1f}%   pose removed {by_pose:6.1f}%")
+    report = draw_report(
+        result,
+        images["obama3_neutral"],
+        images["obama_smiling"],
+        warped,
+        title="elasticgl fit obama3_neutral.jpg -> obama_smiling.jpg",
+    )
+    write_image(out / "obama_fit_report.png", report)
+    wrote = [out / "obama_fit_report.png", out / "obama_fit_render.png"]
+    for face in transfer:
+        target = out / f"{face}_obama_smile.png"
+        render(face, target)
+        wrote.append(target)
+    print("wrote " + ", ".join(str(p) for p in wrote))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -320,6 +390,13 @@ def main(argv: list[str] | None = None) -> int:
         metavar="DIR",
         help="the folder of the real pair's photos (default: tests/data)",
     )
+    parser.add_argument(
+        "--transfer",
+        nargs="*",
+        default=["king_neutral"],
+        metavar="NAME",
+        help="with --real-out: faces in --faces (file stems) to render the fitted preset on",
+    )
     args = parser.parse_args(argv)
     if args.write_pair is not None:
         write_pair(args.write_pair)
@@ -328,7 +405,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.only in (None, "held-out"):
         status = 0 if held_out(args.pairs) else 1
     if args.only in (None, "real"):
-        real_pair(args.faces, args.real_out)
+        real_pair(args.faces, args.real_out, args.transfer)
     if args.only not in (None, "timing"):
         return status
     threads = os.environ.get("OMP_NUM_THREADS", "default")

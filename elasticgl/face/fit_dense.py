@@ -38,7 +38,7 @@ from elasticgl.face.fit_solver import (
     _search,
 )
 from elasticgl.face.fit_folds import _make_fold_free
-from elasticgl.face.frame import Similarity, canonical_to_image
+from elasticgl.face.frame import CANONICAL_SHAPE, Similarity, canonical_to_image
 from elasticgl.face.frame import interocular_distance as _iod
 from elasticgl.face.fit_mouth import FitMouth, opens
 from elasticgl.face.fit_pose import estimate_head_pose
@@ -413,13 +413,9 @@ def fit(
         root = np.sqrt(_row_weights(samples))
         mx, my = motion[:, 0] * root, motion[:, 1] * root
 
-        atoms = _Atoms.make(
-            sigmas,
-            sites,
-            q,
-            allowed=~(still[sites.anchor] & (np.hypot(*sites.offset.T) < GRID_SPACING)),
-            site_side=None if fit_mouth is None else fit_mouth.site_sides(sites.position(q)),
-        )
+        allowed = ~(still[sites.anchor] & (np.hypot(*sites.offset.T) < GRID_SPACING))
+        site_side = None if fit_mouth is None else fit_mouth.site_sides(sites.position(q))
+        atoms = _Atoms.make(sigmas, sites, q, allowed=allowed, site_side=site_side)
         gx, gy = atoms.columns(points, lower_m)
         gx, gy = gx * root[:, None], gy * root[:, None]
         if joint:
@@ -448,7 +444,13 @@ def fit(
             kx, ky = _gram(gx), _gram(gy)
             chosen = _search(kx, ky, gx.T @ mx, gy.T @ my, tt, atoms, lam, budget)
         layer = None if fit_mouth is None else fit_mouth.layer(jaw_drop)
-        w, min_det, notes = _make_fold_free(atoms, chosen, gx, gy, mx, my, q, lam, layer)
+        # a two-sided preset is kept fold-free on the canonical face too, whose mouth and
+        # jaw stand for the faces it will be placed on
+        others = []
+        if fit_mouth is not None:
+            mean = _Atoms.make(sigmas, sites, CANONICAL_SHAPE, allowed=allowed, site_side=site_side)
+            others.append((mean, CANONICAL_SHAPE, FitMouth.make(CANONICAL_SHAPE).layer(jaw_drop)))
+        w, min_det, notes = _make_fold_free(atoms, chosen, gx, gy, mx, my, q, lam, layer, others)
         if joint:
             head_motion = _with_correction(head_motion, raw, nuisance, chosen, w, frame)
             target = remove_head_motion(head_motion, expressive)
@@ -557,7 +559,6 @@ def frontalised(vector: PresetVector, pose: Pose) -> PresetVector:
     """``vector`` (fitted on a face of ``pose``) made frontal: placed on that face with its
     pose's foreshortening (:func:`elasticgl.face.placement.place_vector`), it gives the
     field that was fitted; on a frontal face, that field with the turn taken out."""
-    from elasticgl.face.frame import CANONICAL_SHAPE
 
     r = 1.0
     offset = np.array(vector.offset)

@@ -67,7 +67,7 @@ def _min_det(
 ) -> tuple[float, np.ndarray]:
     """The smallest ``det(I + grad d)`` on ``grid`` and where; with ``mouth`` (a layer
     whose seam and jaw are the canonical face's) and ``sides`` one per control, the
-    smaller of the two sheets', each on its own side of the mouth."""
+    smaller of the two sheets'."""
     from elasticgl.core.reference import jacobian
 
     if not controls and (mouth is None or not mouth.opens):
@@ -83,21 +83,15 @@ def _min_det(
     upper = tuple(c for c, code in zip(controls, sides, strict=True) if code == UPPER)
     lower = tuple(c for c, code in zip(controls, sides, strict=True) if code == LOWER)
     layer = MouthLayer(mouth.seam, upper, lower, mouth.jaw)
-    t, _o = mouth.seam.frame(grid)
-    slab = np.abs(t) < 1.0
     best, where = math.inf, grid[0]
-    for name, mask in (
-        ("upper", ~slab | (mouth.seam.offset("lower", grid) <= 0)),
-        ("lower", slab & (mouth.seam.offset("upper", grid) >= 0)),
-    ):
-        if not mask.any():
-            continue
-        pts = grid[mask]
-        jac = sheet(pts, both, layer, name)[1]  # type: ignore[arg-type]
+    # each sheet over the whole grid, as the render's check samples them
+    # (elasticgl.core.mouth.find_side_folds)
+    for name in ("upper", "lower"):
+        jac = sheet(grid, both, layer, name)[1]  # type: ignore[arg-type]
         det = (1 + jac[:, 0, 0]) * (1 + jac[:, 1, 1]) - jac[:, 0, 1] * jac[:, 1, 0]
         k = int(np.argmin(det))
         if det[k] < best:
-            best, where = float(det[k]), pts[k]
+            best, where = float(det[k]), grid[k]
     return best, where
 
 
@@ -111,22 +105,41 @@ def _make_fold_free(
     q: np.ndarray,
     lam: float,
     mouth: MouthLayer | None = None,
+    others: Sequence[tuple[_Atoms, np.ndarray, MouthLayer | None]] = (),
 ) -> tuple[np.ndarray, float, list[str]]:
     """Ridge coefficients for ``chosen`` that keep the warp's determinant >= the bound
-    (with ``mouth``, on each sheet of the two-sided field: :func:`_min_det`)."""
-    from elasticgl.core.reference import jacobian
+    (with ``mouth``, on each sheet of the two-sided field: :func:`_min_det`).
 
-    def sides(owner: list[int]) -> list[int] | None:
-        return None if mouth is None else [int(atoms.side[chosen[k]]) for k in owner]
+    ``others`` are more faces to keep it on: the same atoms placed on other canonical
+    landmarks (``_Atoms.make`` with the same arguments but those landmarks), with their
+    own mouth layer; the bound holds on the worst of them. The returned det is the
+    neutral face's.
+    """
+    from elasticgl.core.reference import jacobian
 
     penalty = lam * atoms.cost[chosen]
     w = _ridge(gx, gy, mx, my, chosen, penalty)
     if not chosen:
         return w, 1.0, []
-    grid = _check_grid(q, atoms.sigma[chosen].tolist())
+    faces = [(atoms, q, mouth), *others]
+    grids = [_check_grid(qf, atoms.sigma[chosen].tolist()) for _a, qf, _m in faces]
+
+    def check(w: np.ndarray) -> tuple[float, np.ndarray, list[ControlVector], list[int], float]:
+        worst: tuple[float, np.ndarray, list[ControlVector], list[int]] | None = None
+        first = 1.0
+        for k, ((af, qf, mf), grid) in enumerate(zip(faces, grids, strict=True)):
+            controls, owner = _canonical_controls(af, chosen, w, qf)
+            sides = None if mf is None else [int(af.side[chosen[j]]) for j in owner]
+            det, where = _min_det(controls, grid, sides, mf)
+            if k == 0:
+                first = det
+            if worst is None or det < worst[0]:
+                worst = (det, where, controls, owner)
+        assert worst is not None
+        return (*worst, first)
+
     notes: list[str] = []
-    controls, owner = _canonical_controls(atoms, chosen, w, q)
-    det, where = _min_det(controls, grid, sides(owner), mouth)
+    det, where, controls, owner, _first = check(w)
     raised: set[int] = set()
     rounds = 0
     while det < MIN_JACOBIAN_DET and rounds < MAX_SHRINK_ROUNDS:
@@ -135,11 +148,12 @@ def _make_fold_free(
         for c, k in zip(controls, owner, strict=True):
             strength[k] += np.linalg.norm(jacobian(where[None], [c])[0], ord=2)
         culprits = np.nonzero(strength >= 0.25 * strength.max())[0]
+        if not len(culprits):  # the jaw drop alone: no vector to blame
+            break
         raised.update(int(k) for k in culprits)
         penalty[culprits] = np.maximum(penalty[culprits], 1e-3) * 4.0
         w = _ridge(gx, gy, mx, my, chosen, penalty)
-        controls, owner = _canonical_controls(atoms, chosen, w, q)
-        det, where = _min_det(controls, grid, sides(owner), mouth)
+        det, where, controls, owner, _first = check(w)
     if raised:
         notes.append(
             f"fold check: raised the ridge weight of {len(raised)} vector(s) in {rounds} "
@@ -149,15 +163,12 @@ def _make_fold_free(
         lo, hi = 0.0, 1.0
         for _ in range(30):
             mid = 0.5 * (lo + hi)
-            trial, own = _canonical_controls(atoms, chosen, w * mid, q)
-            if _min_det(trial, grid, sides(own), mouth)[0] >= MIN_JACOBIAN_DET:
+            if check(w * mid)[0] >= MIN_JACOBIAN_DET:
                 lo = mid
             else:
                 hi = mid
         w = w * lo
-        controls, own = _canonical_controls(atoms, chosen, w, q)
-        det, _where = _min_det(controls, grid, sides(own), mouth)
         notes.append(
             f"fold check: scaled every strength by {lo:.3f} to keep det >= {MIN_JACOBIAN_DET}"
         )
-    return w, det, notes
+    return w, check(w)[4], notes

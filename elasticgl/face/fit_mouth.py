@@ -78,8 +78,11 @@ class FitMouth:
 
     @classmethod
     def make(cls, q: np.ndarray) -> FitMouth:
-        """From the canonical neutral landmarks ``q`` (68, 2), IOD 1."""
-        seam = seam_from_landmarks(q, 1.0)
+        """From the canonical neutral landmarks ``q`` (68, 2): their IOD in canonical
+        units, as a render measures it on the face's pixels."""
+        from elasticgl.face.frame import interocular_distance
+
+        seam = seam_from_landmarks(q, interocular_distance(q))
         return cls(seam, jaw_from_landmarks(q, seam, _UNIT))
 
     def lower_rows(self, points: np.ndarray) -> np.ndarray:
