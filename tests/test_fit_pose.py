@@ -75,6 +75,7 @@ def test_a_known_head_turn_is_removed_and_the_expression_comes_back(hopper):
     pose = estimate_head_pose(hopper, expressive)
     yaw, pitch, roll = pose.angles()
     assert abs(abs(yaw) - 20.0) < 0.5 and abs(abs(pitch) - 6.0) < 0.5
+    assert abs(abs(roll) - 4.0) < 0.5
     back = pose.landmarks_to_neutral(expressive)
     assert np.hypot(*(back - smile).T).max() < 0.002 * iod
 
@@ -103,8 +104,8 @@ def test_a_generic_depth_that_is_off_leaves_a_small_reported_residual(hopper):
 
     The targets stay within 2% IOD RMS of the smile (a similarity alone leaves over 15%),
     the fitted landmarks on the jaw line and nose stay within 5% IOD of the smile's (the
-    similarity's fit misses them by over 15%: the twist it would carry to other faces), and what is left is reported per
-    group instead of fitted.
+    similarity's fit misses them by over 15%: the twist it would carry to other faces),
+    and what is left is reported per group instead of fitted.
     """
     iod = interocular_distance(hopper)
     smile = _smile(hopper)

@@ -87,7 +87,7 @@ def _min_det(
     # each sheet over the whole grid, as the render's check samples them
     # (elasticgl.core.mouth.find_side_folds)
     for name in ("upper", "lower"):
-        jac = sheet(grid, both, layer, name)[1]  # type: ignore[arg-type]
+        jac = sheet(grid, both, layer, name)[1]
         det = (1 + jac[:, 0, 0]) * (1 + jac[:, 1, 1]) - jac[:, 0, 1] * jac[:, 1, 0]
         k = int(np.argmin(det))
         if det[k] < best:
