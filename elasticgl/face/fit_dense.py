@@ -28,6 +28,7 @@ from elasticgl.face.fit_solver import (
     MAX_CORRECTION,
     MAX_VECTORS,
     RESIDUAL_FLOOR,
+    REACH,
     SIDE_NAMES,
     SIGMA_SET,
     _Atoms,
@@ -41,7 +42,7 @@ from elasticgl.face.fit_folds import _make_fold_free
 from elasticgl.face.frame import CANONICAL_SHAPE, Similarity, canonical_to_image
 from elasticgl.face.frame import interocular_distance as _iod
 from elasticgl.face.fit_mouth import FitMouth, opens
-from elasticgl.face.fit_pose import estimate_head_pose
+from elasticgl.face.fit_pose import HeadPose, estimate_head_pose
 from elasticgl.face.head_motion import HeadMotion, estimate_head_motion, identity_motion
 from elasticgl.face.landmark_schema import GROUPS, MIRROR_INDEX, N_LANDMARKS
 from elasticgl.face.measures import Pose, estimate_pose
@@ -60,6 +61,9 @@ RIGID_LANDMARKS: tuple[int, ...] = (*GROUPS["jaw"], *GROUPS["nose"])
 MOVING_IOD = 0.01
 #: ... and over this many times the RMS the head pose leaves on its stable landmarks.
 MOVING_FACTOR = 3.0
+#: The rigid head pose replaces the similarity from this turn out of the image plane on
+#: (degrees, :attr:`~elasticgl.face.fit_pose.HeadPose.out_of_plane`).
+POSE_MIN_DEGREES = 5.0
 
 
 # --------------------------------------------------------------------------- result
@@ -379,7 +383,7 @@ def fit(
         elif head_motion is None:
             head_motion = estimate_head_motion(neutral, expressive)
         if pose and not head_motion.aligned and head_motion.pose is None:
-            head_motion = replace(
+            head_motion = _with_pose(
                 head_motion,
                 pose=estimate_head_pose(
                     neutral, expressive, head_motion.similarity, head_motion.weights
@@ -415,7 +419,12 @@ def fit(
 
         allowed = ~(still[sites.anchor] & (np.hypot(*sites.offset.T) < GRID_SPACING))
         site_side = None if fit_mouth is None else fit_mouth.site_sides(sites.position(q))
-        atoms = _Atoms.make(sigmas, sites, q, allowed=allowed, site_side=site_side)
+        reach = None
+        if head_motion.pose is not None:  # a turned head: keep the vectors off the jaw line
+            jaw_line = np.zeros(N_LANDMARKS, dtype=bool)
+            jaw_line[list(GROUPS["jaw"])] = True
+            reach = _reach(sites.position(q), q[still & jaw_line])
+        atoms = _Atoms.make(sigmas, sites, q, allowed=allowed, site_side=site_side, reach=reach)
         gx, gy = atoms.columns(points, lower_m)
         gx, gy = gx * root[:, None], gy * root[:, None]
         if joint:
@@ -448,7 +457,9 @@ def fit(
         # jaw stand for the faces it will be placed on
         others = []
         if fit_mouth is not None:
-            mean = _Atoms.make(sigmas, sites, CANONICAL_SHAPE, allowed=allowed, site_side=site_side)
+            mean = _Atoms.make(
+                sigmas, sites, CANONICAL_SHAPE, allowed=allowed, site_side=site_side, reach=reach
+            )
             others.append((mean, CANONICAL_SHAPE, FitMouth.make(CANONICAL_SHAPE).layer(jaw_drop)))
         w, min_det, notes = _make_fold_free(atoms, chosen, gx, gy, mx, my, q, lam, layer, others)
         if joint:
@@ -534,12 +545,33 @@ def _still_landmarks(motion: np.ndarray, head: HeadMotion) -> np.ndarray:
 
     size = np.hypot(*np.asarray(motion, dtype=np.float64).T)
     bar = MOVING_IOD
-    if not head.aligned:
+    if head.pose is not None:
         bar = max(bar, MOVING_FACTOR * float(np.sqrt(np.mean(size[list(STABLE)] ** 2))))
     still = np.zeros(N_LANDMARKS, dtype=bool)
     rigid = list(RIGID_LANDMARKS)
     still[rigid] = size[rigid] < bar
     return still
+
+
+def _with_pose(head: HeadMotion, *, pose: HeadPose) -> HeadMotion:
+    """``head`` with the rigid ``pose`` to remove instead of its similarity, when the pose
+    turns the head out of the image plane by at least :data:`POSE_MIN_DEGREES`; below
+    that the similarity (and the dense fit's affine correction) is kept: a few degrees of
+    turn are within its reach, and an expression that moves the stable landmarks would
+    otherwise be taken for a small turn."""
+    if pose.out_of_plane < POSE_MIN_DEGREES:
+        return head
+    return replace(head, pose=pose)
+
+
+def _reach(positions: np.ndarray, still: np.ndarray) -> np.ndarray | None:
+    """(S,) the largest sigma for each site: its distance to the nearest ``still`` landmark
+    (those of the jaw line) over :data:`~elasticgl.face.fit_solver.REACH` (None: none)."""
+    if not len(still):
+        return None
+    d = np.sqrt(np.min(np.sum((positions[:, None, :] - still[None, :, :]) ** 2, axis=-1), axis=1))
+    out: np.ndarray = d / REACH
+    return out
 
 
 def remove_head_motion(head: HeadMotion, expressive: np.ndarray) -> np.ndarray:
@@ -673,7 +705,7 @@ def fit_photos(
     expressive = _check_points(expressive_landmarks, "expressive landmarks")
     head = identity_motion() if aligned else estimate_head_motion(neutral, expressive)
     if options.get("pose", True) and not head.aligned:
-        head = replace(
+        head = _with_pose(
             head, pose=estimate_head_pose(neutral, expressive, head.similarity, head.weights)
         )
     notes: list[str] = []

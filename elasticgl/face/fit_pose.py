@@ -273,6 +273,12 @@ class HeadPose:
         return RigidPose(1.0, self.motion.rot.T, np.zeros(2)).angles()
 
     @property
+    def out_of_plane(self) -> float:
+        """How far the head turned out of the image plane, degrees (0 for roll alone): the
+        angle between the view axis before and after."""
+        return math.degrees(math.acos(min(1.0, max(-1.0, float(self.motion.rot[2, 2])))))
+
+    @property
     def scale(self) -> float:
         """The zoom removed (expressive onto neutral; 1: none)."""
         return 1.0 / self.motion.s

@@ -17,10 +17,12 @@ from elasticgl.face.landmark_schema import GROUPS, MIRROR_INDEX, N_LANDMARKS
 
 
 #: Radii of the candidate vectors, in IOD (geometric, x1.5): from the lids' and lips' own
-#: scale (0.08 IOD, about 6 px on an 80 px IOD) to a cheek's (0.27 IOD). Nothing wider: a
-#: 0.4 IOD vector on the mouth reaches the jaw line and the ears, which an expression
-#: hardly moves (a turned head does, and the head pose removes that first).
-SIGMA_SET: tuple[float, ...] = (0.08, 0.12, 0.18, 0.27)
+#: scale (0.08 IOD, about 6 px on an 80 px IOD) to whole-cheek and jaw motion (0.4 IOD).
+#: A vector's sigma is also kept short of a still jaw line (:data:`REACH`).
+SIGMA_SET: tuple[float, ...] = (0.08, 0.12, 0.18, 0.27, 0.405)
+#: A candidate vector's sigma is at most its distance to the nearest still landmark of the
+#: jaw line over this (it moves that landmark by at most exp(-REACH^2 / 2), 4%, of d0).
+REACH = 2.5
 #: Ridge weights tried by cross-validation (dimensionless, see the module docstring).
 LAMBDA_GRID: tuple[float, ...] = (1e-3, 1e-2, 1e-1)
 #: Number of interleaved landmark folds (landmark i is in fold i mod CV_FOLDS).
@@ -169,10 +171,12 @@ class _Atoms:
         *,
         allowed: np.ndarray | None = None,
         site_side: np.ndarray | None = None,
+        reach: np.ndarray | None = None,
     ) -> _Atoms:
         """Every allowed site (``allowed`` (S,) bool, default all) at every sigma, single
         and mirrored; a site whose ``site_side`` (S,) is UPPER or LOWER also gets atoms that
-        move that side of the mouth only (a two-sided fit), besides those moving both."""
+        move that side of the mouth only (a two-sided fit), besides those moving both.
+        ``reach`` (S,): the largest sigma each site may take (default: any)."""
         site, twin, sig, side = [], [], [], []
         n_sites = len(sites)
         ok = np.ones(n_sites, dtype=bool) if allowed is None else np.asarray(allowed, bool)
@@ -183,14 +187,19 @@ class _Atoms:
             for i in np.nonzero(sites.left)[0]
             if ok[i] and ok[sites.twin[i]]
         ]
+        big = np.full(n_sites, np.inf) if reach is None else np.asarray(reach, float)
         for s in sigmas:
             for i in singles:
+                if s > big[i]:
+                    continue
                 for code in {BOTH, int(own[i])}:
                     site.append(i)
                     twin.append(-1)
                     sig.append(s)
                     side.append(code)
             for i, j in pairs:
+                if s > min(big[i], big[j]):
+                    continue
                 for code in {BOTH, int(own[i])} if own[i] == own[j] else {BOTH}:
                     site.append(i)
                     twin.append(j)

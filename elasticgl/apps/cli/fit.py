@@ -74,7 +74,7 @@ def add_parser(sub: Subparsers) -> None:
         default="auto",
         metavar="auto|IOD",
         help="every vector's radius, in interocular distances (default auto: each "
-        "vector's from 0.08-0.4 IOD)",
+        "vector's from 0.08-0.27 IOD)",
     )
     p.add_argument(
         "--landmarks-neutral", type=Path, metavar="F", help="the neutral photo's 68 landmarks"
