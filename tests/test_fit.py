@@ -498,9 +498,7 @@ def test_dense_fit_follows_the_flow_between_the_landmarks(small_pair):
         lonely = displacement(samples.points, sparse.controls)
     err_dense = np.hypot(*(dense.sample_fit - truth).T).mean()
     err_sparse = np.hypot(*(lonely - truth).T).mean()
-    # 0.103 against 0.171 px (the landmark-only fit keeps no vector on a still jaw line or
-    # nose, which brought it from 0.173 to 0.171; the dense fit's error did not change)
-    assert err_dense < 0.62 * err_sparse, (err_dense, err_sparse)
+    assert err_dense < 0.6 * err_sparse, (err_dense, err_sparse)
     assert any(v.offset != (0.0, 0.0) for v in dense.preset.vectors)  # grid sites are used
     assert "dense residual" in dense.summary()[2]
 

@@ -536,18 +536,19 @@ def fit(
 
 
 def _still_landmarks(motion: np.ndarray, head: HeadMotion) -> np.ndarray:
-    """(68,) bool: the jaw outline's and the nose's landmarks that do not move relative to
-    the head: their motion (canonical, IOD, the head motion and the jaw drop removed) is
-    under :data:`MOVING_IOD`, or under :data:`MOVING_FACTOR` times the RMS the head pose
-    leaves on its stable landmarks (the generic depth's error on this face). Vectors do
-    not sit there (nor on grid sites anchored there)."""
+    """(68,) bool: after a turned head (a rigid pose removed), the jaw outline's and the
+    nose's landmarks that do not move relative to the head: their motion (canonical, IOD,
+    the head motion and the jaw drop removed) is under :data:`MOVING_IOD` and under
+    :data:`MOVING_FACTOR` times the RMS the pose leaves on its stable landmarks (the
+    generic depth's error on this face). Vectors do not sit there (nor on grid sites
+    anchored close by). Without a pose, none: a similarity leaves no turn to absorb."""
     from elasticgl.face.fit_pose import STABLE
 
-    size = np.hypot(*np.asarray(motion, dtype=np.float64).T)
-    bar = MOVING_IOD
-    if head.pose is not None:
-        bar = max(bar, MOVING_FACTOR * float(np.sqrt(np.mean(size[list(STABLE)] ** 2))))
     still = np.zeros(N_LANDMARKS, dtype=bool)
+    if head.pose is None:
+        return still
+    size = np.hypot(*np.asarray(motion, dtype=np.float64).T)
+    bar = max(MOVING_IOD, MOVING_FACTOR * float(np.sqrt(np.mean(size[list(STABLE)] ** 2))))
     rigid = list(RIGID_LANDMARKS)
     still[rigid] = size[rigid] < bar
     return still
