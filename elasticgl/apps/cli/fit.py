@@ -53,7 +53,10 @@ def add_parser(sub: Subparsers) -> None:
         "--preset' then applies to any face (docs/method.md E4). Landmarks come from "
         "--landmarks-neutral/--landmarks-expressive (JSON or CK+ text), the bundled file of "
         "a sample face, or dlib detection. With OpenCV (pip install 'elasticgl[fit]') the "
-        "optical flow inside the face is fitted too (the dense fit).",
+        "optical flow inside the face is fitted too (the dense fit). A head turned between "
+        "the photos is removed as a rigid 3-D pose and what it leaves is reported, not "
+        "fitted; where the example's inner lips are apart the preset opens the mouth, with "
+        "the example as the interior's source (docs/fit.md).",
     )
     p.add_argument("neutral", type=Path, help="the neutral photo")
     p.add_argument("expressive", type=Path, help="the same face showing the expression")
