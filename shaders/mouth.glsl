@@ -15,7 +15,10 @@
 // slab and region is face k's (the first such), any other pixel is the upper sheet's.
 // Needs MAX_MOUTHS, injected from Python: 1 for one face (the block's indices are then
 // constants, which llvmpipe reads faster), else core.mouths.MAX_MOUTHS.
-// requires: MOUTH, MAX_MOUTHS
+// SHEET_GRID (one face only, MAX_MOUTHS = 1): the face's side fields are sampled from
+// their grid (elasticgl/gpu/sheet_grid.py, sheet_fields.frag) instead of summed per pixel;
+// several faces always sum per pixel (docs/mouth.md, docs/speed.md).
+// requires: MOUTH, MAX_MOUTHS, SHEET_GRID
 #if MOUTH
 // One face is MOUTH_VEC4S vec4 (packed by elasticgl.core.mouths.pack_mouths):
 //   0 (centre.xy, axis.xy)         the chord's midpoint and unit direction e (pixels)
@@ -144,20 +147,70 @@ float side_weight(int face, bool upper, vec2 p, out vec2 grad) {
     return m;
 }
 
-// face's part P_side of a sheet, added to d, J: 0 outside its support box
-void add_face_part(int face, bool upper, vec2 p, inout vec2 d, inout mat2 J) {
-    if (!in_box(mouth_vec(face, 8), p)) return;
+#if SHEET_GRID && MAX_MOUTHS != 1
+#error "the side-field grid holds one face's fields (MAX_MOUTHS = 1)"
+#endif
+
+// face's side fields at p: d_u, J_u (the upper side's vectors) and delta = d_l + d_j - d_u,
+// J_delta (the lower side's and the jaw's less the upper's); ``lower`` false: the lower
+// side's terms and the jaw are left out (where m_side and its gradient are 0 they are
+// multiplied by 0). SHEET_GRID: sampled from the side-field grid (sheet_fields.frag).
+#if SHEET_GRID
+uniform sampler2D sheet_tex0;   // (d_u, J_u[0]) on the side-field grid, LINEAR
+uniform sampler2D sheet_tex1;   // (J_u[1], delta)
+uniform sampler2D sheet_tex2;   // (J_delta[0], J_delta[1])
+uniform vec2 sheet_origin;      // node (0, 0) in pixels
+uniform float sheet_step;       // node spacing, pixels
+uniform vec2 sheet_nodes;       // the grid's nodes (columns, rows) = its textures' size
+uniform float sheet_scale;      // this layer's amounts over the held fields' (<= 1)
+
+void side_fields(
+    int face, vec2 p, bool lower, out vec2 du, out mat2 ju, out vec2 delta, out mat2 jd
+) {
+    // clamped to the grid (the fields are 0 on its border: it covers their support)
+    vec2 node = clamp((p - sheet_origin) / sheet_step, vec2(0.0), sheet_nodes - 1.0);
+    vec2 uv = (node + 0.5) / sheet_nodes;
+    vec4 a = sheet_scale * texture(sheet_tex0, uv);
+    vec4 b = sheet_scale * texture(sheet_tex1, uv);
+    vec4 c = sheet_scale * texture(sheet_tex2, uv);
+    du = a.xy;
+    ju = mat2(a.zw, b.xy);
+    delta = b.zw;
+    jd = mat2(c.xy, c.zw);
+}
+#else
+void side_fields(
+    int face, vec2 p, bool lower, out vec2 du, out mat2 ju, out vec2 delta, out mat2 jd
+) {
     ivec4 ranges = ivec4(mouth_vec(face, 7));
-    vec2 du = vec2(0.0), dl = vec2(0.0);
-    mat2 ju = mat2(0.0), jl = mat2(0.0);
+    du = vec2(0.0);
+    ju = mat2(0.0);
+    vec2 dl = vec2(0.0);
+    mat2 jl = mat2(0.0);
     for (int k = 0; k < ranges.y; ++k) add_elastic_term(ranges.x + k, p, du, ju);
-    for (int k = 0; k < ranges.w; ++k) add_elastic_term(ranges.z + k, p, dl, jl);
-    add_jaw(face, p, dl, jl);
+    if (lower) {
+        for (int k = 0; k < ranges.w; ++k) add_elastic_term(ranges.z + k, p, dl, jl);
+        add_jaw(face, p, dl, jl);
+    }
+    delta = dl - du;
+    jd = jl - ju;
+}
+#endif
+
+// face's part P_side of a sheet, added to d, J: 0 outside its support box (the grid is
+// sampled everywhere, as one face's two-sided warp did before several faces: its
+// bilinear values reach a node's spacing past the box)
+void add_face_part(int face, bool upper, vec2 p, inout vec2 d, inout mat2 J) {
+#if !SHEET_GRID
+    if (!in_box(mouth_vec(face, 8), p)) return;
+#endif
     vec2 grad;
     float m = side_weight(face, upper, p, grad);
-    vec2 delta = dl - du;
+    vec2 du, delta;
+    mat2 ju, jd;
+    side_fields(face, p, m != 0.0 || grad != vec2(0.0), du, ju, delta, jd);
     d += du + m * delta;
-    J += ju + m * (jl - ju) + outerProduct(delta, grad);
+    J += ju + m * jd + outerProduct(delta, grad);
 }
 
 // D_U (lower_face < 0) or D_L,lower_face: every face's upper part but lower_face's lower

@@ -135,32 +135,34 @@ void main() {
     vec2 yu = solve_sheet(-1, x, conv_u);
     // a pixel no face owns is the upper sheet's (the sheets are one map there): y_L = y_U
     int face = owner_of(yu);
+#if !OUTPUT_POSITIONS
+    vec4 upper = texture(neutral, yu / image_size);
+    float vu, vl;
+    float cu = face < 0 ? 1.0 : side_coverage(face, true, yu, vu);
+    if (cu >= 1.0) {
+        // no face's, or its upper face: no blend, and the lower sheet's solve is not
+        // needed (most of the two-sided tiles end here)
+        frag = upper;
+        status = vec4(conv_u ? 0.0 : 1.0, 0.0, 0.0, 0.0);
+        return;
+    }
+#endif
     vec2 yl = yu;
     conv_l = conv_u;
     if (face >= 0) yl = solve_sheet(face, x, conv_l);
 #if OUTPUT_POSITIONS
     frag = vec4(yu, yl);
 #else
-    vec4 upper = texture(neutral, yu / image_size);
-    if (face < 0) {
-        frag = upper;
-        status = vec4(conv_u ? 0.0 : 1.0, 0.0, 0.0, 0.0);
-        return;
-    }
-    float vu, vl;
-    float cu = side_coverage(face, true, yu, vu);
     float cl = side_coverage(face, false, yl, vl);
     vec4 lower = texture(neutral, yl / image_size);
-    if (cu >= 1.0) {
-        frag = upper;  // the upper face: no blend
-    } else if (cu + cl >= 1.0) {
+    if (cu + cl >= 1.0) {
         frag = cu * upper + (1.0 - cu) * lower;  // the upper lip in front of the lower
     } else {
         vec4 inside = vec4(interior_colour(face, yu, yl, vu, vl), 1.0);
         frag = cu * upper + cl * lower + (1.0 - cu - cl) * inside;
     }
     // the pixel's own side must converge; the other sheet's solve only shades the interior
-    bool converged = cu >= 1.0 ? conv_u : (cl >= 1.0 ? conv_l : (conv_u && conv_l));
+    bool converged = cl >= 1.0 ? conv_l : (conv_u && conv_l);
     status = vec4(converged ? 0.0 : 1.0, 0.0, 0.0, 0.0);
 #endif
 }

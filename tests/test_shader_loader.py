@@ -26,10 +26,12 @@ pytestmark = pytest.mark.gl
 
 
 @pytest.mark.parametrize(
-    ("from_texture", "positions", "mobility", "mouth"),
-    list(itertools.product([0, 1], [0, 1], [0, 1], [0, 1])),
+    ("from_texture", "positions", "mobility", "mouth", "sheet_grid"),
+    list(itertools.product([0, 1], [0, 1], [0, 1], [0, 1], [0, 1])),
 )
-def test_warp_shader_compiles_under_every_define_set(gl, from_texture, positions, mobility, mouth):
+def test_warp_shader_compiles_under_every_define_set(
+    gl, from_texture, positions, mobility, mouth, sheet_grid
+):
     program = load_program(
         gl.ctx,
         "fullscreen.vert",
@@ -41,7 +43,8 @@ def test_warp_shader_compiles_under_every_define_set(gl, from_texture, positions
             "NEWTON_TOLERANCE": NEWTON_TOLERANCE,
             "MOBILITY": mobility,
             "MOUTH": mouth,
-            "MAX_MOUTHS": MAX_MOUTHS,
+            "MAX_MOUTHS": MAX_MOUTHS if sheet_grid == 0 else 1,
+            "SHEET_GRID": sheet_grid,
         },
     )
     assert "Controls" in program
@@ -99,6 +102,14 @@ def test_warp_and_detail_shaders_declare_their_defines():
         "MOBILITY",
         "MOUTH",
         "MAX_MOUTHS",
+        "SHEET_GRID",
+    }
+    assert requires("sheet_fields.frag") == {
+        "MAX_CONTROLS",
+        "MOUTH",
+        "MAX_MOUTHS",
+        "SHEET_GRID",
+        "NEWTON_TOLERANCE",
     }
     assert requires("detail_blend.frag") == {"HAS_COARSER", "FINAL"}
     assert requires("field.frag") == {"MAX_CONTROLS"}
@@ -292,6 +303,7 @@ def test_the_newton_tolerance_comes_from_python_only():
             "MOBILITY": 0,
             "MOUTH": 0,
             "MAX_MOUTHS": MAX_MOUTHS,
+            "SHEET_GRID": 0,
         },
     )
     assert f"#define NEWTON_TOLERANCE {NEWTON_TOLERANCE!r}" in source.text

@@ -190,6 +190,8 @@ class PreviewModel:
         self._timeline_key: tuple[float, str] | None = None
         self._fold_pending: tuple[ControlVector, ...] | None = None  # waiting to rest
         self._fold_failed: tuple[ControlVector, ...] | None = None  # the check raised
+        # (mobility, shape, vectors) of fold_warning: not looked up again (that hashes the field)
+        self._fold_shown: tuple[Any, ...] | None = None
         self._changed_at = 0.0
         self._recorder: Any = None
         self._record_start = 0.0
@@ -772,6 +774,9 @@ class PreviewModel:
         (``now``, a monotonic clock), never during a drag or playback."""
         if controls is None or self.editor.drag is not None or self.playing:
             return
+        shown = self._fold_shown
+        if shown and shown[0] is self.mobility and shown[1:] == (self.image.shape, controls):
+            return
         shape = self.image.shape[:2]
         # the results are the one fold cache's; what is kept here is only the debounce
         report = FOLDS.get(controls, shape, step=PREVIEW_FOLD_STEP, mobility=self.mobility)
@@ -792,3 +797,4 @@ class PreviewModel:
                 self._fold_failed = controls
                 return
         self.fold_warning = report.describe(controls) if report.folds else None
+        self._fold_shown = (self.mobility, self.image.shape, controls)
