@@ -4,14 +4,20 @@
 //   s_min, v = smaller singular value of A = I + J(y0), its right singular vector
 //   c = clamp(1 - s_min, 0, 1);  q = clamp((s_max - s_min) / ANISOTROPY, 0, 1)
 //   (w, P, k, theta, g) = crease map at y1;  n = (cos theta, sin theta)
-//   t = k (y1 - P) . v;  o = 1 - g + g (v . n)^2
-//   f = exp(-K (1 - cos 2 pi t));  e = c q / (1 + c q / SATURATION);  a = strength e o w
-//   r_f = (1 - OCCLUSION a (f - f_mean)) (1 + a D 2 pi K sin(2 pi t) f (v . l) / l_z)
+//   t = k (y1 - P) . v;  o = 1 - g + g (v . n)^2;  K' = min(K, (1/(2 pi k AA_SIGMA))^2, 3.75)
+//   f = exp(-K' (1 - cos 2 pi t));  e = c q / (1 + c q / SATURATION)
+//   a = strength e o w smoothstep(MIN_WAVELENGTH, 2 MIN_WAVELENGTH, 1 / k)
+//   u = a D 2 pi K' sin(2 pi t) f (v . l) / l_z
+//   r_f = (1 - SHADE_LIMIT tanh(OCCLUSION a (f - f_mean(K')) / SHADE_LIMIT))
+//         (1 + SLOPE_LIMIT tanh(u / SLOPE_LIMIT))
 // bulges (b = the map's bulge weight at y0; none where b = 0):
 //   G = clamp(1 - det A, 0, 1);  h = strength B b G / (1 + G / SATURATION)
-//   grad h by forward differences of step delta
-//   r_b = clamp((1 - grad h . l / l_z) / sqrt(1 + |grad h|^2), 1 - BULGE_LIMIT, 1 + BULGE_LIMIT)
-//   ratio = (r_f > 1 ? (1 + r_f) / 2 : r_f) r_b;  out = warped * ratio (alpha kept)
+//   grad h by central differences of step delta; z = (mean of those 4 heights - h) / delta
+//   r_b = clamp((1 - grad h . l / l_z) / sqrt(1 + |grad h|^2) (1 - CURVATURE z),
+//               1 - BULGE_LIMIT, 1 + BULGE_LIMIT)
+//   ratio = (r_f > 1 ? (1 + r_f) / 2 : r_f) r_b
+//   out = warped * ratio^(1 + (TINT - 1) min(chroma / CHROMA, 1)), chroma = (max-min)/max
+//   of the pixel's rgb (alpha kept)
 // The NumPy reference is elasticgl/core/creases.py (crease_layer). Pixels whose first-order
 // skin point y0 lies beyond the map's support channel are copied (see face/creases.py).
 //
@@ -35,10 +41,18 @@ uniform float profile_mean;      // f_mean = e^-K I_0(K), the profile's mean ove
 uniform vec3 light;              // unit, toward the light, l.z toward the viewer
 uniform float bulge;             // B * strength: a bulge's height (pixels) at full gathering
 uniform float bulge_step;        // delta, pixels
-const float OCCLUSION = 1.5;     // core/creases.py OCCLUSION
+const float OCCLUSION = 2.4;     // core/creases.py OCCLUSION
+const float SHADE_LIMIT = 0.4;   // core/creases.py SHADE_LIMIT
+const float SLOPE_LIMIT = 0.12;  // core/creases.py SLOPE_LIMIT
+const float AA_SIGMA = 0.9;      // core/creases.py AA_SIGMA
+const float MIN_WAVELENGTH = 3.0;  // core/creases.py MIN_WAVELENGTH
+const float MAX_SHARPNESS = 3.75;  // core/creases.py MAX_SHARPNESS
 const float SATURATION = 0.15;   // core/creases.py SATURATION
 const float ANISOTROPY = 0.08;   // core/creases.py ANISOTROPY
-const float BULGE_LIMIT = 0.1;   // core/creases.py BULGE_LIMIT
+const float BULGE_LIMIT = 0.12;  // core/creases.py BULGE_LIMIT
+const float CURVATURE = 3.0;     // core/creases.py CURVATURE
+const vec3 TINT = vec3(0.8, 1.0, 1.15);  // core/creases.py TINT
+const float CHROMA = 0.3;        // core/creases.py CHROMA
 const float TAU = 6.283185307179586;
 
 #if FIELD_FROM_TEXTURE
@@ -124,24 +138,38 @@ vec2 warp_displacement(vec2 p) {
 
 out vec4 frag;
 
+// e^-K I_0(K), 0 <= K <= 3.75 (core/creases.py profile_mean: Abramowitz and Stegun 9.8.1)
+float mean_of(float k) {
+    float t = (k / 3.75) * (k / 3.75);
+    float i0 = 1.0 + t * (3.5156229 + t * (3.0899424 + t * (1.2067492 + t * (0.2659732
+        + t * (0.0360768 + t * 0.0045813)))));
+    return exp(-k) * i0;
+}
+
 float bulge_height(float weight, float det) {
     float gather = clamp(1.0 - det, 0.0, 1.0);
     return bulge * weight * gather / (1.0 + gather / SATURATION);
 }
 
-// r_b at y0: the bulge's height there and one step along x and y
+float bulge_at(vec2 p) {
+    vec2 d;
+    mat2 J;
+    warp_field(p, d, J);
+    float b = texture(crease_normal, p / image_size).z;
+    return bulge_height(b, determinant(mat2(1.0) + J));
+}
+
+// r_b at y0: the bulge's height there and one step either way along x and y
 float bulge_ratio(vec2 y0, float weight, float det) {
     float here = bulge_height(weight, det);
-    vec2 slope;
-    for (int axis = 0; axis < 2; ++axis) {
-        vec2 p = y0 + (axis == 0 ? vec2(bulge_step, 0.0) : vec2(0.0, bulge_step));
-        vec2 d;
-        mat2 J;
-        warp_field(p, d, J);
-        float b = texture(crease_normal, p / image_size).z;
-        slope[axis] = (bulge_height(b, determinant(mat2(1.0) + J)) - here) / bulge_step;
-    }
+    float east = bulge_at(y0 + vec2(bulge_step, 0.0));
+    float west = bulge_at(y0 - vec2(bulge_step, 0.0));
+    float south = bulge_at(y0 + vec2(0.0, bulge_step));
+    float north = bulge_at(y0 - vec2(0.0, bulge_step));
+    vec2 slope = vec2(east - west, south - north) / (2.0 * bulge_step);
+    float rise = 0.25 * (east + west + south + north) - here;
     float ratio = (1.0 - dot(slope, light.xy) / light.z) / sqrt(1.0 + dot(slope, slope));
+    ratio *= 1.0 - CURVATURE * rise / bulge_step;
     return clamp(ratio, 1.0 - BULGE_LIMIT, 1.0 + BULGE_LIMIT);
 }
 
@@ -182,10 +210,18 @@ void main() {
         float along = dot(v, vec2(cos(expected.x), sin(expected.x)));
         a *= 1.0 - expected.y + expected.y * along * along;
         float t = m.a * dot(y1 - m.gb, v);
-        float profile = exp(-sharpness * (1.0 - cos(TAU * t)));
-        float slope = a * depth * TAU * sharpness * sin(TAU * t) * profile;
-        raw = (1.0 - OCCLUSION * a * (profile - profile_mean))
-            * (1.0 + slope * dot(v, light.xy) / light.z);
+        float wavelength = 1.0 / max(m.a, 1e-6);
+        float limit = wavelength / (TAU * AA_SIGMA);
+        float sharp = min(min(limit * limit, sharpness), MAX_SHARPNESS);
+        float mean = sharp < sharpness ? mean_of(sharp) : profile_mean;
+        a *= smoothstep(MIN_WAVELENGTH, 2.0 * MIN_WAVELENGTH, wavelength);
+        float profile = exp(-sharp * (1.0 - cos(TAU * t)));
+        float slope = a * depth * TAU * sharp * sin(TAU * t) * profile;
+        // tanh of a bounded argument: some drivers overflow its exp for large ones
+        float lit = SLOPE_LIMIT
+            * tanh(clamp(slope * dot(v, light.xy) / (light.z * SLOPE_LIMIT), -10.0, 10.0));
+        float shade = OCCLUSION * a * (profile - mean) / SHADE_LIMIT;
+        raw = (1.0 - SHADE_LIMIT * tanh(clamp(shade, -10.0, 10.0))) * (1.0 + lit);
     }
     float ratio = raw > 1.0 ? 0.5 * (1.0 + raw) : raw;
     if (at_y0.z != 0.0 && bulge > 0.0) ratio *= bulge_ratio(y0, at_y0.z, det);
@@ -193,5 +229,9 @@ void main() {
         frag = colour;
         return;
     }
-    frag = vec4(clamp(colour.rgb * ratio, 0.0, 1.0), colour.a);
+    float high = max(colour.r, max(colour.g, colour.b));
+    float low_c = min(colour.r, min(colour.g, colour.b));
+    float chroma = high > 0.0 ? (high - low_c) / high : 0.0;
+    vec3 exponent = 1.0 + (TINT - 1.0) * min(chroma / CHROMA, 1.0);
+    frag = vec4(clamp(colour.rgb * pow(vec3(ratio), exponent), 0.0, 1.0), colour.a);
 }

@@ -150,6 +150,84 @@ def test_gpu_creases_on_the_field_grid_are_close(gl, rng, smooth_image):
     assert np.percentile(error, 99.9) <= 2.0
 
 
+def test_profile_mean_polynomial_matches_the_bessel_function():
+    """The shader's e^-K I_0(K) (Abramowitz and Stegun 9.8.1) against NumPy's I_0."""
+    from elasticgl.core.creases import MAX_SHARPNESS, profile_mean
+
+    k = np.linspace(0.0, MAX_SHARPNESS, 301)
+    np.testing.assert_allclose(profile_mean(k), np.exp(-k) * np.i0(k), atol=2e-7)
+
+
+def test_fold_valleys_are_never_narrower_than_the_pixel_grid_draws():
+    """A fine wavelength caps the sharpness at (lambda / (2 pi AA_SIGMA))^2 (the valley's
+    width in pixels stays AA_SIGMA), and a wavelength under MIN_WAVELENGTH px draws nothing."""
+    from elasticgl.core.creases import AA_SIGMA, MIN_WAVELENGTH, fold_ratio
+
+    phase = np.linspace(-0.5, 0.5, 201)
+    depth_a = np.full_like(phase, 0.05)
+    along = np.full_like(phase, 0.4)
+    wide = dataclasses.replace(SHADING, sharpness=3.0)
+    wavelength = 9.0  # (9 / (2 pi 0.9))^2 = 2.53 < 3: capped; over 2 MIN_WAVELENGTH
+    capped = (wavelength / (2.0 * np.pi * AA_SIGMA)) ** 2
+    got = fold_ratio(depth_a, phase, along, wide, np.full_like(phase, 1.0 / wavelength))
+    want = fold_ratio(
+        depth_a,
+        phase,
+        along,
+        dataclasses.replace(SHADING, sharpness=capped),
+        np.full_like(phase, 1.0 / 100.0),
+    )
+    np.testing.assert_allclose(got, want, atol=1e-6)
+    tiny = fold_ratio(depth_a, phase, along, wide, np.full_like(phase, 1.0 / MIN_WAVELENGTH))
+    np.testing.assert_array_equal(tiny, 1.0)
+
+
+def test_a_side_light_cannot_engrave_a_fold():
+    """However deep the fold and low the light, its shading stays within the soft bounds:
+    darker by at most SHADE_LIMIT and SLOPE_LIMIT, brighter by at most their crest terms."""
+    from elasticgl.core.creases import SHADE_LIMIT, SLOPE_LIMIT, fold_ratio
+
+    low = (0.9, 0.0, float(np.sqrt(1.0 - 0.81)))
+    shading = CreaseShading(depth=3.0, sharpness=2.0, light=low)
+    phase = np.linspace(-0.5, 0.5, 401)
+    ratio = fold_ratio(
+        np.full_like(phase, 2.0),
+        phase,
+        np.full_like(phase, 0.9),
+        shading,
+        np.full_like(phase, 1.0 / 20.0),
+    )
+    assert ratio.min() >= (1.0 - SHADE_LIMIT) * (1.0 - SLOPE_LIMIT) - 1e-12
+    assert ratio.max() <= (1.0 + SHADE_LIMIT) * (1.0 + SLOPE_LIMIT) + 1e-12
+    assert ratio.min() < 0.7  # it still folds
+
+
+def test_the_shade_is_warmer_in_coloured_skin_and_grey_stays_grey():
+    from elasticgl.core.creases import tinted
+
+    rgb = np.array([[120.0, 120.0, 120.0], [200.0, 120.0, 90.0]])
+    factors = tinted(rgb, np.array([0.8, 0.8]))
+    np.testing.assert_allclose(factors[0], 0.8)  # grey: one factor
+    assert factors[1, 0] > factors[1, 1] > factors[1, 2]  # skin: red darkens least
+    np.testing.assert_allclose(factors[1, 1], 0.8)
+
+
+def test_a_frontally_lit_bulge_still_shades():
+    """The curvature term: with the light straight on (no Lambert slope term to first
+    order) a gathering bulge still lightens its top or darkens its base."""
+    from elasticgl.core.creases import CURVATURE
+
+    warped = np.full((*SHAPE, 3), 128.0)
+    front = dataclasses.replace(SHADING, light=(0.0, 0.0, 1.0))
+    no_folds = _map()
+    no_folds[..., 0] = 0.0
+    flat = crease_layer(warped, _controls(), no_folds, dataclasses.replace(front, bulge=0.0))
+    np.testing.assert_array_equal(flat, warped)
+    out = crease_layer(warped, _controls(), no_folds, front)
+    assert np.abs(out - warped).max() > 1.0
+    assert CURVATURE > 0.0
+
+
 @pytest.mark.gl
 @pytest.mark.parametrize("field_step", [None, "auto"])
 def test_strength_zero_renders_bit_identical(gl, rng, smooth_image, field_step):
@@ -220,7 +298,7 @@ def test_skin_likelihood_drops_the_hat_and_keeps_the_cheek():
 
 def test_light_is_estimated_from_the_face():
     """A face lit from the image's left (brighter left, darker right) gives l_x < 0."""
-    from elasticgl.face.creases import DEPTH, crease_shading, estimate_light
+    from elasticgl.face.creases import DEPTH, MIN_SHARPNESS, crease_shading, estimate_light
 
     _, points = _hopper()
     height, width = 600, 512
@@ -234,7 +312,7 @@ def test_light_is_estimated_from_the_face():
     np.testing.assert_allclose(estimate_light(even, points), (0.0, 0.0, 1.0), atol=1e-9)
     # a flat, textureless face folds at the softest sharpness and depth
     shading = crease_shading(even, points)
-    assert shading.sharpness == 1.0 and shading.depth == pytest.approx(0.6 * DEPTH)
+    assert shading.sharpness == MIN_SHARPNESS and shading.depth == pytest.approx(0.6 * DEPTH)
 
 
 @pytest.mark.gl

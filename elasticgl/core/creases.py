@@ -12,34 +12,48 @@ centre ``x`` (E7):
                       (px^-1), the fold normal n = (cos theta, sin theta) the region
                       expects and how much g (a = 0 where the map's support s at y0 is 0)
     t  = k (y1 - P) . v                fold phase in cycles, across the fold lines
-    f  = exp(-K (1 - cos 2 pi t))      fold profile: 1 in a fold's valley, K its sharpness
+    K' = min(K, (1 / (2 pi k AA_SIGMA))^2, 3.75)   the sharpness the pixel grid can show
+    f  = exp(-K' (1 - cos 2 pi t))     fold profile: 1 in a fold's valley
     e  = c q / (1 + c q / SATURATION)  the fold's share of the squeeze, at most SATURATION
     o  = 1 - g + g (v . n)^2           a fold across the expected direction only, where g = 1
-    a  = strength * e * o * w          how deep this pixel folds
-    r_f = (1 - OCCLUSION a (f - f_mean)) (1 + a D 2 pi K sin(2 pi t) f (v . l) / l_z)
+    a  = strength * e * o * w * smoothstep(MIN_WAVELENGTH, 2 MIN_WAVELENGTH, 1 / k)
+    u  = a D 2 pi K' sin(2 pi t) f (v . l) / l_z    the fold's slope toward the light
+    r_f = (1 - SHADE_LIMIT tanh(OCCLUSION a (f - f_mean(K')) / SHADE_LIMIT))
+          (1 + SLOPE_LIMIT tanh(u / SLOPE_LIMIT))
 
 Bulges, where skin gathers and rounds (the bulge weight ``b`` of the map, at ``y0``):
 
     G(y) = clamp(1 - det A(y), 0, 1)   how much area the skin lost: it gathers
     h(y) = strength B b(y) G(y) / (1 + G(y) / SATURATION)      bulge height, pixels
-    grad h = (h(y0 + delta e_x) - h(y0), h(y0 + delta e_y) - h(y0)) / delta
-    r_b = clamp((1 - grad h . l_xy / l_z) / sqrt(1 + |grad h|^2), 1 - BULGE_LIMIT,
-                1 + BULGE_LIMIT)                               (1 where b(y0) = 0)
+    grad h = (h(y0 + delta e_x) - h(y0 - delta e_x), h(y0 + delta e_y) - h(y0 - delta e_y))
+             / (2 delta)
+    z = (the mean of h at those four points - h(y0)) / delta     < 0 on a bulge's top
+    r_b = clamp((1 - grad h . l_xy / l_z) / sqrt(1 + |grad h|^2) (1 - CURVATURE z),
+                1 - BULGE_LIMIT, 1 + BULGE_LIMIT)              (1 where b(y0) = 0)
     ratio = (r_f > 1 ? (1 + r_f) / 2 : r_f) r_b   a fold's lit side brightens half as
                                                  much as its shade darkens
-    out = clamp(warped * ratio, 0, 255)        (alpha kept)
+    out_c = clamp(warped_c * ratio ** (1 + (TINT_c - 1) min(chroma / CHROMA, 1)), 0, 255)
+                chroma = (max - min) / max of the pixel's RGB; alpha kept
 
 ``h = -a D f / k`` is the fold's height (``D`` its depth over its wavelength ``1 / k``:
 narrow folds are shallow), its slope along the image ``grad h = a D 2 pi K sin(2 pi t) f v``
 (through ``t`` only: ``a`` and ``v`` vary over many wavelengths), shaded by Lambert's law
 to first order against the photo's light ``l = (l_x, l_y, l_z)`` (a unit vector, ``l_z``
-toward the viewer). The valley is darkened by ``OCCLUSION`` against the profile's mean
-over a period, ``f_mean = e^-K I_0(K)``, so a field of folds darkens its valleys and
+toward the viewer), the slope's shading bounded softly by ``SLOPE_LIMIT`` (a side light
+must not turn a shallow fold into an engraved groove with a white rim). The valley's
+width ``1 / (2 pi k sqrt K')`` px is at least ``AA_SIGMA`` px, so a fold is never
+narrower than the pixel grid can draw (no stair-stepped or shimmering line), and folds
+whose wavelength is under ``2 MIN_WAVELENGTH`` px fade out: a small face folds softly,
+its finest lines not at all. The valley is darkened by ``OCCLUSION`` against the profile's mean
+over a period, ``f_mean(K) = e^-K I_0(K)``, so a field of folds darkens its valleys and
 lightens their crests without shading the region as a whole (the blotch figure of E5b
 stays low). ``f`` and ``sin`` are even and odd in ``t`` and ``v`` enters as ``v (v . l)``,
 so the sign of the singular vector does not matter. A fold brightens half as much as it
 darkens: skin scatters light into its shadows, and a crest as bright as its valley is dark
-reads as a carving or a drawn white line. Every term carries ``strength`` and the strain,
+reads as a carving or a drawn white line. In coloured skin the shade is warmer than a grey
+multiple of the skin (light scattered under the skin comes back red): the ratio acts per
+channel with the exponents ``TINT``, in proportion to the pixel's own chroma, so a grey
+photo stays grey. Every term carries ``strength`` and the strain,
 so the layer is exactly the warped image where nothing compresses or ``strength = 0``.
 
 Images here are float levels [0, 255], as in :func:`elasticgl.core.reference.transfer_detail`
@@ -58,8 +72,21 @@ from elasticgl.core.controls import ControlVector
 from elasticgl.core.grid import pixel_centres
 from elasticgl.core.reference import bilinear_sample, displacement, jacobian, sample_mobility
 
-#: How much a fold's valley is darkened at full depth (ambient occlusion of the fold).
-OCCLUSION = 1.5
+#: How much a fold's valley is darkened at full depth (ambient occlusion of the fold),
+#: and the most it darkens (the tanh's bound, a fraction of the skin's value): a valley
+#: that went black would read as ink.
+OCCLUSION = 2.4
+SHADE_LIMIT = 0.4
+#: The most a fold's slope toward (or away from) the light changes skin, a fraction of its
+#: value (the tanh's bound): shading beyond it reads as a carving, not a fold.
+SLOPE_LIMIT = 0.12
+#: The narrowest fold valley drawn, pixels (the profile's standard deviation across the
+#: fold): below it a valley is thinner than a pixel and aliases into a drawn, stepped line.
+AA_SIGMA = 0.9
+#: Folds of a wavelength under twice this (pixels) fade out, and vanish under it.
+MIN_WAVELENGTH = 3.0
+#: The largest sharpness the profile takes (the domain of :func:`profile_mean`).
+MAX_SHARPNESS = 3.75
 #: The most compression a fold takes up: ``e`` rises as ``c q`` at first (so the layer
 #: scales with intensity) and never passes this (a fold does not deepen without bound).
 SATURATION = 0.15
@@ -68,7 +95,15 @@ SATURATION = 0.15
 ANISOTROPY = 0.08
 #: The most a bulge brightens or darkens skin (a fraction of its value): a cheek that
 #: rounds catches the light, it does not shine.
-BULGE_LIMIT = 0.1
+BULGE_LIMIT = 0.12
+#: How much a bulge's curvature shades it: its rounded top (the height above its four
+#: neighbours' mean, over the step) catches light and its base, where it meets the skin
+#: around, falls into shade, whatever the light's direction (a frontally lit lift reads).
+CURVATURE = 3.0
+#: The per-channel exponents of the ratio in saturated skin (R, G, B), and the chroma
+#: ``(max - min) / max`` at which they apply fully (greyer pixels take them in proportion).
+TINT = (0.8, 1.0, 1.15)
+CHROMA = 0.3
 #: Where ``|det(I + J)|`` is below this the Newton step falls back to fixed point (as 4.2).
 SINGULAR_DET = 1e-6
 
@@ -115,8 +150,9 @@ class CreaseShading:
 
     @property
     def profile_mean(self) -> float:
-        """``f_mean = e^-K I_0(K)``: the mean of the fold profile over one period."""
-        k = float(self.sharpness)
+        """``f_mean = e^-K I_0(K)``: the mean of the fold profile over one period, at the
+        face's sharpness ``K`` (capped at MAX_SHARPNESS)."""
+        k = min(float(self.sharpness), MAX_SHARPNESS)
         return float(np.exp(-k) * np.i0(k))
 
     def with_strength(self, strength: float) -> CreaseShading:
@@ -157,21 +193,46 @@ def strain(forward: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.sqrt(low), np.sqrt(high), v
 
 
+def profile_mean(sharpness: np.ndarray) -> np.ndarray:
+    """``e^-K I_0(K)`` for ``0 <= K <= 3.75``: Abramowitz and Stegun 9.8.1 (error under
+    2e-7), the polynomial the shader evaluates too."""
+    t = (np.asarray(sharpness, dtype=np.float64) / 3.75) ** 2
+    i0 = 1.0 + t * (
+        3.5156229
+        + t * (3.0899424 + t * (1.2067492 + t * (0.2659732 + t * (0.0360768 + t * 0.0045813))))
+    )
+    mean: np.ndarray = np.exp(-np.asarray(sharpness, dtype=np.float64)) * i0
+    return mean
+
+
+def smoothstep(edge0: float, edge1: float, x: np.ndarray) -> np.ndarray:
+    """GLSL's ``smoothstep``: 0 below ``edge0``, 1 above ``edge1``, a cubic between."""
+    t = np.clip((np.asarray(x, dtype=np.float64) - edge0) / (edge1 - edge0), 0.0, 1.0)
+    step: np.ndarray = t * t * (3.0 - 2.0 * t)
+    return step
+
+
 def fold_ratio(
     depth_a: np.ndarray,
     phase: np.ndarray,
     along_light: np.ndarray,
     shading: CreaseShading,
+    wavenumber: np.ndarray,
 ) -> np.ndarray:
-    """E7's fold shading ``r_f`` from ``a = strength e o w``, the phase ``t`` and ``v . l``
-    (all ndarrays of one shape); 1 where ``a = 0``."""
+    """E7's fold shading ``r_f`` from ``a = strength e o w``, the phase ``t``, ``v . l`` and
+    the map's ``k`` (px^-1; all ndarrays of one shape); 1 where ``a = 0``."""
+    wavelength = 1.0 / np.maximum(wavenumber, 1e-6)
+    limit = (wavelength / (2.0 * np.pi * AA_SIGMA)) ** 2
+    sharp = np.minimum(np.minimum(limit, shading.sharpness), MAX_SHARPNESS)
+    mean = np.where(sharp < shading.sharpness, profile_mean(sharp), shading.profile_mean)
+    depth_a = depth_a * smoothstep(MIN_WAVELENGTH, 2.0 * MIN_WAVELENGTH, wavelength)
     turn = 2.0 * np.pi * phase
-    profile = np.exp(-shading.sharpness * (1.0 - np.cos(turn)))
-    slope = depth_a * shading.depth * 2.0 * np.pi * shading.sharpness
-    slope = slope * np.sin(turn) * profile
+    profile = np.exp(-sharp * (1.0 - np.cos(turn)))
+    slope = depth_a * shading.depth * 2.0 * np.pi * sharp * np.sin(turn) * profile
     lz = shading.light[2]
-    occlusion = OCCLUSION * depth_a * (profile - shading.profile_mean)
-    ratio: np.ndarray = (1.0 - occlusion) * (1.0 + slope * along_light / lz)
+    occlusion = SHADE_LIMIT * np.tanh(OCCLUSION * depth_a * (profile - mean) / SHADE_LIMIT)
+    lit = SLOPE_LIMIT * np.tanh(slope * along_light / (lz * SLOPE_LIMIT))
+    ratio: np.ndarray = (1.0 - occlusion) * (1.0 + lit)
     return ratio
 
 
@@ -248,7 +309,7 @@ def crease_layer(
     at_y0 = bilinear_sample(cmap[..., 6:8], y0).reshape(-1, 2)  # (b, s) at y0
     supported = at_y0[:, 1] != 0.0
     depth_a = np.where(supported, depth_a, 0.0)
-    ratio = fold_ratio(depth_a, phase, v @ light, shading)
+    ratio = fold_ratio(depth_a, phase, v @ light, shading, k)
     ratio = np.where(ratio > 1.0, 0.5 * (1.0 + ratio), ratio)
     bulgy = supported & (at_y0[:, 0] != 0.0) & (shading.strength * shading.bulge > 0.0)
     if bulgy.any():
@@ -256,9 +317,20 @@ def crease_layer(
             y0[bulgy], at_y0[bulgy, 0], det[bulgy], controls, cmap, shading, mobility
         )
     out = warped.reshape(-1, warped.shape[2]).copy()
-    out[:, :3] *= ratio[:, None]
+    out[:, :3] *= tinted(out[:, :3], ratio)
     shaded: np.ndarray = np.clip(out, 0.0, 255.0).reshape(warped.shape)
     return shaded
+
+
+def tinted(rgb: np.ndarray, ratio: np.ndarray) -> np.ndarray:
+    """The per-channel factors ``ratio ** (1 + (TINT - 1) min(chroma / CHROMA, 1))`` (N, 3)
+    of pixels ``rgb`` (N, 3) and their ratios (N,) > 0."""
+    high = rgb.max(axis=1)
+    chroma = np.where(high > 0.0, (high - rgb.min(axis=1)) / np.where(high > 0, high, 1), 0.0)
+    share = np.minimum(chroma / CHROMA, 1.0)
+    exponent = 1.0 + (np.array(TINT) - 1.0)[None, :] * share[:, None]
+    factors: np.ndarray = ratio[:, None] ** exponent
+    return factors
 
 
 def bulge_height(weight: np.ndarray, det: np.ndarray, shading: CreaseShading) -> np.ndarray:
@@ -279,18 +351,21 @@ def bulge_ratio(
     mobility: np.ndarray | None = None,
 ) -> np.ndarray:
     """E7's bulge shading ``r_b`` at skin points ``y0`` (N, 2), with ``b`` and ``det A``
-    there; the forward differences sample the map and the analytic Jacobian."""
+    there; the central differences sample the map and the analytic Jacobian."""
     step = shading.bulge_step
     here = bulge_height(weight, det, shading)
-    slopes = []
-    for offset in ((step, 0.0), (0.0, step)):
+    heights = []
+    for offset in ((step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)):
         p = y0 + np.array(offset)
         b = bilinear_sample(crease_map[..., 6:7], p).reshape(-1)
         d = np.linalg.det(warp_field(p, controls, mobility)[1] + np.eye(2)[None])
-        slopes.append((bulge_height(b, d, shading) - here) / step)
-    gx, gy = slopes
+        heights.append(bulge_height(b, d, shading))
+    east, west, south, north = heights
+    gx, gy = (east - west) / (2.0 * step), (south - north) / (2.0 * step)
+    rise = (east + west + south + north) / 4.0 - here  # < 0 on the top, > 0 at the base
     lx, ly, lz = shading.light
     ratio = (1.0 - (gx * lx + gy * ly) / lz) / np.sqrt(1.0 + gx * gx + gy * gy)
+    ratio = ratio * (1.0 - CURVATURE * rise / step)
     limited: np.ndarray = np.clip(ratio, 1.0 - BULGE_LIMIT, 1.0 + BULGE_LIMIT)
     return limited
 

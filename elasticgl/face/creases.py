@@ -110,12 +110,12 @@ CREASE_REGIONS: tuple[CreaseRegion, ...] = (
     CreaseRegion(
         "nose bridge",
         _a((28, 1.0)),
-        (-0.06, -0.05),
+        (-0.08, -0.05),
         _a((28, 1.0)),
-        (0.06, -0.05),
+        (0.08, -0.05),
+        0.1,
         0.09,
-        0.08,
-        gain=2.0,
+        gain=1.8,
         selectivity=0.3,
         across=(0.0, 1.0),
     ),
@@ -126,9 +126,9 @@ CREASE_REGIONS: tuple[CreaseRegion, ...] = (
         (0.0, 0.0),
         _a((29, 0.6), (31, 0.4)),
         (-0.05, 0.0),
-        0.07,
-        0.08,
-        gain=2.0,
+        0.09,
+        0.1,
+        gain=1.6,
         mirror=True,
         selectivity=0.3,
         across=(0.0, 1.0),
@@ -141,8 +141,8 @@ CREASE_REGIONS: tuple[CreaseRegion, ...] = (
         _a((36, 1.0)),
         (-0.12, 0.14),
         0.1,
-        0.07,
-        gain=1.6,
+        0.085,
+        gain=2.0,
         mirror=True,
     ),
     # the lower-lid furrow below the eye (AU6): one valley under the lid
@@ -363,14 +363,16 @@ def support(mask: np.ndarray, radius: int) -> np.ndarray:
 
 #: The fold modulation's correlation length, in IOD, and its seed (a fixed pattern: the
 #: same face gets the same map every time, so nothing changes from frame to frame).
-MODULATION_SCALE = 0.07
+MODULATION_SCALE = 0.16
 MODULATION_SEED = 23
 
 
 def fold_modulation(landmarks: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """A fixed smooth pattern in [0.35, 1.1] over the face box (1 elsewhere): white noise
+    """A fixed smooth pattern in [0.5, 1.05] over the face box (1 elsewhere): white noise
     in the canonical frame blurred at MODULATION_SCALE IOD, so it moves and scales with the
-    face, as ``clip(0.8 + 0.45 z, 0.35, 1.1)``, ``z`` the blurred noise over its std."""
+    face, as ``clip(0.8 + 0.3 z, 0.5, 1.05)``, ``z`` the blurred noise over its std. Its
+    correlation length is a few fold wavelengths, so a line fades along its length instead
+    of breaking into dashes."""
     points = np.asarray(landmarks, dtype=np.float64)
     frame = canonical_to_image(points)
     out = np.ones(shape)
@@ -387,7 +389,7 @@ def fold_modulation(landmarks: np.ndarray, shape: tuple[int, int]) -> np.ndarray
     canonical = frame.inverse().apply(np.stack([xs + 0.5, ys + 0.5], -1).reshape(-1, 2))
     index = canonical / cell + 48.0
     sampled = _bilinear(noise, index).reshape(xs.shape)
-    out[rows, cols] = np.clip(0.8 + 0.45 * sampled, 0.35, 1.1)
+    out[rows, cols] = np.clip(0.8 + 0.3 * sampled, 0.5, 1.05)
     return out
 
 
@@ -506,12 +508,14 @@ def skin_texture(image: np.ndarray, landmarks: np.ndarray) -> float:
 
 
 #: A bulge's height at full gathering, and the step of its finite differences, in IOD.
-BULGE_IOD = 0.12
+BULGE_IOD = 0.3
 BULGE_STEP_IOD = 0.03
 #: A fold's depth over its wavelength at full compression (before the texture's gain).
 DEPTH = 0.6
-#: The texture figure of a face that folds at sharpness 2 and depth gain 1.
+#: The texture figure of a face that folds at sharpness 1.5 and depth gain 1.
 TEXTURE_UNIT = 0.05
+#: The softest fold profile: softer, a field of folds reads as even stripes.
+MIN_SHARPNESS = 1.2
 
 
 def crease_shading(
@@ -519,14 +523,14 @@ def crease_shading(
 ) -> CreaseShading:
     """The per-face constants of E7 from the neutral photo and its landmarks.
 
-    ``sharpness = clamp(2 r, 1, 3)`` and ``depth = DEPTH clamp(0.6 + 0.4 r, 0.6, 1.4)``,
+    ``sharpness = clamp(1.5 r, 1.2, 2.5)`` and ``depth = DEPTH clamp(0.6 + 0.4 r, 0.6, 1.4)``,
     ``r = skin_texture / TEXTURE_UNIT``; the light from :func:`estimate_light`. Wavelengths
     are in IOD (the crease map), so the folds scale with the face; so are the bulge's height
     ``BULGE_IOD`` and its difference step ``BULGE_STEP_IOD``.
     """
     iod = canonical_to_image(np.asarray(landmarks, dtype=np.float64)).s
     rough = skin_texture(image, landmarks) / TEXTURE_UNIT
-    sharpness = float(np.clip(2.0 * rough, 1.0, 3.0))
+    sharpness = float(np.clip(1.5 * rough, MIN_SHARPNESS, 2.5))
     depth = float(DEPTH * np.clip(0.6 + 0.4 * rough, 0.6, 1.4))
     light = estimate_light(image, landmarks)
     return CreaseShading(
