@@ -30,8 +30,8 @@ bundled for the two sample faces) and prints:
 It writes DIR/contact_sheet.png (faces x presets, labelled face crops) and, per face,
 DIR/<face>_zoom.png (the same crops at --zoom times the size) and DIR/<face>_creases.png
 (per preset, 3x crops of the nose, the brows, the forehead and an eye corner: the render
-without creases beside the one with them) to judge by eye, and DIR/check.json with every
-report. Needs the landmarks and bench extras (dlib, OpenCV).
+without creases beside the one with them; all faces' in DIR/creases_sheet.png) to judge
+by eye, and DIR/check.json with every report. Needs the landmarks and bench extras (dlib, OpenCV).
 """
 
 from __future__ import annotations
@@ -172,6 +172,18 @@ def crease_sheet(
     return out
 
 
+def stacked(images: list[Image.Image]) -> Image.Image:
+    """``images`` one below the other on white (the faces' crease sheets in one)."""
+    out = Image.new(
+        "RGB", (max(i.width for i in images), sum(i.height for i in images)), (255, 255, 255)
+    )
+    y = 0
+    for image in images:
+        out.paste(image, (0, y))
+        y += image.height
+    return out
+
+
 def sheet(rows: list[tuple[str, list[Image.Image]]], presets: list[str], tile) -> Image.Image:
     """A labelled grid: one row per face, one column per preset."""
     label_h, side_w, gap = 24, 150, 3
@@ -237,6 +249,7 @@ def main(argv: list[str] | None = None) -> int:
     all_faces = faces(args.image)
     names = args.faces.split(",") if args.faces else list(all_faces)
     rows: list[tuple[str, list[Image.Image]]] = []
+    crease_sheets: list[Image.Image] = []
     results: dict[str, dict] = {}
     failed = 0
     print(
@@ -320,9 +333,9 @@ def main(argv: list[str] | None = None) -> int:
                 crops.append(face_crop(result, points, TILE))
                 zoomed.append(face_crop(result, points, (TILE[0] * args.zoom, TILE[1] * args.zoom)))
             rows.append((face, crops))
-            write_image(
-                args.out / f"{face}_creases.png", np.asarray(crease_sheet(face, crease_rows))
-            )
+            creases_of_face = crease_sheet(face, crease_rows)
+            crease_sheets.append(creases_of_face)
+            write_image(args.out / f"{face}_creases.png", np.asarray(creases_of_face))
             write_image(
                 args.out / f"{face}_zoom.png",
                 np.asarray(
@@ -331,6 +344,7 @@ def main(argv: list[str] | None = None) -> int:
             )
             sys.stdout.flush()
     write_image(args.out / "contact_sheet.png", np.asarray(sheet(rows, presets, TILE)))
+    write_image(args.out / "creases_sheet.png", np.asarray(stacked(crease_sheets)))
     (args.out / "check.json").write_text(json.dumps(results, indent=1), encoding="utf-8")
     total = len(names) * len(presets)
     print(f"check: {total - failed} of {total} pass; sheet in {args.out / 'contact_sheet.png'}")
