@@ -13,8 +13,9 @@
 // bulges (b = the map's bulge weight at y0; none where b = 0):
 //   G = clamp(1 - det A, 0, 1);  h = strength B b G / (1 + G / SATURATION)
 //   grad h by central differences of step delta; z = (mean of those 4 heights - h) / delta
-//   r_b = clamp((1 - grad h . l / l_z) / sqrt(1 + |grad h|^2) (1 - CURVATURE z),
-//               1 - BULGE_LIMIT, 1 + BULGE_LIMIT)
+//   r = (1 - grad h . l / l_z) / sqrt(1 + |grad h|^2) (1 - CURVATURE z)
+//   r_b = 1 + BULGE_LIMIT tanh((r - 1) / BULGE_LIMIT), with |b|; where b < 0 (a selective
+//   bulge) r_b <- 1 + (r_b - 1) (1 - q + q (v . x_f)^2), x_f the face's horizontal
 //   ratio = (r_f > 1 ? (1 + r_f) / 2 : r_f) r_b
 //   out = warped * ratio^(1 + (TINT - 1) min(chroma / CHROMA, 1)), chroma = (max-min)/max
 //   of the pixel's rgb (alpha kept)
@@ -41,6 +42,7 @@ uniform float profile_mean;      // f_mean = e^-K I_0(K), the profile's mean ove
 uniform vec3 light;              // unit, toward the light, l.z toward the viewer
 uniform float bulge;             // B * strength: a bulge's height (pixels) at full gathering
 uniform float bulge_step;        // delta, pixels
+uniform vec2 face_axis;          // x_f, the face's horizontal (unit): a selective bulge's
 const float OCCLUSION = 2.4;     // core/creases.py OCCLUSION
 const float SHADE_LIMIT = 0.4;   // core/creases.py SHADE_LIMIT
 const float SLOPE_LIMIT = 0.12;  // core/creases.py SLOPE_LIMIT
@@ -49,8 +51,8 @@ const float MIN_WAVELENGTH = 3.0;  // core/creases.py MIN_WAVELENGTH
 const float MAX_SHARPNESS = 3.75;  // core/creases.py MAX_SHARPNESS
 const float SATURATION = 0.15;   // core/creases.py SATURATION
 const float ANISOTROPY = 0.08;   // core/creases.py ANISOTROPY
-const float BULGE_LIMIT = 0.12;  // core/creases.py BULGE_LIMIT
-const float CURVATURE = 3.0;     // core/creases.py CURVATURE
+const float BULGE_LIMIT = 0.1;   // core/creases.py BULGE_LIMIT
+const float CURVATURE = 2.0;     // core/creases.py CURVATURE
 const vec3 TINT = vec3(0.8, 1.0, 1.15);  // core/creases.py TINT
 const float CHROMA = 0.3;        // core/creases.py CHROMA
 const float TAU = 6.283185307179586;
@@ -155,7 +157,7 @@ float bulge_at(vec2 p) {
     vec2 d;
     mat2 J;
     warp_field(p, d, J);
-    float b = texture(crease_normal, p / image_size).z;
+    float b = abs(texture(crease_normal, p / image_size).z);
     return bulge_height(b, determinant(mat2(1.0) + J));
 }
 
@@ -170,7 +172,7 @@ float bulge_ratio(vec2 y0, float weight, float det) {
     float rise = 0.25 * (east + west + south + north) - here;
     float ratio = (1.0 - dot(slope, light.xy) / light.z) / sqrt(1.0 + dot(slope, slope));
     ratio *= 1.0 - CURVATURE * rise / bulge_step;
-    return clamp(ratio, 1.0 - BULGE_LIMIT, 1.0 + BULGE_LIMIT);
+    return 1.0 + BULGE_LIMIT * tanh(clamp((ratio - 1.0) / BULGE_LIMIT, -10.0, 10.0));
 }
 
 void main() {
@@ -224,7 +226,11 @@ void main() {
         raw = (1.0 - SHADE_LIMIT * tanh(clamp(shade, -10.0, 10.0))) * (1.0 + lit);
     }
     float ratio = raw > 1.0 ? 0.5 * (1.0 + raw) : raw;
-    if (at_y0.z != 0.0 && bulge > 0.0) ratio *= bulge_ratio(y0, at_y0.z, det);
+    if (at_y0.z != 0.0 && bulge > 0.0) {
+        float share = 1.0;  // a selective bulge (b < 0): squeezed along the face's x only
+        if (at_y0.z < 0.0) share = 1.0 - spread + spread * dot(v, face_axis) * dot(v, face_axis);
+        ratio *= 1.0 + (bulge_ratio(y0, abs(at_y0.z), det) - 1.0) * share;
+    }
     if (ratio == 1.0) {  // nothing compresses, or no crease here: the frame exactly
         frag = colour;
         return;

@@ -228,6 +228,28 @@ def test_a_frontally_lit_bulge_still_shades():
     assert CURVATURE > 0.0
 
 
+def test_a_selective_bulge_gathers_only_along_the_face_axis():
+    """b < 0: the bulge's change is scaled by 1 - q + q (v . x_f)^2, so the changes with
+    the axis along x and along y add up to between one and two times the plain bulge's,
+    and differ from each other."""
+    warped = np.full((*SHAPE, 3), 128.0)
+    plain = _map()
+    plain[..., 0] = 0.0  # bulges only
+    selective = plain.copy()
+    selective[..., 6] *= -1.0
+    pos = crease_layer(warped, _controls(), plain, SHADING) - warped
+    along_x = crease_layer(warped, _controls(), selective, SHADING) - warped
+    along_y = (
+        crease_layer(warped, _controls(), selective, dataclasses.replace(SHADING, axis=(0.0, 1.0)))
+        - warped
+    )
+    seen = np.abs(pos) > 0.5
+    assert seen.sum() > 50
+    both = (along_x + along_y)[seen] / pos[seen]
+    assert both.min() >= 1.0 - 1e-6 and both.max() <= 2.0 + 1e-6
+    assert np.abs(along_x - along_y).max() > 0.5
+
+
 @pytest.mark.gl
 @pytest.mark.parametrize("field_step", [None, "auto"])
 def test_strength_zero_renders_bit_identical(gl, rng, smooth_image, field_step):

@@ -28,8 +28,11 @@ Bulges, where skin gathers and rounds (the bulge weight ``b`` of the map, at ``y
     grad h = (h(y0 + delta e_x) - h(y0 - delta e_x), h(y0 + delta e_y) - h(y0 - delta e_y))
              / (2 delta)
     z = (the mean of h at those four points - h(y0)) / delta     < 0 on a bulge's top
-    r_b = clamp((1 - grad h . l_xy / l_z) / sqrt(1 + |grad h|^2) (1 - CURVATURE z),
-                1 - BULGE_LIMIT, 1 + BULGE_LIMIT)              (1 where b(y0) = 0)
+    r   = (1 - grad h . l_xy / l_z) / sqrt(1 + |grad h|^2) (1 - CURVATURE z)
+    r_b = 1 + BULGE_LIMIT tanh((r - 1) / BULGE_LIMIT)          (1 where b(y0) = 0)
+    r_b <- 1 + (r_b - 1) (1 - q + q (v . x_f)^2)   a selective bulge (b < 0, |b| its
+                                                 weight): skin squeezed along the face's
+                                                 horizontal x_f gathers there, not across
     ratio = (r_f > 1 ? (1 + r_f) / 2 : r_f) r_b   a fold's lit side brightens half as
                                                  much as its shade darkens
     out_c = clamp(warped_c * ratio ** (1 + (TINT_c - 1) min(chroma / CHROMA, 1)), 0, 255)
@@ -93,13 +96,13 @@ SATURATION = 0.15
 #: The difference of singular values at which a compression folds fully (below it, skin
 #: squeezed nearly evenly in every direction has no fold direction: it bunches).
 ANISOTROPY = 0.08
-#: The most a bulge brightens or darkens skin (a fraction of its value): a cheek that
-#: rounds catches the light, it does not shine.
-BULGE_LIMIT = 0.12
+#: The most a bulge brightens or darkens skin (a fraction of its value, a tanh's bound:
+#: no plateau with an edge): a cheek that rounds catches the light, it does not shine.
+BULGE_LIMIT = 0.1
 #: How much a bulge's curvature shades it: its rounded top (the height above its four
 #: neighbours' mean, over the step) catches light and its base, where it meets the skin
 #: around, falls into shade, whatever the light's direction (a frontally lit lift reads).
-CURVATURE = 3.0
+CURVATURE = 2.0
 #: The per-channel exponents of the ratio in saturated skin (R, G, B), and the chroma
 #: ``(max - min) / max`` at which they apply fully (greyer pixels take them in proportion).
 TINT = (0.8, 1.0, 1.15)
@@ -127,6 +130,9 @@ class CreaseShading:
         ``B``: a bulge's height in pixels at full gathering.
     bulge_step
         ``delta``: the step of the bulge's finite differences, pixels (> 0).
+    axis
+        ``x_f``: the face's horizontal in the image, a unit vector; a selective bulge
+        (``b < 0`` in the map) gathers only with compression along it.
     """
 
     depth: float
@@ -135,8 +141,12 @@ class CreaseShading:
     strength: float = 1.0
     bulge: float = 0.0
     bulge_step: float = 2.0
+    axis: tuple[float, float] = (1.0, 0.0)
 
     def __post_init__(self) -> None:
+        ax, ay = (float(v) for v in self.axis)
+        if not abs(float(np.hypot(ax, ay)) - 1.0) < 1e-6:
+            raise ValueError(f"axis must be a unit vector, got {self.axis!r}")
         if not (float(self.bulge_step) > 0.0 and np.isfinite(self.bulge_step)):
             raise ValueError(f"bulge_step must be finite and > 0, got {self.bulge_step!r}")
         for name in ("depth", "sharpness", "strength", "bulge"):
@@ -311,11 +321,18 @@ def crease_layer(
     depth_a = np.where(supported, depth_a, 0.0)
     ratio = fold_ratio(depth_a, phase, v @ light, shading, k)
     ratio = np.where(ratio > 1.0, 0.5 * (1.0 + ratio), ratio)
-    bulgy = supported & (at_y0[:, 0] != 0.0) & (shading.strength * shading.bulge > 0.0)
+    bw = at_y0[:, 0]
+    bulgy = supported & (bw != 0.0) & (shading.strength * shading.bulge > 0.0)
     if bulgy.any():
-        ratio[bulgy] *= bulge_ratio(
-            y0[bulgy], at_y0[bulgy, 0], det[bulgy], controls, cmap, shading, mobility
+        bulged = bulge_ratio(
+            y0[bulgy], np.abs(bw[bulgy]), det[bulgy], controls, cmap, shading, mobility
         )
+        # a selective bulge (b < 0) gathers only where skin is squeezed along the face's
+        # horizontal (or evenly: q = 0)
+        along = (v[bulgy] @ np.array(shading.axis)) ** 2
+        q = anisotropy[bulgy]
+        share = np.where(bw[bulgy] < 0.0, 1.0 - q + q * along, 1.0)
+        ratio[bulgy] *= 1.0 + (bulged - 1.0) * share
     out = warped.reshape(-1, warped.shape[2]).copy()
     out[:, :3] *= tinted(out[:, :3], ratio)
     shaded: np.ndarray = np.clip(out, 0.0, 255.0).reshape(warped.shape)
@@ -357,7 +374,7 @@ def bulge_ratio(
     heights = []
     for offset in ((step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)):
         p = y0 + np.array(offset)
-        b = bilinear_sample(crease_map[..., 6:7], p).reshape(-1)
+        b = np.abs(bilinear_sample(crease_map[..., 6:7], p).reshape(-1))
         d = np.linalg.det(warp_field(p, controls, mobility)[1] + np.eye(2)[None])
         heights.append(bulge_height(b, d, shading))
     east, west, south, north = heights
@@ -366,7 +383,7 @@ def bulge_ratio(
     lx, ly, lz = shading.light
     ratio = (1.0 - (gx * lx + gy * ly) / lz) / np.sqrt(1.0 + gx * gx + gy * gy)
     ratio = ratio * (1.0 - CURVATURE * rise / step)
-    limited: np.ndarray = np.clip(ratio, 1.0 - BULGE_LIMIT, 1.0 + BULGE_LIMIT)
+    limited: np.ndarray = 1.0 + BULGE_LIMIT * np.tanh((ratio - 1.0) / BULGE_LIMIT)
     return limited
 
 

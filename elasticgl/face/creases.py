@@ -45,7 +45,8 @@ class CreaseRegion:
     in [0, 1] keeps only compression along ``across`` (a canonical direction; None: across
     the segment): the fold's depth is multiplied by ``1 - g + g (v . n)^2``. ``mirror``
     also places its left-right twin. A ``bulge`` region does not fold: skin gathered there
-    rounds (its weight is ``b``).
+    rounds (its weight is ``b``); a bulge with ``selectivity > 0`` gathers only where skin
+    is squeezed along the face's horizontal (stored as ``b < 0``).
     """
 
     label: str
@@ -77,18 +78,20 @@ CREASE_REGIONS: tuple[CreaseRegion, ...] = (
         (0.0, -0.38),
         0.28,
         0.13,
-        selectivity=0.8,
+        selectivity=1.0,
         across=(0.0, 1.0),
     ),
     # the vertical furrows between the brows (AU4): one valley each
+    # (placed from the inner brows' midpoint: the furrows keep their spacing on a face whose
+    # brows nearly meet, instead of crossing once a frown draws the brows together)
     CreaseRegion(
         "glabella furrow",
-        _a((21, 1.0)),
-        (0.07, -0.12),
-        _a((21, 1.0)),
-        (0.09, 0.08),
-        0.045,
-        0.18,
+        _a((21, 0.5), (22, 0.5)),
+        (-0.1, -0.12),
+        _a((21, 0.5), (22, 0.5)),
+        (-0.08, 0.08),
+        0.06,
+        0.24,
         gain=1.0,
         mirror=True,
         selectivity=1.0,
@@ -100,10 +103,10 @@ CREASE_REGIONS: tuple[CreaseRegion, ...] = (
         (-0.1, -0.03),
         _a((27, 1.0)),
         (0.1, -0.03),
-        0.07,
-        0.09,
-        gain=0.9,
-        selectivity=0.6,
+        0.08,
+        0.12,
+        gain=0.8,
+        selectivity=1.0,
         across=(0.0, 1.0),
     ),
     # the nose bridge (AU9): horizontal wrinkles
@@ -116,7 +119,7 @@ CREASE_REGIONS: tuple[CreaseRegion, ...] = (
         0.1,
         0.09,
         gain=1.8,
-        selectivity=0.3,
+        selectivity=0.8,
         across=(0.0, 1.0),
     ),
     # the nose's sides (AU9): oblique folds between the bridge and the inner eye corners
@@ -204,6 +207,7 @@ CREASE_REGIONS: tuple[CreaseRegion, ...] = (
         (-0.17, -0.06),
         0.14,
         1.0,
+        gain=0.6,
         mirror=True,
         bulge=True,
     ),
@@ -215,6 +219,7 @@ CREASE_REGIONS: tuple[CreaseRegion, ...] = (
         (-0.02, -0.04),
         0.11,
         1.0,
+        selectivity=1.0,  # brows drawn together (AU4) bunch; lifted ones (AU1+2) do not
         bulge=True,
     ),
     CreaseRegion(
@@ -281,11 +286,11 @@ def crease_map(
     ``w`` is the weight of the strongest fold region there, ``P`` its segment's middle
     (pixels), ``k`` one over its wavelength (px^-1), ``theta`` in [0, pi) the angle of the
     fold normal it expects (image axes: ``n = (cos theta, sin theta)``), ``g`` its
-    selectivity (:class:`CreaseRegion`), ``b`` the weight of the strongest bulge region and
-    ``s`` 1 within :data:`SUPPORT_RADIUS` px of a nonzero ``w`` or ``b`` (where the crease
-    pass computes). ``w`` is
-    modulated along the folds by a fixed smooth pattern (:func:`fold_modulation`), so a
-    long line breaks and fades as skin's do instead of running on evenly. Where no region
+    selectivity (:class:`CreaseRegion`), ``b`` the weight of the strongest bulge region
+    (negative for a selective one) and ``s`` 1 within :data:`SUPPORT_RADIUS` px of a
+    nonzero ``w`` or ``b`` (where the crease pass computes). ``w`` is modulated along the
+    folds by a fixed smooth pattern (:func:`fold_modulation`), so a long line fades as
+    skin's do instead of running on evenly. Where no region
     reaches, ``w = 0`` and ``(P, k)`` are those of the nearest-weighted region (any value
     would do: ``w = 0`` adds nothing).
     With the neutral ``image`` (uint8 (H, W, 3|4)), ``w`` is also multiplied by its skin
@@ -316,9 +321,11 @@ def crease_map(
         # a fold: smoothstep(1, 0.4, distance); a bulge rounds off over its whole width
         ramp = np.clip((1.0 - distance) / (1.0 if region.bulge else 0.6), 0.0, 1.0)
         weight = region.gain * ramp * ramp * (3.0 - 2.0 * ramp)
-        if region.bulge:
+        if region.bulge:  # b < 0: a selective bulge; the stronger weight wins
             bulge = out[y0:y1, x0:x1, 6]
-            np.maximum(bulge, weight, out=bulge)
+            signed = -weight if region.selectivity > 0.0 else weight
+            stronger = np.abs(signed) > np.abs(bulge)
+            bulge[stronger] = signed[stronger]
             continue
         # rank by weight, ties (the zero rim) by nearness, so every pixel near a region
         # carries that region's centre
@@ -341,7 +348,7 @@ def crease_map(
         skin = skin_likelihood(image, points).astype(np.float32)
         out[..., 0] *= skin
         out[..., 6] *= skin
-    out[..., 7] = support((out[..., 0] > 0.0) | (out[..., 6] > 0.0), SUPPORT_RADIUS)
+    out[..., 7] = support((out[..., 0] > 0.0) | (out[..., 6] != 0.0), SUPPORT_RADIUS)
     return out
 
 
@@ -411,7 +418,9 @@ def skin_likelihood(image: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
 
     The image blurred at IOD/40 against the median colour of the skin patches: 1 within
     ``1.5 u`` of it, 0 beyond ``3 u``, ``u = max(3 MAD, 12 levels)`` (MAD the patches' median
-    absolute colour deviation). Only the face box is computed; outside it, 0.
+    absolute colour deviation), then blurred at IOD/25: the weights it multiplies have no
+    steep edge (a bulge is shaded by its height's slope, and a step in its weight would
+    draw a rim). Only the face box is computed; outside it, 0.
     """
     points = np.asarray(landmarks, dtype=np.float64)
     frame = canonical_to_image(points)
@@ -432,7 +441,7 @@ def skin_likelihood(image: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
     mad = float(np.median(np.linalg.norm(skin - median, axis=1)))
     unit = max(3.0 * mad, 12.0)
     distance = np.linalg.norm(blurred - median, axis=-1) / unit
-    out[rows, cols] = np.clip((3.0 - distance) / 1.5, 0.0, 1.0)
+    out[rows, cols] = gaussian_blur(np.clip((3.0 - distance) / 1.5, 0.0, 1.0), frame.s / 25.0)
     return out
 
 
@@ -509,7 +518,7 @@ def skin_texture(image: np.ndarray, landmarks: np.ndarray) -> float:
 
 #: A bulge's height at full gathering, and the step of its finite differences, in IOD.
 BULGE_IOD = 0.3
-BULGE_STEP_IOD = 0.03
+BULGE_STEP_IOD = 0.1
 #: A fold's depth over its wavelength at full compression (before the texture's gain).
 DEPTH = 0.6
 #: The texture figure of a face that folds at sharpness 1.5 and depth gain 1.
@@ -533,6 +542,9 @@ def crease_shading(
     sharpness = float(np.clip(1.5 * rough, MIN_SHARPNESS, 2.5))
     depth = float(DEPTH * np.clip(0.6 + 0.4 * rough, 0.6, 1.4))
     light = estimate_light(image, landmarks)
+    frame = canonical_to_image(np.asarray(landmarks, dtype=np.float64))
+    across = frame.apply_vectors(np.array([[1.0, 0.0]]))[0]
+    axis = across / float(np.hypot(*across))
     return CreaseShading(
         depth,
         sharpness,
@@ -540,6 +552,7 @@ def crease_shading(
         float(strength),
         bulge=BULGE_IOD * iod,
         bulge_step=max(BULGE_STEP_IOD * iod, 1.0),
+        axis=(float(axis[0]), float(axis[1])),
     )
 
 
@@ -662,7 +675,8 @@ class CreaseSpec:
             other = crease_map(points, shape, image=image)
             take = other[..., 0] > merged[..., 0]
             merged[take, :6] = other[take, :6]
-            merged[..., 6] = np.maximum(merged[..., 6], other[..., 6])
+            stronger = np.abs(other[..., 6]) > np.abs(merged[..., 6])
+            merged[stronger, 6] = other[stronger, 6]
             merged[..., 7] = np.maximum(merged[..., 7], other[..., 7])
         if self.vectors:  # per-vector crease strengths (face/crease_vectors.py)
             from elasticgl.face.crease_vectors import vector_crease_weights

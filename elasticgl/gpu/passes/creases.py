@@ -265,6 +265,7 @@ class CreasePass:
         _set(program, "light", tuple(float(v) for v in shading.light))
         _set(program, "bulge", float(shading.bulge * shading.strength))
         _set(program, "bulge_step", float(shading.bulge_step))
+        _set(program, "face_axis", tuple(float(v) for v in shading.axis))
         _set(program, "control_count", len(self.warp_pass.controls))
         _set(program, "target_size", (float(width), float(height)))
         if from_texture:
