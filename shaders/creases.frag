@@ -5,10 +5,10 @@
 //   c = clamp(1 - s_min, 0, 1);  q = clamp((s_max - s_min) / ANISOTROPY, 0, 1)
 //   (w, P, k, theta, g) = crease map at y1;  n = (cos theta, sin theta)
 //   t = k (y1 - P) . v;  o = 1 - g + g (v . n)^2;  K' = min(K, (1/(2 pi k AA_SIGMA))^2, 3.75)
-//   f = exp(-K' (1 - cos 2 pi t));  e = c q / (1 + c q / SATURATION)
+//   f = exp(-K' (1 - cos 2 pi t));  e = G c q / (1 + G c q / SATURATION), G = STRAIN_GAIN
 //   a = strength e o w smoothstep(MIN_WAVELENGTH, 2 MIN_WAVELENGTH, 1 / k)
 //   u = a D 2 pi K' sin(2 pi t) f (v . l) / l_z
-//   r_f = (1 - SHADE_LIMIT tanh(OCCLUSION a (f - f_mean(K')) / SHADE_LIMIT))
+//   r_f = (1 - SHADE_LIMIT tanh(OCCLUSION D a (f - f_mean(K')) / SHADE_LIMIT))
 //         (1 + SLOPE_LIMIT tanh(u / SLOPE_LIMIT))
 // bulges (b = the map's bulge weight at y0; none where b = 0):
 //   G = clamp(1 - det A, 0, 1);  h = strength B b G / (1 + G / SATURATION)
@@ -43,7 +43,7 @@ uniform vec3 light;              // unit, toward the light, l.z toward the viewe
 uniform float bulge;             // B * strength: a bulge's height (pixels) at full gathering
 uniform float bulge_step;        // delta, pixels
 uniform vec2 face_axis;          // x_f, the face's horizontal (unit): a selective bulge's
-const float OCCLUSION = 2.4;     // core/creases.py OCCLUSION
+const float OCCLUSION = 4.0;     // core/creases.py OCCLUSION
 const float SHADE_LIMIT = 0.4;   // core/creases.py SHADE_LIMIT
 const float SLOPE_LIMIT = 0.12;  // core/creases.py SLOPE_LIMIT
 const float AA_SIGMA = 0.9;      // core/creases.py AA_SIGMA
@@ -51,8 +51,9 @@ const float MIN_WAVELENGTH = 3.0;  // core/creases.py MIN_WAVELENGTH
 const float MAX_SHARPNESS = 3.75;  // core/creases.py MAX_SHARPNESS
 const float SATURATION = 0.15;   // core/creases.py SATURATION
 const float ANISOTROPY = 0.08;   // core/creases.py ANISOTROPY
-const float BULGE_LIMIT = 0.1;   // core/creases.py BULGE_LIMIT
-const float CURVATURE = 2.0;     // core/creases.py CURVATURE
+const float STRAIN_GAIN = 2.0;   // core/creases.py STRAIN_GAIN
+const float BULGE_LIMIT = 0.08;  // core/creases.py BULGE_LIMIT
+const float CURVATURE = 1.5;     // core/creases.py CURVATURE
 const vec3 TINT = vec3(0.8, 1.0, 1.15);  // core/creases.py TINT
 const float CHROMA = 0.3;        // core/creases.py CHROMA
 const float TAU = 6.283185307179586;
@@ -204,7 +205,7 @@ void main() {
     float c = clamp(1.0 - sqrt(low), 0.0, 1.0);
     float spread = clamp((sqrt(0.5 * (p + r) + radius) - sqrt(low)) / ANISOTROPY, 0.0, 1.0);
     vec4 m = texture(crease_map, y1 / image_size);
-    float squeeze = c * spread;
+    float squeeze = STRAIN_GAIN * c * spread;
     float a = strength * squeeze / (1.0 + squeeze / SATURATION) * m.r;
     float raw = 1.0;
     if (a != 0.0) {
@@ -222,7 +223,7 @@ void main() {
         // tanh of a bounded argument: some drivers overflow its exp for large ones
         float lit = SLOPE_LIMIT
             * tanh(clamp(slope * dot(v, light.xy) / (light.z * SLOPE_LIMIT), -10.0, 10.0));
-        float shade = OCCLUSION * a * (profile - mean) / SHADE_LIMIT;
+        float shade = OCCLUSION * depth * a * (profile - mean) / SHADE_LIMIT;
         raw = (1.0 - SHADE_LIMIT * tanh(clamp(shade, -10.0, 10.0))) * (1.0 + lit);
     }
     float ratio = raw > 1.0 ? 0.5 * (1.0 + raw) : raw;

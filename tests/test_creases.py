@@ -320,7 +320,13 @@ def test_skin_likelihood_drops_the_hat_and_keeps_the_cheek():
 
 def test_light_is_estimated_from_the_face():
     """A face lit from the image's left (brighter left, darker right) gives l_x < 0."""
-    from elasticgl.face.creases import DEPTH, MIN_SHARPNESS, crease_shading, estimate_light
+    from elasticgl.face.creases import (
+        DEPTH,
+        DEPTH_GAIN,
+        MIN_SHARPNESS,
+        crease_shading,
+        estimate_light,
+    )
 
     _, points = _hopper()
     height, width = 600, 512
@@ -334,7 +340,9 @@ def test_light_is_estimated_from_the_face():
     np.testing.assert_allclose(estimate_light(even, points), (0.0, 0.0, 1.0), atol=1e-9)
     # a flat, textureless face folds at the softest sharpness and depth
     shading = crease_shading(even, points)
-    assert shading.sharpness == MIN_SHARPNESS and shading.depth == pytest.approx(0.6 * DEPTH)
+    assert shading.sharpness == MIN_SHARPNESS and shading.depth == pytest.approx(
+        DEPTH_GAIN[0] * DEPTH
+    )
 
 
 @pytest.mark.gl

@@ -14,11 +14,12 @@ centre ``x`` (E7):
     t  = k (y1 - P) . v                fold phase in cycles, across the fold lines
     K' = min(K, (1 / (2 pi k AA_SIGMA))^2, 3.75)   the sharpness the pixel grid can show
     f  = exp(-K' (1 - cos 2 pi t))     fold profile: 1 in a fold's valley
-    e  = c q / (1 + c q / SATURATION)  the fold's share of the squeeze, at most SATURATION
+    e  = G c q / (1 + G c q / SATURATION)   the fold's share of the squeeze (G = STRAIN_GAIN),
+                                       at most SATURATION
     o  = 1 - g + g (v . n)^2           a fold across the expected direction only, where g = 1
     a  = strength * e * o * w * smoothstep(MIN_WAVELENGTH, 2 MIN_WAVELENGTH, 1 / k)
     u  = a D 2 pi K' sin(2 pi t) f (v . l) / l_z    the fold's slope toward the light
-    r_f = (1 - SHADE_LIMIT tanh(OCCLUSION a (f - f_mean(K')) / SHADE_LIMIT))
+    r_f = (1 - SHADE_LIMIT tanh(OCCLUSION D a (f - f_mean(K')) / SHADE_LIMIT))
           (1 + SLOPE_LIMIT tanh(u / SLOPE_LIMIT))
 
 Bulges, where skin gathers and rounds (the bulge weight ``b`` of the map, at ``y0``):
@@ -75,10 +76,10 @@ from elasticgl.core.controls import ControlVector
 from elasticgl.core.grid import pixel_centres
 from elasticgl.core.reference import bilinear_sample, displacement, jacobian, sample_mobility
 
-#: How much a fold's valley is darkened at full depth (ambient occlusion of the fold),
-#: and the most it darkens (the tanh's bound, a fraction of the skin's value): a valley
-#: that went black would read as ink.
-OCCLUSION = 2.4
+#: How much a fold's valley is darkened per unit of depth ``D a`` (ambient occlusion of
+#: the fold: a shallow fold of a smooth face darkens less), and the most it darkens (the
+#: tanh's bound, a fraction of the skin's value): a valley that went black reads as ink.
+OCCLUSION = 4.0
 SHADE_LIMIT = 0.4
 #: The most a fold's slope toward (or away from) the light changes skin, a fraction of its
 #: value (the tanh's bound): shading beyond it reads as a carving, not a fold.
@@ -93,16 +94,19 @@ MAX_SHARPNESS = 3.75
 #: The most compression a fold takes up: ``e`` rises as ``c q`` at first (so the layer
 #: scales with intensity) and never passes this (a fold does not deepen without bound).
 SATURATION = 0.15
+#: How much a small compression counts before it saturates: a gentle squeeze (a nose
+#: wrinkled by 10 % compression) folds visibly, a strong one no deeper than SATURATION.
+STRAIN_GAIN = 2.0
 #: The difference of singular values at which a compression folds fully (below it, skin
 #: squeezed nearly evenly in every direction has no fold direction: it bunches).
 ANISOTROPY = 0.08
 #: The most a bulge brightens or darkens skin (a fraction of its value, a tanh's bound:
 #: no plateau with an edge): a cheek that rounds catches the light, it does not shine.
-BULGE_LIMIT = 0.1
+BULGE_LIMIT = 0.08
 #: How much a bulge's curvature shades it: its rounded top (the height above its four
 #: neighbours' mean, over the step) catches light and its base, where it meets the skin
 #: around, falls into shade, whatever the light's direction (a frontally lit lift reads).
-CURVATURE = 2.0
+CURVATURE = 1.5
 #: The per-channel exponents of the ratio in saturated skin (R, G, B), and the chroma
 #: ``(max - min) / max`` at which they apply fully (greyer pixels take them in proportion).
 TINT = (0.8, 1.0, 1.15)
@@ -240,7 +244,8 @@ def fold_ratio(
     profile = np.exp(-sharp * (1.0 - np.cos(turn)))
     slope = depth_a * shading.depth * 2.0 * np.pi * sharp * np.sin(turn) * profile
     lz = shading.light[2]
-    occlusion = SHADE_LIMIT * np.tanh(OCCLUSION * depth_a * (profile - mean) / SHADE_LIMIT)
+    deep = OCCLUSION * shading.depth * depth_a * (profile - mean)
+    occlusion = SHADE_LIMIT * np.tanh(deep / SHADE_LIMIT)
     lit = SLOPE_LIMIT * np.tanh(slope * along_light / (lz * SLOPE_LIMIT))
     ratio: np.ndarray = (1.0 - occlusion) * (1.0 + lit)
     return ratio
@@ -314,7 +319,7 @@ def crease_layer(
     orientation = 1.0 - sample[:, 5] + sample[:, 5] * along**2
     phase = k * np.einsum("ni,ni->n", y1 - centre, v)
     light = np.array(shading.light[:2])
-    squeeze = compression * anisotropy
+    squeeze = STRAIN_GAIN * compression * anisotropy
     depth_a = shading.strength * squeeze / (1.0 + squeeze / SATURATION) * orientation * weight
     at_y0 = bilinear_sample(cmap[..., 6:8], y0).reshape(-1, 2)  # (b, s) at y0
     supported = at_y0[:, 1] != 0.0

@@ -87,9 +87,9 @@ CREASE_REGIONS: tuple[CreaseRegion, ...] = (
     CreaseRegion(
         "glabella furrow",
         _a((21, 0.5), (22, 0.5)),
-        (-0.1, -0.12),
+        (-0.1, -0.14),
         _a((21, 0.5), (22, 0.5)),
-        (-0.08, 0.08),
+        (-0.09, 0.04),
         0.06,
         0.24,
         gain=1.0,
@@ -109,16 +109,16 @@ CREASE_REGIONS: tuple[CreaseRegion, ...] = (
         selectivity=1.0,
         across=(0.0, 1.0),
     ),
-    # the nose bridge (AU9): horizontal wrinkles
+    # the nose bridge (AU9): horizontal wrinkles along the bridge, root to mid-nose
     CreaseRegion(
         "nose bridge",
-        _a((28, 1.0)),
-        (-0.08, -0.05),
-        _a((28, 1.0)),
-        (0.08, -0.05),
+        _a((27, 1.0)),
+        (0.0, 0.06),
+        _a((29, 1.0)),
+        (0.0, -0.04),
         0.1,
-        0.09,
-        gain=1.8,
+        0.085,
+        gain=2.0,
         selectivity=0.8,
         across=(0.0, 1.0),
     ),
@@ -186,8 +186,9 @@ CREASE_REGIONS: tuple[CreaseRegion, ...] = (
         selectivity=1.0,
     ),
     # where skin gathers and rounds (docs/method.md E7, bulges): the cheek lifted in a smile
-    # (AU6, AU12), beside the nasolabial fold, the brows bunched by a frown (AU4), the chin
-    # pushed up (AU17)
+    # (AU6, AU12), the brows bunched by a frown (AU4), the chin pushed up (AU17); the
+    # nasolabial fold deepens by its own crease (a bulge beside it lit the upper lip's
+    # squeeze in anger and disgust as a bright patch)
     CreaseRegion(
         "cheek",
         _a((41, 1.0)),
@@ -196,18 +197,6 @@ CREASE_REGIONS: tuple[CreaseRegion, ...] = (
         (0.0, 0.4),
         0.2,
         1.0,
-        mirror=True,
-        bulge=True,
-    ),
-    CreaseRegion(
-        "nasolabial cheek",
-        _a((31, 1.0)),
-        (-0.2, 0.05),
-        _a((48, 1.0)),
-        (-0.17, -0.06),
-        0.14,
-        1.0,
-        gain=0.6,
         mirror=True,
         bulge=True,
     ),
@@ -518,11 +507,14 @@ def skin_texture(image: np.ndarray, landmarks: np.ndarray) -> float:
 
 #: A bulge's height at full gathering, and the step of its finite differences, in IOD.
 BULGE_IOD = 0.3
-BULGE_STEP_IOD = 0.1
+BULGE_STEP_IOD = 0.15
 #: A fold's depth over its wavelength at full compression (before the texture's gain).
 DEPTH = 0.6
 #: The texture figure of a face that folds at sharpness 1.5 and depth gain 1.
 TEXTURE_UNIT = 0.05
+#: The range of the depth's gain from the texture: a smooth young face folds at 0.4 of the
+#: depth, a deeply lined one at 1.5.
+DEPTH_GAIN = (0.4, 1.5)
 #: The softest fold profile: softer, a field of folds reads as even stripes.
 MIN_SHARPNESS = 1.2
 
@@ -532,7 +524,7 @@ def crease_shading(
 ) -> CreaseShading:
     """The per-face constants of E7 from the neutral photo and its landmarks.
 
-    ``sharpness = clamp(1.5 r, 1.2, 2.5)`` and ``depth = DEPTH clamp(0.6 + 0.4 r, 0.6, 1.4)``,
+    ``sharpness = clamp(1.5 r, 1.2, 2.5)`` and ``depth = DEPTH clamp(0.3 + 0.7 r, 0.4, 1.5)``,
     ``r = skin_texture / TEXTURE_UNIT``; the light from :func:`estimate_light`. Wavelengths
     are in IOD (the crease map), so the folds scale with the face; so are the bulge's height
     ``BULGE_IOD`` and its difference step ``BULGE_STEP_IOD``.
@@ -540,7 +532,7 @@ def crease_shading(
     iod = canonical_to_image(np.asarray(landmarks, dtype=np.float64)).s
     rough = skin_texture(image, landmarks) / TEXTURE_UNIT
     sharpness = float(np.clip(1.5 * rough, MIN_SHARPNESS, 2.5))
-    depth = float(DEPTH * np.clip(0.6 + 0.4 * rough, 0.6, 1.4))
+    depth = float(DEPTH * np.clip(0.3 + 0.7 * rough, *DEPTH_GAIN))
     light = estimate_light(image, landmarks)
     frame = canonical_to_image(np.asarray(landmarks, dtype=np.float64))
     across = frame.apply_vectors(np.array([[1.0, 0.0]]))[0]
