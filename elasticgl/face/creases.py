@@ -113,13 +113,13 @@ CREASE_REGIONS: tuple[CreaseRegion, ...] = (
     CreaseRegion(
         "nose bridge",
         _a((27, 1.0)),
-        (0.0, 0.06),
+        (0.0, 0.12),
         _a((29, 1.0)),
         (0.0, -0.04),
         0.1,
         0.085,
         gain=2.0,
-        selectivity=0.8,
+        selectivity=1.0,
         across=(0.0, 1.0),
     ),
     # the nose's sides (AU9): oblique folds between the bridge and the inner eye corners
@@ -131,9 +131,9 @@ CREASE_REGIONS: tuple[CreaseRegion, ...] = (
         (-0.05, 0.0),
         0.09,
         0.1,
-        gain=1.6,
+        gain=1.0,
         mirror=True,
-        selectivity=0.3,
+        selectivity=0.7,
         across=(0.0, 1.0),
     ),
     # beside the eyes (AU6, crow's feet): folds fanning from the outer corner
@@ -405,11 +405,15 @@ def _bilinear(grid: np.ndarray, index: np.ndarray) -> np.ndarray:
 def skin_likelihood(image: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
     """How much each pixel looks like the face's skin, float (H, W) in [0, 1].
 
-    The image blurred at IOD/40 against the median colour of the skin patches: 1 within
-    ``1.5 u`` of it, 0 beyond ``3 u``, ``u = max(3 MAD, 12 levels)`` (MAD the patches' median
-    absolute colour deviation), then blurred at IOD/25: the weights it multiplies have no
-    steep edge (a bulge is shaded by its height's slope, and a step in its weight would
-    draw a rim). Only the face box is computed; outside it, 0.
+    On the image blurred at IOD/40, against the skin patches' medians: its chroma (the
+    colour over its luma) 1 within ``1.5 u`` of theirs, 0 beyond ``3 u``,
+    ``u = max(3 MAD, CHROMA_UNIT)`` (MAD the patches' median absolute chroma deviation),
+    times its luma 1 within a factor ``e^SHADOW_NEAR`` of theirs and 0 beyond ``e^SHADOW_FAR``:
+    skin in a side light's shadow is still skin (it keeps its chroma and is not much
+    darker), a brow, hair or a hat is much darker or of another colour. Then blurred at
+    IOD/25: the weights it multiplies have no steep edge (a bulge is shaded by its height's
+    slope, and a step in its weight would draw a rim). Only the face box is computed;
+    outside it, 0.
     """
     points = np.asarray(landmarks, dtype=np.float64)
     frame = canonical_to_image(points)
@@ -425,13 +429,23 @@ def skin_likelihood(image: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
     if mask.sum() < 16:
         out[rows, cols] = 1.0
         return out
-    skin = blurred[mask]
-    median = np.median(skin, axis=0)
-    mad = float(np.median(np.linalg.norm(skin - median, axis=1)))
-    unit = max(3.0 * mad, 12.0)
-    distance = np.linalg.norm(blurred - median, axis=-1) / unit
-    out[rows, cols] = gaussian_blur(np.clip((3.0 - distance) / 1.5, 0.0, 1.0), frame.s / 25.0)
+    luma = np.maximum(blurred @ LUMA_WEIGHTS, 1.0)
+    chroma = blurred / luma[..., None]
+    median = np.median(chroma[mask], axis=0)
+    mad = float(np.median(np.linalg.norm(chroma[mask] - median, axis=1)))
+    unit = max(3.0 * mad, CHROMA_UNIT)
+    hue = np.clip((3.0 - np.linalg.norm(chroma - median, axis=-1) / unit) / 1.5, 0.0, 1.0)
+    darker = np.abs(np.log(luma / float(np.median(luma[mask]))))
+    light = np.clip((SHADOW_FAR - darker) / (SHADOW_FAR - SHADOW_NEAR), 0.0, 1.0)
+    out[rows, cols] = gaussian_blur(hue * light, frame.s / 25.0)
     return out
+
+
+#: The chroma distance unit's floor (chroma is RGB over luma: 0.06 is about 12 levels of
+#: 200), and the log-luma distances within which skin is skin and beyond which it is not.
+CHROMA_UNIT = 0.06
+SHADOW_NEAR = 0.8
+SHADOW_FAR = 1.3
 
 
 # --------------------------------------------------------------------------- the face's light
