@@ -4,12 +4,13 @@
 //   s_min, v = smaller singular value of A = I + J(y0), its right singular vector
 //   c = clamp(1 - s_min, 0, 1);  q = clamp((s_max - s_min) / ANISOTROPY, 0, 1)
 //   (w, P, k, theta, g) = crease map at y1;  n = (cos theta, sin theta)
-//   t = k (y1 - P) . v;  o = 1 - g + g (v . n)^2;  K' = min(K, (1/(2 pi k AA_SIGMA))^2, 3.75)
-//   f = exp(-K' (1 - cos 2 pi t));  e = G c q / (1 + G c q / SATURATION), G = STRAIN_GAIN
+//   u = normalize((1 - g) v + g (v . n) n);  t = k (y1 - P) . u;  o = 1 - g + g (v . n)^2
+//   K' = min(K, (1 / (2 pi k AA_SIGMA))^2, 3.75)
+//   f = exp(-K' (1 - cos 2 pi t));  e = G_s c q / (1 + G_s c q / SATURATION), G_s = STRAIN_GAIN
 //   a = strength e o w smoothstep(MIN_WAVELENGTH, 2 MIN_WAVELENGTH, 1 / k)
-//   u = a D 2 pi K' sin(2 pi t) f (v . l) / l_z
+//   s = a D 2 pi K' sin(2 pi t) f (u . l) / l_z
 //   r_f = (1 - SHADE_LIMIT tanh(OCCLUSION D a (f - f_mean(K')) / SHADE_LIMIT))
-//         (1 + SLOPE_LIMIT tanh(u / SLOPE_LIMIT))
+//         (1 + SLOPE_LIMIT tanh(s / SLOPE_LIMIT))
 // bulges (b = the map's bulge weight at y0; none where b = 0):
 //   G = clamp(1 - det A, 0, 1);  h = strength B b G / (1 + G / SATURATION)
 //   grad h by central differences of step delta; z = (mean of those 4 heights - h) / delta
@@ -210,9 +211,14 @@ void main() {
     float raw = 1.0;
     if (a != 0.0) {
         vec4 expected = texture(crease_normal, y1 / image_size);
-        float along = dot(v, vec2(cos(expected.x), sin(expected.x)));
+        vec2 normal = vec2(cos(expected.x), sin(expected.x));
+        float along = dot(v, normal);
         a *= 1.0 - expected.y + expected.y * along * along;
-        float t = m.a * dot(y1 - m.gb, v);
+        // the direction the folds run across: v turned toward the region's normal by g
+        vec2 u = (1.0 - expected.y) * v + expected.y * along * normal;
+        float ulen = length(u);
+        u = ulen > 1e-9 ? u / ulen : v;
+        float t = m.a * dot(y1 - m.gb, u);
         float wavelength = 1.0 / max(m.a, 1e-6);
         float limit = wavelength / (TAU * AA_SIGMA);
         float sharp = min(min(limit * limit, sharpness), MAX_SHARPNESS);
@@ -222,7 +228,7 @@ void main() {
         float slope = a * depth * TAU * sharp * sin(TAU * t) * profile;
         // tanh of a bounded argument: some drivers overflow its exp for large ones
         float lit = SLOPE_LIMIT
-            * tanh(clamp(slope * dot(v, light.xy) / (light.z * SLOPE_LIMIT), -10.0, 10.0));
+            * tanh(clamp(slope * dot(u, light.xy) / (light.z * SLOPE_LIMIT), -10.0, 10.0));
         float shade = OCCLUSION * depth * a * (profile - mean) / SHADE_LIMIT;
         raw = (1.0 - SHADE_LIMIT * tanh(clamp(shade, -10.0, 10.0))) * (1.0 + lit);
     }

@@ -11,16 +11,19 @@ centre ``x`` (E7):
     (w, P, k, theta, g) = crease map at y1: weight, region centre P (px), 1 / wavelength k
                       (px^-1), the fold normal n = (cos theta, sin theta) the region
                       expects and how much g (a = 0 where the map's support s at y0 is 0)
-    t  = k (y1 - P) . v                fold phase in cycles, across the fold lines
+    u  = normalize((1 - g) v + g (v . n) n)   the direction the folds run across (v where
+                                       g = 0; the region's own normal n where g = 1)
+    t  = k (y1 - P) . u                fold phase in cycles, across the fold lines
     K' = min(K, (1 / (2 pi k AA_SIGMA))^2, 3.75)   the sharpness the pixel grid can show
     f  = exp(-K' (1 - cos 2 pi t))     fold profile: 1 in a fold's valley
-    e  = G c q / (1 + G c q / SATURATION)   the fold's share of the squeeze (G = STRAIN_GAIN),
+    e  = G_s c q / (1 + G_s c q / SATURATION)  the fold's share of the squeeze (G_s =
+                                       STRAIN_GAIN),
                                        at most SATURATION
     o  = 1 - g + g (v . n)^2           a fold across the expected direction only, where g = 1
     a  = strength * e * o * w * smoothstep(MIN_WAVELENGTH, 2 MIN_WAVELENGTH, 1 / k)
-    u  = a D 2 pi K' sin(2 pi t) f (v . l) / l_z    the fold's slope toward the light
+    s  = a D 2 pi K' sin(2 pi t) f (u . l) / l_z    the fold's slope toward the light
     r_f = (1 - SHADE_LIMIT tanh(OCCLUSION D a (f - f_mean(K')) / SHADE_LIMIT))
-          (1 + SLOPE_LIMIT tanh(u / SLOPE_LIMIT))
+          (1 + SLOPE_LIMIT tanh(s / SLOPE_LIMIT))
 
 Bulges, where skin gathers and rounds (the bulge weight ``b`` of the map, at ``y0``):
 
@@ -40,8 +43,8 @@ Bulges, where skin gathers and rounds (the bulge weight ``b`` of the map, at ``y
                 chroma = (max - min) / max of the pixel's RGB; alpha kept
 
 ``h = -a D f / k`` is the fold's height (``D`` its depth over its wavelength ``1 / k``:
-narrow folds are shallow), its slope along the image ``grad h = a D 2 pi K sin(2 pi t) f v``
-(through ``t`` only: ``a`` and ``v`` vary over many wavelengths), shaded by Lambert's law
+narrow folds are shallow), its slope along the image ``grad h = a D 2 pi K' sin(2 pi t) f u``
+(through ``t`` only: ``a`` and ``u`` vary over many wavelengths), shaded by Lambert's law
 to first order against the photo's light ``l = (l_x, l_y, l_z)`` (a unit vector, ``l_z``
 toward the viewer), the slope's shading bounded softly by ``SLOPE_LIMIT`` (a side light
 must not turn a shallow fold into an engraved groove with a white rim). The valley's
@@ -51,14 +54,14 @@ whose wavelength is under ``2 MIN_WAVELENGTH`` px fade out: a small face folds s
 its finest lines not at all. The valley is darkened by ``OCCLUSION`` against the profile's mean
 over a period, ``f_mean(K) = e^-K I_0(K)``, so a field of folds darkens its valleys and
 lightens their crests without shading the region as a whole (the blotch figure of E5b
-stays low). ``f`` and ``sin`` are even and odd in ``t`` and ``v`` enters as ``v (v . l)``,
-so the sign of the singular vector does not matter. A fold brightens half as much as it
-darkens: skin scatters light into its shadows, and a crest as bright as its valley is dark
-reads as a carving or a drawn white line. In coloured skin the shade is warmer than a grey
-multiple of the skin (light scattered under the skin comes back red): the ratio acts per
-channel with the exponents ``TINT``, in proportion to the pixel's own chroma, so a grey
-photo stays grey. Every term carries ``strength`` and the strain,
-so the layer is exactly the warped image where nothing compresses or ``strength = 0``.
+stays low). ``f`` and ``sin`` are even and odd in ``t`` and ``u`` enters as ``u (u . l)``
+(``u`` is odd in ``v``), so the sign of the singular vector does not matter. A fold
+brightens half as much as it darkens: skin scatters light into its shadows, and a crest as
+bright as its valley is dark reads as a carving or a drawn white line. In coloured skin the
+shade is warmer than a grey multiple of the skin (light scattered under the skin comes back
+red): the ratio acts per channel with the exponents ``TINT``, in proportion to the pixel's
+own chroma, so a grey photo stays grey. Every term carries ``strength`` and the strain, so
+the layer is exactly the warped image where nothing compresses or ``strength = 0``.
 
 Images here are float levels [0, 255], as in :func:`elasticgl.core.reference.transfer_detail`
 (the GPU tolerance is stated in levels).
@@ -317,14 +320,20 @@ def crease_layer(
     normal = np.stack([np.cos(sample[:, 4]), np.sin(sample[:, 4])], axis=-1)
     along = np.einsum("ni,ni->n", v, normal)
     orientation = 1.0 - sample[:, 5] + sample[:, 5] * along**2
-    phase = k * np.einsum("ni,ni->n", y1 - centre, v)
+    # the fold runs across u: the squeeze's direction, turned toward the expected normal by
+    # the selectivity (a single crease follows its own line, not a line through P across v)
+    g = sample[:, 5]
+    u = (1.0 - g)[:, None] * v + (g * along)[:, None] * normal
+    length = np.hypot(u[:, 0], u[:, 1])
+    u = np.where((length > 1e-9)[:, None], u / np.where(length > 1e-9, length, 1.0)[:, None], v)
+    phase = k * np.einsum("ni,ni->n", y1 - centre, u)
     light = np.array(shading.light[:2])
     squeeze = STRAIN_GAIN * compression * anisotropy
     depth_a = shading.strength * squeeze / (1.0 + squeeze / SATURATION) * orientation * weight
     at_y0 = bilinear_sample(cmap[..., 6:8], y0).reshape(-1, 2)  # (b, s) at y0
     supported = at_y0[:, 1] != 0.0
     depth_a = np.where(supported, depth_a, 0.0)
-    ratio = fold_ratio(depth_a, phase, v @ light, shading, k)
+    ratio = fold_ratio(depth_a, phase, u @ light, shading, k)
     ratio = np.where(ratio > 1.0, 0.5 * (1.0 + ratio), ratio)
     bw = at_y0[:, 0]
     bulgy = supported & (bw != 0.0) & (shading.strength * shading.bulge > 0.0)

@@ -78,7 +78,7 @@ CREASE_REGIONS: tuple[CreaseRegion, ...] = (
         (0.0, -0.38),
         0.28,
         0.13,
-        selectivity=1.0,
+        selectivity=0.6,
         across=(0.0, 1.0),
     ),
     # the vertical furrows between the brows (AU4): one valley each
