@@ -109,13 +109,13 @@ CREASE_REGIONS: tuple[CreaseRegion, ...] = (
         selectivity=1.0,
         across=(0.0, 1.0),
     ),
-    # the nose bridge (AU9): horizontal wrinkles along the bridge, root to mid-nose
+    # the nose bridge (AU9): horizontal wrinkles on its upper half, below the root
     CreaseRegion(
         "nose bridge",
         _a((27, 1.0)),
         (0.0, 0.12),
-        _a((29, 1.0)),
-        (0.0, -0.04),
+        _a((28, 1.0)),
+        (0.0, 0.06),
         0.1,
         0.085,
         gain=2.0,
@@ -273,15 +273,17 @@ def crease_map(
     pixel centre.
 
     ``w`` is the weight of the strongest fold region there, ``P`` its segment's middle
-    (pixels), ``k`` one over its wavelength (px^-1), ``theta`` in [0, pi) the angle of the
-    fold normal it expects (image axes: ``n = (cos theta, sin theta)``), ``g`` its
-    selectivity (:class:`CreaseRegion`), ``b`` the weight of the strongest bulge region
-    (negative for a selective one) and ``s`` 1 within :data:`SUPPORT_RADIUS` px of a
-    nonzero ``w`` or ``b`` (where the crease pass computes). ``w`` is modulated along the
-    folds by a fixed smooth pattern (:func:`fold_modulation`), so a long line fades as
-    skin's do instead of running on evenly. Where no region
-    reaches, ``w = 0`` and ``(P, k)`` are those of the nearest-weighted region (any value
-    would do: ``w = 0`` adds nothing).
+    (pixels) moved by a smooth fixed wander of at most about PHASE_JITTER of its fold
+    wavelength (:func:`canonical_noise`: the lines' spacing varies and they wobble as skin's
+    do, instead of a ruled ladder), ``k`` one over its wavelength (px^-1), ``theta`` in [0,
+    pi) the angle of the fold normal it expects (image axes: ``n = (cos theta, sin
+    theta)``), ``g`` its selectivity (:class:`CreaseRegion`), ``b`` the weight of the
+    strongest bulge region (negative for a selective one) and ``s`` 1 within
+    :data:`SUPPORT_RADIUS` px of a nonzero ``w`` or ``b`` (where the crease pass computes).
+    ``w`` is modulated along the folds by a fixed smooth pattern (:func:`fold_modulation`),
+    so a long line fades as skin's do instead of running on evenly. Where no region reaches,
+    ``w = 0`` and ``(P, k)`` are those of the nearest-weighted region (any value would do:
+    ``w = 0`` adds nothing).
     With the neutral ``image`` (uint8 (H, W, 3|4)), ``w`` is also multiplied by its skin
     likelihood (:func:`skin_likelihood`), so hair, a hat, brows or glasses do not fold
     (``b`` too).
@@ -292,6 +294,7 @@ def crease_map(
     height, width = shape
     out = np.zeros((height, width, 8), dtype=np.float32)
     best = np.full((height, width), -np.inf)
+    jitter = np.zeros((height, width))  # how far P may wander there, pixels
     centres = pixel_centres((height, width))
     for region in placed_regions(regions):
         a = _place(region.start, region.start_offset, points, frame)
@@ -332,7 +335,13 @@ def crease_map(
         target = out[y0:y1, x0:x1, :6]
         target[take] = np.array(values)
         target[..., 0][take] = np.minimum(weight[take], 2.0)
+        reach = min(region.wavelength, 2.0 * region.half_width) * iod
+        jitter[y0:y1, x0:x1][take] = PHASE_JITTER * reach
     out[..., 0] *= fold_modulation(points, (height, width)).astype(np.float32)
+    # the phase origin P wanders smoothly (a fixed pattern in the face's frame)
+    for axis, seed in ((1, MODULATION_SEED + 1), (2, MODULATION_SEED + 2)):
+        wander = canonical_noise(points, (height, width), JITTER_SCALE, seed)
+        out[..., axis] += (jitter * wander).astype(np.float32)
     if image is not None:
         skin = skin_likelihood(image, points).astype(np.float32)
         out[..., 0] *= skin
@@ -369,24 +378,42 @@ def fold_modulation(landmarks: np.ndarray, shape: tuple[int, int]) -> np.ndarray
     face, as ``clip(0.8 + 0.3 z, 0.5, 1.05)``, ``z`` the blurred noise over its std. Its
     correlation length is a few fold wavelengths, so a line fades along its length instead
     of breaking into dashes."""
+    z = canonical_noise(landmarks, shape, MODULATION_SCALE, MODULATION_SEED)
+    inside = z != 0.0
+    out = np.ones(shape)
+    out[inside] = np.clip(0.8 + 0.3 * z[inside], 0.5, 1.05)
+    return out
+
+
+def canonical_noise(
+    landmarks: np.ndarray, shape: tuple[int, int], scale: float, seed: int
+) -> np.ndarray:
+    """Smooth unit-variance noise over the face box (0 elsewhere): white noise on a grid of
+    cells ``scale / 2`` IOD in the canonical frame, blurred over two cells and sampled
+    bilinearly, so it moves and scales with the face; a fixed pattern per ``seed``."""
     points = np.asarray(landmarks, dtype=np.float64)
     frame = canonical_to_image(points)
-    out = np.ones(shape)
+    out = np.zeros(shape)
     rows, cols = face_box(points, shape)
     pad = int(0.8 * frame.s)
     rows = slice(max(rows.start - pad, 0), min(rows.stop, shape[0]))
     cols = slice(max(cols.start, 0), min(cols.stop, shape[1]))
-    # the noise lives on a canonical grid of cells MODULATION_SCALE / 2 IOD wide
-    cell = MODULATION_SCALE / 2.0
-    grid = np.random.default_rng(MODULATION_SEED).standard_normal((96, 96))
+    cell = scale / 2.0
+    grid = np.random.default_rng(seed).standard_normal((96, 96))
     noise = gaussian_blur(grid, 2.0)
     noise /= noise.std()
     ys, xs = np.mgrid[rows, cols]
     canonical = frame.inverse().apply(np.stack([xs + 0.5, ys + 0.5], -1).reshape(-1, 2))
-    index = canonical / cell + 48.0
-    sampled = _bilinear(noise, index).reshape(xs.shape)
-    out[rows, cols] = np.clip(0.8 + 0.3 * sampled, 0.5, 1.05)
+    sampled = _bilinear(noise, canonical / cell + 48.0).reshape(xs.shape)
+    out[rows, cols] = np.where(sampled == 0.0, 1e-12, sampled)
     return out
+
+
+#: How far the folds' phase wanders, in cycles of a periodic region's wavelength (a single
+#: crease: of half its wavelength), and the scale of that wander (IOD): lines keep a skin's
+#: uneven spacing and wobble instead of a ruled ladder.
+PHASE_JITTER = 0.22
+JITTER_SCALE = 0.3
 
 
 def _bilinear(grid: np.ndarray, index: np.ndarray) -> np.ndarray:
