@@ -45,7 +45,8 @@ class CreaseRegion:
     in [0, 1] keeps only compression along ``across`` (a canonical direction; None: across
     the segment): the fold's depth is multiplied by ``1 - g + g (v . n)^2``. ``mirror``
     also places its left-right twin. A ``bulge`` region does not fold: skin gathered there
-    rounds (its weight is ``b``).
+    rounds (its weight is ``b``); a bulge with ``selectivity > 0`` gathers only where skin
+    is squeezed along the face's horizontal (stored as ``b < 0``).
     """
 
     label: str
@@ -77,18 +78,20 @@ CREASE_REGIONS: tuple[CreaseRegion, ...] = (
         (0.0, -0.38),
         0.28,
         0.13,
-        selectivity=0.8,
+        selectivity=0.6,
         across=(0.0, 1.0),
     ),
     # the vertical furrows between the brows (AU4): one valley each
+    # (placed from the inner brows' midpoint: the furrows keep their spacing on a face whose
+    # brows nearly meet, instead of crossing once a frown draws the brows together)
     CreaseRegion(
         "glabella furrow",
-        _a((21, 1.0)),
-        (0.07, -0.12),
-        _a((21, 1.0)),
-        (0.09, 0.08),
-        0.045,
-        0.18,
+        _a((21, 0.5), (22, 0.5)),
+        (-0.1, -0.14),
+        _a((21, 0.5), (22, 0.5)),
+        (-0.09, 0.04),
+        0.06,
+        0.24,
         gain=1.0,
         mirror=True,
         selectivity=1.0,
@@ -100,23 +103,23 @@ CREASE_REGIONS: tuple[CreaseRegion, ...] = (
         (-0.1, -0.03),
         _a((27, 1.0)),
         (0.1, -0.03),
-        0.07,
-        0.09,
-        gain=0.9,
-        selectivity=0.6,
+        0.08,
+        0.12,
+        gain=0.8,
+        selectivity=1.0,
         across=(0.0, 1.0),
     ),
-    # the nose bridge (AU9): horizontal wrinkles
+    # the nose bridge (AU9): horizontal wrinkles on its upper half, below the root
     CreaseRegion(
         "nose bridge",
+        _a((27, 1.0)),
+        (0.0, 0.12),
         _a((28, 1.0)),
-        (-0.06, -0.05),
-        _a((28, 1.0)),
-        (0.06, -0.05),
-        0.09,
-        0.08,
+        (0.0, 0.06),
+        0.1,
+        0.085,
         gain=2.0,
-        selectivity=0.3,
+        selectivity=1.0,
         across=(0.0, 1.0),
     ),
     # the nose's sides (AU9): oblique folds between the bridge and the inner eye corners
@@ -126,11 +129,11 @@ CREASE_REGIONS: tuple[CreaseRegion, ...] = (
         (0.0, 0.0),
         _a((29, 0.6), (31, 0.4)),
         (-0.05, 0.0),
-        0.07,
-        0.08,
-        gain=2.0,
+        0.09,
+        0.1,
+        gain=1.0,
         mirror=True,
-        selectivity=0.3,
+        selectivity=0.7,
         across=(0.0, 1.0),
     ),
     # beside the eyes (AU6, crow's feet): folds fanning from the outer corner
@@ -141,8 +144,8 @@ CREASE_REGIONS: tuple[CreaseRegion, ...] = (
         _a((36, 1.0)),
         (-0.12, 0.14),
         0.1,
-        0.07,
-        gain=1.6,
+        0.085,
+        gain=2.0,
         mirror=True,
     ),
     # the lower-lid furrow below the eye (AU6): one valley under the lid
@@ -183,8 +186,9 @@ CREASE_REGIONS: tuple[CreaseRegion, ...] = (
         selectivity=1.0,
     ),
     # where skin gathers and rounds (docs/method.md E7, bulges): the cheek lifted in a smile
-    # (AU6, AU12), beside the nasolabial fold, the brows bunched by a frown (AU4), the chin
-    # pushed up (AU17)
+    # (AU6, AU12), the brows bunched by a frown (AU4), the chin pushed up (AU17); the
+    # nasolabial fold deepens by its own crease (a bulge beside it lit the upper lip's
+    # squeeze in anger and disgust as a bright patch)
     CreaseRegion(
         "cheek",
         _a((41, 1.0)),
@@ -197,17 +201,6 @@ CREASE_REGIONS: tuple[CreaseRegion, ...] = (
         bulge=True,
     ),
     CreaseRegion(
-        "nasolabial cheek",
-        _a((31, 1.0)),
-        (-0.2, 0.05),
-        _a((48, 1.0)),
-        (-0.17, -0.06),
-        0.14,
-        1.0,
-        mirror=True,
-        bulge=True,
-    ),
-    CreaseRegion(
         "brow bunch",
         _a((21, 1.0)),
         (0.02, -0.04),
@@ -215,6 +208,7 @@ CREASE_REGIONS: tuple[CreaseRegion, ...] = (
         (-0.02, -0.04),
         0.11,
         1.0,
+        selectivity=1.0,  # brows drawn together (AU4) bunch; lifted ones (AU1+2) do not
         bulge=True,
     ),
     CreaseRegion(
@@ -279,15 +273,17 @@ def crease_map(
     pixel centre.
 
     ``w`` is the weight of the strongest fold region there, ``P`` its segment's middle
-    (pixels), ``k`` one over its wavelength (px^-1), ``theta`` in [0, pi) the angle of the
-    fold normal it expects (image axes: ``n = (cos theta, sin theta)``), ``g`` its
-    selectivity (:class:`CreaseRegion`), ``b`` the weight of the strongest bulge region and
-    ``s`` 1 within :data:`SUPPORT_RADIUS` px of a nonzero ``w`` or ``b`` (where the crease
-    pass computes). ``w`` is
-    modulated along the folds by a fixed smooth pattern (:func:`fold_modulation`), so a
-    long line breaks and fades as skin's do instead of running on evenly. Where no region
-    reaches, ``w = 0`` and ``(P, k)`` are those of the nearest-weighted region (any value
-    would do: ``w = 0`` adds nothing).
+    (pixels) moved by a smooth fixed wander of at most about PHASE_JITTER of its fold
+    wavelength (:func:`canonical_noise`: the lines' spacing varies and they wobble as skin's
+    do, instead of a ruled ladder), ``k`` one over its wavelength (px^-1), ``theta`` in [0,
+    pi) the angle of the fold normal it expects (image axes: ``n = (cos theta, sin
+    theta)``), ``g`` its selectivity (:class:`CreaseRegion`), ``b`` the weight of the
+    strongest bulge region (negative for a selective one) and ``s`` 1 within
+    :data:`SUPPORT_RADIUS` px of a nonzero ``w`` or ``b`` (where the crease pass computes).
+    ``w`` is modulated along the folds by a fixed smooth pattern (:func:`fold_modulation`),
+    so a long line fades as skin's do instead of running on evenly. Where no region reaches,
+    ``w = 0`` and ``(P, k)`` are those of the nearest-weighted region (any value would do:
+    ``w = 0`` adds nothing).
     With the neutral ``image`` (uint8 (H, W, 3|4)), ``w`` is also multiplied by its skin
     likelihood (:func:`skin_likelihood`), so hair, a hat, brows or glasses do not fold
     (``b`` too).
@@ -298,6 +294,7 @@ def crease_map(
     height, width = shape
     out = np.zeros((height, width, 8), dtype=np.float32)
     best = np.full((height, width), -np.inf)
+    jitter = np.zeros((height, width))  # how far P may wander there, pixels
     centres = pixel_centres((height, width))
     for region in placed_regions(regions):
         a = _place(region.start, region.start_offset, points, frame)
@@ -316,9 +313,11 @@ def crease_map(
         # a fold: smoothstep(1, 0.4, distance); a bulge rounds off over its whole width
         ramp = np.clip((1.0 - distance) / (1.0 if region.bulge else 0.6), 0.0, 1.0)
         weight = region.gain * ramp * ramp * (3.0 - 2.0 * ramp)
-        if region.bulge:
+        if region.bulge:  # b < 0: a selective bulge; the stronger weight wins
             bulge = out[y0:y1, x0:x1, 6]
-            np.maximum(bulge, weight, out=bulge)
+            signed = -weight if region.selectivity > 0.0 else weight
+            stronger = np.abs(signed) > np.abs(bulge)
+            bulge[stronger] = signed[stronger]
             continue
         # rank by weight, ties (the zero rim) by nearness, so every pixel near a region
         # carries that region's centre
@@ -336,12 +335,18 @@ def crease_map(
         target = out[y0:y1, x0:x1, :6]
         target[take] = np.array(values)
         target[..., 0][take] = np.minimum(weight[take], 2.0)
+        reach = min(region.wavelength, 2.0 * region.half_width) * iod
+        jitter[y0:y1, x0:x1][take] = PHASE_JITTER * reach
     out[..., 0] *= fold_modulation(points, (height, width)).astype(np.float32)
+    # the phase origin P wanders smoothly (a fixed pattern in the face's frame)
+    for axis, seed in ((1, MODULATION_SEED + 1), (2, MODULATION_SEED + 2)):
+        wander = canonical_noise(points, (height, width), JITTER_SCALE, seed)
+        out[..., axis] += (jitter * wander).astype(np.float32)
     if image is not None:
         skin = skin_likelihood(image, points).astype(np.float32)
         out[..., 0] *= skin
         out[..., 6] *= skin
-    out[..., 7] = support((out[..., 0] > 0.0) | (out[..., 6] > 0.0), SUPPORT_RADIUS)
+    out[..., 7] = support((out[..., 0] > 0.0) | (out[..., 6] != 0.0), SUPPORT_RADIUS)
     return out
 
 
@@ -363,32 +368,52 @@ def support(mask: np.ndarray, radius: int) -> np.ndarray:
 
 #: The fold modulation's correlation length, in IOD, and its seed (a fixed pattern: the
 #: same face gets the same map every time, so nothing changes from frame to frame).
-MODULATION_SCALE = 0.07
+MODULATION_SCALE = 0.16
 MODULATION_SEED = 23
 
 
 def fold_modulation(landmarks: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """A fixed smooth pattern in [0.35, 1.1] over the face box (1 elsewhere): white noise
+    """A fixed smooth pattern in [0.5, 1.05] over the face box (1 elsewhere): white noise
     in the canonical frame blurred at MODULATION_SCALE IOD, so it moves and scales with the
-    face, as ``clip(0.8 + 0.45 z, 0.35, 1.1)``, ``z`` the blurred noise over its std."""
+    face, as ``clip(0.8 + 0.3 z, 0.5, 1.05)``, ``z`` the blurred noise over its std. Its
+    correlation length is a few fold wavelengths, so a line fades along its length instead
+    of breaking into dashes."""
+    z = canonical_noise(landmarks, shape, MODULATION_SCALE, MODULATION_SEED)
+    inside = z != 0.0
+    out = np.ones(shape)
+    out[inside] = np.clip(0.8 + 0.3 * z[inside], 0.5, 1.05)
+    return out
+
+
+def canonical_noise(
+    landmarks: np.ndarray, shape: tuple[int, int], scale: float, seed: int
+) -> np.ndarray:
+    """Smooth unit-variance noise over the face box (0 elsewhere): white noise on a grid of
+    cells ``scale / 2`` IOD in the canonical frame, blurred over two cells and sampled
+    bilinearly, so it moves and scales with the face; a fixed pattern per ``seed``."""
     points = np.asarray(landmarks, dtype=np.float64)
     frame = canonical_to_image(points)
-    out = np.ones(shape)
+    out = np.zeros(shape)
     rows, cols = face_box(points, shape)
     pad = int(0.8 * frame.s)
     rows = slice(max(rows.start - pad, 0), min(rows.stop, shape[0]))
     cols = slice(max(cols.start, 0), min(cols.stop, shape[1]))
-    # the noise lives on a canonical grid of cells MODULATION_SCALE / 2 IOD wide
-    cell = MODULATION_SCALE / 2.0
-    grid = np.random.default_rng(MODULATION_SEED).standard_normal((96, 96))
+    cell = scale / 2.0
+    grid = np.random.default_rng(seed).standard_normal((96, 96))
     noise = gaussian_blur(grid, 2.0)
     noise /= noise.std()
     ys, xs = np.mgrid[rows, cols]
     canonical = frame.inverse().apply(np.stack([xs + 0.5, ys + 0.5], -1).reshape(-1, 2))
-    index = canonical / cell + 48.0
-    sampled = _bilinear(noise, index).reshape(xs.shape)
-    out[rows, cols] = np.clip(0.8 + 0.45 * sampled, 0.35, 1.1)
+    sampled = _bilinear(noise, canonical / cell + 48.0).reshape(xs.shape)
+    out[rows, cols] = np.where(sampled == 0.0, 1e-12, sampled)
     return out
+
+
+#: How far the folds' phase wanders, in cycles of a periodic region's wavelength (a single
+#: crease: of half its wavelength), and the scale of that wander (IOD): lines keep a skin's
+#: uneven spacing and wobble instead of a ruled ladder.
+PHASE_JITTER = 0.22
+JITTER_SCALE = 0.3
 
 
 def _bilinear(grid: np.ndarray, index: np.ndarray) -> np.ndarray:
@@ -407,9 +432,15 @@ def _bilinear(grid: np.ndarray, index: np.ndarray) -> np.ndarray:
 def skin_likelihood(image: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
     """How much each pixel looks like the face's skin, float (H, W) in [0, 1].
 
-    The image blurred at IOD/40 against the median colour of the skin patches: 1 within
-    ``1.5 u`` of it, 0 beyond ``3 u``, ``u = max(3 MAD, 12 levels)`` (MAD the patches' median
-    absolute colour deviation). Only the face box is computed; outside it, 0.
+    On the image blurred at IOD/40, against the skin patches' medians: its chroma (the
+    colour over its luma) 1 within ``1.5 u`` of theirs, 0 beyond ``3 u``,
+    ``u = max(3 MAD, CHROMA_UNIT)`` (MAD the patches' median absolute chroma deviation),
+    times its luma 1 within a factor ``e^SHADOW_NEAR`` of theirs and 0 beyond ``e^SHADOW_FAR``:
+    skin in a side light's shadow is still skin (it keeps its chroma and is not much
+    darker), a brow, hair or a hat is much darker or of another colour. Then blurred at
+    IOD/25: the weights it multiplies have no steep edge (a bulge is shaded by its height's
+    slope, and a step in its weight would draw a rim). Only the face box is computed;
+    outside it, 0.
     """
     points = np.asarray(landmarks, dtype=np.float64)
     frame = canonical_to_image(points)
@@ -425,13 +456,23 @@ def skin_likelihood(image: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
     if mask.sum() < 16:
         out[rows, cols] = 1.0
         return out
-    skin = blurred[mask]
-    median = np.median(skin, axis=0)
-    mad = float(np.median(np.linalg.norm(skin - median, axis=1)))
-    unit = max(3.0 * mad, 12.0)
-    distance = np.linalg.norm(blurred - median, axis=-1) / unit
-    out[rows, cols] = np.clip((3.0 - distance) / 1.5, 0.0, 1.0)
+    luma = np.maximum(blurred @ LUMA_WEIGHTS, 1.0)
+    chroma = blurred / luma[..., None]
+    median = np.median(chroma[mask], axis=0)
+    mad = float(np.median(np.linalg.norm(chroma[mask] - median, axis=1)))
+    unit = max(3.0 * mad, CHROMA_UNIT)
+    hue = np.clip((3.0 - np.linalg.norm(chroma - median, axis=-1) / unit) / 1.5, 0.0, 1.0)
+    darker = np.abs(np.log(luma / float(np.median(luma[mask]))))
+    light = np.clip((SHADOW_FAR - darker) / (SHADOW_FAR - SHADOW_NEAR), 0.0, 1.0)
+    out[rows, cols] = gaussian_blur(hue * light, frame.s / 25.0)
     return out
+
+
+#: The chroma distance unit's floor (chroma is RGB over luma: 0.06 is about 12 levels of
+#: 200), and the log-luma distances within which skin is skin and beyond which it is not.
+CHROMA_UNIT = 0.06
+SHADOW_NEAR = 0.8
+SHADOW_FAR = 1.3
 
 
 # --------------------------------------------------------------------------- the face's light
@@ -506,12 +547,17 @@ def skin_texture(image: np.ndarray, landmarks: np.ndarray) -> float:
 
 
 #: A bulge's height at full gathering, and the step of its finite differences, in IOD.
-BULGE_IOD = 0.12
-BULGE_STEP_IOD = 0.03
+BULGE_IOD = 0.3
+BULGE_STEP_IOD = 0.15
 #: A fold's depth over its wavelength at full compression (before the texture's gain).
 DEPTH = 0.6
-#: The texture figure of a face that folds at sharpness 2 and depth gain 1.
+#: The texture figure of a face that folds at sharpness 1.5 and depth gain 1.
 TEXTURE_UNIT = 0.05
+#: The range of the depth's gain from the texture: a smooth young face folds at 0.4 of the
+#: depth, a deeply lined one at 1.5.
+DEPTH_GAIN = (0.4, 1.5)
+#: The softest fold profile: softer, a field of folds reads as even stripes.
+MIN_SHARPNESS = 1.2
 
 
 def crease_shading(
@@ -519,16 +565,19 @@ def crease_shading(
 ) -> CreaseShading:
     """The per-face constants of E7 from the neutral photo and its landmarks.
 
-    ``sharpness = clamp(2 r, 1, 3)`` and ``depth = DEPTH clamp(0.6 + 0.4 r, 0.6, 1.4)``,
+    ``sharpness = clamp(1.5 r, 1.2, 2.5)`` and ``depth = DEPTH clamp(0.3 + 0.7 r, 0.4, 1.5)``,
     ``r = skin_texture / TEXTURE_UNIT``; the light from :func:`estimate_light`. Wavelengths
     are in IOD (the crease map), so the folds scale with the face; so are the bulge's height
     ``BULGE_IOD`` and its difference step ``BULGE_STEP_IOD``.
     """
     iod = canonical_to_image(np.asarray(landmarks, dtype=np.float64)).s
     rough = skin_texture(image, landmarks) / TEXTURE_UNIT
-    sharpness = float(np.clip(2.0 * rough, 1.0, 3.0))
-    depth = float(DEPTH * np.clip(0.6 + 0.4 * rough, 0.6, 1.4))
+    sharpness = float(np.clip(1.5 * rough, MIN_SHARPNESS, 2.5))
+    depth = float(DEPTH * np.clip(0.3 + 0.7 * rough, *DEPTH_GAIN))
     light = estimate_light(image, landmarks)
+    frame = canonical_to_image(np.asarray(landmarks, dtype=np.float64))
+    across = frame.apply_vectors(np.array([[1.0, 0.0]]))[0]
+    axis = across / float(np.hypot(*across))
     return CreaseShading(
         depth,
         sharpness,
@@ -536,6 +585,7 @@ def crease_shading(
         float(strength),
         bulge=BULGE_IOD * iod,
         bulge_step=max(BULGE_STEP_IOD * iod, 1.0),
+        axis=(float(axis[0]), float(axis[1])),
     )
 
 
@@ -658,7 +708,8 @@ class CreaseSpec:
             other = crease_map(points, shape, image=image)
             take = other[..., 0] > merged[..., 0]
             merged[take, :6] = other[take, :6]
-            merged[..., 6] = np.maximum(merged[..., 6], other[..., 6])
+            stronger = np.abs(other[..., 6]) > np.abs(merged[..., 6])
+            merged[stronger, 6] = other[stronger, 6]
             merged[..., 7] = np.maximum(merged[..., 7], other[..., 7])
         if self.vectors:  # per-vector crease strengths (face/crease_vectors.py)
             from elasticgl.face.crease_vectors import vector_crease_weights
