@@ -11,36 +11,57 @@ centre ``x`` (E7):
     (w, P, k, theta, g) = crease map at y1: weight, region centre P (px), 1 / wavelength k
                       (px^-1), the fold normal n = (cos theta, sin theta) the region
                       expects and how much g (a = 0 where the map's support s at y0 is 0)
-    t  = k (y1 - P) . v                fold phase in cycles, across the fold lines
-    f  = exp(-K (1 - cos 2 pi t))      fold profile: 1 in a fold's valley, K its sharpness
-    e  = c q / (1 + c q / SATURATION)  the fold's share of the squeeze, at most SATURATION
+    u  = normalize((1 - g) v + g (v . n) n)   the direction the folds run across (v where
+                                       g = 0; the region's own normal n where g = 1)
+    t  = k (y1 - P) . u                fold phase in cycles, across the fold lines
+    K' = min(K, (1 / (2 pi k AA_SIGMA))^2, 3.75)   the sharpness the pixel grid can show
+    f  = exp(-K' (1 - cos 2 pi t))     fold profile: 1 in a fold's valley
+    e  = G_s c q / (1 + G_s c q / SATURATION)  the fold's share of the squeeze (G_s =
+                                       STRAIN_GAIN),
+                                       at most SATURATION
     o  = 1 - g + g (v . n)^2           a fold across the expected direction only, where g = 1
-    a  = strength * e * o * w          how deep this pixel folds
-    r_f = (1 - OCCLUSION a (f - f_mean)) (1 + a D 2 pi K sin(2 pi t) f (v . l) / l_z)
+    a  = strength * e * o * w * smoothstep(MIN_WAVELENGTH, 2 MIN_WAVELENGTH, 1 / k)
+    s  = a D 2 pi K' sin(2 pi t) f (u . l) / l_z    the fold's slope toward the light
+    r_f = (1 - SHADE_LIMIT tanh(OCCLUSION D a (f - f_mean(K')) / SHADE_LIMIT))
+          (1 + SLOPE_LIMIT tanh(s / SLOPE_LIMIT))
 
 Bulges, where skin gathers and rounds (the bulge weight ``b`` of the map, at ``y0``):
 
     G(y) = clamp(1 - det A(y), 0, 1)   how much area the skin lost: it gathers
     h(y) = strength B b(y) G(y) / (1 + G(y) / SATURATION)      bulge height, pixels
-    grad h = (h(y0 + delta e_x) - h(y0), h(y0 + delta e_y) - h(y0)) / delta
-    r_b = clamp((1 - grad h . l_xy / l_z) / sqrt(1 + |grad h|^2), 1 - BULGE_LIMIT,
-                1 + BULGE_LIMIT)                               (1 where b(y0) = 0)
+    grad h = (h(y0 + delta e_x) - h(y0 - delta e_x), h(y0 + delta e_y) - h(y0 - delta e_y))
+             / (2 delta)
+    z = (the mean of h at those four points - h(y0)) / delta     < 0 on a bulge's top
+    r   = (1 - grad h . l_xy / l_z) / sqrt(1 + |grad h|^2) (1 - CURVATURE z)
+    r_b = 1 + BULGE_LIMIT tanh((r - 1) / BULGE_LIMIT)          (1 where b(y0) = 0)
+    r_b <- 1 + (r_b - 1) (1 - q + q (v . x_f)^2)   a selective bulge (b < 0, |b| its
+                                                 weight): skin squeezed along the face's
+                                                 horizontal x_f gathers there, not across
     ratio = (r_f > 1 ? (1 + r_f) / 2 : r_f) r_b   a fold's lit side brightens half as
                                                  much as its shade darkens
-    out = clamp(warped * ratio, 0, 255)        (alpha kept)
+    out_c = clamp(warped_c * ratio ** (1 + (TINT_c - 1) min(chroma / CHROMA, 1)), 0, 255)
+                chroma = (max - min) / max of the pixel's RGB; alpha kept
 
 ``h = -a D f / k`` is the fold's height (``D`` its depth over its wavelength ``1 / k``:
-narrow folds are shallow), its slope along the image ``grad h = a D 2 pi K sin(2 pi t) f v``
-(through ``t`` only: ``a`` and ``v`` vary over many wavelengths), shaded by Lambert's law
+narrow folds are shallow), its slope along the image ``grad h = a D 2 pi K' sin(2 pi t) f u``
+(through ``t`` only: ``a`` and ``u`` vary over many wavelengths), shaded by Lambert's law
 to first order against the photo's light ``l = (l_x, l_y, l_z)`` (a unit vector, ``l_z``
-toward the viewer). The valley is darkened by ``OCCLUSION`` against the profile's mean
-over a period, ``f_mean = e^-K I_0(K)``, so a field of folds darkens its valleys and
+toward the viewer), the slope's shading bounded softly by ``SLOPE_LIMIT`` (a side light
+must not turn a shallow fold into an engraved groove with a white rim). The valley's
+width ``1 / (2 pi k sqrt K')`` px is at least ``AA_SIGMA`` px, so a fold is never
+narrower than the pixel grid can draw (no stair-stepped or shimmering line), and folds
+whose wavelength is under ``2 MIN_WAVELENGTH`` px fade out: a small face folds softly,
+its finest lines not at all. The valley is darkened by ``OCCLUSION`` against the profile's mean
+over a period, ``f_mean(K) = e^-K I_0(K)``, so a field of folds darkens its valleys and
 lightens their crests without shading the region as a whole (the blotch figure of E5b
-stays low). ``f`` and ``sin`` are even and odd in ``t`` and ``v`` enters as ``v (v . l)``,
-so the sign of the singular vector does not matter. A fold brightens half as much as it
-darkens: skin scatters light into its shadows, and a crest as bright as its valley is dark
-reads as a carving or a drawn white line. Every term carries ``strength`` and the strain,
-so the layer is exactly the warped image where nothing compresses or ``strength = 0``.
+stays low). ``f`` and ``sin`` are even and odd in ``t`` and ``u`` enters as ``u (u . l)``
+(``u`` is odd in ``v``), so the sign of the singular vector does not matter. A fold
+brightens half as much as it darkens: skin scatters light into its shadows, and a crest as
+bright as its valley is dark reads as a carving or a drawn white line. In coloured skin the
+shade is warmer than a grey multiple of the skin (light scattered under the skin comes back
+red): the ratio acts per channel with the exponents ``TINT``, in proportion to the pixel's
+own chroma, so a grey photo stays grey. Every term carries ``strength`` and the strain, so
+the layer is exactly the warped image where nothing compresses or ``strength = 0``.
 
 Images here are float levels [0, 255], as in :func:`elasticgl.core.reference.transfer_detail`
 (the GPU tolerance is stated in levels).
@@ -58,17 +79,41 @@ from elasticgl.core.controls import ControlVector
 from elasticgl.core.grid import pixel_centres
 from elasticgl.core.reference import bilinear_sample, displacement, jacobian, sample_mobility
 
-#: How much a fold's valley is darkened at full depth (ambient occlusion of the fold).
-OCCLUSION = 1.5
+#: How much a fold's valley is darkened per unit of depth ``D a`` (ambient occlusion of
+#: the fold: a shallow fold of a smooth face darkens less), and the most it darkens (the
+#: tanh's bound, a fraction of the skin's value): a valley that went black reads as ink.
+OCCLUSION = 4.0
+SHADE_LIMIT = 0.4
+#: The most a fold's slope toward (or away from) the light changes skin, a fraction of its
+#: value (the tanh's bound): shading beyond it reads as a carving, not a fold.
+SLOPE_LIMIT = 0.12
+#: The narrowest fold valley drawn, pixels (the profile's standard deviation across the
+#: fold): below it a valley is thinner than a pixel and aliases into a drawn, stepped line.
+AA_SIGMA = 0.9
+#: Folds of a wavelength under twice this (pixels) fade out, and vanish under it.
+MIN_WAVELENGTH = 3.0
+#: The largest sharpness the profile takes (the domain of :func:`profile_mean`).
+MAX_SHARPNESS = 3.75
 #: The most compression a fold takes up: ``e`` rises as ``c q`` at first (so the layer
 #: scales with intensity) and never passes this (a fold does not deepen without bound).
 SATURATION = 0.15
+#: How much a small compression counts before it saturates: a gentle squeeze (a nose
+#: wrinkled by 10 % compression) folds visibly, a strong one no deeper than SATURATION.
+STRAIN_GAIN = 2.0
 #: The difference of singular values at which a compression folds fully (below it, skin
 #: squeezed nearly evenly in every direction has no fold direction: it bunches).
 ANISOTROPY = 0.08
-#: The most a bulge brightens or darkens skin (a fraction of its value): a cheek that
-#: rounds catches the light, it does not shine.
-BULGE_LIMIT = 0.1
+#: The most a bulge brightens or darkens skin (a fraction of its value, a tanh's bound:
+#: no plateau with an edge): a cheek that rounds catches the light, it does not shine.
+BULGE_LIMIT = 0.08
+#: How much a bulge's curvature shades it: its rounded top (the height above its four
+#: neighbours' mean, over the step) catches light and its base, where it meets the skin
+#: around, falls into shade, whatever the light's direction (a frontally lit lift reads).
+CURVATURE = 1.5
+#: The per-channel exponents of the ratio in saturated skin (R, G, B), and the chroma
+#: ``(max - min) / max`` at which they apply fully (greyer pixels take them in proportion).
+TINT = (0.8, 1.0, 1.15)
+CHROMA = 0.3
 #: Where ``|det(I + J)|`` is below this the Newton step falls back to fixed point (as 4.2).
 SINGULAR_DET = 1e-6
 
@@ -92,6 +137,9 @@ class CreaseShading:
         ``B``: a bulge's height in pixels at full gathering.
     bulge_step
         ``delta``: the step of the bulge's finite differences, pixels (> 0).
+    axis
+        ``x_f``: the face's horizontal in the image, a unit vector; a selective bulge
+        (``b < 0`` in the map) gathers only with compression along it.
     """
 
     depth: float
@@ -100,8 +148,12 @@ class CreaseShading:
     strength: float = 1.0
     bulge: float = 0.0
     bulge_step: float = 2.0
+    axis: tuple[float, float] = (1.0, 0.0)
 
     def __post_init__(self) -> None:
+        ax, ay = (float(v) for v in self.axis)
+        if not abs(float(np.hypot(ax, ay)) - 1.0) < 1e-6:
+            raise ValueError(f"axis must be a unit vector, got {self.axis!r}")
         if not (float(self.bulge_step) > 0.0 and np.isfinite(self.bulge_step)):
             raise ValueError(f"bulge_step must be finite and > 0, got {self.bulge_step!r}")
         for name in ("depth", "sharpness", "strength", "bulge"):
@@ -115,8 +167,9 @@ class CreaseShading:
 
     @property
     def profile_mean(self) -> float:
-        """``f_mean = e^-K I_0(K)``: the mean of the fold profile over one period."""
-        k = float(self.sharpness)
+        """``f_mean = e^-K I_0(K)``: the mean of the fold profile over one period, at the
+        face's sharpness ``K`` (capped at MAX_SHARPNESS)."""
+        k = min(float(self.sharpness), MAX_SHARPNESS)
         return float(np.exp(-k) * np.i0(k))
 
     def with_strength(self, strength: float) -> CreaseShading:
@@ -157,21 +210,47 @@ def strain(forward: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.sqrt(low), np.sqrt(high), v
 
 
+def profile_mean(sharpness: np.ndarray) -> np.ndarray:
+    """``e^-K I_0(K)`` for ``0 <= K <= 3.75``: Abramowitz and Stegun 9.8.1 (error under
+    2e-7), the polynomial the shader evaluates too."""
+    t = (np.asarray(sharpness, dtype=np.float64) / 3.75) ** 2
+    i0 = 1.0 + t * (
+        3.5156229
+        + t * (3.0899424 + t * (1.2067492 + t * (0.2659732 + t * (0.0360768 + t * 0.0045813))))
+    )
+    mean: np.ndarray = np.exp(-np.asarray(sharpness, dtype=np.float64)) * i0
+    return mean
+
+
+def smoothstep(edge0: float, edge1: float, x: np.ndarray) -> np.ndarray:
+    """GLSL's ``smoothstep``: 0 below ``edge0``, 1 above ``edge1``, a cubic between."""
+    t = np.clip((np.asarray(x, dtype=np.float64) - edge0) / (edge1 - edge0), 0.0, 1.0)
+    step: np.ndarray = t * t * (3.0 - 2.0 * t)
+    return step
+
+
 def fold_ratio(
     depth_a: np.ndarray,
     phase: np.ndarray,
     along_light: np.ndarray,
     shading: CreaseShading,
+    wavenumber: np.ndarray,
 ) -> np.ndarray:
-    """E7's fold shading ``r_f`` from ``a = strength e o w``, the phase ``t`` and ``v . l``
-    (all ndarrays of one shape); 1 where ``a = 0``."""
+    """E7's fold shading ``r_f`` from ``a = strength e o w``, the phase ``t``, ``v . l`` and
+    the map's ``k`` (px^-1; all ndarrays of one shape); 1 where ``a = 0``."""
+    wavelength = 1.0 / np.maximum(wavenumber, 1e-6)
+    limit = (wavelength / (2.0 * np.pi * AA_SIGMA)) ** 2
+    sharp = np.minimum(np.minimum(limit, shading.sharpness), MAX_SHARPNESS)
+    mean = np.where(sharp < shading.sharpness, profile_mean(sharp), shading.profile_mean)
+    depth_a = depth_a * smoothstep(MIN_WAVELENGTH, 2.0 * MIN_WAVELENGTH, wavelength)
     turn = 2.0 * np.pi * phase
-    profile = np.exp(-shading.sharpness * (1.0 - np.cos(turn)))
-    slope = depth_a * shading.depth * 2.0 * np.pi * shading.sharpness
-    slope = slope * np.sin(turn) * profile
+    profile = np.exp(-sharp * (1.0 - np.cos(turn)))
+    slope = depth_a * shading.depth * 2.0 * np.pi * sharp * np.sin(turn) * profile
     lz = shading.light[2]
-    occlusion = OCCLUSION * depth_a * (profile - shading.profile_mean)
-    ratio: np.ndarray = (1.0 - occlusion) * (1.0 + slope * along_light / lz)
+    deep = OCCLUSION * shading.depth * depth_a * (profile - mean)
+    occlusion = SHADE_LIMIT * np.tanh(deep / SHADE_LIMIT)
+    lit = SLOPE_LIMIT * np.tanh(slope * along_light / (lz * SLOPE_LIMIT))
+    ratio: np.ndarray = (1.0 - occlusion) * (1.0 + lit)
     return ratio
 
 
@@ -241,24 +320,48 @@ def crease_layer(
     normal = np.stack([np.cos(sample[:, 4]), np.sin(sample[:, 4])], axis=-1)
     along = np.einsum("ni,ni->n", v, normal)
     orientation = 1.0 - sample[:, 5] + sample[:, 5] * along**2
-    phase = k * np.einsum("ni,ni->n", y1 - centre, v)
+    # the fold runs across u: the squeeze's direction, turned toward the expected normal by
+    # the selectivity (a single crease follows its own line, not a line through P across v)
+    g = sample[:, 5]
+    u = (1.0 - g)[:, None] * v + (g * along)[:, None] * normal
+    length = np.hypot(u[:, 0], u[:, 1])
+    u = np.where((length > 1e-9)[:, None], u / np.where(length > 1e-9, length, 1.0)[:, None], v)
+    phase = k * np.einsum("ni,ni->n", y1 - centre, u)
     light = np.array(shading.light[:2])
-    squeeze = compression * anisotropy
+    squeeze = STRAIN_GAIN * compression * anisotropy
     depth_a = shading.strength * squeeze / (1.0 + squeeze / SATURATION) * orientation * weight
     at_y0 = bilinear_sample(cmap[..., 6:8], y0).reshape(-1, 2)  # (b, s) at y0
     supported = at_y0[:, 1] != 0.0
     depth_a = np.where(supported, depth_a, 0.0)
-    ratio = fold_ratio(depth_a, phase, v @ light, shading)
+    ratio = fold_ratio(depth_a, phase, u @ light, shading, k)
     ratio = np.where(ratio > 1.0, 0.5 * (1.0 + ratio), ratio)
-    bulgy = supported & (at_y0[:, 0] != 0.0) & (shading.strength * shading.bulge > 0.0)
+    bw = at_y0[:, 0]
+    bulgy = supported & (bw != 0.0) & (shading.strength * shading.bulge > 0.0)
     if bulgy.any():
-        ratio[bulgy] *= bulge_ratio(
-            y0[bulgy], at_y0[bulgy, 0], det[bulgy], controls, cmap, shading, mobility
+        bulged = bulge_ratio(
+            y0[bulgy], np.abs(bw[bulgy]), det[bulgy], controls, cmap, shading, mobility
         )
+        # a selective bulge (b < 0) gathers only where skin is squeezed along the face's
+        # horizontal (or evenly: q = 0)
+        along = (v[bulgy] @ np.array(shading.axis)) ** 2
+        q = anisotropy[bulgy]
+        share = np.where(bw[bulgy] < 0.0, 1.0 - q + q * along, 1.0)
+        ratio[bulgy] *= 1.0 + (bulged - 1.0) * share
     out = warped.reshape(-1, warped.shape[2]).copy()
-    out[:, :3] *= ratio[:, None]
+    out[:, :3] *= tinted(out[:, :3], ratio)
     shaded: np.ndarray = np.clip(out, 0.0, 255.0).reshape(warped.shape)
     return shaded
+
+
+def tinted(rgb: np.ndarray, ratio: np.ndarray) -> np.ndarray:
+    """The per-channel factors ``ratio ** (1 + (TINT - 1) min(chroma / CHROMA, 1))`` (N, 3)
+    of pixels ``rgb`` (N, 3) and their ratios (N,) > 0."""
+    high = rgb.max(axis=1)
+    chroma = np.where(high > 0.0, (high - rgb.min(axis=1)) / np.where(high > 0, high, 1), 0.0)
+    share = np.minimum(chroma / CHROMA, 1.0)
+    exponent = 1.0 + (np.array(TINT) - 1.0)[None, :] * share[:, None]
+    factors: np.ndarray = ratio[:, None] ** exponent
+    return factors
 
 
 def bulge_height(weight: np.ndarray, det: np.ndarray, shading: CreaseShading) -> np.ndarray:
@@ -279,19 +382,22 @@ def bulge_ratio(
     mobility: np.ndarray | None = None,
 ) -> np.ndarray:
     """E7's bulge shading ``r_b`` at skin points ``y0`` (N, 2), with ``b`` and ``det A``
-    there; the forward differences sample the map and the analytic Jacobian."""
+    there; the central differences sample the map and the analytic Jacobian."""
     step = shading.bulge_step
     here = bulge_height(weight, det, shading)
-    slopes = []
-    for offset in ((step, 0.0), (0.0, step)):
+    heights = []
+    for offset in ((step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)):
         p = y0 + np.array(offset)
-        b = bilinear_sample(crease_map[..., 6:7], p).reshape(-1)
+        b = np.abs(bilinear_sample(crease_map[..., 6:7], p).reshape(-1))
         d = np.linalg.det(warp_field(p, controls, mobility)[1] + np.eye(2)[None])
-        slopes.append((bulge_height(b, d, shading) - here) / step)
-    gx, gy = slopes
+        heights.append(bulge_height(b, d, shading))
+    east, west, south, north = heights
+    gx, gy = (east - west) / (2.0 * step), (south - north) / (2.0 * step)
+    rise = (east + west + south + north) / 4.0 - here  # < 0 on the top, > 0 at the base
     lx, ly, lz = shading.light
     ratio = (1.0 - (gx * lx + gy * ly) / lz) / np.sqrt(1.0 + gx * gx + gy * gy)
-    limited: np.ndarray = np.clip(ratio, 1.0 - BULGE_LIMIT, 1.0 + BULGE_LIMIT)
+    ratio = ratio * (1.0 - CURVATURE * rise / step)
+    limited: np.ndarray = 1.0 + BULGE_LIMIT * np.tanh((ratio - 1.0) / BULGE_LIMIT)
     return limited
 
 
