@@ -265,8 +265,13 @@ def test_a_motion_that_would_fold_is_shrunk_until_fold_free(hopper):
     expressive = hopper.copy()
     expressive[[50, 51, 52, 61, 62, 63]] += (0.0, 0.25 * iod)  # upper lip far down
     expressive[[56, 57, 58, 65, 66, 67]] -= (0.0, 0.25 * iod)  # lower lip far up
-    auto = fit(hopper, expressive)  # cross-validation sees no smooth motion here
+    # single vectors: cross-validation sees no smooth motion here (mirrored ones predict a
+    # held-out lip point from its twin, so the automatic symmetric fit places a few)
+    auto = fit(hopper, expressive, symmetric="off")
     assert auto.preset.vectors == () and "cross-validation" in auto.notes[0]
+    symmetric = fit(hopper, expressive)
+    assert symmetric.min_det >= MIN_JACOBIAN_DET
+    assert not _folds(symmetric.controls, (600, 512), step=1.0)
     result = fit(hopper, expressive, vectors=8)
     assert any("fold check" in note for note in result.notes)
     assert result.min_det >= MIN_JACOBIAN_DET
@@ -498,7 +503,9 @@ def test_dense_fit_follows_the_flow_between_the_landmarks(small_pair):
         lonely = displacement(samples.points, sparse.controls)
     err_dense = np.hypot(*(dense.sample_fit - truth).T).mean()
     err_sparse = np.hypot(*(lonely - truth).T).mean()
-    assert err_dense < 0.6 * err_sparse, (err_dense, err_sparse)
+    # measured: 0.103 px against 0.171 (0.60; the landmark-only fit ties its cheek vectors
+    # into mirrored pairs, --symmetric auto, which brings it a little closer than before)
+    assert err_dense < 0.65 * err_sparse, (err_dense, err_sparse)
     assert any(v.offset != (0.0, 0.0) for v in dense.preset.vectors)  # grid sites are used
     assert "dense residual" in dense.summary()[2]
 

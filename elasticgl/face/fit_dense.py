@@ -43,6 +43,7 @@ from elasticgl.face.frame import CANONICAL_SHAPE, Similarity, canonical_to_image
 from elasticgl.face.frame import interocular_distance as _iod
 from elasticgl.face.fit_mouth import FitMouth, opens
 from elasticgl.face.fit_pose import HeadPose, estimate_head_pose
+from elasticgl.face.fit_symmetry import Symmetry, check_mode, decide
 from elasticgl.face.head_motion import HeadMotion, estimate_head_motion, identity_motion
 from elasticgl.face.landmark_schema import GROUPS, MIRROR_INDEX, N_LANDMARKS
 from elasticgl.face.measures import Pose, estimate_pose
@@ -92,6 +93,7 @@ class FitResult:
     samples : the optical-flow samples of a dense fit (None: landmarks only)
     sample_fit : (N, 2) the fitted warp's displacement at the samples, pixels (or None)
     flow : the flow the samples came from (:func:`fit_photos`; None otherwise)
+    symmetry : the mirrored-pair choice (:mod:`elasticgl.face.fit_symmetry`)
     """
 
     preset: Preset
@@ -111,6 +113,7 @@ class FitResult:
     samples: FlowSamples | None = None
     sample_fit: np.ndarray | None = None
     flow: FaceFlow | None = None
+    symmetry: Symmetry | None = None
 
     @property
     def residuals(self) -> np.ndarray:
@@ -210,6 +213,8 @@ class FitResult:
         head = self.head.describe() if self.head is not None else _describe(self.head_motion)
         lines.append(f"head motion removed: {head}")
         lines.append(self.unexplained_line())
+        if self.symmetry is not None:
+            lines.append(self.symmetry.line())
         if self.preset.mouth is not None:
             lines.append(self.mouth_line())
         lines += [f"note: {note}" for note in self.notes]
@@ -320,6 +325,7 @@ def fit(
     joint: bool = True,
     pose: bool = True,
     mouth: bool | None = None,
+    symmetric: str = "auto",
 ) -> FitResult:
     """Fit control vectors that warp a neutral face's landmarks onto an expressive one's.
 
@@ -356,6 +362,10 @@ def fit(
         (:mod:`elasticgl.face.fit_mouth`: the vectors get their ``side``, the preset a
         ``[mouth]`` table with the fitted jaw drop); True: always fit two-sided; False:
         one-sided, as for a closed mouth.
+    symmetric
+        ``"auto"`` (default): mirrored vector pairs where a landmark pair's pose-removed
+        motion is near mirror-symmetric, single where one-sided (:mod:`.fit_symmetry`);
+        ``"on"``: mirrored pairs everywhere off the midline; ``"off"``: single vectors only.
 
     Returns
     -------
@@ -372,6 +382,7 @@ def fit(
     expressive = _check_points(expressive_landmarks, "expressive landmarks")
     budget_given = _check_vectors(vectors)
     sigmas = _check_sigma(sigma)
+    symmetric = check_mode(symmetric)
     iod_px = _iod(neutral)
     if not iod_px > 0:
         raise UserError("neutral landmarks: the two eyes coincide (interocular distance 0)")
@@ -413,6 +424,8 @@ def fit(
             jaw = fit_mouth.jaw_columns(points)
             jaw_drop = fit_mouth.estimate_jaw(points, motion)
             motion = motion - jaw_drop * jaw
+        symmetry = decide(q, motion[:N_LANDMARKS], symmetric, turned=head_motion.pose is not None)
+        motion = motion - symmetry.rigid(points)  # a shift and roll the pose left: not fitted
         still = _still_landmarks(motion[:N_LANDMARKS], head_motion)
         root = np.sqrt(_row_weights(samples))
         mx, my = motion[:, 0] * root, motion[:, 1] * root
@@ -424,7 +437,9 @@ def fit(
             jaw_line = np.zeros(N_LANDMARKS, dtype=bool)
             jaw_line[list(GROUPS["jaw"])] = True
             reach = _reach(sites.position(q), q[still & jaw_line])
-        atoms = _Atoms.make(sigmas, sites, q, allowed=allowed, site_side=site_side, reach=reach)
+        kinds = {"allowed": allowed, "site_side": site_side, "reach": reach}
+        kinds["mirrored"] = symmetry.kind[sites.anchor]
+        atoms = _Atoms.make(sigmas, sites, q, **kinds)
         gx, gy = atoms.columns(points, lower_m)
         gx, gy = gx * root[:, None], gy * root[:, None]
         if joint:
@@ -457,9 +472,7 @@ def fit(
         # jaw stand for the faces it will be placed on
         others = []
         if fit_mouth is not None:
-            mean = _Atoms.make(
-                sigmas, sites, CANONICAL_SHAPE, allowed=allowed, site_side=site_side, reach=reach
-            )
+            mean = _Atoms.make(sigmas, sites, CANONICAL_SHAPE, **kinds)
             others.append((mean, CANONICAL_SHAPE, FitMouth.make(CANONICAL_SHAPE).layer(jaw_drop)))
         w, min_det, notes = _make_fold_free(atoms, chosen, gx, gy, mx, my, q, lam, layer, others)
         if joint:
@@ -532,6 +545,7 @@ def fit(
             head=head_motion,
             samples=samples,
             sample_fit=sample_fit,
+            symmetry=symmetry,
         )
 
 

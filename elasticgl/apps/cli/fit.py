@@ -80,6 +80,14 @@ def add_parser(sub: Subparsers) -> None:
         "vector's from 0.08-0.27 IOD)",
     )
     p.add_argument(
+        "--symmetric",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="mirrored vector pairs (mirror = true) where the example's motion is close to "
+        "mirror-symmetric, single vectors where it is one-sided (default auto); on: mirrored "
+        "everywhere off the midline; off: single vectors only",
+    )
+    p.add_argument(
         "--landmarks-neutral", type=Path, metavar="F", help="the neutral photo's 68 landmarks"
     )
     p.add_argument(
@@ -161,6 +169,7 @@ def run(args: argparse.Namespace) -> int:
         aligned=args.aligned,
         vectors=args.vectors,
         sigma=args.sigma,
+        symmetric=args.symmetric,
         name=args.output.stem or "fitted",
         description=f"fitted by elasticgl fit from {args.neutral.name} and {args.expressive.name}",
     )
@@ -171,7 +180,8 @@ def run(args: argparse.Namespace) -> int:
         preset = replace(
             preset,
             description=f"{preset.description}: {result.vector_count} vectors, landmark "
-            f"residual {result.rms_after_pct:.2f}% IOD (no warp: {result.rms_before_pct:.2f}%)",
+            f"residual {result.rms_after_pct:.2f}% IOD (no warp: {result.rms_before_pct:.2f}%); "
+            + (result.symmetry.line() if result.symmetry is not None else ""),
         )
         preset = _open_mouth(preset, neutral, args.expressive, args.output, quiet=args.quiet)
     # the fitted vectors as an expression of their own (no detail): the builder's fold
