@@ -178,8 +178,8 @@ class _Atoms:
         and mirrored; a site whose ``site_side`` (S,) is UPPER or LOWER also gets atoms that
         move that side of the mouth only (a two-sided fit), besides those moving both.
         ``reach`` (S,): the largest sigma each site may take (default: any). ``mirrored``
-        (S,) int (:mod:`elasticgl.face.fit_symmetry`'s kinds): 1, a site with a twin gets
-        mirrored atoms only; 0, single atoms only; -1 or default None: both kinds."""
+        (S,) int (:mod:`elasticgl.face.fit_symmetry`'s kinds): 1, a site gets mirrored atoms
+        only (none without a twin); 0, single atoms only; -1 or default None: both kinds."""
         site, twin, sig, side = [], [], [], []
         n_sites = len(sites)
         ok = np.ones(n_sites, dtype=bool) if allowed is None else np.asarray(allowed, bool)
@@ -193,8 +193,7 @@ class _Atoms:
         if mirrored is not None:  # 1: mirrored only, 0: single only, -1: either
             kind = np.asarray(mirrored, dtype=int)
             pairs = [(i, j) for i, j in pairs if kind[i] != 0 and kind[j] != 0]
-            tied = {k for pair in pairs for k in pair if kind[k] == 1}
-            singles = [i for i in singles if i not in tied]
+            singles = [i for i in singles if kind[i] != 1]
         big = np.full(n_sites, np.inf) if reach is None else np.asarray(reach, float)
         for s in sigmas:
             for i in singles:

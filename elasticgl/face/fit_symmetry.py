@@ -110,7 +110,7 @@ class Symmetry:
         if self.mode == "off":
             return f"symmetric off: single vectors only (motion asymmetry {self.overall:.2f})"
         if self.mode == "on":
-            return f"symmetric on: mirrored vectors on all {pairs} pairs{rigid}"
+            return f"symmetric on: mirrored vectors only, on all {pairs} pairs{rigid}"
         return (
             f"symmetric auto: mirrored vectors on {int(self.mirrored.sum()) // 2} of {pairs} "
             f"landmark pairs, single on {self.one_sided}, either on still ones (asymmetry > "
@@ -171,8 +171,8 @@ def decide(
     weight = np.where(paired, size, 0.0)
     overall = float(weight @ a / weight.sum()) if weight.sum() > 0 else 0.0
     kind = np.full(N_LANDMARKS, EITHER)
-    if mode == "on":
-        kind[paired] = MIRRORED
+    if mode == "on":  # the midline too: a single vector there could move it sideways
+        kind[:] = MIRRORED
     elif mode == "off":
         kind[paired] = SINGLE
     else:
