@@ -15,7 +15,10 @@ mirror ``M = diag(-1, 1)``,
 0 when the twin moves as the mirror image, 1 when one side moves and the other does not
 (or they move in unrelated directions), 2 when they move as copies across the midline. A
 pair is *symmetric* when ``a_ij <=`` :data:`ASYMMETRY_THRESHOLD`; a pair that both move
-less than :data:`MOTION_FLOOR` (landmark noise) is *still*, and may take either kind.
+less than :data:`MOTION_FLOOR` (landmark noise) is *still*, and may take either kind. A
+landmark on the midline is its own twin (``a = 2 |m_x| / |m|``): where it moves vertically
+it gets no single vector (one there could push the midline sideways; the mirrored pairs
+beside it carry its motion), elsewhere it may take one.
 
 When a rigid 3-D head turn was removed (:mod:`elasticgl.face.fit_pose`), before measuring,
 the two rigid motions that are mirror-antisymmetric, a sideways shift and
@@ -57,11 +60,12 @@ _MIRROR = np.array([-1.0, 1.0])
 class Symmetry:
     """The symmetry of an example's motion and the fit's choice.
 
-    ``asymmetry`` (68,): ``a_ij`` of each landmark's pair (0 on the midline); ``kind``
+    ``asymmetry`` (68,): ``a_ij`` of each landmark's pair; ``kind``
     (68,) int: :data:`MIRRORED` (mirrored vectors only), :data:`SINGLE` (single only) or
-    :data:`EITHER` (still pairs, the midline); ``mode``: the mode asked for; ``overall``:
-    the motion-weighted mean asymmetry over the pairs; ``shift``, ``roll_deg``, ``centre``:
-    the rigid motion left unfitted (0 unless a head turn was removed, or under ``off``).
+    :data:`EITHER` (still pairs, a midline landmark moving sideways); ``mode``: the mode
+    asked for; ``overall``: the motion-weighted mean asymmetry over the pairs; ``shift``,
+    ``roll_deg``, ``centre``: the rigid motion left unfitted (0 unless a head turn was
+    removed, or under ``off``).
     """
 
     mode: str
@@ -112,8 +116,10 @@ class Symmetry:
         if self.mode == "on":
             return f"symmetric on: mirrored vectors only, on all {pairs} pairs{rigid}"
         return (
-            f"symmetric auto: mirrored vectors on {int(self.mirrored.sum()) // 2} of {pairs} "
-            f"landmark pairs, single on {self.one_sided}, either on still ones (asymmetry > "
+            f"symmetric auto: mirrored vectors on {int((self.mirrored & self.paired).sum()) // 2} "
+            f"of {pairs} landmark pairs, single on {self.one_sided}, either on still ones; "
+            f"no single vector on {int((self.mirrored & ~self.paired).sum())} of "
+            f"{int((~self.paired).sum())} midline landmarks (asymmetry > "
             f"{ASYMMETRY_THRESHOLD:g}; motion asymmetry {self.overall:.2f}){rigid}"
         )
 
@@ -129,13 +135,11 @@ def check_mode(value: object) -> str:
 def pair_asymmetry(motion: np.ndarray) -> np.ndarray:
     """(68,) ``a_ij`` of each landmark's mirrored pair from (68, 2) canonical motions (IOD).
 
-    Landmarks on the midline (their own twin) get 0."""
+    A landmark on the midline is its own twin: ``2 |m_x| / |m|``, 0 for a vertical motion."""
     m = np.asarray(motion, dtype=np.float64)[:N_LANDMARKS]
     twin = m[list(MIRROR_INDEX)] * _MIRROR
     size = np.maximum(np.maximum(np.hypot(*m.T), np.hypot(*twin.T)), MOTION_FLOOR)
-    a = np.hypot(*(m - twin).T) / size
-    a[np.array(MIRROR_INDEX) == np.arange(N_LANDMARKS)] = 0.0
-    return a
+    return np.asarray(np.hypot(*(m - twin).T) / size)
 
 
 def antisymmetric_rigid(q: np.ndarray, motion: np.ndarray) -> tuple[float, float, np.ndarray]:
@@ -177,6 +181,6 @@ def decide(
         kind[paired] = SINGLE
     else:
         still = np.maximum(np.hypot(*m.T), np.hypot(*m[list(MIRROR_INDEX)].T)) < MOTION_FLOOR
-        kind[paired] = np.where(a[paired] <= ASYMMETRY_THRESHOLD, MIRRORED, SINGLE)
-        kind[paired & still] = EITHER
+        kind = np.where(a <= ASYMMETRY_THRESHOLD, MIRRORED, SINGLE)
+        kind[still | (~paired & (kind == SINGLE))] = EITHER
     return replace(removed, asymmetry=a, kind=kind, overall=overall)
