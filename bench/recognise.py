@@ -251,14 +251,17 @@ def render_all(
     intensity: float,
     out: Path,
     creases: float = 1.0,
+    mouth: str = "auto",
 ) -> tuple[dict[str, np.ndarray], dict[tuple[str, str], Path]]:
-    """Render every preset on every face into ``out``: (landmarks by face, render paths).
-    ``creases`` > 0 adds the crease layer (docs/method.md E7) at that strength."""
+    """Render every preset on every face into ``out``, as ``elasticgl render FACE --preset
+    NAME --intensity S --creases C --mouth M`` writes it (the expression builder: the
+    detail, the mouth opening, the crease layer and the face fade): (landmarks by face,
+    render paths)."""
     from elasticgl import Renderer
+    from elasticgl.api import render
     from elasticgl.errors import FoldWarning
-    from elasticgl.face.creases import CreaseSpec
+    from elasticgl.expression import ExpressionRequest, build_expression
     from elasticgl.face.landmarks import landmarks_for_image
-    from elasticgl.face.presets import load_preset
     from elasticgl.io.images import read_image, write_image
 
     points: dict[str, np.ndarray] = {}
@@ -269,10 +272,19 @@ def render_all(
             image = read_image(path)
             pts = landmarks_for_image(path, image)
             points[path.stem] = pts
-            spec = CreaseSpec((pts,), creases) if creases > 0 else None
             for name in presets:
-                placed = load_preset(name).place(pts, intensity=intensity, image_path=path)
-                result = renderer.render(image, placed.controls, detail=placed.detail, creases=spec)
+                built = build_expression(
+                    ExpressionRequest(
+                        presets=((name, 1.0),),
+                        intensity=intensity,
+                        faces=(pts,),
+                        image_path=path,
+                        mouth=mouth,
+                        creases=creases,
+                    ),
+                    shape=image.shape,
+                )
+                result = render(image, built, renderer=renderer)
                 target = out / f"{path.stem}_{name}.png"
                 write_image(target, result[..., :3])
                 renders[path.stem, name] = target
@@ -301,6 +313,12 @@ def main(argv: list[str] | None = None) -> int:
         type=float,
         default=1.0,
         help="crease strength, as elasticgl render's --creases (default 1; 0: none)",
+    )
+    parser.add_argument(
+        "--mouth",
+        default="auto",
+        help="as elasticgl render's --mouth (default auto: the lips part; closed: the closed "
+        "variants)",
     )
     parser.add_argument("--recogniser-python", help=f"interpreter with the recogniser ({INSTALL})")
     parser.add_argument("--own-box", action="store_true", help="detect the face on each render")
@@ -336,7 +354,9 @@ def main(argv: list[str] | None = None) -> int:
             points: dict[str, np.ndarray] = {}
             renders: dict[tuple[str, str], Path] = {}
             if not args.neutral_only:
-                points, renders = render_all(paths, presets, args.intensity, out, args.creases)
+                points, renders = render_all(
+                    paths, presets, args.intensity, out, args.creases, args.mouth
+                )
             _, first = run_worker(python, [{"path": str(p), "box": None} for p in paths])
             neutrals: dict[str, Reading] = {}
             missing = [k for k, r in enumerate(first) if r.probs is None]
@@ -371,7 +391,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"recognise: error: {exc}", file=sys.stderr)
         return 2
 
-    print(f"recogniser: {model}; intensity {args.intensity:g}")
+    print(
+        f"recogniser: {model}; intensity {args.intensity:g}, creases {args.creases:g},"
+        f" mouth {args.mouth}"
+    )
     print("\nThe inputs:\n")
     print(format_neutrals(names, neutrals))
     if readings:
