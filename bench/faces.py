@@ -2,17 +2,21 @@
 contact sheet.
 
     python bench/faces.py [--out DIR] [--faces king,hopper,...] [--presets happy,sad,...]
-                          [--zoom 2] [--image PHOTO ...]
+                          [--zoom 2] [--image PHOTO ...] [--mouth auto] [--no-closed]
 
 Faces: the photos given with ``--image`` (repeatable; default the test photographs
 tests/data/*.jpg, 384 px on the long side) and the two
 bundled faces (hopper, astronaut, with their landmark files). For each face and preset it
-renders what ``elasticgl render FACE --preset NAME`` writes (landmarks detected with dlib,
-bundled for the two sample faces) and prints:
+renders what ``elasticgl render FACE --preset NAME`` writes by default (landmarks detected
+with dlib, bundled for the two sample faces; ``--mouth auto``, so the presets with a
+``[mouth]`` table open the mouth, and ``--creases 1``) and prints:
 
-- the ``elasticgl check`` verdict (landmarks re-detected on the input and on the render) and
-  the key changes in IOD: mean corner rise, mouth width, opening, mean inner and outer brow
-  height, mean eye aperture, nose-to-lip distance;
+- the ``elasticgl check`` verdict of that render (landmarks re-detected on the input and on
+  the render) and the key changes in IOD: mean corner rise, mouth width, opening, mean inner
+  and outer brow height, mean eye aperture, nose-to-lip distance;
+- beside it, the verdict of the closed variant (``--mouth closed``, the same creases) for
+  the presets whose mouth opens (the same verdict where nothing opens; ``--no-closed``
+  skips it); ``--mouth MODE`` measures another mouth (``closed``: the closed variants only);
 - the blotch figure of the detail pass, for presets that carry detail: the render with
   detail minus the render without (luma), blurred with a Gaussian of sigma = IOD / 8, its
   99th percentile of |.| inside the face box (the landmarks' bounding box), in grey levels
@@ -24,8 +28,8 @@ bundled for the two sample faces) and prints:
 - the crease figure (docs/method.md E7) of the regions that preset should fold: the
   fine-band energy across each region's folds, render over neutral
   (``elasticgl.face.creases.crease_figure``), without the crease layer and with it at
-  ``--creases S`` (default 1), and the blotch figure of the crease layer itself (with
-  creases against without).
+  ``--creases S`` (default 1, the render checked above), and the blotch figure of the crease
+  layer itself (with creases against without).
 
 It writes DIR/contact_sheet.png (faces x presets, labelled face crops) and, per face,
 DIR/<face>_zoom.png (the same crops at --zoom times the size) and DIR/<face>_creases.png
@@ -45,7 +49,8 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from elasticgl import Renderer, find_folds
-from elasticgl.face.creases import CreaseSpec, crease_figure
+from elasticgl.expression import Expression, ExpressionRequest, build_expression
+from elasticgl.face.creases import crease_figure
 from elasticgl.face.detail import detail_change, rasterize_mask
 from elasticgl.face.frame import canonical_to_image
 from elasticgl.face.landmarks import (
@@ -131,11 +136,6 @@ def face_crop(image: np.ndarray, points: np.ndarray, tile: tuple[int, int]) -> I
     return fine.resize(tile, Image.Resampling.LANCZOS)
 
 
-def render_creases(renderer, image, placed, spec) -> np.ndarray:  # type: ignore[no-untyped-def]
-    """The render with the crease layer (docs/method.md E7) of ``spec``."""
-    return renderer.render(image, placed.controls, detail=placed.detail, creases=spec)
-
-
 def crease_crops(image: np.ndarray, points: np.ndarray, zoom: int = 3) -> list[Image.Image]:
     """CREASE_CROPS of ``image``, each scaled ``zoom`` times."""
     frame = canonical_to_image(points)
@@ -206,6 +206,50 @@ def sheet(rows: list[tuple[str, list[Image.Image]]], presets: list[str], tile) -
     return out
 
 
+def expression(
+    name: str, image: np.ndarray, points: np.ndarray, image_path: Path, mouth: str, creases: float
+) -> Expression:
+    """The expression ``elasticgl render IMAGE --preset NAME --mouth MOUTH --creases S``
+    builds on the face ``points`` (the command's defaults otherwise)."""
+    request = ExpressionRequest(
+        presets=((name, 1.0),),
+        faces=(points,),
+        image_path=image_path,
+        mouth=mouth,
+        creases=creases,
+    )
+    return build_expression(request, shape=image.shape)
+
+
+def render_expression(
+    renderer, image: np.ndarray, expr: Expression, *, creases: bool = True
+) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """What the command line renders for ``expr`` (without the crease layer: ``creases``
+    False)."""
+    return renderer.render(
+        image,
+        expr.controls,
+        detail=expr.detail,
+        mouth=expr.mouth,
+        mobility=expr.mobility,
+        creases=expr.creases if creases else None,
+    )
+
+
+def check_render(neutral_pts: np.ndarray, result: np.ndarray, boxes: list, preset, name: str):  # type: ignore[no-untyped-def]
+    """``elasticgl check`` of ``result``: (report or None, "pass" / "FAIL", changes)."""
+    try:
+        report = check_expression(
+            neutral_pts,
+            detect_landmarks_mirrored(result, fallback=boxes[0]),
+            preset.check,
+            preset=name,
+        )
+    except Exception as exc:  # no face found on the render: a failure too
+        return None, "FAIL", f"({exc})"
+    return report, "pass" if report.passed else "FAIL", key_changes(report)
+
+
 def key_changes(report) -> str:
     """The changes that say most about an expression, in IOD, one short line."""
 
@@ -238,7 +282,17 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--no-margins", action="store_true", help="skip the fold margins")
     parser.add_argument(
-        "--creases", type=float, default=1.0, help="crease strength of the crease figures"
+        "--creases", type=float, default=1.0, help="crease strength (render's --creases)"
+    )
+    parser.add_argument(
+        "--mouth",
+        default="auto",
+        help="render's --mouth for the checked render (default auto: presets open the mouth)",
+    )
+    parser.add_argument(
+        "--no-closed",
+        action="store_true",
+        help="skip the closed-variant (--mouth closed) column of the presets that open",
     )
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -251,10 +305,12 @@ def main(argv: list[str] | None = None) -> int:
     rows: list[tuple[str, list[Image.Image]]] = []
     crease_sheets: list[Image.Image] = []
     results: dict[str, dict] = {}
-    failed = 0
+    failed = failed_closed = 0
+    closed_column = not args.no_closed and args.mouth != "closed"
+    closed_head = f" {'closed':<6}" if closed_column else ""
     print(
-        f"{'face':<22} {'preset':<9} {'check':<5} {'fold':>5} {'blotch':>6} {'fine':>5}  changes"
-        "  | creases: region figure without -> with, crease blotch"
+        f"{'face':<22} {'preset':<9} {'check':<5}{closed_head} {'fold':>5} {'blotch':>6} "
+        f"{'fine':>5}  changes  | creases: region figure without -> with, crease blotch"
     )
     with Renderer() as renderer:
         for face in names:
@@ -263,29 +319,28 @@ def main(argv: list[str] | None = None) -> int:
             boxes: list = []  # as `elasticgl check` measures: the render falls back to these
             neutral_pts = detect_landmarks_mirrored(image, boxes=boxes)
             crops, zoomed, crease_rows = [], [], []
-            spec = CreaseSpec((points,), args.creases)
             for name in presets:
                 preset = load_preset(name)
-                placed = preset.place(points, image_path=image_path)
-                result = renderer.render(image, placed.controls, detail=placed.detail)
+                expr = expression(name, image, points, image_path, args.mouth, args.creases)
+                plain = render_expression(renderer, image, expr, creases=False)
+                creased = render_expression(renderer, image, expr) if expr.creases else plain
                 blotch = fine = None
-                if placed.detail is not None:
-                    plain = renderer.warp(image, placed.controls)
-                    blotch, fine = blotch_figure(result, plain, points, placed.detail.regions)
-                try:
-                    report = check_expression(
-                        neutral_pts,
-                        detect_landmarks_mirrored(result, fallback=boxes[0]),
-                        preset.check,
-                        preset=name,
+                if expr.detail is not None:
+                    undetailed = renderer.render(
+                        image, expr.controls, mouth=expr.mouth, mobility=expr.mobility
                     )
-                    verdict = "pass" if report.passed else "FAIL"
-                    changes = key_changes(report)
-                    data = report.to_dict()
-                except Exception as exc:  # no face found on the render: a failure too
-                    report, verdict, changes, data = None, "FAIL", f"({exc})", None
-                if verdict == "FAIL":
-                    failed += 1
+                    blotch, fine = blotch_figure(plain, undetailed, points, expr.detail.regions)
+                report, verdict, changes = check_render(neutral_pts, creased, boxes, preset, name)
+                data = None if report is None else report.to_dict()
+                failed += verdict == "FAIL"
+                closed_verdict, closed_data, closed_report = verdict, data, report
+                if closed_column and expr.mouth is not None:  # the closed variant differs
+                    shut = expression(name, image, points, image_path, "closed", args.creases)
+                    closed_report, closed_verdict, _ = check_render(
+                        neutral_pts, render_expression(renderer, image, shut), boxes, preset, name
+                    )
+                    closed_data = None if closed_report is None else closed_report.to_dict()
+                failed_closed += closed_verdict == "FAIL"
                 margin = (
                     "-"
                     if args.no_margins
@@ -293,36 +348,41 @@ def main(argv: list[str] | None = None) -> int:
                 )
                 b = "-" if blotch is None else f"{blotch:.1f}"
                 f = "-" if fine is None else f"{fine:.1f}"
-                creased = render_creases(renderer, image, placed, spec)
-                without = crease_figure(result, image, points)
+                without = crease_figure(plain, image, points)
                 with_creases = crease_figure(creased, image, points)
-                crease_blotch = detail_change(creased, result, points).blotch
+                crease_blotch = detail_change(creased, plain, points).blotch
                 figures = " ".join(
                     f"{key} {without[key]:.2f}->{with_creases[key]:.2f}"
                     for key in CREASE_KEYS.get(name, ())
                 )
+                closed_cell = f" {closed_verdict:<6}" if closed_column else ""
                 print(
-                    f"{face:<22} {name:<9} {verdict:<5} {margin:>5} {b:>6} {f:>5}  {changes}"
-                    f"  | {figures} blotch {crease_blotch:.1f}"
+                    f"{face:<22} {name:<9} {verdict:<5}{closed_cell} {margin:>5} {b:>6} {f:>5}"
+                    f"  {changes}  | {figures} blotch {crease_blotch:.1f}"
                 )
                 crease_rows.append(
-                    (name, crease_crops(result, points), crease_crops(creased, points))
+                    (name, crease_crops(plain, points), crease_crops(creased, points))
                 )
-                if report is not None and not report.passed:
-                    for row in report.failures:
+                for label, failing in (("", report), ("closed: ", closed_report)):
+                    if failing is None or failing.passed or (label and failing is report):
+                        continue
+                    for row in failing.failures:
                         print(
-                            f"{'':<22}   needs {row.measure} {row.requirement.wanted}, "
+                            f"{'':<22}   {label}needs {row.measure} {row.requirement.wanted}, "
                             f"got {row.change:+.3f}"
                         )
-                for note in placed.notes:
+                for note in expr.notes:
                     if "detail skipped" not in note:
                         print(f"{'':<22}   note: {note[:110]}")
                 results.setdefault(face, {})[name] = {
+                    "mouth": args.mouth,
+                    "opens": expr.mouth is not None,
                     "check": data,
+                    "check_closed": closed_data if closed_column else None,
                     "fold_margin": margin,
                     "blotch": blotch,
                     "fine": fine,
-                    "notes": list(placed.notes),
+                    "notes": list(expr.notes),
                     "creases": {
                         "strength": args.creases,
                         "without": without,
@@ -330,8 +390,10 @@ def main(argv: list[str] | None = None) -> int:
                         "blotch": crease_blotch,
                     },
                 }
-                crops.append(face_crop(result, points, TILE))
-                zoomed.append(face_crop(result, points, (TILE[0] * args.zoom, TILE[1] * args.zoom)))
+                crops.append(face_crop(creased, points, TILE))
+                zoomed.append(
+                    face_crop(creased, points, (TILE[0] * args.zoom, TILE[1] * args.zoom))
+                )
             rows.append((face, crops))
             creases_of_face = crease_sheet(face, crease_rows)
             crease_sheets.append(creases_of_face)
@@ -347,7 +409,11 @@ def main(argv: list[str] | None = None) -> int:
     write_image(args.out / "creases_sheet.png", np.asarray(stacked(crease_sheets)))
     (args.out / "check.json").write_text(json.dumps(results, indent=1), encoding="utf-8")
     total = len(names) * len(presets)
-    print(f"check: {total - failed} of {total} pass; sheet in {args.out / 'contact_sheet.png'}")
+    closed = f" (--mouth closed: {total - failed_closed} of {total})" if closed_column else ""
+    print(
+        f"check (--mouth {args.mouth}): {total - failed} of {total} pass{closed}; "
+        f"sheet in {args.out / 'contact_sheet.png'}"
+    )
     return 1 if failed else 0
 
 
