@@ -218,6 +218,17 @@ class Provenance:
         return f"{what}{faces} at intensity {self.intensity:g}{detail}"
 
 
+def _detail_name(source: object, detail: object) -> str:
+    """How the provenance names a detail source: its file; an image given as an array (a
+    preset's bundled photo) by where it was named (``happy.toml: [detail]``); else "scene"."""
+    if source is None:
+        return "scene"
+    if isinstance(source, np.ndarray):
+        origin = str(getattr(detail, "origin", "detail"))
+        return f"{origin} ({source.shape[1]} x {source.shape[0]} image)"
+    return str(source)
+
+
 @dataclass(frozen=True)
 class Expression:
     """One expression ready to render: immutable (its tuples and frozen values included).
@@ -579,7 +590,7 @@ def build_expression(
         scene=scene_name,
         faces=len(request.faces) if requested else 0,
         intensity=intensity,
-        detail=None if detail is None else str(source) if source is not None else "scene",
+        detail=None if detail is None else _detail_name(source, detail),
         detail_strength=None if detail is None else float(detail.strength),
         detail_mode=None if detail is None else str(getattr(detail, "transfer", "bands")),
         landmarks=request.landmark_source,

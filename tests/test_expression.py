@@ -80,6 +80,17 @@ def test_several_faces_are_combined_once(points):
     assert dict(opened.provenance.layers)["mouth"] == "auto+auto"  # one source per face
 
 
+def test_provenance_names_a_bundled_detail_photo_not_its_pixels(points):
+    """happy's detail is the bundled astronaut, held as an array: the record names where it
+    was asked for (the preset's [detail] table) in one short line, not the array's values
+    (which `render --check` and the manifest's provenance column once printed)."""
+    built = _build(points, use_detail=True, image_path=data_dir() / "hopper.jpg")
+    named = built.provenance.detail
+    assert named is not None and "happy.toml: [detail]" in named and "x" in named
+    line = built.provenance.describe()
+    assert "\n" not in line and "[[" not in line and len(line) < 200
+
+
 def test_provenance_records_what_was_asked(points):
     built = _build(points, intensity=0.5, landmark_source="hopper.landmarks.json")
     record = built.provenance.to_dict()
