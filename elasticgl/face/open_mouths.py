@@ -13,7 +13,7 @@ from elasticgl.core.controls import ControlVector
 from elasticgl.core.mouth import MouthLayer
 from elasticgl.face.placement import PlacedExpression
 
-__all__ = ["face_layer", "mouth_mode", "open_mouths"]
+__all__ = ["MOUTH_MAX_YAW_DEGREES", "face_layer", "mouth_mode", "open_mouths", "too_turned_to_open"]
 
 
 def mouth_mode(value: str) -> str:
@@ -48,13 +48,19 @@ def open_mouths(
     a preset's or scene's ``[mouth]`` table names (relative paths from ``base``)."""
     from elasticgl.core.mouths import separate
 
+    turned = {
+        k: why
+        for k, one in enumerate(placed)
+        if one.opens and mouth == "auto" and (why := too_turned_to_open(faces[k])) is not None
+    }
     geometry = [
         face_layer(one, faces[k], k, mouth, mouth_landmarks, named=named, base=base)
-        if one.opens
+        if one.opens and k not in turned
         else (tuple(one.controls), None)
         for k, one in enumerate(placed)
     ]
-    kept, closed = separate([layer for _, layer in geometry])
+    kept, crowded = separate([layer for _, layer in geometry])
+    closed = tuple(sorted((*crowded, *turned.items())))
     out = list(placed)
     for k, _ in closed:
         out[k] = reclose(k)
@@ -68,6 +74,26 @@ def open_mouths(
         else:
             controls.extend(one.controls)
     return out, tuple(controls), (tuple(layers), closed)
+
+
+#: Beyond this estimated yaw (degrees) ``--mouth auto`` keeps a face's mouth closed: the
+#: detector's lip contour of a face turned this far is often off the lips (on the 35-degree
+#: development face it lay on the cheek), and an opening drawn there tears the cheek. An
+#: explicit ``--mouth`` (a photo, a donor, procedural) still opens it.
+MOUTH_MAX_YAW_DEGREES = 30.0
+
+
+def too_turned_to_open(points: np.ndarray) -> str | None:
+    """Why ``--mouth auto`` keeps this face's mouth closed (its turn), or None."""
+    from elasticgl.face.measures import estimate_pose
+
+    yaw = estimate_pose(points).yaw
+    if abs(yaw) <= MOUTH_MAX_YAW_DEGREES:
+        return None
+    return (
+        f"the face is turned {abs(yaw):.0f} degrees (more than {MOUTH_MAX_YAW_DEGREES:g}), where"
+        " the landmarks' lips are not reliable; --mouth procedural or donor:NAME opens it"
+    )
 
 
 def face_layer(
