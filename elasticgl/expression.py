@@ -542,6 +542,8 @@ def build_expression(
                             " from its landmarks miss its skin",
                         )
                     )
+        if crease_strength > 0.0 and not creasing:
+            layers = (("creases", "0"),)  # asked for, but no face takes it: none applied
         if crease_strength > 0.0 and creasing:
             from elasticgl.face.creases import CreaseSpec
 

@@ -54,6 +54,7 @@ def test_a_face_turned_past_the_limit_stays_closed_and_uncreased():
     assert why is not None and "turned" in why and "\n" not in why
     built = _build(points, shape)
     assert built.mouths == () and built.creases is None
+    assert dict(built.provenance.layers)["creases"] == "0"  # the record says none was applied
     notes = [text for kind, text in built.messages if kind == "note"]
     assert any("keeps its mouth closed" in t for t in notes)
     assert any("gets no creases" in t for t in notes)
