@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from elasticgl import Renderer
+from elasticgl import Renderer, render
 from elasticgl.expression import ExpressionRequest, build_expression
 from elasticgl.core.grid import pixel_centres
 from elasticgl.core.reference import displacement
@@ -149,15 +149,8 @@ def main(argv: list[str] | None = None) -> int:
             for n in numbers:
                 spec = UnitSpec(n, None, intensity)
                 preset = compose([spec], library=library)
-                placed = preset.place(points, image_path=image_path, use_detail=False)
                 expr = build_expression(request(preset, points, image_path), shape=image.shape)
-                result = renderer.render(
-                    image,
-                    expr.controls,
-                    mouth=expr.mouth,
-                    mobility=expr.mobility,
-                    creases=expr.creases,
-                )
+                result = render(image, expr, renderer=renderer)
                 entry: dict = {}
                 verdict, changes = "-", ""
                 if preset.check:
@@ -186,14 +179,16 @@ def main(argv: list[str] | None = None) -> int:
                     own = own_opening(expr, points)
                     changes += " | warp: " + " ".join(f"{k} {v:+.3f}" for k, v in own.items())
                     entry["own"] = own
-                if library.unit(n).region == "gaze" and placed.controls:
-                    ratio, pixels = gaze_leak(placed.controls, points, shape)
-                    iod = interocular_distance(points)
-                    changes = (
-                        f"leak outside the eyes: {ratio:.1%} of the iris motion, "
-                        f"{pixels:.2f} px ({pixels / iod:.4f} IOD)"
-                    )
-                    entry["leak"] = {"ratio": ratio, "px": pixels, "iod": pixels / iod}
+                if library.unit(n).region == "gaze":
+                    placed = preset.place(points, image_path=image_path, use_detail=False)
+                    if placed.controls:
+                        ratio, pixels = gaze_leak(placed.controls, points, shape)
+                        iod = interocular_distance(points)
+                        changes = (
+                            f"leak outside the eyes: {ratio:.1%} of the iris motion, "
+                            f"{pixels:.2f} px ({pixels / iod:.4f} IOD)"
+                        )
+                        entry["leak"] = {"ratio": ratio, "px": pixels, "iod": pixels / iod}
                 margin = "-" if args.no_margins else fold_margin(preset, points, image_path, shape)
                 entry["fold_margin"] = margin
                 entry["verdict"] = verdict

@@ -230,7 +230,7 @@ def render_expression(
         image,
         expr.controls,
         detail=expr.detail,
-        mouth=expr.mouth,
+        mouth=expr.mouths,
         mobility=expr.mobility,
         creases=expr.creases if creases else None,
     )

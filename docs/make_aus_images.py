@@ -14,7 +14,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from elasticgl import Renderer
+from elasticgl import Renderer, render
 from elasticgl.expression import ExpressionRequest, build_expression
 from elasticgl.face.action_units import UnitSpec, load_library
 from elasticgl.face.frame import interocular_distance
@@ -69,9 +69,7 @@ def main() -> int:
             if report.folds or (sides is not None and sides.folds):
                 print(f"AU{unit.number}: folds", file=sys.stderr)
                 status = 1
-            result = renderer.render(
-                image, expr.controls, mouth=expr.mouth, mobility=expr.mobility, creases=expr.creases
-            )
+            result = render(image, expr, renderer=renderer)
             (x0, x1), (y0, y1) = _box(unit.region)
             # magnified over the photo (the box is (x1 - x0) IOD wide): more for small parts
             zoom = ZOOM.get(unit.region, 3.0)

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from elasticgl import Renderer
+from elasticgl import Renderer, render
 from elasticgl.expression import ExpressionRequest, build_expression
 from elasticgl.face.frame import canonical_to_image
 from elasticgl.io.images import read_image, write_image
@@ -121,14 +121,7 @@ def main() -> int:
                 if report.folds:
                     print(f"{name} on {face}: {report.describe(built.controls)}", file=sys.stderr)
                     status = 1
-                result = renderer.render(
-                    image,
-                    built.controls,
-                    detail=built.detail,
-                    mouth=built.mouth,
-                    mobility=built.mobility,
-                    creases=built.creases,
-                )
+                result = render(image, built, renderer=renderer)
                 layers = [n for n, on in (("detail", built.detail), ("mouth", built.mouth)) if on]
                 print(f"{name} on {face}: {len(built.controls)} vectors, {layers or 'warp only'}")
                 sheet.paste(face_crop(result, points), (side_w + col * (TILE[0] + gap), y))

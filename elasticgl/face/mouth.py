@@ -326,18 +326,8 @@ def procedural_interior(
     tongue_rgb, tongue = _tongue(grid, tongue_lab, iod, height_l)
     rgb_l = teeth_l[..., None] * lab_to_srgb(lab_l) + (1.0 - teeth_l[..., None]) * tongue_rgb
     alpha_l = np.maximum(teeth_l, tongue) * (grid.v_lower > -1.0)
-    rgb_u = lab_to_srgb(lab_u)
-    rgb_u, alpha_u, rgb_l, alpha_l = _with_own_opening(
-        image, seam, grid, rgb_u, alpha_u, rgb_l, alpha_l
-    )
-    rgb_l, alpha_l = _with_corners(grid, rgb_l, alpha_l, colours)
-    return MouthInterior(
-        grid.origin,
-        _premultiply(rgb_u, alpha_u),
-        _premultiply(rgb_l, alpha_l),
-        (float(cavity[0]), float(cavity[1]), float(cavity[2])),
-        "own" if _own_open(grid, iod) else "procedural",
-    )
+    layers = ((lab_to_srgb(lab_u), alpha_u), (rgb_l, alpha_l))
+    return _finish_interior(image, seam, grid, layers, colours, cavity, "procedural")
 
 
 def _tongue(
@@ -435,6 +425,32 @@ def _with_own_opening(
     return own, own_u, rgb, alpha
 
 
+def _finish_interior(
+    image: np.ndarray,
+    seam: MouthSeam,
+    grid: CropGrid,
+    layers: tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]],
+    colours: FaceColours,
+    cavity: np.ndarray,
+    source: str,
+) -> MouthInterior:
+    """The interior from its upper and lower ``(rgb, alpha)`` layers: the neutral's own
+    opening over them (:func:`_with_own_opening`), the corners filled (:func:`_with_corners`),
+    premultiplied; its source is ``"own"`` where the neutral's lips are apart."""
+    (rgb_u, alpha_u), (rgb_l, alpha_l) = layers
+    rgb_u, alpha_u, rgb_l, alpha_l = _with_own_opening(
+        image, seam, grid, rgb_u, alpha_u, rgb_l, alpha_l
+    )
+    rgb_l, alpha_l = _with_corners(grid, rgb_l, alpha_l, colours)
+    return MouthInterior(
+        grid.origin,
+        _premultiply(rgb_u, alpha_u),
+        _premultiply(rgb_l, alpha_l),
+        (float(cavity[0]), float(cavity[1]), float(cavity[2])),
+        "own" if _own_open(grid, seam.iod) else source,
+    )
+
+
 @_no_underflow
 def interior_from_photo(
     image: np.ndarray,
@@ -483,19 +499,9 @@ def interior_from_photo(
         fade = 1.0 - fade * fade * (3.0 - 2.0 * fade)
         alpha = _ramp(v * k, half_d, k) * fade * (v > -1.0) * (half_d > 0)
         layers.append((lab_to_srgb(lab).reshape(*grid.shape, 3), alpha.reshape(grid.shape)))
-    (rgb_u, alpha_u), (rgb_l, alpha_l) = layers
     cavity = lab_to_srgb(colours.lips * CAVITY_LAB)
-    rgb_u, alpha_u, rgb_l, alpha_l = _with_own_opening(
-        image, seam, grid, rgb_u, alpha_u, rgb_l, alpha_l
-    )
-    rgb_l, alpha_l = _with_corners(grid, rgb_l, alpha_l, colours)
-    return MouthInterior(
-        grid.origin,
-        _premultiply(rgb_u, alpha_u),
-        _premultiply(rgb_l, alpha_l),
-        (float(cavity[0]), float(cavity[1]), float(cavity[2])),
-        "own" if _own_open(grid, seam.iod) else source,
-    )
+    upper, lower = layers
+    return _finish_interior(image, seam, grid, (upper, lower), colours, cavity, source)
 
 
 def interior_for(

@@ -95,6 +95,7 @@ def _nearest(args: argparse.Namespace, library: object) -> int:
 def _sheet(args: argparse.Namespace, library: object) -> int:
     import numpy as np
 
+    from elasticgl.api import render
     from elasticgl.expression import ExpressionRequest, build_expression
     from elasticgl.face.action_units import UnitLibrary, UnitSpec, parse_intensity, parse_unit
     from elasticgl.face.unit_expressions import compose
@@ -135,13 +136,7 @@ def _sheet(args: argparse.Namespace, library: object) -> int:
             expr = build_expression(request, shape=image.shape)
             result = image
             if expr.controls or expr.mouth is not None:  # 25, 26: every vector on a side
-                result = renderer.render(
-                    image,
-                    expr.controls,
-                    mouth=expr.mouth,
-                    mobility=expr.mobility,
-                    creases=expr.creases,
-                )
+                result = render(image, expr, renderer=renderer)
             unit = library.unit(spec.number)
             tiles.append((f"AU{spec.code}\n{unit.name}", face_crop(result, points, tile)))
     sheet = labelled_grid(
