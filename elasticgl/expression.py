@@ -527,30 +527,28 @@ def build_expression(
         if crease_strength > 0.0:  # asked for: recorded, even where a preset turns it off
             crease_strength *= factor
             layers = (("creases", f"{crease_strength:g}"),)
-        creasing = tuple(request.faces)
         if crease_strength > 0.0 and request.faces:
+            from elasticgl.face.creases import CreaseSpec
             from elasticgl.face.open_mouths import MOUTH_MAX_YAW_DEGREES, too_turned_to_open
 
-            creasing = tuple(f for f in request.faces if too_turned_to_open(f) is None)
-            for k, face in enumerate(request.faces):
-                if too_turned_to_open(face) is not None:
-                    messages.append(
-                        (
-                            "note",
-                            f"{origin}: face {k} gets no creases: it is turned more than"
-                            f" {MOUTH_MAX_YAW_DEGREES:g} degrees, where the crease maps placed"
-                            " from its landmarks miss its skin",
-                        )
+            turned = [too_turned_to_open(face) is not None for face in request.faces]
+            creasing = tuple(f for f, t in zip(request.faces, turned, strict=True) if not t)
+            for k in (k for k, t in enumerate(turned) if t):
+                messages.append(
+                    (
+                        "note",
+                        f"{origin}: face {k} gets no creases: it is turned more than"
+                        f" {MOUTH_MAX_YAW_DEGREES:g} degrees, where the crease maps placed"
+                        " from its landmarks miss its skin",
                     )
-        if crease_strength > 0.0 and not creasing:
-            layers = (("creases", "0"),)  # asked for, but no face takes it: none applied
-        if crease_strength > 0.0 and creasing:
-            from elasticgl.face.creases import CreaseSpec
-
-            vectors = _vector_creases(result)
-            if vectors:
-                layers += (("vector_creases", ",".join(f"{c:g}" for _, c in vectors)),)
-            creases = CreaseSpec(creasing, crease_strength, vectors)
+                )
+            if not creasing:
+                layers = (("creases", "0"),)  # asked for, but no face takes it: none applied
+            else:
+                vectors = _vector_creases(result)
+                if vectors:
+                    layers += (("vector_creases", ",".join(f"{c:g}" for _, c in vectors)),)
+                creases = CreaseSpec(creasing, crease_strength, vectors)
     elif request.scene is not None:
         from elasticgl.io.scene import scene_mismatch
 
