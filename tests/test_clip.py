@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from elasticgl.core.reference import bilinear_sample
+
 pytest.importorskip("av", reason="PyAV is not installed (the elasticgl[video] extra)")
 pytest.importorskip("dlib", reason="dlib is not installed (the elasticgl[landmarks] extra)")
 
@@ -27,16 +29,8 @@ MOVE = (12, 32)  # the frames of the motion: still before, still after
 
 
 def _bilinear(img: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
-    """``img`` (H, W, C) float sampled at pixel positions (xs, ys), edge-clamped."""
-    h, w = img.shape[:2]
-    x = np.clip(xs - 0.5, 0, w - 1)
-    y = np.clip(ys - 0.5, 0, h - 1)
-    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
-    x1, y1 = np.minimum(x0 + 1, w - 1), np.minimum(y0 + 1, h - 1)
-    fx, fy = (x - x0)[..., None], (y - y0)[..., None]
-    top = img[y0, x0] * (1 - fx) + img[y0, x1] * fx
-    bottom = img[y1, x0] * (1 - fx) + img[y1, x1] * fx
-    return top * (1 - fy) + bottom * fy
+    """``img`` (H, W, C) sampled at pixel positions (xs, ys), edge-clamped (the reference's)."""
+    return bilinear_sample(img, np.stack([xs, ys], axis=-1))
 
 
 def motion(k: int) -> tuple[float, float, np.ndarray]:
