@@ -11,7 +11,10 @@ renders what ``elasticgl render FACE --au UNIT`` writes and prints:
 - the ``elasticgl check`` verdict against the unit's ``[check]`` (landmarks re-detected on
   the input and on the render, the mean of dlib on the image and its mirror image, as
   ``check`` does), and the changes of the measures the unit names (IOD); ``-`` for a unit
-  that declares none (gaze, 11: the 68 points do not see them);
+  that declares none (gaze, 11: the 68 points do not see them). A unit with a
+  ``[unit.own_check]`` (the closed eyes, where dlib misreads the lids) is judged by it
+  instead: the warp's own moved landmarks and the share of each eye opening still shown
+  (``elasticgl.face.unit_measures``), with dlib's verdict and changes printed beside;
 - the fold margin: the first intensity, in steps of 0.1 up to 2.0, at which the warp
   folds (``>2.0``: none);
 - for the gaze units, the leak: the largest displacement outside the eye openings (the
@@ -173,6 +176,15 @@ def main(argv: list[str] | None = None) -> int:
                         entry["check"] = report.to_dict()
                     except Exception as exc:  # no face found on the render: a failure too
                         verdict, changes = "FAIL", f"({exc})"
+                    own = library.unit(n).own_requirements(spec.side)
+                    if own:  # the warp's own motion judges; dlib's reading is printed beside
+                        own_passed, own_text = own.judge(
+                            points, expr.controls, mobility=expr.mobility
+                        )
+                        changes = f"warp: {own_text} | dlib {verdict.lower()}: {changes}"
+                        entry["dlib_verdict"] = verdict
+                        entry["own_check"] = own_text
+                        verdict = "pass" if own_passed else "FAIL"
                     if verdict == "FAIL":
                         failed += 1
                 if expr.mouth is not None:
@@ -232,6 +244,10 @@ def unit_table(results: dict[str, dict], library, numbers: list[int]) -> list[st
         unit = library.unit(n)
         cells = [(face, units[str(n)]) for face, units in results.items() if str(n) in units]
         check = ", ".join(dict.fromkeys(f"{r.key} {r.text}" for r in unit.check)) or "-"
+        if unit.own_check:  # judged by the warp's own motion (dlib's reading beside)
+            own = [f"{r.key} {r.text}" for r in unit.own_check.requirements]
+            own += [f"opening_shown_{eye} <= {share:g}" for eye, share in unit.own_check.opening]
+            check = f"own: {', '.join(dict.fromkeys(own))} (dlib: {check})"
         verdicts = [e["verdict"] for _, e in cells]
         passes = f"{verdicts.count('pass')} of {len(verdicts)}" if unit.check else "- (no measure)"
         margins = [e["fold_margin"] for _, e in cells if e["fold_margin"] != "-"]

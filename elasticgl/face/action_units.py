@@ -77,6 +77,7 @@ from elasticgl.errors import UserError
 from elasticgl.face.measures import DIRECTION_MIN, Requirement, parse_check
 from elasticgl.face.mouth_spec import PresetMouth, parse_mouth
 from elasticgl.face.preset_model import PresetVector
+from elasticgl.face.unit_measures import NO_OWN_CHECK, OwnCheck, parse_own_check
 from elasticgl.face.vector_format import parse_vector
 from elasticgl.io.tomlfile import check_keys, load_toml
 from elasticgl.resources import preset_dir
@@ -97,7 +98,7 @@ CHECK_MIN_INTENSITY = 0.4
 
 Side = Literal["L", "R"]
 TOP_KEYS = ("version", "unit", "rule")
-UNIT_KEYS = ("number", "name", "region", "moves", "sides", "vector", "check", "mouth")
+UNIT_KEYS = ("number", "name", "region", "moves", "sides", "vector", "check", "own_check", "mouth")
 RULE_KEYS = ("units", "feature", "mode", "why")
 
 _CODE = re.compile(r"^(?:AU)?([LR])?(\d{1,3})([A-E])?$", re.IGNORECASE)
@@ -120,6 +121,9 @@ class ActionUnit:
     one_sided : a unit that acts on one side only (46 wink), written for the right
     unsided : a unit without L/R codes (gaze: both eyes turn together)
     mouth : its ``[unit.mouth]`` table (a unit that opens the mouth), else None
+    own_check : its ``[unit.own_check]``: what the warp's own motion must do at E where
+        dlib's re-detection misreads the unit (the closed eyes;
+        :mod:`elasticgl.face.unit_measures`), else empty
     """
 
     number: int
@@ -132,6 +136,7 @@ class ActionUnit:
     one_sided: bool = False
     unsided: bool = False
     mouth: PresetMouth | None = None
+    own_check: OwnCheck = NO_OWN_CHECK
 
     def sided(self, side: Side | None) -> list[tuple[PresetVector, str | None, str]]:
         """(vector, feature, side of the face) for the unit on ``side`` (None: both).
@@ -168,6 +173,15 @@ class ActionUnit:
             return tuple(replace(r, measure=_mirror_measure(r.measure)) for r in self.check)
         keep = "_right" if side == "R" else "_left"
         return tuple(r for r in self.check if r.measure.endswith(keep))
+
+    def own_requirements(self, side: Side | None) -> OwnCheck:
+        """The ``[unit.own_check]`` on ``side`` only (None: both sides), as
+        :meth:`requirements` takes the check."""
+        if self.one_sided:
+            return self.own_check.mirrored() if side == "L" else self.own_check
+        if side is None:
+            return self.own_check
+        return self.own_check.only("right" if side == "R" else "left")
 
     @property
     def code(self) -> str:
@@ -283,6 +297,9 @@ def parse_unit_table(table: Any, *, where: str) -> ActionUnit:
         vectors.append(parse_vector(rest, where=at))
         features.append(feature)
     check = parse_check(table["check"], where=f"{where}: [check]") if "check" in table else ()
+    own = NO_OWN_CHECK
+    if "own_check" in table:
+        own = parse_own_check(table["own_check"], where=f"{where}: [own_check]")
     mouth = None
     if "mouth" in table:
         mouth = parse_mouth(table["mouth"], where=f"{where}: [mouth]")
@@ -301,6 +318,7 @@ def parse_unit_table(table: Any, *, where: str) -> ActionUnit:
         one_sided=sides == "one",
         unsided=sides == "none",
         mouth=mouth,
+        own_check=own,
     )
 
 
