@@ -14,7 +14,10 @@ renders what ``elasticgl render FACE --au UNIT`` writes and prints:
   that declares none (gaze, 11: the 68 points do not see them). A unit with a
   ``[unit.own_check]`` (the closed eyes, where dlib misreads the lids) is judged by it
   instead: the warp's own moved landmarks and the share of each eye opening still shown
-  (``elasticgl.face.unit_measures``), with dlib's verdict and changes printed beside;
+  (``elasticgl.face.unit_measures``), with dlib's verdict and changes printed beside. For
+  every other unit that does not open the mouth the same measures on the warp's own moved
+  landmarks are printed after dlib's (``warp pass|fail``), to tell a unit too weak from a
+  detector that misreads the face;
 - the fold margin: the first intensity, in steps of 0.1 up to 2.0, at which the warp
   folds (``>2.0``: none);
 - for the gaze units, the leak: the largest displacement outside the eye openings (the
@@ -47,6 +50,7 @@ from elasticgl.face.landmarks import bundled_faces, detect_landmarks, detect_lan
 from elasticgl.face.landmarks import load_landmarks
 from elasticgl.face.measures import check_expression, measure
 from elasticgl.face.unit_expressions import compose
+from elasticgl.face.unit_measures import own_check
 from elasticgl.face.contact_sheet import TILE, face_crop, labelled_grid
 from elasticgl.io.images import read_image, write_image
 
@@ -185,6 +189,14 @@ def main(argv: list[str] | None = None) -> int:
                         entry["dlib_verdict"] = verdict
                         entry["own_check"] = own_text
                         verdict = "pass" if own_passed else "FAIL"
+                    elif expr.mouth is None:  # what the warp's own landmarks show, beside
+                        warp = own_check(
+                            points, expr.controls, preset.check, mobility=expr.mobility
+                        )
+                        entry["warp_verdict"] = "pass" if warp.passed else "FAIL"
+                        changes += f" | warp {entry['warp_verdict'].lower()}: " + " ".join(
+                            f"{r.measure} {r.change:+.3f}" for r in warp.rows if r.requirement
+                        )
                     if verdict == "FAIL":
                         failed += 1
                 if expr.mouth is not None:
@@ -237,8 +249,8 @@ def unit_table(results: dict[str, dict], library, numbers: list[int]) -> list[st
     """The docs/aus.md table, one row per unit: its check, how many faces pass, the least
     fold margin over the faces and the faces it fails on (the gaze units: the leak)."""
     lines = [
-        "| AU | `[unit.check]` | passes | least fold margin | fails on |",
-        "|---|---|---|---|---|",
+        "| AU | `[unit.check]` | passes | least fold margin | fails on | warp's own landmarks |",
+        "|---|---|---|---|---|---|",
     ]
     for n in numbers:
         unit = library.unit(n)
@@ -261,7 +273,12 @@ def unit_table(results: dict[str, dict], library, numbers: list[int]) -> list[st
                 f"({max(leak['px'] for leak in leaks):.1f} px, "
                 f"{max(leak['iod'] for leak in leaks):.3f} IOD)"
             )
-        lines.append(f"| {n} | {check} | {passes} | {margin} | {fails} |")
+        warp = [e["warp_verdict"] for _, e in cells if "warp_verdict" in e]
+        own = f"{warp.count('pass')} of {len(warp)}" if warp else "-"
+        if any("dlib_verdict" in e for _, e in cells):
+            dlib = [e["dlib_verdict"] for _, e in cells if "dlib_verdict" in e]
+            own = f"judged by them; dlib {dlib.count('pass')} of {len(dlib)}"
+        lines.append(f"| {n} | {check} | {passes} | {margin} | {fails} | {own} |")
     return lines
 
 
