@@ -69,10 +69,10 @@ def test_an_eye_nothing_moves_shows_all_its_opening():
 
 
 @pytest.mark.parametrize("face", ["hopper", "astronaut"])
-def test_closed_eye_units_pass_their_own_check_and_a_weak_or_open_lid_fails(face):
+def test_lid_units_pass_their_own_check_and_a_weak_or_open_lid_fails(face):
     points = _face(face)
     lib = au.load_library()
-    for number in (43, 45):
+    for number in (43, 45, 6, 7):
         check = lib.unit(number).own_requirements(None)
         assert check.opening and check.requirements
         passed, text = check.judge(points, _controls(str(number), points))
@@ -81,6 +81,14 @@ def test_closed_eye_units_pass_their_own_check_and_a_weak_or_open_lid_fails(face
         assert not check.judge(points, _controls(f"{number}A", points))[0]
         assert not check.judge(points, _controls("5", points))[0]
         assert not check.judge(points, [])[0]
+
+
+def test_closing_is_stronger_than_narrowing():
+    # 43 closes the eye, 6 and 7 narrow it: 43's own check asks more than 6's and 7's hold
+    points = _face("hopper")
+    check = au.load_library().unit(43).own_requirements(None)
+    for code in ("6", "7"):
+        assert not check.judge(points, _controls(code, points))[0]
 
 
 def test_the_wink_is_judged_on_its_own_eye():
