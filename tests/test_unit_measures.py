@@ -120,3 +120,19 @@ def test_one_side_of_a_closed_eye_unit_keeps_that_eye():
 def test_own_check_errors_name_the_key(table, message):
     with pytest.raises(UserError, match=message):
         um.parse_own_check(table, where="units.toml: unit #1 (AU43): [own_check]")
+
+
+def test_an_own_check_in_a_library_file_names_the_file(tmp_path):
+    path = tmp_path / "units.toml"
+    unit = (
+        'version = 1\n[[unit]]\nnumber = 43\nname = "Eyes Closed"\nregion = "eyes"\n'
+        'moves = "lids down"\n[[unit.vector]]\nanchor = [37, 38]\nangle = 270.0\n'
+        "sigma = 0.08\nd0 = 0.05\nmirror = true\n[unit.own_check]\n"
+    )
+    path.write_text(unit + "eye_aperture = -0.05\nopening_shown = 0.6\n", encoding="utf-8")
+    (parsed,) = au.load_library(path)
+    assert parsed.own_check.opening == (("right", 0.6), ("left", 0.6))
+    path.write_text(unit + "opening_shown = 0\n", encoding="utf-8")
+    with pytest.raises(UserError, match=r"unit #1 \(AU43\): \[own_check\]: 'opening_shown'") as e:
+        au.load_library(path)
+    assert str(path) in str(e.value) and "\n" not in str(e.value)

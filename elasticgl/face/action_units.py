@@ -32,6 +32,11 @@ The library file (TOML, UTF-8)::
     ...
     [unit.check]                      # what `elasticgl check` must see move at E
     mouth_corner_rise = 0.03
+    # [unit.own_check]                # what the warp's own motion must do at E, where
+    # eye_aperture = -0.05            #   dlib misreads the unit (the lids): the [check]
+    # opening_shown = 0.6             #   keys on the moved landmarks, and the largest
+                                      #   share of each eye opening still shown
+                                      #   (elasticgl.face.unit_measures)
     # [unit.mouth]                    # a unit that opens the mouth (25, 26, 27):
     # jaw = 0.2                       #   the jaw drop at E, IOD (docs/mouth.md)
 
