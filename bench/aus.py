@@ -189,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
                         entry["dlib_verdict"] = verdict
                         entry["own_check"] = own_text
                         verdict = "pass" if own_passed else "FAIL"
-                    elif expr.mouth is None:  # what the warp's own landmarks show, beside
+                    elif library.unit(n).mouth is None:  # the warp's own landmarks, beside
                         warp = own_check(
                             points, expr.controls, preset.check, mobility=expr.mobility
                         )
