@@ -55,6 +55,11 @@ def add_parser(sub: Subparsers) -> None:
     )
     p.add_argument("--creases", type=crease_strength, default=1.0, metavar="S", help=CREASES_HELP)
     add_detail_mode_option(p)
+    p.add_argument(
+        "--no-detail",
+        action="store_true",
+        help="start with the detail layer off (the panel's 'detail' box turns it on)",
+    )
     add_mouth_options(p, landmarks=False)
     p.add_argument(
         "--protect",
@@ -135,24 +140,32 @@ def run(args: argparse.Namespace) -> int:
         ) from None
     from elasticgl.expression import mouth_mode
 
+    live = args.camera is not None or args.source is not None
     if mouth_mode(args.mouth) == "photo":
-        raise UserError("preview --mouth takes auto, closed, procedural or donor:NAME")
+        if not live:
+            raise UserError(
+                "preview --mouth takes auto, closed, procedural or donor:NAME "
+                "(a PHOTO with --camera / --source)"
+            )
+        from elasticgl.face.mouth import read_mouth_photo
+
+        read_mouth_photo(args.mouth, None)  # one line now, not in the window
     options: dict[str, object] = {
         "size": args.size,
         "action_units": tuple(args.au or ()),
         "protect_face": not args.no_fade,
         "creases": args.creases,
         "detail_mode": args.detail_mode,
+        "mouth": args.mouth,
     }
     if args.record is not None and args.camera is None and args.source is None:
         raise UserError("--record needs --camera or --source (R records the window)")
-    if args.camera is not None or args.source is not None:
+    if live:
         if args.image is not None or args.landmarks is not None:
             raise UserError("--camera / --source show live frames: not with IMAGE or --landmarks")
         if args.record is not None:
             _check_record(args.record, args.source, args.controls, args.preset, args.protect)
         return _run_live(args, options)
-    options["mouth"] = args.mouth  # the still preview's presets part the lips
     if args.landmarks is not None:
         from elasticgl.face.landmarks import load_landmarks
 
@@ -165,6 +178,8 @@ def run(args: argparse.Namespace) -> int:
         photo = read_image(args.image or data_dir() / "hopper.jpg")
         options["protect"] = protect_picture(args.protect, photo.shape)
     window = open_preview(args.image, preset=args.preset, scene=args.controls, **options)
+    if args.no_detail:
+        window.app.model.detail_enabled = False
     _run(window, args.seconds)
     return 0
 
@@ -237,7 +252,10 @@ def _run_live(args: argparse.Namespace, options: dict[str, object]) -> int:
             landmarks=face.reference,
             **options,  # type: ignore[arg-type]
         )
-        feed = LiveFeed(source, face, record=args.record)
+        if args.no_detail:
+            window.app.model.detail_enabled = False
+        # the reference is shown first: the layers are made on it (live.LiveLayers)
+        feed = LiveFeed(source, face, record=args.record, first=face.reference_frame)
         window.app.live = feed
     except BaseException:
         source.close()

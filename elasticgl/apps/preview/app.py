@@ -445,12 +445,26 @@ class PreviewApp:
         if live.frame is None or (not new and request.same_as(self._rendered)):
             return False
         self._rendered = request
-        try:  # the detail pass is not applied to live frames; the fade and mask are
+        try:  # the layers of the reference, carried to the frame (live.LiveLayers)
             mobility = (
                 live.mobility(self.model.mobility_parts) if request.mobility is not None else None
             )
+            layers = live.layers.frame(
+                detail=request.detail,
+                detail_strength=request.strength,
+                mouth=request.mouth,
+                creases=request.creases,
+            )
+            while live.layers.notes:
+                self.model.message(live.layers.notes.pop(0), "warning")
             self.pipeline.render_frame(
-                live.frame, live.controls(request.controls), mobility=mobility
+                live.frame,
+                live.controls(request.controls),
+                detail=layers.detail,
+                detail_strength=layers.detail_strength,
+                mouth=layers.mouth,
+                mobility=mobility,
+                creases=layers.creases,
             )
         except (ValueError, UserError) as exc:
             self.model.error(str(exc))

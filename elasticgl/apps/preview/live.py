@@ -18,7 +18,8 @@ import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -26,6 +27,13 @@ from elasticgl.core.controls import ControlVector
 from elasticgl.errors import UserError
 from elasticgl.face.frame import interocular_distance
 from elasticgl.face.track import FaceTracker, OneEuro, head_motion, moved_controls
+
+if TYPE_CHECKING:
+    from elasticgl.core.creases import PreparedCreases
+    from elasticgl.core.detail import PreparedDetail
+    from elasticgl.core.mouth import MouthLayer
+    from elasticgl.face.frame import Similarity
+    from elasticgl.jobs.shot import ShotCreases, ShotDetail, ShotMouth
 
 
 class FrameSource(Protocol):
@@ -188,6 +196,13 @@ class LiveFace:
         self.points: np.ndarray | None = None  # the last frame's filtered landmarks
         self.frames = 0
         self.no_face = 0
+        #: the tracks followed so far (1: the reference's); a new one starts at the first
+        #: frame with a face, after a cut or a loss (the tracker searched again)
+        self.shot = 0
+        self.shot_start = 0  # the frame count of the shot's first frame
+        self.shot_points: np.ndarray | None = None  # that frame's raw landmarks
+        self.shot_frame: np.ndarray | None = None  # and the frame
+        self._reference_index = 0  # the frame count of the reference
 
     def update(self, frame: np.ndarray, t: float | None = None) -> bool:
         """Track ``frame`` (uint8 RGB); True when a face is in it."""
@@ -202,19 +217,41 @@ class LiveFace:
         if face.track != self._track or self._filter is None:
             self._track = face.track
             self._filter = OneEuro(scale=max(interocular_distance(face.points), 1e-9))
+            self.shot += 1
+            self.shot_start = self.frames
+            self.shot_points = np.asarray(face.points, np.float64)
+            self.shot_frame = frame
         filtered = self._filter(face.points, t)
         if self.reference is None:
             self.reference = face.points
             self.reference_frame = frame
             self._ref_filtered = face.points
+            self._reference_index = self.frames
         self.points = filtered
         return True
+
+    def motion(self) -> Similarity | None:
+        """The head motion from the reference to the last frame (None: the reference frame
+        itself, or no face)."""
+        if self.points is None or self._ref_filtered is None:
+            return None
+        if self.frames == self._reference_index:
+            return None
+        return head_motion(self._ref_filtered, self.points)
+
+    def shot_motion(self) -> Similarity | None:
+        """The head motion from the shot's first frame to the last frame (None: that
+        frame itself, or no face)."""
+        if self.points is None or self.shot_points is None or self.frames == self.shot_start:
+            return None
+        return head_motion(self.shot_points, self.points)
 
     def controls(self, controls: Sequence[ControlVector]) -> tuple[ControlVector, ...] | None:
         """``controls`` (of the reference frame) moved to the last frame; None: no face."""
         if self.points is None or self._ref_filtered is None:
             return None
-        return moved_controls(controls, head_motion(self._ref_filtered, self.points))
+        motion = self.motion()
+        return tuple(controls) if motion is None else moved_controls(controls, motion)
 
     def mobility(
         self, parts: tuple[np.ndarray | None, np.ndarray | None], shape: tuple[int, int]
@@ -227,9 +264,178 @@ class LiveFace:
             return None
         from elasticgl.jobs.shot import FrameMobility
 
-        motion = head_motion(self._ref_filtered, self.points)
+        motion = self.motion()
         field = FrameMobility(fixed, () if face is None else ((face, motion),))
         return field.field((0, 0, int(shape[1]), int(shape[0])))
+
+
+@dataclass(frozen=True)
+class FrameLayers:
+    """The layers of one live frame, in its pixels, as the pipeline's ``render_frame``
+    takes them (None: that layer left out)."""
+
+    detail: PreparedDetail | None = None
+    detail_strength: float = 0.0
+    mouth: MouthLayer | None = None
+    creases: PreparedCreases | None = None
+
+
+class LiveLayers:
+    """The detail, mouth and crease layers of live frames, as ``elasticgl video`` carries
+    them (:mod:`elasticgl.jobs.shot`): each made once and moved with the head to every
+    later frame (bilinear), so nothing is prepared per frame.
+
+    The layers the editor shows are those of the reference (the first frame with a face).
+    The mouth's interior and the crease map are made on the first frame of each track (the
+    reference's, then again after a cut or a loss, when the tracker searched again), from
+    that frame's pixels and the layers' geometry carried there by the head motion, and
+    moved from it; the detail layer (the preset photo's bands) is made once, on the
+    reference, and moved from it. The vectors, the mouth's seam and sides, the mobility
+    and the detail all move by the motion from the reference, as :meth:`LiveFace.controls`
+    moves the editor's vectors. A layer is made again when the editor's layer changes (a
+    new preset, another ``creases`` table), not when its strength does (the sliders).
+    """
+
+    def __init__(self, face: LiveFace) -> None:
+        self.face = face
+        self._detail: tuple[Any, ShotDetail] | None = None  # (the spec asked, its shot)
+        self._mouth: tuple[tuple[int, int], ShotMouth, np.ndarray] | None = None
+        self._creases: tuple[tuple[Any, ...], ShotCreases, np.ndarray] | None = None
+        self.made = {"detail": 0, "mouth": 0, "creases": 0}  # layers made so far
+        self.notes: list[str] = []  # one line per layer changed to be moved (the window's)
+        self.seconds: dict[str, float] = {"detail": 0.0, "mouth": 0.0, "creases": 0.0}
+
+    def frame(
+        self,
+        *,
+        detail: Any = None,
+        detail_strength: float = 1.0,
+        mouth: MouthLayer | None = None,
+        creases: Any = None,
+    ) -> FrameLayers:
+        """The layers of the last frame :meth:`LiveFace.update` followed.
+
+        ``detail``: the editor's :class:`~elasticgl.face.detail.DetailSpec` (None: off) at
+        ``detail_strength``; ``mouth``: its mouth layer at the strength shown (None:
+        closed); ``creases``: its :class:`~elasticgl.face.creases.CreaseSpec` (None: off).
+        All of them of the reference frame.
+        """
+        face = self.face
+        shape = None if face.shot_frame is None else face.shot_frame.shape[:2]
+        if face.points is None or face.reference_frame is None or shape is None:
+            return FrameLayers()
+        clock = time.perf_counter
+        box = (0, 0, int(shape[1]), int(shape[0]))
+        motion = face.motion()
+        start = clock()
+        prepared = None if detail is None else self._moved_detail(detail, motion, box)
+        now = clock()
+        self.seconds["detail"] += now - start
+        opened = None if mouth is None else self._moved_mouth(mouth, motion, box)
+        start, now = now, clock()
+        self.seconds["mouth"] += now - start
+        folds = None if creases is None else self._moved_creases(creases, box)
+        self.seconds["creases"] += clock() - now
+        return FrameLayers(prepared, float(detail_strength), opened, folds)
+
+    def _moved_detail(
+        self, spec: Any, motion: Similarity | None, box: tuple[int, int, int, int]
+    ) -> PreparedDetail | None:
+        from elasticgl.core.detail import PreparedDetail
+        from elasticgl.jobs.shot import ShotDetail, moved_layer
+
+        if self._detail is None or self._detail[0] is not spec:
+            asked = spec
+            if getattr(spec, "transfer", "bands") != "bands":
+                import dataclasses  # a ratio layer is not moved with the head: bands
+
+                self.notes.append("live frames: the detail layer is carried as bands")
+                spec = dataclasses.replace(spec, transfer="bands")
+            shot = ShotDetail(spec, self.face._reference_index)
+            assert self.face.reference_frame is not None
+            try:
+                shot.prepare(self.face.reference_frame)
+            except UserError as exc:  # the photo is unreadable: the warp alone, once said
+                self.notes.append(f"detail off: {exc}")
+            self._detail = (asked, shot)
+            self.made["detail"] += 1
+        shot = self._detail[1]
+        if shot.prepared is None or shot.extent is None:
+            return None
+        source, mask = moved_layer(shot.prepared, motion, box)
+        spec = shot.spec
+        return PreparedDetail(source, mask, spec.levels, spec.mode, spec.first_level)
+
+    def _moved_mouth(
+        self, layer: MouthLayer, motion: Similarity | None, box: tuple[int, int, int, int]
+    ) -> MouthLayer | None:
+        from elasticgl.jobs.shot import ShotMouth, moved_interior, moved_mouth
+
+        if not layer.opens:
+            return None
+        face = self.face
+        key = (face.shot, id(layer.source))
+        if self._mouth is None or self._mouth[0] != key:
+            assert face.shot_frame is not None and face.shot_points is not None
+            to_shot = self._to_shot()
+            here = layer if to_shot is None else _with_source(layer, to_shot)
+            shot = ShotMouth(here, face.shot_start)
+            shot.prepare(face.shot_frame)
+            self._mouth = (key, shot, face.shot_points)
+            self.made["mouth"] += 1
+        shot = self._mouth[1]
+        moved = moved_mouth(layer, None, motion, box)
+        interior = shot.interior
+        from_shot = self.face.shot_motion()
+        if interior is not None and from_shot is not None:
+            interior = moved_interior(interior, from_shot)
+        return moved.with_interior(interior)
+
+    def _moved_creases(self, spec: Any, box: tuple[int, int, int, int]) -> PreparedCreases:
+        from elasticgl.jobs.shot import ShotCreases, moved_creases
+
+        face = self.face
+        key = (face.shot, spec.vectors)
+        if self._creases is None or self._creases[0] != key:
+            assert face.shot_frame is not None and face.shot_points is not None
+            to_shot = self._to_shot()
+            if to_shot is not None:  # the face and its vectors where this track began
+                import dataclasses
+
+                vectors = tuple((moved_controls((c,), to_shot)[0], s) for c, s in spec.vectors)
+                spec = dataclasses.replace(spec, faces=(face.shot_points,), vectors=vectors)
+            shot = ShotCreases(spec, face.shot_start)
+            shot.prepare(face.shot_frame)
+            self._creases = (key, shot, face.shot_points)
+            self.made["creases"] += 1
+        shot = self._creases[1]
+        return moved_creases(shot, face.shot_motion(), box, float(spec.strength))
+
+    def _to_shot(self) -> Similarity | None:
+        """The motion from the reference to the shot's first frame (None: the same)."""
+        face = self.face
+        if face.shot_start == face._reference_index or face._ref_filtered is None:
+            return None
+        assert face.shot_points is not None
+        return head_motion(face._ref_filtered, face.shot_points)
+
+
+def _with_source(layer: MouthLayer, motion: Similarity) -> MouthLayer:
+    """``layer`` of the reference carried to another frame by ``motion``, with an interior
+    source for that frame (a :class:`~elasticgl.face.mouth.MouthSpec` with its landmarks and
+    seam moved; another source as it is)."""
+    import dataclasses
+
+    from elasticgl.core.mouth import MouthLayer
+    from elasticgl.face.mouth import MouthSpec
+    from elasticgl.jobs.shot import moved_mouth
+
+    moved = moved_mouth(layer, None, motion, (0, 0, 0, 0))
+    source = layer.source
+    if isinstance(source, MouthSpec):
+        seam = moved_mouth(MouthLayer(source.seam), None, motion, (0, 0, 0, 0)).seam
+        source = dataclasses.replace(source, points=motion.apply(source.points), seam=seam)
+    return dataclasses.replace(moved, source=source)
 
 
 def open_source(camera: int | None, clip: str | os.PathLike[str] | None) -> Any:
@@ -258,9 +464,14 @@ class LiveFeed:
         *,
         record: str | os.PathLike[str] | None = None,
         clock: Callable[[], float] = time.perf_counter,
+        first: np.ndarray | None = None,
     ) -> None:
         self.source = source
         self.face = face
+        #: the layers carried to each frame (:class:`LiveLayers`)
+        self.layers = LiveLayers(face)
+        #: a frame :meth:`LiveFace.update` followed already, shown first (the reference)
+        self._first_frame = first
         self.meter = RateMeter(clock=clock)
         self.frame: np.ndarray | None = None  # the frame shown
         self.captured: float | None = None  # when it was taken from the source (clock)
@@ -280,11 +491,14 @@ class LiveFeed:
 
     def poll(self) -> bool:
         """Take the source's next frame if there is one and follow its face; True if so."""
-        frame = self.source.read()
-        if frame is None:
-            return False
+        if self._first_frame is not None:  # followed already: shown as it is
+            frame, self._first_frame = self._first_frame, None
+        else:
+            frame = self.source.read()
+            if frame is None:
+                return False
+            self.face.update(frame)
         self.captured = self._clock()
-        self.face.update(frame)
         self.frame = frame
         return True
 
