@@ -160,3 +160,171 @@ def test_the_recording_plays_as_long_as_the_frames_were_shown(tmp_path):
     slots = [0, 0, 1, 2, 3, 3, 3, 3, 3, 4, 4, 4, 4, 4, 5]
     for k, frame in enumerate(frames):
         assert abs(int(frame[..., 0].mean()) - shown[slots[k]]) <= 3, k  # lossy H.264
+
+
+# --------------------------------------------------------------------------- the live layers
+
+
+@pytest.fixture(scope="module")
+def display() -> None:
+    import os
+
+    try:
+        from elasticgl.apps.preview.window import display_problem
+    except ImportError as exc:  # pragma: no cover - without the preview extra
+        problem: str | None = f"cannot import the window: {exc}"
+    else:
+        problem = display_problem()
+    if problem is not None:
+        if os.environ.get("ELASTICGL_REQUIRE_WINDOW"):
+            pytest.fail(f"ELASTICGL_REQUIRE_WINDOW is set but no window can open: {problem}")
+        pytest.skip(problem)
+
+
+#: The face's shift (pixels, to the left) in each frame of :func:`_face_clip`: still, gone
+#: for one frame (the tracker searches again: a new shot), then held 6 px to the left.
+SHIFTS = [0, 0, 0, None, *([6] * 6)]
+#: The photo's scale in the clip and the clip's corner in the scaled photo.
+SCALE, CORNER = 320 / 512, (40, 40)
+
+
+def _face_clip(path):
+    """The bundled hopper at 240x240 around the face, shifted by :data:`SHIFTS` (None: a
+    grey frame), lossless at 10 fps; its frames."""
+    from PIL import Image
+
+    from elasticgl.io.clip import write_clip
+    from elasticgl.resources import data_dir
+
+    photo = Image.open(data_dir() / "hopper.jpg").convert("RGB")
+    src = np.asarray(photo.resize((320, 375), Image.Resampling.LANCZOS))
+    x0, y0 = CORNER
+    images = [
+        np.full((240, 240, 3), 128, np.uint8)
+        if k is None
+        else np.ascontiguousarray(src[y0 : y0 + 240, x0 + k : x0 + k + 240])
+        for k in SHIFTS
+    ]
+    write_clip(path, images, rate=10, lossless=True)
+    return images
+
+
+class _KnownFace:
+    """A detector that knows the face of each frame of :func:`_face_clip`: the bundled
+    landmarks moved as the frame was (dlib's points on this small crop move by pixels
+    when the search's box does, which would hide what the layers do)."""
+
+    def __init__(self, images):
+        from elasticgl.face.landmarks import sample_landmarks
+
+        base = sample_landmarks("hopper") * SCALE - np.array(CORNER, float)
+        self.points = {
+            im.tobytes(): None if k is None else base - (k, 0.0)
+            for im, k in zip(images, SHIFTS, strict=True)
+        }
+
+    def detect(self, image, *, upsample=None):
+        points = self.points[np.ascontiguousarray(image).tobytes()]
+        if points is None:
+            return []
+        x0, y0 = points.min(axis=0)
+        x1, y1 = points.max(axis=0)
+        return [(points, (int(x0), int(y0), int(x1), int(y1)))]
+
+    def predict(self, image, box):
+        return self.points[np.ascontiguousarray(image).tobytes()]
+
+
+def _live_frames(clip, count, options=None, *, detector=None):
+    """The first ``count`` frames ``preview --source`` shows of ``clip`` (as its CLI opens
+    it: the reference shown first), one a source frame, with ``options`` (the window's:
+    mouth, creases; and ``no_detail``); (frames, the feed)."""
+    from elasticgl.apps.preview.live import ClipSource, LiveFace, LiveFeed
+    from elasticgl.apps.preview.window import Window
+    from elasticgl.face.track import DlibDetector, FaceTracker
+
+    options = dict(options or {})
+    no_detail = options.pop("no_detail", False)
+    clock = _Clock()
+    source = ClipSource(clip, clock=clock, loop=False)
+    tracker = FaceTracker(DlibDetector() if detector is None else detector, fps=10.0)
+    face = LiveFace(tracker, fps=10.0)
+    while face.reference is None:
+        face.update(source.read())
+    window = Window(
+        face.reference_frame,
+        preset="happy",
+        landmarks=face.reference,
+        visible=False,
+        vsync=False,
+        clock=clock,
+        **options,
+    )
+    window.app.model.detail_enabled = not no_detail
+    feed = LiveFeed(source, face, first=face.reference_frame, clock=clock)
+    window.app.live = feed
+    shown = []
+    try:
+        while len(shown) < count:
+            window.frame()
+            shown.append(np.array(window.pipeline.read()[..., :3]))
+            clock.t += 0.1
+    finally:
+        window.close()
+        feed.close()
+    return shown, feed
+
+
+def test_the_first_live_frame_is_render_of_it_with_its_layers(display, tmp_path):
+    """The first frame shown (the first with a face) equals ``elasticgl render`` of that
+    frame with the same options (happy: detail, open mouth, creases; the face's fade), within
+    1 level (the same GPU passes; the layers are made by jobs/shot.py's code instead of the
+    render's, and the detail and creases are the same arrays: measured max 0 here); and
+    that render differs from the warp alone in the mouth, so the layers are in it."""
+    pytest.importorskip("dlib", reason="dlib is not installed (the elasticgl[landmarks] extra)")
+    from elasticgl.apps.cli.command import main
+    from elasticgl.face.landmark_files import save_landmarks
+    from elasticgl.io.images import read_image, write_image
+
+    clip = tmp_path / "clip.mkv"
+    images = _face_clip(clip)
+    (live,), feed = _live_frames(clip, 1)
+    assert feed.layers.made == {"detail": 1, "mouth": 1, "creases": 1}
+    write_image(tmp_path / "f0.png", images[0])
+    assert feed.face.reference is not None
+    save_landmarks(tmp_path / "f0.json", feed.face.reference)
+    base = ["render", str(tmp_path / "f0.png"), "--preset", "happy"]
+    base += ["--landmarks", str(tmp_path / "f0.json")]
+    assert main([*base, "-o", str(tmp_path / "r.png")]) == 0
+    rendered = read_image(tmp_path / "r.png")[..., :3]
+    diff = np.abs(live.astype(int) - rendered.astype(int))
+    assert diff.max() <= 1, diff.max()
+    warp = [*base, "--no-detail", "--mouth", "closed", "--creases", "0"]
+    assert main([*warp, "-o", str(tmp_path / "w.png")]) == 0
+    alone = read_image(tmp_path / "w.png")[..., :3]
+    mouth = (slice(150, 190), slice(85, 155))  # the parted lips of the 240 px crop
+    assert np.abs(rendered[mouth].astype(int) - alone[mouth].astype(int)).max() > 60
+
+
+def test_live_layers_move_with_the_head_and_are_made_again_after_a_loss(display, tmp_path):
+    """After a frame without a face the tracker searches again: the mouth and crease
+    layers are made again on that frame (the detail is made once, on the reference), and
+    the frame shown, its face 6 px to the left, is the first one's moved 6 px: the motion
+    is a whole number of pixels, so the moved layers and vectors resample nothing (within
+    2 levels: the face's fade and the GPU's sampling)."""
+    clip = tmp_path / "clip.mkv"
+    images = _face_clip(clip)
+    known = _KnownFace(images)
+    shown, feed = _live_frames(clip, len(SHIFTS), detector=known)
+    assert feed.face.no_face == 1 and feed.face.shot == 2
+    assert feed.layers.made == {"detail": 1, "mouth": 2, "creases": 2}
+    first, last = shown[0].astype(int), shown[-1].astype(int)
+    inner = (slice(0, 240), slice(0, 234))
+    diff = np.abs(first[:, 6:][inner] - last[:, :-6][inner])
+    assert diff.max() <= 2, (diff.mean(), diff.max())
+    # and the moved layers are there: the last frame is far from its warp alone
+    alone, _ = _live_frames(
+        clip, len(SHIFTS), {"mouth": "closed", "creases": 0.0, "no_detail": True}, detector=known
+    )
+    mouth = (slice(150, 190), slice(80, 150))
+    assert np.abs(last[mouth] - alone[-1][mouth].astype(int)).max() > 60
