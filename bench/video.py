@@ -26,7 +26,10 @@ H.264 (crf 18) with an AAC tone. Then, in turn (interleaved over ``--repeats``):
 ``--live S`` measures the preview instead: ``elasticgl preview --source`` on a 640x480 clip
 made the same way at ``--live-rate`` fps (default 30, a camera's; the preview shows at most
 that), the happy preset applied, for S seconds in a hidden window (run it under
-``xvfb-run -a``); it prints the frames per second the window showed over its last 2 s.
+``xvfb-run -a``), twice: with the defaults (the detail, mouth and crease layers) and with
+the warp alone (``--mouth closed --creases 0 --no-detail``). It prints the frames per second
+the window showed over its last 2 s, the process's CPU ms per shown frame and that CPU
+split by stage (the decode, the tracking, each layer's move, the fade, the render).
 
 The figures are medians over the repeats. This machine has 2 cores shared by llvmpipe's
 threads, libx264's and Python: compare the columns of one run.
@@ -129,13 +132,50 @@ def one_pass(
     return wall, report.stages, cpu
 
 
-def live(seconds: float, rate: int = 30) -> float:
-    """Frames per second of ``preview --source`` on a 640x480 clip at ``rate`` fps (a
-    camera's) with the happy preset."""
+#: The live preview's stages timed by ``--live`` (the method wrapped: where it is).
+LIVE_STAGES = (
+    ("read", "the clip frame's decode and RGB (ClipSource.read)"),
+    ("track", "the shape predictor and the filter (LiveFace.update)"),
+    ("detail", "the detail layer moved to the frame (LiveLayers._moved_detail)"),
+    ("mouth", "the mouth layer moved (LiveLayers._moved_mouth)"),
+    ("creases", "the crease map moved (LiveLayers._moved_creases)"),
+    ("mobility", "the face's fade moved (LiveFeed.mobility)"),
+    ("render", "uploads and the GPU passes (Pipeline.render_frame)"),
+)
+
+#: ``--live``'s two runs: the defaults, and the warp alone.
+LIVE_RUNS = (
+    ("defaults", {}),
+    ("warp alone", {"mouth": "closed", "creases": 0.0, "no_detail": True}),
+)
+
+
+def _timed(owner: object, name: str, spent: dict[str, float], key: str) -> None:
+    """Wrap ``owner.name`` to add the process's CPU seconds (every thread's: llvmpipe's
+    work counts where it is done) each call takes to ``spent[key]``."""
+    inner = getattr(owner, name)
+
+    def wrapper(*args: object, **kwargs: object) -> object:
+        start = time.process_time()
+        try:
+            return inner(*args, **kwargs)
+        finally:
+            spent[key] = spent.get(key, 0.0) + time.process_time() - start
+
+    setattr(owner, name, wrapper)
+
+
+def live(seconds: float, rate: int = 30, options: dict[str, object] | None = None) -> dict:
+    """``preview --source`` on a 640x480 clip at ``rate`` fps (a camera's) with the happy
+    preset and the window's ``options`` (``mouth``, ``creases``; ``no_detail``) for
+    ``seconds``: the fps shown over the last 2 s, the frames shown, the CPU ms per shown
+    frame and the CPU ms per shown frame of each of :data:`LIVE_STAGES`."""
     from elasticgl.apps.preview.live import ClipSource, LiveFace, LiveFeed
     from elasticgl.apps.preview.window import Window
     from elasticgl.face.track import DlibDetector, FaceTracker
 
+    options = dict(options or {})
+    no_detail = bool(options.pop("no_detail", False))
     with tempfile.TemporaryDirectory() as tmp:
         clip = Path(tmp) / "live.mp4"
         make_clip(clip, 480, 4 * rate, rate=rate)  # 854x480: cropped to 640x480 below
@@ -157,9 +197,23 @@ def live(seconds: float, rate: int = 30) -> float:
             landmarks=face.reference,
             visible=False,
             vsync=False,
+            **options,  # type: ignore[arg-type]
         )
-        feed = LiveFeed(source, face)
+        window.app.model.detail_enabled = not no_detail
+        feed = LiveFeed(source, face, first=face.reference_frame)
+        spent: dict[str, float] = {}
+        _timed(source, "read", spent, "read")
+        _timed(face, "update", spent, "track")
+        for key in ("detail", "mouth", "creases"):
+            _timed(feed.layers, f"_moved_{key}", spent, key)
+        _timed(feed, "mobility", spent, "mobility")
+        _timed(window.pipeline, "render_frame", spent, "render")
         window.app.live = feed
+        first = time.process_time()
+        window.frame()  # the reference: the layers are made on it (timed apart)
+        first = time.process_time() - first
+        spent.clear()
+        before = feed.shown
         start, cpu = time.perf_counter(), time.process_time()
         end = start + seconds
         try:
@@ -169,13 +223,46 @@ def live(seconds: float, rate: int = 30) -> float:
             cpu = time.process_time() - cpu
             window.close()
             feed.close()
-        print(f"  {feed.summary()}")
-        per_frame = cpu / max(feed.shown, 1)
+        shown = max(feed.shown - before, 1)
+        return {
+            "fps": feed.meter.fps,
+            "shown": feed.shown - before,
+            "first_ms": 1000 * first,
+            "summary": feed.summary(),
+            "cpu_ms": 1000 * cpu / shown,
+            "stages": {k: 1000 * spent.get(k, 0.0) / shown for k, _ in LIVE_STAGES},
+            "made": dict(feed.layers.made),
+        }
+
+
+def _print_live(seconds: float, rate: int) -> None:
+    """``--live``: both :data:`LIVE_RUNS`, one after the other, and their stages."""
+    print(f"preview --source, 640x480 clip at {rate} fps, happy, {seconds:g} s a run")
+    keys = [k for k, _ in LIVE_STAGES]
+    print(
+        f"{'run':>11} {'fps':>5} {'shown':>5} {'cpu ms':>7} {'first':>6}   per shown frame: "
+        + " ".join(f"{k:>7}" for k in keys)
+        + f" {'other':>7}"
+    )
+    for name, options in LIVE_RUNS:
+        got = live(seconds, rate, options)
+        stages = got["stages"]
+        other = got["cpu_ms"] - sum(stages.values())
         print(
-            f"  CPU {1000 * per_frame:.1f} ms per shown frame (all of this process's threads: "
-            f"on two idle cores at least {1 / per_frame:.1f} fps were it all on one)"
+            f"{name:>11} {got['fps']:5.1f} {got['shown']:5d} {got['cpu_ms']:7.1f} "
+            f"{got['first_ms']:6.0f}   "
+            + " " * 17
+            + " ".join(f"{stages[k]:7.1f}" for k in keys)
+            + f" {other:7.1f}",
+            flush=True,
         )
-        return feed.meter.fps
+    print(
+        "  cpu ms: the process's CPU (every thread) per shown frame after the first; first: "
+        "the first frame's (the layers made on it), ms"
+    )
+    print("  other: the panel, the present pass, the swap and Python's frame loop")
+    for key, what in LIVE_STAGES:
+        print(f"  {key}: {what}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -194,8 +281,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     if args.live is not None:
-        shown = live(args.live, args.live_rate)
-        print(f"preview --source ({args.live_rate} fps clip), 640x480, happy: {shown:.1f} fps")
+        _print_live(args.live, args.live_rate)
         return 0
 
     from elasticgl.face.track import DlibDetector

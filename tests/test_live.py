@@ -308,8 +308,9 @@ def test_the_first_live_frame_is_render_of_it_with_its_layers(display, tmp_path)
 
 def test_live_layers_move_with_the_head_and_are_made_again_after_a_loss(display, tmp_path):
     """After a frame without a face the tracker searches again: the mouth and crease
-    layers are made again on that frame (the detail is made once, on the reference), and
-    the frame shown, its face 6 px to the left, is the first one's moved 6 px: the motion
+    layers are made again on that frame (the detail is made once, on the reference); each
+    layer is moved once per still stretch and then held (no new upload); and the frame
+    shown, its face 6 px to the left, is the first one's moved 6 px: the motion
     is a whole number of pixels, so the moved layers and vectors resample nothing (within
     2 levels: the face's fade and the GPU's sampling)."""
     clip = tmp_path / "clip.mkv"
@@ -318,6 +319,8 @@ def test_live_layers_move_with_the_head_and_are_made_again_after_a_loss(display,
     shown, feed = _live_frames(clip, len(SHIFTS), detector=known)
     assert feed.face.no_face == 1 and feed.face.shot == 2
     assert feed.layers.made == {"detail": 1, "mouth": 2, "creases": 2}
+    # moved once per still stretch (the reference's, the shifted one's), then held
+    assert feed.layers.moves == {"detail": 2, "mouth": 2, "creases": 2}
     first, last = shown[0].astype(int), shown[-1].astype(int)
     inner = (slice(0, 240), slice(0, 234))
     diff = np.abs(first[:, 6:][inner] - last[:, :-6][inner])

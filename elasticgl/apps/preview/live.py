@@ -280,6 +280,19 @@ class FrameLayers:
     creases: PreparedCreases | None = None
 
 
+#: A moved layer is kept (the same arrays: nothing uploaded again) while the head has
+#: carried its landmarks less than this many pixels from where the layer was last moved to.
+HOLD_PX = 0.3
+
+
+def _shift(a: Similarity | None, b: Similarity | None, points: np.ndarray) -> float:
+    """The largest distance (pixels) between ``points`` moved by ``a`` and by ``b`` (None:
+    not moved)."""
+    pa = points if a is None else a.apply(points)
+    pb = points if b is None else b.apply(points)
+    return float(np.sqrt(np.max(np.sum((pa - pb) ** 2, axis=1))))
+
+
 class LiveLayers:
     """The detail, mouth and crease layers of live frames, as ``elasticgl video`` carries
     them (:mod:`elasticgl.jobs.shot`): each made once and moved with the head to every
@@ -294,6 +307,10 @@ class LiveLayers:
     and the detail all move by the motion from the reference, as :meth:`LiveFace.controls`
     moves the editor's vectors. A layer is made again when the editor's layer changes (a
     new preset, another ``creases`` table), not when its strength does (the sliders).
+
+    A moved detail, crease map or mouth interior is kept while the head carries the face's
+    landmarks less than :data:`HOLD_PX` from where it was moved to (a still head: no new
+    upload, no new pyramids); the vectors and the mouth's seam move every frame.
     """
 
     def __init__(self, face: LiveFace) -> None:
@@ -303,7 +320,22 @@ class LiveLayers:
         self._creases: tuple[tuple[Any, ...], ShotCreases, np.ndarray] | None = None
         self.made = {"detail": 0, "mouth": 0, "creases": 0}  # layers made so far
         self.notes: list[str] = []  # one line per layer changed to be moved (the window's)
-        self.seconds: dict[str, float] = {"detail": 0.0, "mouth": 0.0, "creases": 0.0}
+        #: per layer: (what it is of, the motion it was moved by, the moved layer)
+        self._held: dict[str, tuple[Any, Similarity | None, Any]] = {}
+        self.moves = {"detail": 0, "mouth": 0, "creases": 0}  # layers moved so far
+
+    def _kept(
+        self, name: str, key: Any, motion: Similarity | None, points: np.ndarray, make: Any
+    ) -> Any:
+        """The layer ``name`` of ``key`` moved by ``motion``: the one held if it was moved
+        by a motion within :data:`HOLD_PX` of it (over ``points``), else ``make(motion)``."""
+        held = self._held.get(name)
+        if held is not None and held[0] == key and _shift(held[1], motion, points) < HOLD_PX:
+            return held[2]
+        moved = make(motion)
+        self._held[name] = (key, motion, moved)
+        self.moves[name] += 1
+        return moved
 
     def frame(
         self,
@@ -324,18 +356,11 @@ class LiveLayers:
         shape = None if face.shot_frame is None else face.shot_frame.shape[:2]
         if face.points is None or face.reference_frame is None or shape is None:
             return FrameLayers()
-        clock = time.perf_counter
         box = (0, 0, int(shape[1]), int(shape[0]))
         motion = face.motion()
-        start = clock()
         prepared = None if detail is None else self._moved_detail(detail, motion, box)
-        now = clock()
-        self.seconds["detail"] += now - start
         opened = None if mouth is None else self._moved_mouth(mouth, motion, box)
-        start, now = now, clock()
-        self.seconds["mouth"] += now - start
         folds = None if creases is None else self._moved_creases(creases, box)
-        self.seconds["creases"] += clock() - now
         return FrameLayers(prepared, float(detail_strength), opened, folds)
 
     def _moved_detail(
@@ -360,11 +385,19 @@ class LiveLayers:
             self._detail = (asked, shot)
             self.made["detail"] += 1
         shot = self._detail[1]
-        if shot.prepared is None or shot.extent is None:
+        prepared = shot.prepared
+        if prepared is None or shot.extent is None:
             return None
-        source, mask = moved_layer(shot.prepared, motion, box)
         spec = shot.spec
-        return PreparedDetail(source, mask, spec.levels, spec.mode, spec.first_level)
+
+        def make(m: Similarity | None) -> PreparedDetail:
+            source, mask = moved_layer(prepared, m, box)
+            return PreparedDetail(source, mask, spec.levels, spec.mode, spec.first_level)
+
+        assert self.face._ref_filtered is not None
+        key = (id(shot), box)
+        result: PreparedDetail = self._kept("detail", key, motion, self.face._ref_filtered, make)
+        return result
 
     def _moved_mouth(
         self, layer: MouthLayer, motion: Similarity | None, box: tuple[int, int, int, int]
@@ -383,12 +416,16 @@ class LiveLayers:
             shot.prepare(face.shot_frame)
             self._mouth = (key, shot, face.shot_points)
             self.made["mouth"] += 1
-        shot = self._mouth[1]
+        key, shot, points = self._mouth
         moved = moved_mouth(layer, None, motion, box)
         interior = shot.interior
-        from_shot = self.face.shot_motion()
-        if interior is not None and from_shot is not None:
-            interior = moved_interior(interior, from_shot)
+        if interior is not None:
+            made = interior
+
+            def make(m: Similarity | None) -> Any:
+                return made if m is None else moved_interior(made, m)
+
+            interior = self._kept("mouth", key, self.face.shot_motion(), points, make)
         return moved.with_interior(interior)
 
     def _moved_creases(self, spec: Any, box: tuple[int, int, int, int]) -> PreparedCreases:
@@ -408,8 +445,16 @@ class LiveLayers:
             shot.prepare(face.shot_frame)
             self._creases = (key, shot, face.shot_points)
             self.made["creases"] += 1
-        shot = self._creases[1]
-        return moved_creases(shot, face.shot_motion(), box, float(spec.strength))
+        key, shot, points = self._creases
+        strength = float(spec.strength)
+
+        def make(m: Similarity | None) -> PreparedCreases:
+            return moved_creases(shot, m, box, strength)
+
+        result: PreparedCreases = self._kept(
+            "creases", (key, strength, box), face.shot_motion(), points, make
+        )
+        return result
 
     def _to_shot(self) -> Similarity | None:
         """The motion from the reference to the shot's first frame (None: the same)."""
