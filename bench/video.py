@@ -165,10 +165,13 @@ def _timed(owner: object, name: str, spent: dict[str, float], key: str) -> None:
     setattr(owner, name, wrapper)
 
 
-def live(seconds: float, rate: int = 30, options: dict[str, object] | None = None) -> dict:
+def live(
+    seconds: float, rate: int = 30, options: dict[str, object] | None = None, *, still: bool = False
+) -> dict:
     """``preview --source`` on a 640x480 clip at ``rate`` fps (a camera's) with the happy
     preset and the window's ``options`` (``mouth``, ``creases``; ``no_detail``) for
-    ``seconds``: the fps shown over the last 2 s, the frames shown, the CPU ms per shown
+    ``seconds`` (``still``: the clip's first frame held, with a camera's sensor noise,
+    Gaussian of 2 levels): the fps shown over the last 2 s, the frames shown, the CPU ms per shown
     frame and the CPU ms per shown frame of each of :data:`LIVE_STAGES`."""
     from elasticgl.apps.preview.live import ClipSource, LiveFace, LiveFeed
     from elasticgl.apps.preview.window import Window
@@ -183,6 +186,13 @@ def live(seconds: float, rate: int = 30, options: dict[str, object] | None = Non
 
         with ClipReader(clip) as reader:
             frames = [f.rgb()[:, 107:747] for f in reader.frames()]
+        if still:
+            rng = np.random.default_rng(0)
+            held = frames[0].astype(np.float32)
+            frames = [
+                np.clip(held + rng.normal(0.0, 2.0, held.shape), 0, 255).astype(np.uint8)
+                for _ in frames
+            ]
         write_clip(clip.with_suffix(".mkv"), frames, rate=rate)
         source = ClipSource(clip.with_suffix(".mkv"))
         face = LiveFace(FaceTracker(DlibDetector(), fps=float(rate)), fps=float(rate))
@@ -232,12 +242,14 @@ def live(seconds: float, rate: int = 30, options: dict[str, object] | None = Non
             "cpu_ms": 1000 * cpu / shown,
             "stages": {k: 1000 * spent.get(k, 0.0) / shown for k, _ in LIVE_STAGES},
             "made": dict(feed.layers.made),
+            "moves": dict(feed.layers.moves),
         }
 
 
-def _print_live(seconds: float, rate: int) -> None:
+def _print_live(seconds: float, rate: int, *, still: bool = False) -> None:
     """``--live``: both :data:`LIVE_RUNS`, one after the other, and their stages."""
-    print(f"preview --source, 640x480 clip at {rate} fps, happy, {seconds:g} s a run")
+    what = "the face held still, sensor noise" if still else "the face moving"
+    print(f"preview --source, 640x480 clip at {rate} fps ({what}), happy, {seconds:g} s a run")
     keys = [k for k, _ in LIVE_STAGES]
     print(
         f"{'run':>11} {'fps':>5} {'shown':>5} {'cpu ms':>7} {'first':>6}   per shown frame: "
@@ -245,7 +257,7 @@ def _print_live(seconds: float, rate: int) -> None:
         + f" {'other':>7}"
     )
     for name, options in LIVE_RUNS:
-        got = live(seconds, rate, options)
+        got = live(seconds, rate, options, still=still)
         stages = got["stages"]
         other = got["cpu_ms"] - sum(stages.values())
         print(
@@ -256,6 +268,8 @@ def _print_live(seconds: float, rate: int) -> None:
             + f" {other:7.1f}",
             flush=True,
         )
+        if any(got["moves"].values()):
+            print(f"{'':>11} times each layer was moved (else held): {got['moves']}")
     print(
         "  cpu ms: the process's CPU (every thread) per shown frame after the first; first: "
         "the first frame's (the layers made on it), ms"
@@ -273,6 +287,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--live", type=float, default=None, metavar="S")
     parser.add_argument("--live-rate", type=int, default=30, metavar="FPS", help="the clip's rate")
+    parser.add_argument(
+        "--live-still",
+        action="store_true",
+        help="with --live: the clip's first frame held, with sensor noise (a still head)",
+    )
     parser.add_argument("--no-detail", action="store_true", help="without the detail layer")
     parser.add_argument(
         "--warp-alone",
@@ -281,7 +300,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     if args.live is not None:
-        _print_live(args.live, args.live_rate)
+        _print_live(args.live, args.live_rate, still=args.live_still)
         return 0
 
     from elasticgl.face.track import DlibDetector

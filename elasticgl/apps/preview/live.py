@@ -281,8 +281,10 @@ class FrameLayers:
 
 
 #: A moved layer is kept (the same arrays: nothing uploaded again) while the head has
-#: carried its landmarks less than this many pixels from where the layer was last moved to.
-HOLD_PX = 0.3
+#: carried its landmarks less than this many pixels from where the layer was last moved to
+#: (a still head's filtered dlib landmarks on a noisy 640x480 frame wander by 0.4 px from
+#: frame to frame, median, 0.7 at the 90th percentile: bench/video.py --live --live-still).
+HOLD_PX = 1.0
 
 
 def _shift(a: Similarity | None, b: Similarity | None, points: np.ndarray) -> float:
