@@ -235,10 +235,11 @@ class _KnownFace:
         return self.points[np.ascontiguousarray(image).tobytes()]
 
 
-def _live_frames(clip, count, options=None, *, detector=None):
+def _live_frames(clip, count, options=None, *, detector=None, then=None):
     """The first ``count`` frames ``preview --source`` shows of ``clip`` (as its CLI opens
     it: the reference shown first), one a source frame, with ``options`` (the window's:
-    mouth, creases; and ``no_detail``); (frames, the feed)."""
+    mouth, creases; and ``no_detail``); with ``then``, one more frame after ``then(model)``
+    (the last source frame again, as a slider's change shows it); (frames, the feed)."""
     from elasticgl.apps.preview.live import ClipSource, LiveFace, LiveFeed
     from elasticgl.apps.preview.window import Window
     from elasticgl.face.track import DlibDetector, FaceTracker
@@ -269,6 +270,10 @@ def _live_frames(clip, count, options=None, *, detector=None):
             window.frame()
             shown.append(np.array(window.pipeline.read()[..., :3]))
             clock.t += 0.1
+        if then is not None:
+            then(window.app.model)
+            window.frame()
+            shown.append(np.array(window.pipeline.read()[..., :3]))
     finally:
         window.close()
         feed.close()
@@ -278,9 +283,10 @@ def _live_frames(clip, count, options=None, *, detector=None):
 def test_the_first_live_frame_is_render_of_it_with_its_layers(display, tmp_path):
     """The first frame shown (the first with a face) equals ``elasticgl render`` of that
     frame with the same options (happy: detail, open mouth, creases; the face's fade), within
-    1 level (the same GPU passes; the layers are made by jobs/shot.py's code instead of the
-    render's, and the detail and creases are the same arrays: measured max 0 here); and
-    that render differs from the warp alone in the mouth, so the layers are in it."""
+    1 level (the same GPU passes on the same arrays: the layers are made by jobs/shot.py's
+    code instead of the render's; 0 measured); that render differs from the warp alone in the mouth,
+    so the layers are in it; and with the creases slider at 0 the frame is render's with
+    ``--creases 0``."""
     pytest.importorskip("dlib", reason="dlib is not installed (the elasticgl[landmarks] extra)")
     from elasticgl.apps.cli.command import main
     from elasticgl.face.landmark_files import save_landmarks
@@ -288,7 +294,7 @@ def test_the_first_live_frame_is_render_of_it_with_its_layers(display, tmp_path)
 
     clip = tmp_path / "clip.mkv"
     images = _face_clip(clip)
-    (live,), feed = _live_frames(clip, 1)
+    (live, flat), feed = _live_frames(clip, 1, then=lambda model: setattr(model, "creases", 0))
     assert feed.layers.made == {"detail": 1, "mouth": 1, "creases": 1}
     write_image(tmp_path / "f0.png", images[0])
     assert feed.face.reference is not None
@@ -299,6 +305,11 @@ def test_the_first_live_frame_is_render_of_it_with_its_layers(display, tmp_path)
     rendered = read_image(tmp_path / "r.png")[..., :3]
     diff = np.abs(live.astype(int) - rendered.astype(int))
     assert diff.max() <= 1, diff.max()
+    # the creases slider acts live: at 0 the frame is render's with --creases 0
+    assert main([*base, "--creases", "0", "-o", str(tmp_path / "c.png")]) == 0
+    no_creases = read_image(tmp_path / "c.png")[..., :3]
+    assert np.abs(flat.astype(int) - no_creases.astype(int)).max() <= 1
+    assert np.abs(rendered.astype(int) - no_creases.astype(int)).max() > 20
     warp = [*base, "--no-detail", "--mouth", "closed", "--creases", "0"]
     assert main([*warp, "-o", str(tmp_path / "w.png")]) == 0
     alone = read_image(tmp_path / "w.png")[..., :3]
