@@ -342,3 +342,51 @@ def test_live_layers_move_with_the_head_and_are_made_again_after_a_loss(display,
     )
     mouth = (slice(150, 190), slice(80, 150))
     assert np.abs(last[mouth] - alone[-1][mouth].astype(int)).max() > 60
+
+
+def test_preview_live_honours_the_layer_options(display, tmp_path, capsys):
+    """``preview --source`` with ``--mouth closed --creases 0 --no-detail`` records the warp
+    alone: its first recorded frame is ``render``'s with those options (within H.264's
+    loss: mean under 4 levels) and far from the defaults' in the mouth."""
+    pytest.importorskip("dlib", reason="dlib is not installed (the elasticgl[landmarks] extra)")
+    from elasticgl.apps.cli.command import main
+    from elasticgl.io.clip import ClipReader
+    from elasticgl.io.images import read_image, write_image
+
+    from elasticgl.io.clip import write_clip
+
+    images = _face_clip(tmp_path / "moving.mkv")
+    clip = tmp_path / "clip.mkv"  # the face still: whichever frame the window opens on
+    write_clip(clip, [images[0]] * 10, rate=10, lossless=True)
+    alone = ["--mouth", "closed", "--creases", "0", "--no-detail"]
+    record = tmp_path / "rec.mp4"
+    args = ["preview", "--source", str(clip), "--seconds", "1", "--record", str(record)]
+    assert main([*args, "--size", "640x400", *alone]) == 0
+    with ClipReader(record) as reader:
+        first = next(iter(reader.frames())).rgb().astype(int)
+    write_image(tmp_path / "f0.png", images[0])
+    base = ["render", str(tmp_path / "f0.png"), "--preset", "happy"]
+    assert main([*base, *alone, "-o", str(tmp_path / "w.png")]) == 0
+    assert main([*base, "-o", str(tmp_path / "d.png")]) == 0
+    warp = read_image(tmp_path / "w.png")[..., :3].astype(int)
+    layers = read_image(tmp_path / "d.png")[..., :3].astype(int)
+    assert np.abs(first - warp).mean() < 4.0  # H.264, 4:2:0 chroma: 2.4 measured
+    mouth = (slice(150, 190), slice(85, 155))
+    assert (
+        np.abs(first[mouth] - layers[mouth]).mean() > 3 * np.abs(first[mouth] - warp[mouth]).mean()
+    )
+
+
+def test_preview_mouth_photo_is_checked_before_the_window(tmp_path, capsys):
+    from elasticgl.apps.cli.command import main
+
+    missing = tmp_path / "open.png"
+    assert main(["preview", "--mouth", str(missing)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("elasticgl: error: preview --mouth takes auto, closed, procedural")
+    assert "(a PHOTO with --camera / --source)" in err and err.count("\n") == 1
+    clip = tmp_path / "clip.mkv"
+    _clip(tmp_path, frames=2)
+    assert main(["preview", "--source", str(clip), "--mouth", str(missing)]) == 2
+    err = capsys.readouterr().err
+    assert str(missing) in err and err.count("\n") == 1 and "Traceback" not in err
