@@ -104,7 +104,7 @@ def test_preview_live_frames_keep_the_protect_mask(display, tmp_path, capsys):
     white, wrong = tmp_path / "white.png", tmp_path / "wrong.png"
     write_image(white, np.full((144, 144, 3), 255, np.uint8))
     write_image(wrong, np.full((100, 144, 3), 255, np.uint8))
-    args = ["preview", "--source", str(clip), "--seconds", "1.5", "--size", "640x400"]
+    args = ["preview", "--source", str(clip), "--seconds", "3", "--size", "640x400"]
     assert main([*args, "--protect", str(wrong)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "the source's frames 144x144" in err

@@ -7,8 +7,10 @@ behind, as a camera does; :class:`CameraSource` reads a V4L2 camera through PyAV
 :class:`~elasticgl.face.track.FaceTracker`, smooths its landmarks with the causal
 :class:`~elasticgl.face.track.OneEuro` filter, and carries the editor's vectors (placed on
 the first frame with a face, the *reference*) to each frame by the head motion, so the
-controls and sliders act as they do on a photo. :class:`RateMeter` measures the frame rate
-shown.
+controls and sliders act as they do on a photo. :class:`LiveLayers` carries the detail,
+mouth and crease layers the same way (made once per track by :mod:`elasticgl.jobs.shot`,
+as ``elasticgl video`` makes them once per shot). :class:`RateMeter` measures the frame
+rate shown.
 """
 
 from __future__ import annotations
@@ -202,7 +204,7 @@ class LiveFace:
         self.shot_start = 0  # the frame count of the shot's first frame
         self.shot_points: np.ndarray | None = None  # that frame's raw landmarks
         self.shot_frame: np.ndarray | None = None  # and the frame
-        self._reference_index = 0  # the frame count of the reference
+        self.reference_index = 0  # the frame count of the reference
 
     def update(self, frame: np.ndarray, t: float | None = None) -> bool:
         """Track ``frame`` (uint8 RGB); True when a face is in it."""
@@ -226,7 +228,7 @@ class LiveFace:
             self.reference = face.points
             self.reference_frame = frame
             self._ref_filtered = face.points
-            self._reference_index = self.frames
+            self.reference_index = self.frames
         self.points = filtered
         return True
 
@@ -235,7 +237,7 @@ class LiveFace:
         itself, or no face)."""
         if self.points is None or self._ref_filtered is None:
             return None
-        if self.frames == self._reference_index:
+        if self.frames == self.reference_index:
             return None
         return head_motion(self._ref_filtered, self.points)
 
@@ -378,7 +380,7 @@ class LiveLayers:
 
                 self.notes.append("live frames: the detail layer is carried as bands")
                 spec = dataclasses.replace(spec, transfer="bands")
-            shot = ShotDetail(spec, self.face._reference_index)
+            shot = ShotDetail(spec, self.face.reference_index)
             assert self.face.reference_frame is not None
             try:
                 shot.prepare(self.face.reference_frame)
@@ -396,9 +398,9 @@ class LiveLayers:
             source, mask = moved_layer(prepared, m, box)
             return PreparedDetail(source, mask, spec.levels, spec.mode, spec.first_level)
 
-        assert self.face._ref_filtered is not None
+        assert self.face.reference is not None
         key = (id(shot), box)
-        result: PreparedDetail = self._kept("detail", key, motion, self.face._ref_filtered, make)
+        result: PreparedDetail = self._kept("detail", key, motion, self.face.reference, make)
         return result
 
     def _moved_mouth(
@@ -461,10 +463,10 @@ class LiveLayers:
     def _to_shot(self) -> Similarity | None:
         """The motion from the reference to the shot's first frame (None: the same)."""
         face = self.face
-        if face.shot_start == face._reference_index or face._ref_filtered is None:
+        if face.shot_start == face.reference_index or face.reference is None:
             return None
         assert face.shot_points is not None
-        return head_motion(face._ref_filtered, face.shot_points)
+        return head_motion(face.reference, face.shot_points)
 
 
 def _with_source(layer: MouthLayer, motion: Similarity) -> MouthLayer:
