@@ -346,14 +346,15 @@ def _own_open(grid: CropGrid, iod: float) -> bool:
     return bool(grid.gap.max() >= CLOSED_GAP * iod)
 
 
-def own_split(image: np.ndarray, seam: MouthSeam, grid: CropGrid) -> np.ndarray:
-    """Where the neutral's own upper teeth end: (h, w) pixels below the upper seam.
+def split_fractions(image: np.ndarray, seam: MouthSeam) -> tuple[np.ndarray, np.ndarray]:
+    """Where the upper teeth end in ``image``'s opening (seam ``seam``): chord positions
+    ``t`` (81,) and the fraction (81,) of the way from the upper inner lip to the lower.
 
-    Along each of 81 chords across the own opening the split is the darkest point (the
-    luminance smoothed over a tenth of the gap) between 0.35 and 0.95 of the way to the
-    lower lip: the dark line between the rows of teeth, or the lower lip's shadow when
-    only the upper teeth show (they then ride the upper face whole, not cut in half);
-    smoothed along the chord, 0.5 of the gap where the lips are under 2 px apart.
+    Along each chord across the opening the split is the darkest point (the luminance
+    smoothed over a tenth of the gap) between 0.35 and 0.95 of the way to the lower lip:
+    the dark line between the rows of teeth, or the lower lip's shadow when only the upper
+    teeth show (they then ride the upper face whole, not cut in half); smoothed along the
+    chord, 0.5 where the lips are under 2 px apart.
     """
     from elasticgl.core.reference import bilinear_sample
 
@@ -370,6 +371,13 @@ def own_split(image: np.ndarray, seam: MouthSeam, grid: CropGrid) -> np.ndarray:
     f = fractions[np.argmin(smooth, axis=1)]
     f = np.where(gap >= 2.0, f, 0.5)
     f = np.convolve(np.pad(f, 4, mode="edge"), np.ones(9) / 9.0, "valid")
+    return ts, f
+
+
+def own_split(image: np.ndarray, seam: MouthSeam, grid: CropGrid) -> np.ndarray:
+    """Where the neutral's own upper teeth end: (h, w) pixels below the upper seam
+    (:func:`split_fractions` of its own opening)."""
+    ts, f = split_fractions(image, seam)
     split: np.ndarray = np.interp(grid.t, ts, f) * grid.gap
     return split
 
@@ -469,7 +477,8 @@ def interior_from_photo(
     Column by column (``t`` along each chord), the upper crop at ``v_U`` px below the
     upper seam samples the photo ``v_U * k`` below its upper inner lip, ``k`` the IOD
     ratio, down to the middle of its opening; the lower crop likewise from its lower
-    inner lip up. With ``profile``, the opened mouth's gap (pixels) at ``PROFILE_T``,
+    inner lip up, each to where the photo's upper teeth end (:func:`split_fractions`).
+    With ``profile``, the opened mouth's gap (pixels) at ``PROFILE_T``,
     ``k`` shrinks per column (to 0.4 of itself at most) where the opened gap is taller
     than the photo's, so that its teeth reach the middle of the opening there too (no
     wedge of cavity between two short rows toward the corners). Colours are moved into
@@ -489,15 +498,22 @@ def interior_from_photo(
         k_col = np.clip(half_d / np.maximum(half_s, 1e-6), 0.4 * k, k)  # per column
         k = np.where(half_s > 0.5, k_col, k)
     src = to_float(photo)[..., :3]
+    # the upper layer ends where the photo's upper teeth do (not halfway: a dropped jaw
+    # would carry their lower half away), the lower layer takes the rest
+    ts, f = split_fractions(photo, their_seam)
+    split_d = np.interp(t, ts, f) * 2.0 * half_d
     layers = []
     margin = LIP_MARGIN * their_seam.iod
-    for v, start, sign in ((grid.v_upper.ravel(), su_d, 1.0), (grid.v_lower.ravel(), sl_d, -1.0)):
+    for v, start, sign, end in (
+        (grid.v_upper.ravel(), su_d, 1.0, split_d),
+        (grid.v_lower.ravel(), sl_d, -1.0, 2.0 * half_d - split_d),
+    ):
         pts = their_seam.to_image(t, start + sign * (v * k + margin))
         rgb = bilinear_sample(src, pts)
         lab = match_colour(srgb_to_lab(np.clip(rgb, 0, 1)), their_colours, colours)
         fade = np.clip((np.abs(t) - PHOTO_FADE[0]) / (PHOTO_FADE[1] - PHOTO_FADE[0]), 0.0, 1.0)
         fade = 1.0 - fade * fade * (3.0 - 2.0 * fade)
-        alpha = _ramp(v * k, half_d, k) * fade * (v > -1.0) * (half_d > 0)
+        alpha = _ramp(v * k, end, k) * fade * (v > -1.0) * (half_d > 0)
         layers.append((lab_to_srgb(lab).reshape(*grid.shape, 3), alpha.reshape(grid.shape)))
     cavity = lab_to_srgb(colours.lips * CAVITY_LAB)
     upper, lower = layers

@@ -1,0 +1,75 @@
+"""A photo's interior (`elasticgl.face.mouth.interior_from_photo`): where its rows split."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from elasticgl.core.mouth import seam_from_landmarks
+from elasticgl.face import mouth as fm
+from elasticgl.face.frame import interocular_distance
+from elasticgl.face.landmarks import sample_landmarks
+from elasticgl.io.images import read_image
+from elasticgl.resources import data_dir
+
+
+def _painted_example() -> tuple[np.ndarray, np.ndarray]:
+    """The astronaut (lips apart) with its opening painted: white upper teeth down to 0.8
+    of the way to the lower inner lip, a dark line to 0.9, a pink lip below."""
+    image = read_image(data_dir() / "astronaut.png")[..., :3].copy()
+    pts = sample_landmarks("astronaut")
+    seam = seam_from_landmarks(pts, interocular_distance(pts))
+    grid = fm.crop_grid(seam, image.shape[:2])
+    frac = np.where(grid.gap > 0, grid.v_upper / np.maximum(grid.gap, 1e-9), -1.0)
+    paint = np.where(frac[..., None] < 0.8, [240, 240, 235], [40, 20, 20])
+    paint = np.where(frac[..., None] >= 0.9, [190, 110, 110], paint).astype(np.uint8)
+    inside = (frac >= 0) & (frac <= 1.0) & (np.abs(grid.t) < 1.0)
+    x0, y0 = int(grid.origin[0]), int(grid.origin[1])
+    h, w = grid.shape
+    crop = image[y0 : y0 + h, x0 : x0 + w]
+    crop[inside] = paint[inside]
+    return image, pts
+
+
+def test_split_fractions_find_where_the_photos_upper_teeth_end():
+    image, pts = _painted_example()
+    seam = seam_from_landmarks(pts, interocular_distance(pts))
+    ts, f = fm.split_fractions(image, seam)
+    middle = np.abs(ts) < 0.5
+    # the darkest point of the 0.8-0.9 line (its smoothing reaches 0.025 either side)
+    assert np.all((f[middle] > 0.78) & (f[middle] < 0.92))
+
+
+def test_a_photos_upper_teeth_ride_the_upper_layer_whole():
+    """The upper layer carries the example's upper teeth down to their edge; the lower
+    layer (which rides the dropped jaw) carries none of them. Cut halfway, as before, the
+    lower half of the upper teeth rode the jaw and a dark line opened across them."""
+    photo, their_pts = _painted_example()
+    their_seam = seam_from_landmarks(their_pts, interocular_distance(their_pts))
+    image = read_image(data_dir() / "hopper.jpg")[..., :3]
+    pts = sample_landmarks("hopper")
+    seam = seam_from_landmarks(pts, interocular_distance(pts))
+    interior = fm.interior_from_photo(
+        image,
+        seam,
+        fm.face_colours(image, pts),
+        photo,
+        their_seam,
+        fm.face_colours(photo, their_pts),
+        source="photo",
+    )
+    grid = fm.crop_grid(seam, image.shape[:2])
+    middle = np.abs(grid.t) < 0.5
+    lum = np.array([0.2126, 0.7152, 0.0722])
+
+    def opaque_lum(layer: np.ndarray) -> np.ndarray:
+        alpha = layer[..., 3]
+        keep = middle & (alpha > 0.9)
+        return (layer[..., :3][keep] / alpha[keep][:, None]) @ lum
+
+    upper, lower = opaque_lum(interior.upper), opaque_lum(interior.lower)
+    assert upper.size > 100 and lower.size > 20
+    # teeth are the brightest thing in the example; the colour match keeps them above
+    # the lip and the dark line
+    teeth = np.percentile(upper, 90)
+    assert np.mean(upper > 0.8 * teeth) > 0.5
+    assert np.mean(lower > 0.8 * teeth) < 0.02
