@@ -73,3 +73,22 @@ def test_a_photos_upper_teeth_ride_the_upper_layer_whole():
     teeth = np.percentile(upper, 90)
     assert np.mean(upper > 0.8 * teeth) > 0.5
     assert np.mean(lower > 0.8 * teeth) < 0.02
+
+
+def test_a_lighter_face_keeps_the_teeths_shading_below_white():
+    """The example's skin at L* 59, the subject's at 75 (obama_smiling onto the portrait):
+    shifted by the skins' difference, teeth at 95 and the lines between them at 80 both
+    clipped to white (a flat smear); compressed into the room to white they stay apart."""
+    source = fm.FaceColours(
+        np.array([59.4, 18.2, 24.4]), np.array([11.7, 3.4, 3.8]),
+        np.array([45.0, 25.0, 15.0]), np.array([80.0, 1.0, 5.0]), 71.7,
+    )  # fmt: skip
+    target = fm.FaceColours(
+        np.array([74.9, 10.6, 9.9]), np.array([14.9, 2.8, 2.6]),
+        np.array([60.0, 25.0, 12.0]), np.array([88.0, 0.0, 3.0]), 89.3,
+    )  # fmt: skip
+    lab = np.array([[95.0, 0.0, 5.0], [80.0, 2.0, 8.0], [100.0, 0.0, 0.0]])
+    moved = fm.match_colour(lab, source, target)
+    assert moved[:, 0].max() <= 100.0 + 1e-9
+    assert moved[0, 0] - moved[1, 0] >= 0.5 * (95.0 - 80.0)
+    np.testing.assert_allclose(moved[2, 0], 100.0)

@@ -194,7 +194,9 @@ def match_colour(lab: np.ndarray, source: FaceColours, target: FaceColours) -> n
 
     Lightness: shifted by the skins' means; below the skin's mean scaled by their spreads'
     ratio (0.7-1 times), above it by the ratio of their lit skins' rise over the mean
-    (:attr:`FaceColours.highlight`), never more than 1 nor than the spreads' ratio. A
+    (:attr:`FaceColours.highlight`), never more than 1 nor than the spreads' ratio, nor
+    than the room to white (``(100 - L_t) / (100 - L_s)`` of the skins, so that a white
+    stays at most white and the teeth keep their shading on a lighter face). A
     contrast is shrunk for a flat photo but never stretched: a sepia print with a deep
     shadow on half the face has a wide spread, not whiter teeth nor a blacker mouth (the
     donor's white teeth keep their shading, no whiter than the subject's own light).
@@ -210,6 +212,9 @@ def match_colour(lab: np.ndarray, source: FaceColours, target: FaceColours) -> n
     rel = lab[..., 0] - source.skin[0]
     lit = (target.highlight - target.skin[0]) / max(source.highlight - source.skin[0], 1e-3)
     above = float(np.clip(min(ratio, lit), 0.5, 1.0))
+    # and no more than keeps white white: a lighter skin leaves less room above it, and a
+    # shift would clip the teeth and the lines between them to one flat white
+    above = min(above, (100.0 - target.skin[0]) / max(100.0 - source.skin[0], 1e-3))
     out[..., 0] = target.skin[0] + rel * np.where(rel > 0, above, ratio)
     chroma_s = float(np.hypot(*(source.skin[1:] - source.sclera[1:])))
     chroma_t = float(np.hypot(*(target.skin[1:] - target.sclera[1:])))
