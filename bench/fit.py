@@ -269,6 +269,126 @@ def _share(moved: np.ndarray, start: np.ndarray, goal: np.ndarray) -> float:
     return 1.0 - rms(moved - goal) / rms(start - goal)
 
 
+def _rms(v: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum(v * v, axis=1))))
+
+
+def detector_noise(image: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(4, 68, 2) how far dlib's landmarks move (pixels) when ``image`` is only resampled:
+    shifted by half a pixel across, down, (0.3, 0.3) px with a 1% zoom, a 1% zoom out;
+    the re-detection's own noise on a render."""
+    from PIL import Image
+
+    from elasticgl.face.landmarks import detect_landmarks
+
+    photo = Image.fromarray(np.ascontiguousarray(image[..., :3]))
+    out = []
+    for dx, dy, s in ((0.5, 0.0, 1.0), (0.0, 0.5, 1.0), (0.3, 0.3, 1.01), (0.0, 0.0, 0.99)):
+        inverse = (1 / s, 0.0, -dx / s, 0.0, 1 / s, -dy / s)
+        moved = photo.transform(
+            photo.size, Image.Transform.AFFINE, inverse, resample=Image.Resampling.BILINEAR
+        )
+        out.append(detect_landmarks(np.asarray(moved)) - (points * s + (dx, dy)))
+    return np.array(out)
+
+
+def pose_analysis(
+    result: FitResult,
+    photo: np.ndarray,
+    again: np.ndarray,
+    similar: np.ndarray,
+    posed: np.ndarray,
+) -> None:
+    """What part of the way from the neutral to the example is head pose, per region.
+
+    ``similar``: the example aligned onto the neutral by the robust similarity (the
+    issue's measure); ``posed``: with the rigid head pose removed instead; ``again``: the
+    landmarks re-detected on the fit's render. Per landmark group (RMS, IOD):
+
+    * ``sim``: the motion after the similarity; ``pose``: ``|similar - posed|``, the part a
+      warp that keeps the head still does not reproduce; ``expr``: ``|posed - neutral|``;
+    * ``still``: the share of the way (similarity-aligned) that a render reaching the
+      pose-removed example *exactly* would score: the best any head-still warp can do;
+    * the re-detected shares: similarity-aligned, against the pose-removed example, and
+      against it with the sideways shift and roll that the pose left (what the symmetric
+      fit treats as head motion and does not fit) removed too; the fitted model's share
+      against the pose-removed example.
+
+    Then the lower face's sideways sway (canonical x, mean per region) in the pose-removed
+    example, the fit and the re-detection, and the detector's own noise.
+    """
+    from elasticgl.face.frame import canonical_to_image
+    from elasticgl.face.landmark_schema import GROUPS
+
+    neutral, iod = result.neutral, result.iod_px
+    frame = canonical_to_image(neutral)
+    rest = posed
+    if result.symmetry is not None:
+        rest = posed - frame.apply_vectors(result.symmetry.rigid(frame.inverse().apply(neutral)))
+    print(
+        "  what part of the way is head pose (RMS IOD; shares: 1 - RMS(x - goal) / "
+        "RMS(neutral - goal)):"
+    )
+    print(
+        "    group          sim   pose   expr | head-still | re-detected: sim-aligned  "
+        "pose removed  +shift/roll | fit model, pose removed"
+    )
+    groups = {"all 68": range(68), **GROUPS}
+    for name, idx in groups.items():
+        k = list(idx)
+        n, s, p, r, a = neutral[k], similar[k], posed[k], rest[k], again[k]
+        print(
+            f"    {name:<12} {_rms(s - n) / iod:5.3f}  {_rms(s - p) / iod:5.3f}  "
+            f"{_rms(p - n) / iod:5.3f} | {100 * _share(p, n, s):8.1f}%  | "
+            f"{100 * _share(_similar_onto(neutral, again)[k], n, s):20.1f}%  "
+            f"{100 * _share(a, n, p):11.1f}%  {100 * _share(a, n, r):10.1f}% | "
+            f"{100 * _share(result.fitted[k], n, p):10.1f}%"
+        )
+    jaw = list(GROUPS["jaw"])
+    keep = similar.copy()
+    keep[jaw] = neutral[jaw]
+    print(
+        f"  a render at the similarity-aligned example everywhere but on a still jaw line "
+        f"would score {100 * _share(keep, neutral, similar):.1f}% (the jaw line holds "
+        f"{100 * np.sum((similar - neutral)[jaw] ** 2) / np.sum((similar - neutral) ** 2):.0f}"
+        "% of the similarity-aligned motion's square)"
+    )
+    inv = frame.inverse()
+    parts = []
+    for label, idx in (
+        ("lower jaw 4-12", range(4, 13)),
+        ("mouth", range(48, 68)),
+        ("nose", range(27, 36)),
+        ("eyes", range(36, 48)),
+        ("brows", range(17, 27)),
+    ):
+        k = list(idx)
+        dx = [
+            float(inv.apply_vectors(v[k] - neutral[k])[:, 0].mean())
+            for v in (posed, result.fitted, again)
+        ]
+        parts.append(f"{label} {dx[0]:+.3f} / {dx[1]:+.3f} / {dx[2]:+.3f}")
+    print(
+        "  sideways motion (canonical x, mean, IOD) pose-removed example / fit / re-detected: "
+        + "; ".join(parts)
+    )
+    noise = detector_noise(photo, neutral) / iod
+    floor = float(np.sqrt(np.mean(np.sum(noise**2, axis=2))))
+    print(
+        f"  the detector's own noise (the neutral resampled by sub-pixel shifts and 1% zooms): "
+        f"RMS {floor:.3f} IOD over the 68 (jaw "
+        f"{float(np.sqrt(np.mean(np.sum(noise[:, jaw] ** 2, axis=2)))):.3f}); a render at "
+        f"the pose-removed example exactly would score about "
+        f"{100 * (1 - floor / (_rms(posed - neutral) / iod)):.0f}% against it"
+    )
+
+
+def _similar_onto(neutral: np.ndarray, points: np.ndarray) -> np.ndarray:
+    from elasticgl.face.head_motion import estimate_head_motion
+
+    return estimate_head_motion(neutral, points).similarity.apply(points)
+
+
 def real_pair(faces: Path, out: Path | None, transfer: list[str]) -> None:
     """The real same-person pair and the two-person pair of the photos in ``faces``.
 
@@ -296,7 +416,6 @@ def real_pair(faces: Path, out: Path | None, transfer: list[str]) -> None:
     from elasticgl.face.fit_mouth import inner_gap
     from elasticgl.face.head_motion import estimate_head_motion
     from elasticgl.face.identity import face_distance
-    from elasticgl.face.landmark_schema import GROUPS
     from elasticgl.face.landmarks import detect_landmarks
     from elasticgl.face.presets import save_preset
     from elasticgl.io.images import read_image, write_image
@@ -354,11 +473,7 @@ def real_pair(faces: Path, out: Path | None, transfer: list[str]) -> None:
         f"{100 * _share(again, neutral, posed):.1f}% against the example with the rigid "
         "head pose removed"
     )
-    for name, idx in GROUPS.items():
-        k = list(idx)
-        by_sim = 100 * _share(rendered[k], neutral[k], similar[k])
-        by_pose = 100 * _share(again[k], neutral[k], posed[k])
-        print(f"    {name:<12} similarity-aligned {by_sim:6.1f}%   pose removed {by_pose:6.1f}%")
+    pose_analysis(result, images["obama3_neutral"], again, similar, posed)
     report = draw_report(
         result,
         images["obama3_neutral"],
