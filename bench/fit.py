@@ -20,8 +20,9 @@ Real pair (--only real): obama3_neutral.jpg -> obama_smiling.jpg in --faces DIR 
 tests/data, the 384 px test copies; give a folder of larger copies for the figures of
 docs/fit.md), and the two-person pair obama3_neutral.jpg -> biden_turned_smiling.jpg (face
 distance); with --real-out DIR also the report, the fitted preset rendered on the neutral
-photo (the inner lips' gap and the share of the way the re-detected landmarks moved) and on
-the --transfer faces (default king_neutral).
+photo (the inner lips' gap and the share of the way the re-detected landmarks moved, with
+what part of that way is head pose per region: `pose_analysis`) and on the --transfer faces
+(default king_neutral).
 
 Timing (--only timing):
 Cases (all on the bundled hopper landmarks, 68 points, IOD 81.7 px):
