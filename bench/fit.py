@@ -2,7 +2,7 @@
 
     python bench/fit.py [--pairs 20] [--repeats 9] [--blas-threads N] [--write-pair DIR]
                         [--only held-out|real|timing] [--real-out DIR] [--faces DIR]
-                        [--transfer NAME ...]
+                        [--transfer NAME ...] [--fit KEY=VALUE ...]
 
 Held-out expressions (--only held-out; needs EGL for the renders): --pairs synthetic pairs on
 hopper.jpg whose hidden vectors are NOT from the fit's dictionary: 4-8 vectors at random
@@ -22,7 +22,8 @@ docs/fit.md), and the two-person pair obama3_neutral.jpg -> biden_turned_smiling
 distance); with --real-out DIR also the report, the fitted preset rendered on the neutral
 photo (the inner lips' gap and the share of the way the re-detected landmarks moved, with
 what part of that way is head pose per region: `pose_analysis`) and on the --transfer faces
-(default king_neutral).
+(default king_neutral). --fit KEY=VALUE passes an option to the real pair's
+`fit_photos` (``--fit symmetric=off``, ``--fit vectors=20``, ``--fit dense=false``).
 
 Timing (--only timing):
 Cases (all on the bundled hopper landmarks, 68 points, IOD 81.7 px):
@@ -390,7 +391,22 @@ def _similar_onto(neutral: np.ndarray, points: np.ndarray) -> np.ndarray:
     return estimate_head_motion(neutral, points).similarity.apply(points)
 
 
-def real_pair(faces: Path, out: Path | None, transfer: list[str]) -> None:
+def _fit_option(text: str) -> tuple[str, object]:
+    """``--fit KEY=VALUE``: VALUE read as JSON (numbers, true/false, lists), else a string."""
+    import json
+
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"--fit takes KEY=VALUE, got {text!r}")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
+
+
+def real_pair(
+    faces: Path, out: Path | None, transfer: list[str], options: dict[str, object] | None = None
+) -> None:
     """The real same-person pair and the two-person pair of the photos in ``faces``.
 
     Fits obama3_neutral -> obama_smiling (``fit_photos``, as ``elasticgl fit`` does; the
@@ -432,7 +448,12 @@ def real_pair(faces: Path, out: Path | None, transfer: list[str]) -> None:
     neutral, example = marks["obama3_neutral"], marks["obama_smiling"]
     start = time.perf_counter()
     result = fit_photos(
-        images["obama3_neutral"], images["obama_smiling"], neutral, example, name="obama_smile"
+        images["obama3_neutral"],
+        images["obama_smiling"],
+        neutral,
+        example,
+        name="obama_smile",
+        **(options or {}),
     )
     print(f"obama3_neutral -> obama_smiling, dense fit in {time.perf_counter() - start:.1f} s:")
     for line in result.summary():
@@ -513,6 +534,14 @@ def main(argv: list[str] | None = None) -> int:
         metavar="NAME",
         help="with --real-out: faces in --faces (file stems) to render the fitted preset on",
     )
+    parser.add_argument(
+        "--fit",
+        type=_fit_option,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="with --only real: a fit_photos option (symmetric=off, vectors=20, dense=false)",
+    )
     args = parser.parse_args(argv)
     if args.write_pair is not None:
         write_pair(args.write_pair)
@@ -521,7 +550,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.only in (None, "held-out"):
         status = 0 if held_out(args.pairs) else 1
     if args.only in (None, "real"):
-        real_pair(args.faces, args.real_out, args.transfer)
+        real_pair(args.faces, args.real_out, args.transfer, dict(args.fit))
     if args.only not in (None, "timing"):
         return status
     threads = os.environ.get("OMP_NUM_THREADS", "default")
