@@ -92,3 +92,36 @@ def test_a_lighter_face_keeps_the_teeths_shading_below_white():
     assert moved[:, 0].max() <= 100.0 + 1e-9
     assert moved[0, 0] - moved[1, 0] >= 0.5 * (95.0 - 80.0)
     np.testing.assert_allclose(moved[2, 0], 100.0)
+
+
+def test_the_upper_layer_is_opaque_down_to_where_the_lower_one_starts():
+    """The two layers meet at the split; the upper one (drawn over the lower) is opaque
+    there, so where the sheets coincide no cavity shows through between them (two
+    half-covered edges drew a dark line along the teeth's edge in fear)."""
+    photo, their_pts = _painted_example()
+    their_seam = seam_from_landmarks(their_pts, interocular_distance(their_pts))
+    image = read_image(data_dir() / "hopper.jpg")[..., :3]
+    pts = sample_landmarks("hopper")
+    seam = seam_from_landmarks(pts, interocular_distance(pts))
+    interior = fm.interior_from_photo(
+        image,
+        seam,
+        fm.face_colours(image, pts),
+        photo,
+        their_seam,
+        fm.face_colours(photo, their_pts),
+        source="photo",
+    )
+    grid = fm.crop_grid(seam, image.shape[:2])
+    k = their_seam.iod / seam.iod
+    ts, f = fm.split_fractions(photo, their_seam)
+    gap_d = their_seam.gap(grid.t.ravel()).reshape(grid.shape)
+    split_d = np.interp(grid.t, ts, f) * gap_d
+    # crop pixels whose sample lies within half a pixel above the split
+    near = (
+        (np.abs(grid.t) < 0.5)
+        & (grid.v_upper * k <= split_d)
+        & (grid.v_upper * k > split_d - 0.5 * k)
+    )
+    assert near.sum() > 10
+    assert interior.upper[..., 3][near].min() > 0.99

@@ -504,13 +504,15 @@ def interior_from_photo(
         k = np.where(half_s > 0.5, k_col, k)
     src = to_float(photo)[..., :3]
     # the upper layer ends where the photo's upper teeth do (not halfway: a dropped jaw
-    # would carry their lower half away), the lower layer takes the rest
+    # would carry their lower half away), the lower layer takes the rest; the upper one
+    # reaches half a crop pixel further, opaque where the two meet (it lies over the lower
+    # one: two half-covered edges would let the cavity show through as a dark line)
     ts, f = split_fractions(photo, their_seam)
     split_d = np.interp(t, ts, f) * 2.0 * half_d
     layers = []
     margin = LIP_MARGIN * their_seam.iod
     for v, start, sign, end in (
-        (grid.v_upper.ravel(), su_d, 1.0, split_d),
+        (grid.v_upper.ravel(), su_d, 1.0, split_d + 0.5 * k),
         (grid.v_lower.ravel(), sl_d, -1.0, 2.0 * half_d - split_d),
     ):
         pts = their_seam.to_image(t, start + sign * (v * k + margin))
