@@ -12,7 +12,8 @@ renders what ``elasticgl render FACE --au UNIT`` writes and prints:
   the input and on the render, the mean of dlib on the image and its mirror image, as
   ``check`` does), and the changes of the measures the unit names (IOD); ``-`` for a unit
   that declares none (gaze, 11: the 68 points do not see them). A unit with a
-  ``[unit.own_check]`` (the closed eyes, where dlib misreads the lids) is judged by it
+  ``[unit.own_check]`` (the lids, where dlib misreads them) is judged by it (as
+  ``render --check`` and ``elasticgl check`` judge it: ``unit_measures.with_own_checks``)
   instead: the warp's own moved landmarks and the share of each eye opening still shown
   (``elasticgl.face.unit_measures``), with dlib's verdict and changes printed beside. For
   every other unit that does not open the mouth the same measures on the warp's own moved
@@ -50,7 +51,7 @@ from elasticgl.face.landmarks import bundled_faces, detect_landmarks, detect_lan
 from elasticgl.face.landmarks import load_landmarks
 from elasticgl.face.measures import check_expression, measure
 from elasticgl.face.unit_expressions import compose
-from elasticgl.face.unit_measures import own_check
+from elasticgl.face.unit_measures import own_check, with_own_checks
 from elasticgl.face.contact_sheet import TILE, face_crop, labelled_grid
 from elasticgl.io.images import read_image, write_image
 
@@ -163,11 +164,18 @@ def main(argv: list[str] | None = None) -> int:
                 if preset.check:
                     checked += 1
                     try:
-                        report = check_expression(
-                            neutral_pts,
-                            detect_landmarks_mirrored(result, fallback=boxes[0]),
-                            preset.check,
-                            preset=preset.name,
+                        report = with_own_checks(
+                            check_expression(
+                                neutral_pts,
+                                detect_landmarks_mirrored(result, fallback=boxes[0]),
+                                preset.check,
+                                preset=preset.name,
+                            ),
+                            preset,
+                            points,
+                            expr.controls,
+                            mobility=expr.mobility,
+                            library=library,
                         )
                         verdict = "pass" if report.passed else "FAIL"
                         wanted = {r.measure for r in preset.check}
@@ -179,16 +187,13 @@ def main(argv: list[str] | None = None) -> int:
                         )
                         entry["check"] = report.to_dict()
                     except Exception as exc:  # no face found on the render: a failure too
-                        verdict, changes = "FAIL", f"({exc})"
-                    own = library.unit(n).own_requirements(spec.side)
-                    if own:  # the warp's own motion judges; dlib's reading is printed beside
-                        own_passed, own_text = own.judge(
-                            points, expr.controls, mobility=expr.mobility
-                        )
-                        changes = f"warp: {own_text} | dlib {verdict.lower()}: {changes}"
-                        entry["dlib_verdict"] = verdict
+                        verdict, changes, report = "FAIL", f"({exc})", None
+                    if report is not None and report.own:  # the warp's own motion judges
+                        dlib = "pass" if report.dlib_passed else "fail"
+                        own_text = " ".join(o.text for o in report.own)
+                        changes = f"warp: {own_text} | dlib {dlib}: {changes}"
+                        entry["dlib_verdict"] = dlib.replace("fail", "FAIL")
                         entry["own_check"] = own_text
-                        verdict = "pass" if own_passed else "FAIL"
                     elif library.unit(n).mouth is None:  # the warp's own landmarks, beside
                         warp = own_check(
                             points, expr.controls, preset.check, mobility=expr.mobility

@@ -178,3 +178,51 @@ def test_batch_check_detects_each_input_once(tmp_path, capsys, monkeypatch):
         assert float(row["nose_lip_distance"]) == pytest.approx(
             alone.row("nose_lip_distance").change, abs=1e-4
         )
+
+
+def _units_preset(path: Path, *codes: str) -> Path:
+    units = ", ".join(f'"{c}"' for c in codes)
+    text = f'version = 1\nname = "u"\ndescription = "d"\nunits = [{units}]\n'
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def test_check_judges_the_lid_units_by_the_warps_own_motion(tmp_path, capsys):
+    """A render whose lids dlib reads as unchanged (the rendered landmarks are the neutral
+    ones, as on King's closed eyes): 43's eye_aperture is judged by the warp of the preset
+    placed on NEUTRAL's landmarks, dlib's FAIL printed beside; a unit with no own check
+    (5) and a preset's own [check] (anger's) stay dlib's."""
+    image, points_path = bundled_faces()["hopper"]
+    neutral = _points_file(tmp_path / "n.json", load_landmarks(points_path))
+    base = ["check", str(image), str(image), "--landmarks-neutral", str(neutral)]
+    base += ["--landmarks-rendered", str(neutral)]
+    assert main([*base, "--preset", str(_units_preset(tmp_path / "c.toml", "43"))]) == 0
+    out = capsys.readouterr().out
+    assert "dlib fail (judged by the warp's own motion, below)" in out
+    assert "AU43 own check: eye_aperture_right -0.0" in out and "opening shown 0.3" in out
+    assert "PASS (2 of 2 requirements; dlib alone: FAIL)" in out
+    assert main([*base, "--preset", str(_units_preset(tmp_path / "w.toml", "5"))]) == 1
+    assert "own check" not in capsys.readouterr().out
+    # happy's [check] is its units' (6+12): 6's own check judges its lids; anger's
+    # [check] is its own (not 4+5B+7+23's), so its lids stay dlib's
+    assert main([*base, "--preset", "happy"]) == 1  # dlib sees no smile
+    assert "AU6 own check:" in capsys.readouterr().out
+    assert main([*base, "--preset", "anger"]) == 1
+    assert "own check" not in capsys.readouterr().out
+
+
+@pytest.mark.gl
+@pytest.mark.skipif(not detector_available(), reason="the elasticgl[landmarks] extra is absent")
+def test_render_check_judges_closed_eyes_by_the_rendered_warp(tmp_path, capsys):
+    """render --au 43 --check on a bundled face judges its lids by the render's own warp:
+    it passes at intensity 1; at --intensity 0.3 (the check still asks E's closure) the
+    warp's lids close too little and the check fails, whatever dlib reads."""
+    image, _ = bundled_faces()["hopper"]
+    out = tmp_path / "closed.png"
+    assert main(["render", str(image), "--au", "43", "-o", str(out), "--check"]) == 0
+    text = capsys.readouterr().out
+    assert "AU43 own check:" in text and "preset AU43: PASS" in text and "dlib alone:" in text
+    weak = ["render", str(image), "--au", "43", "--intensity", "0.3", "-o", str(out)]
+    assert main([*weak, "--check"]) == 1
+    text = capsys.readouterr().out
+    assert "(needs <= -0.050)" in text and "AU43 own check:" in text

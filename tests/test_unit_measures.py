@@ -14,6 +14,7 @@ from elasticgl.face import action_units as au
 from elasticgl.face import unit_expressions as ue
 from elasticgl.face import unit_measures as um
 from elasticgl.face.landmarks import bundled_faces, load_landmarks
+from elasticgl.face.measures import CheckReport, check_expression
 
 
 def _face(name: str) -> np.ndarray:
@@ -136,3 +137,38 @@ def test_an_own_check_in_a_library_file_names_the_file(tmp_path):
     with pytest.raises(UserError, match=r"unit #1 \(AU43\): \[own_check\]: 'opening_shown'") as e:
         au.load_library(path)
     assert str(path) in str(e.value) and "\n" not in str(e.value)
+
+
+def _report(points: np.ndarray, rendered: np.ndarray, preset) -> CheckReport:
+    return check_expression(points, rendered, preset.check, preset=preset.name)
+
+
+def test_with_own_checks_judge_the_lid_measures_by_the_warp():
+    points = _face("hopper")
+    preset = ue.compose(au.parse_units(["43", "12"]))
+    controls = list(preset.place(points, use_detail=False).controls)
+    shut = points.copy()
+    shut[[37, 38, 43, 44], 1] += 20.0  # a detector that reads the lids shut...
+    shut[[48, 54], 1] -= 10.0  # ...and the corners raised
+    # the warp closes the lids: 43's own check judges eye_aperture, 12 stays dlib's
+    report = um.with_own_checks(_report(points, points, preset), preset, points, controls)
+    assert [o.unit for o in report.own] == ["AU43"] and report.own[0].passed
+    assert set(report.own[0].measures) == {"eye_aperture_right", "eye_aperture_left"}
+    assert not report.passed and not report.dlib_passed  # dlib: no smile (points unmoved)
+    assert [r.measure for r in report.failures] == [
+        "mouth_corner_rise_right",
+        "mouth_corner_rise_left",
+    ]
+    # dlib reads both, but the warp has no vectors: the own check fails the render
+    report = um.with_own_checks(_report(points, shut, preset), preset, points, [])
+    assert report.dlib_passed and not report.passed and not report.own[0].passed
+    # at C the check scales as [check] does: the amount and the closure both at 0.6
+    preset_c = ue.compose(au.parse_units(["43C"]))
+    scaled = au.load_library().unit(43).own_requirements(None).scaled(0.6)
+    assert scaled.requirements[0].amount == pytest.approx(-0.03)
+    assert dict(scaled.opening)["right"] == pytest.approx(1 - 0.4 * 0.6)
+    controls_c = list(preset_c.place(points, use_detail=False).controls)
+    assert um.with_own_checks(_report(points, shut, preset_c), preset_c, points, controls_c).passed
+    # below the check's least intensity (A) nothing is asked, so nothing is judged
+    preset_a = ue.compose(au.parse_units(["43A"]))
+    assert not um.with_own_checks(_report(points, shut, preset_a), preset_a, points, []).own

@@ -236,6 +236,18 @@ class CheckRow:
 
 
 @dataclass(frozen=True)
+class OwnVerdict:
+    """A unit's ``[unit.own_check]`` verdict: the warp's own motion, judged without a
+    detector (:func:`elasticgl.face.unit_measures.with_own_checks`), in place of dlib's
+    reading of ``measures``."""
+
+    unit: str
+    measures: tuple[str, ...]
+    passed: bool
+    text: str
+
+
+@dataclass(frozen=True)
 class CheckReport:
     """The manipulation check of one render: a row per measure, and the overall verdict."""
 
@@ -246,15 +258,30 @@ class CheckReport:
     provenance: Mapping[str, Any] | None = None
     #: its one-line form (:meth:`elasticgl.expression.Provenance.describe`)
     expression: str | None = None
+    #: the units' own checks, each judging its measures in place of the rows' (dlib's)
+    own: tuple[OwnVerdict, ...] = ()
+
+    @property
+    def own_measures(self) -> frozenset[str]:
+        """The measures an own check judges (their rows are dlib's reading, shown beside)."""
+        return frozenset(m for o in self.own for m in o.measures)
 
     @property
     def passed(self) -> bool:
-        """True when every constrained measure passes (vacuously with no requirements)."""
+        """True when every constrained measure passes (vacuously with no requirements),
+        a measure an own check judges by that check."""
+        return not self.failures and all(o.passed for o in self.own)
+
+    @property
+    def dlib_passed(self) -> bool:
+        """The verdict of the re-detected landmarks alone (the rows), own checks aside."""
         return all(row.passed is not False for row in self.rows)
 
     @property
     def failures(self) -> tuple[CheckRow, ...]:
-        return tuple(row for row in self.rows if row.passed is False)
+        """The failing rows that no own check judges."""
+        judged = self.own_measures
+        return tuple(r for r in self.rows if r.passed is False and r.measure not in judged)
 
     def row(self, measure_name: str) -> CheckRow:
         """The row of one measure."""
@@ -278,6 +305,12 @@ class CheckReport:
                 for r in self.rows
             },
         }
+        if self.own:
+            out["dlib_passed"] = self.dlib_passed
+            out["own_check"] = [
+                {"unit": o.unit, "measures": list(o.measures), "passed": o.passed, "text": o.text}
+                for o in self.own
+            ]
         if self.provenance is not None:
             out["provenance"] = dict(self.provenance)
         return out
@@ -287,21 +320,31 @@ class CheckReport:
         head = f"{'measure (IOD)':<24} {'neutral':>8} {'rendered':>8} {'change':>8}  required   "
         lines = [f"rendered from {self.expression}"] if self.expression else []
         lines.append(head.rstrip())
+        judged = self.own_measures
         for r in self.rows:
             want = "" if r.requirement is None else r.requirement.wanted
             verdict = {None: "", True: "pass", False: "FAIL"}[r.passed]
+            if r.measure in judged and verdict:
+                verdict = f"dlib {verdict.lower()} (judged by the warp's own motion, below)"
             lines.append(
                 f"{r.measure:<24} {r.neutral:8.3f} {r.rendered:8.3f} {r.change:+8.3f}  "
                 f"{want:<9}  {verdict}".rstrip()
             )
+        for o in self.own:
+            lines.append(f"{o.unit} own check: {o.text}  {'pass' if o.passed else 'FAIL'}")
         n = sum(r.requirement is not None for r in self.rows)
         name = f"preset {self.preset}: " if self.preset else ""
+        beside = ""
+        if self.own:
+            beside = f"; dlib alone: {'pass' if self.dlib_passed else 'FAIL'}"
         if n == 0:
             lines.append(f"{name}no requirements: nothing to pass or fail")
         elif self.passed:
-            lines.append(f"{name}PASS ({n} of {n} requirements)")
+            lines.append(f"{name}PASS ({n} of {n} requirements{beside})")
         else:
-            lines.append(f"{name}FAIL ({len(self.failures)} of {n} requirements not met)")
+            bad = len(self.failures) + sum(not o.passed for o in self.own)
+            what = "requirements" if not self.own else "requirements or own checks"
+            lines.append(f"{name}FAIL ({bad} {what} not met{beside})")
         return "\n".join(lines)
 
 

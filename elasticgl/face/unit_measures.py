@@ -26,14 +26,25 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
 from elasticgl.core.controls import ControlVector
 from elasticgl.core.reference import displacement, jacobian
 from elasticgl.errors import UserError
-from elasticgl.face.measures import CheckReport, Requirement, check_expression, parse_check
+from elasticgl.face.measures import (
+    DIRECTION_MIN,
+    CheckReport,
+    OwnVerdict,
+    Requirement,
+    check_expression,
+    parse_check,
+)
+
+if TYPE_CHECKING:
+    from elasticgl.face.action_units import UnitLibrary
+    from elasticgl.face.presets import Preset
 
 #: The eye openings: landmark indices of the subject's right and left eye polygons.
 EYES: dict[str, slice] = {"right": slice(36, 42), "left": slice(42, 48)}
@@ -172,6 +183,21 @@ class OwnCheck:
             tuple((e, share) for e, share in self.opening if e == eye),
         )
 
+    def scaled(self, intensity: float) -> OwnCheck:
+        """The check at ``intensity`` (written for E = 1): each amount scaled as
+        :func:`~elasticgl.face.action_units.composed_check` scales a ``[check]`` (never
+        under ``"+"``'s 0.008 IOD), and the closure asked of each opening, ``1 - share``."""
+        reqs = tuple(
+            replace(
+                r,
+                amount=math.copysign(max(DIRECTION_MIN, abs(r.amount) * intensity), r.amount),
+            )
+            for r in self.requirements
+        )
+        return OwnCheck(
+            reqs, tuple((eye, 1.0 - (1.0 - share) * intensity) for eye, share in self.opening)
+        )
+
     def judge(
         self,
         points: np.ndarray,
@@ -223,3 +249,71 @@ def parse_own_check(table: Any, *, where: str) -> OwnCheck:
         opening.extend((eye, float(value)) for eye in OPENING_KEYS[key])
     requirements = parse_check(rest, where=where) if rest else ()
     return OwnCheck(requirements, tuple(opening))
+
+
+# --------------------------------------------------------------------------- in a check
+
+
+class Warp(NamedTuple):
+    """What a render's warp was: the face's input landmarks (68, 2), the placed controls
+    and the (H, W) mobility field (None: no fade)."""
+
+    points: np.ndarray
+    controls: Sequence[ControlVector]
+    mobility: np.ndarray | None = None
+
+
+def with_own_checks(
+    report: CheckReport,
+    preset: Preset,
+    points: np.ndarray,
+    controls: Sequence[ControlVector],
+    *,
+    mobility: np.ndarray | None = None,
+    library: UnitLibrary | None = None,
+) -> CheckReport:
+    """``report`` (dlib's reading of a render of ``preset``) with its units' own checks.
+
+    A unit of ``preset.units`` with a ``[unit.own_check]`` (the lids: 6, 7, 43, 45, 46),
+    at an intensity the check counts, judges the measures the report asks for *because of
+    it* (the requirement its ``[check]`` gives at that intensity, as
+    :func:`~elasticgl.face.action_units.composed_check` makes it) by its own check at that
+    intensity (:meth:`OwnCheck.scaled`) on the warp of ``points`` by ``controls``; dlib's
+    rows stay in the report, beside. Only where the check is the units' own, that of
+    their composition (``--au`` alone, a file of units with no ``[check]``, happy's 6+12):
+    a preset's own ``[check]`` table (anger's) stays dlib's. This is what
+    ``bench/aus.py``, ``render --check`` and ``elasticgl check`` judge by.
+    """
+    from elasticgl.face.action_units import (
+        CHECK_MIN_INTENSITY,
+        composed_check,
+        load_library,
+        parse_units,
+    )
+
+    if not preset.units:
+        return report
+    lib = load_library() if library is None else library
+    specs = parse_units(preset.units, library=lib, where=f"preset {preset.name}: units")
+    if {(r.measure, r.amount) for r in preset.check} != {
+        (r.measure, r.amount) for r in composed_check(specs, lib)
+    }:
+        return report
+    wanted = {r.requirement.measure: r.requirement for r in report.rows if r.requirement}
+    verdicts: list[OwnVerdict] = []
+    for spec in specs:
+        unit = lib.unit(spec.number)
+        own = unit.own_requirements(spec.side)
+        if not own or spec.intensity < CHECK_MIN_INTENSITY - 1e-9:
+            continue
+        judged = []
+        for r in unit.requirements(spec.side):
+            amount = math.copysign(max(DIRECTION_MIN, abs(r.amount) * spec.intensity), r.amount)
+            asked = wanted.get(r.measure)
+            if asked is not None and abs(asked.amount - amount) < 1e-9:
+                judged.append(r.measure)
+        if not judged:
+            continue
+        passed, text = own.scaled(spec.intensity).judge(points, controls, mobility=mobility)
+        verdicts.append(OwnVerdict(f"AU{spec.code}", tuple(judged), passed, text))
+    return replace(report, own=report.own + tuple(verdicts)) if verdicts else report

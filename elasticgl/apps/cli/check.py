@@ -21,6 +21,7 @@ import numpy as np
 from elasticgl.apps.cli.common import warn
 from elasticgl.errors import UserError
 from elasticgl.face.measures import MEASURES, CheckReport, check_expression
+from elasticgl.face.unit_measures import Warp, with_own_checks
 
 if TYPE_CHECKING:
     from elasticgl.face.landmarks import FaceBox
@@ -140,6 +141,7 @@ def check_images(
     landmarks_rendered: str | os.PathLike[str] | None = None,
     rendered_image: np.ndarray | None = None,
     neutrals: dict[Path, tuple[np.ndarray, FaceBox | None]] | None = None,
+    warp: Warp | None = None,
 ) -> CheckReport:
     """The check of one render: landmarks of both images (files or detection), measures,
     and the requirements of ``preset`` (a name or a file; None: measures only).
@@ -147,11 +149,17 @@ def check_images(
     ``rendered_image`` is the render as an array when it is not (yet) a file.
     ``neutrals``, when given, keeps each detected neutral's points and face box by path,
     so that the renders of one photo (``batch --check``) detect it once.
+
+    A preset of action units with lid units (6, 7, 43, 45, 46) is judged on those measures
+    by the units' own checks (:func:`~elasticgl.face.unit_measures.with_own_checks`, dlib's
+    reading beside) on ``warp``, the render's own landmarks, controls and fade; without it
+    (two image files) on the preset placed on NEUTRAL's landmarks at intensity 1.
     """
     from elasticgl.face.presets import Preset, load_preset
 
     requirements: tuple = ()
     name = None
+    loaded: Preset | None = None
     if preset is not None:
         loaded = preset if isinstance(preset, Preset) else load_preset(preset)
         requirements, name = loaded.check, loaded.name
@@ -175,7 +183,26 @@ def check_images(
         fallback=box,
         option="--landmarks-rendered",
     )
-    return check_expression(before, after, requirements, preset=name)
+    report = check_expression(before, after, requirements, preset=name)
+    if loaded is None or not loaded.units:
+        return report
+    if warp is None:
+        warp = _placed_warp(loaded, before, neutral_path)
+    return with_own_checks(report, loaded, warp.points, warp.controls, mobility=warp.mobility)
+
+
+def _placed_warp(preset: Preset, points: np.ndarray, image_path: Path) -> Warp:
+    """The warp ``render IMAGE --preset PRESET`` makes on the face ``points`` (intensity
+    1, the face's fade): what ``elasticgl check`` judges the units' own checks on."""
+    from elasticgl.expression import ExpressionRequest, build_expression
+    from elasticgl.io.images import read_image
+
+    shape = read_image(image_path).shape
+    request = ExpressionRequest(
+        presets=((preset, 1.0),), faces=(points,), use_detail=False, image_path=image_path
+    )
+    expr = build_expression(request, shape=shape)
+    return Warp(points, expr.controls, expr.mobility)
 
 
 def print_report(report: CheckReport, *, as_json: bool = False) -> None:

@@ -185,8 +185,12 @@ def run(args: argparse.Namespace) -> int:
 
         from dataclasses import replace
 
+        from elasticgl.face.unit_measures import Warp
+
+        # the lid units' own checks judge this render's own warp (face 0's landmarks)
+        warp = None if not faces else Warp(faces[0], controls, expression.mobility)
         report = replace(
-            check.check_images(image_path, args.output, preset=expression_preset(args)),
+            check.check_images(image_path, args.output, preset=expression_preset(args), warp=warp),
             provenance=expression.provenance.to_dict(),
             expression=expression.provenance.describe(),
         )
