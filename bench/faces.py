@@ -60,6 +60,7 @@ from elasticgl.face.landmarks import (
     load_landmarks,
 )
 from elasticgl.face.measures import check_expression
+from elasticgl.face.unit_measures import Warp, with_own_checks
 from elasticgl.face.presets import bundled_preset_names, load_preset
 from elasticgl.io.images import read_image, write_image
 
@@ -236,8 +237,11 @@ def render_expression(
     )
 
 
-def check_render(neutral_pts: np.ndarray, result: np.ndarray, boxes: list, preset, name: str):  # type: ignore[no-untyped-def]
-    """``elasticgl check`` of ``result``: (report or None, "pass" / "FAIL", changes)."""
+def check_render(  # type: ignore[no-untyped-def]
+    neutral_pts: np.ndarray, result: np.ndarray, boxes: list, preset, name: str, warp=None
+):
+    """``elasticgl check`` of ``result``: (report or None, "pass" / "FAIL", changes); with
+    ``warp`` (points, controls, mobility) the lid units' own checks, as ``render --check``."""
     try:
         report = check_expression(
             neutral_pts,
@@ -245,6 +249,8 @@ def check_render(neutral_pts: np.ndarray, result: np.ndarray, boxes: list, prese
             preset.check,
             preset=name,
         )
+        if warp is not None:
+            report = with_own_checks(report, preset, *warp)
     except Exception as exc:  # no face found on the render: a failure too
         return None, "FAIL", f"({exc})"
     return report, "pass" if report.passed else "FAIL", key_changes(report)
@@ -330,14 +336,22 @@ def main(argv: list[str] | None = None) -> int:
                         image, expr.controls, mouth=expr.mouth, mobility=expr.mobility
                     )
                     blotch, fine = blotch_figure(plain, undetailed, points, expr.detail.regions)
-                report, verdict, changes = check_render(neutral_pts, creased, boxes, preset, name)
+                warp = Warp(points, expr.controls, expr.mobility)
+                report, verdict, changes = check_render(
+                    neutral_pts, creased, boxes, preset, name, warp
+                )
                 data = None if report is None else report.to_dict()
                 failed += verdict == "FAIL"
                 closed_verdict, closed_data, closed_report = verdict, data, report
                 if closed_column and expr.mouth is not None:  # the closed variant differs
                     shut = expression(name, image, points, image_path, "closed", args.creases)
                     closed_report, closed_verdict, _ = check_render(
-                        neutral_pts, render_expression(renderer, image, shut), boxes, preset, name
+                        neutral_pts,
+                        render_expression(renderer, image, shut),
+                        boxes,
+                        preset,
+                        name,
+                        Warp(points, shut.controls, shut.mobility),
                     )
                     closed_data = None if closed_report is None else closed_report.to_dict()
                 failed_closed += closed_verdict == "FAIL"
