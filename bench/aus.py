@@ -13,7 +13,7 @@ renders what ``elasticgl render FACE --au UNIT`` writes and prints:
   ``check`` does), and the changes of the measures the unit names (IOD); ``-`` for a unit
   that declares none (gaze, 11: the 68 points do not see them). A unit with a
   ``[unit.own_check]`` (the lids, where dlib misreads them) is judged by it (as
-  ``render --check`` and ``elasticgl check`` judge it: ``unit_measures.with_own_checks``)
+  ``render --check`` and ``elasticgl check`` judge it: ``action_units.with_own_checks``)
   instead: the warp's own moved landmarks and the share of each eye opening still shown
   (``elasticgl.face.unit_measures``), with dlib's verdict and changes printed beside. For
   every other unit that does not open the mouth the same measures on the warp's own moved
@@ -51,7 +51,8 @@ from elasticgl.face.landmarks import bundled_faces, detect_landmarks, detect_lan
 from elasticgl.face.landmarks import load_landmarks
 from elasticgl.face.measures import check_expression, measure
 from elasticgl.face.unit_expressions import compose
-from elasticgl.face.unit_measures import own_check, with_own_checks
+from elasticgl.face.action_units import with_own_checks
+from elasticgl.face.unit_measures import own_check
 from elasticgl.face.contact_sheet import TILE, face_crop, labelled_grid
 from elasticgl.io.images import read_image, write_image
 

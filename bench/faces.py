@@ -60,7 +60,8 @@ from elasticgl.face.landmarks import (
     load_landmarks,
 )
 from elasticgl.face.measures import check_expression
-from elasticgl.face.unit_measures import Warp, with_own_checks
+from elasticgl.face.action_units import with_own_checks
+from elasticgl.face.unit_measures import Warp
 from elasticgl.face.presets import bundled_preset_names, load_preset
 from elasticgl.io.images import read_image, write_image
 

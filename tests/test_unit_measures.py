@@ -151,7 +151,7 @@ def test_with_own_checks_judge_the_lid_measures_by_the_warp():
     shut[[37, 38, 43, 44], 1] += 20.0  # a detector that reads the lids shut...
     shut[[48, 54], 1] -= 10.0  # ...and the corners raised
     # the warp closes the lids: 43's own check judges eye_aperture, 12 stays dlib's
-    report = um.with_own_checks(_report(points, points, preset), preset, points, controls)
+    report = au.with_own_checks(_report(points, points, preset), preset, points, controls)
     assert [o.unit for o in report.own] == ["AU43"] and report.own[0].passed
     assert set(report.own[0].measures) == {"eye_aperture_right", "eye_aperture_left"}
     assert not report.passed and not report.dlib_passed  # dlib: no smile (points unmoved)
@@ -160,7 +160,7 @@ def test_with_own_checks_judge_the_lid_measures_by_the_warp():
         "mouth_corner_rise_left",
     ]
     # dlib reads both, but the warp has no vectors: the own check fails the render
-    report = um.with_own_checks(_report(points, shut, preset), preset, points, [])
+    report = au.with_own_checks(_report(points, shut, preset), preset, points, [])
     assert report.dlib_passed and not report.passed and not report.own[0].passed
     # at C the check scales as [check] does: the amount and the closure both at 0.6
     preset_c = ue.compose(au.parse_units(["43C"]))
@@ -168,7 +168,7 @@ def test_with_own_checks_judge_the_lid_measures_by_the_warp():
     assert scaled.requirements[0].amount == pytest.approx(-0.03)
     assert dict(scaled.opening)["right"] == pytest.approx(1 - 0.4 * 0.6)
     controls_c = list(preset_c.place(points, use_detail=False).controls)
-    assert um.with_own_checks(_report(points, shut, preset_c), preset_c, points, controls_c).passed
+    assert au.with_own_checks(_report(points, shut, preset_c), preset_c, points, controls_c).passed
     # below the check's least intensity (A) nothing is asked, so nothing is judged
     preset_a = ue.compose(au.parse_units(["43A"]))
-    assert not um.with_own_checks(_report(points, shut, preset_a), preset_a, points, []).own
+    assert not au.with_own_checks(_report(points, shut, preset_a), preset_a, points, []).own

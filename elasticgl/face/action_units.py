@@ -78,10 +78,19 @@ from pathlib import Path
 from typing import Any, Literal
 
 
+import numpy as np
+
+from elasticgl.core.controls import ControlVector
 from elasticgl.errors import UserError
-from elasticgl.face.measures import DIRECTION_MIN, Requirement, parse_check
+from elasticgl.face.measures import (
+    DIRECTION_MIN,
+    CheckReport,
+    OwnVerdict,
+    Requirement,
+    parse_check,
+)
 from elasticgl.face.mouth_spec import PresetMouth, parse_mouth
-from elasticgl.face.preset_model import PresetVector
+from elasticgl.face.preset_model import Preset, PresetVector
 from elasticgl.face.unit_measures import NO_OWN_CHECK, OwnCheck, parse_own_check
 from elasticgl.face.vector_format import parse_vector
 from elasticgl.io.tomlfile import check_keys, load_toml
@@ -612,6 +621,56 @@ def composed_check(
             elif old is None or abs(amount) > abs(old.amount):
                 wanted[r.measure] = req
     return tuple(r for m, r in wanted.items() if m not in dropped)
+
+
+def with_own_checks(
+    report: CheckReport,
+    preset: Preset,
+    points: np.ndarray,
+    controls: Sequence[ControlVector],
+    *,
+    mobility: np.ndarray | None = None,
+    library: UnitLibrary | None = None,
+) -> CheckReport:
+    """``report`` (dlib's reading of a render of ``preset``) with its units' own checks.
+
+    A unit of ``preset.units`` with a ``[unit.own_check]`` (the lids: 6, 7, 43, 45, 46),
+    at an intensity the check counts, judges the measures the report asks for *because of
+    it* (the requirement its ``[check]`` gives at that intensity, as
+    :func:`~elasticgl.face.action_units.composed_check` makes it) by its own check at that
+    intensity (:meth:`OwnCheck.scaled`) on the warp of ``points`` by ``controls``; dlib's
+    rows stay in the report, beside. Only where the check is the units' own, that of
+    their composition (``--au`` alone, a file of units with no ``[check]``, happy's 6+12):
+    a preset's own ``[check]`` table (anger's) stays dlib's. This is what
+    ``bench/aus.py``, ``render --check`` and ``elasticgl check`` judge by
+    (:mod:`elasticgl.face.unit_measures` measures the warp).
+    """
+    if not preset.units:
+        return report
+    lib = load_library() if library is None else library
+    specs = parse_units(preset.units, library=lib, where=f"preset {preset.name}: units")
+    if {(r.measure, r.amount) for r in preset.check} != {
+        (r.measure, r.amount) for r in composed_check(specs, lib)
+    }:
+        return report
+    wanted = {r.requirement.measure: r.requirement for r in report.rows if r.requirement}
+    verdicts: list[OwnVerdict] = []
+    for spec in specs:
+        unit = lib.unit(spec.number)
+        own = unit.own_requirements(spec.side)
+        if not own or spec.intensity < CHECK_MIN_INTENSITY - 1e-9:
+            continue
+        judged = []
+        for r in unit.requirements(spec.side):
+            amount = math.copysign(max(DIRECTION_MIN, abs(r.amount) * spec.intensity), r.amount)
+            asked = wanted.get(r.measure)
+            if asked is not None and abs(asked.amount - amount) < 1e-9:
+                judged.append(r.measure)
+        if not judged:
+            continue
+        passed, text = own.scaled(spec.intensity).judge(points, controls, mobility=mobility)
+        verdicts.append(OwnVerdict(f"AU{spec.code}", tuple(judged), passed, text))
+    return replace(report, own=report.own + tuple(verdicts)) if verdicts else report
 
 
 def unit_names(library: UnitLibrary | None = None) -> list[str]:

@@ -238,7 +238,7 @@ class CheckRow:
 @dataclass(frozen=True)
 class OwnVerdict:
     """A unit's ``[unit.own_check]`` verdict: the warp's own motion, judged without a
-    detector (:func:`elasticgl.face.unit_measures.with_own_checks`), in place of dlib's
+    detector (:func:`elasticgl.face.action_units.with_own_checks`), in place of dlib's
     reading of ``measures``."""
 
     unit: str
@@ -342,9 +342,10 @@ class CheckReport:
         elif self.passed:
             lines.append(f"{name}PASS ({n} of {n} requirements{beside})")
         else:
-            bad = len(self.failures) + sum(not o.passed for o in self.own)
-            what = "requirements" if not self.own else "requirements or own checks"
-            lines.append(f"{name}FAIL ({bad} {what} not met{beside})")
+            failed = {o_m for o in self.own if not o.passed for o_m in o.measures}
+            failed |= {r.measure for r in self.failures}
+            bad = sum(r.requirement is not None and r.measure in failed for r in self.rows)
+            lines.append(f"{name}FAIL ({bad} of {n} requirements not met{beside})")
         return "\n".join(lines)
 
 

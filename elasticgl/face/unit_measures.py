@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -36,15 +36,11 @@ from elasticgl.errors import UserError
 from elasticgl.face.measures import (
     DIRECTION_MIN,
     CheckReport,
-    OwnVerdict,
     Requirement,
     check_expression,
     parse_check,
 )
 
-if TYPE_CHECKING:
-    from elasticgl.face.action_units import UnitLibrary
-    from elasticgl.face.presets import Preset
 
 #: The eye openings: landmark indices of the subject's right and left eye polygons.
 EYES: dict[str, slice] = {"right": slice(36, 42), "left": slice(42, 48)}
@@ -261,59 +257,3 @@ class Warp(NamedTuple):
     points: np.ndarray
     controls: Sequence[ControlVector]
     mobility: np.ndarray | None = None
-
-
-def with_own_checks(
-    report: CheckReport,
-    preset: Preset,
-    points: np.ndarray,
-    controls: Sequence[ControlVector],
-    *,
-    mobility: np.ndarray | None = None,
-    library: UnitLibrary | None = None,
-) -> CheckReport:
-    """``report`` (dlib's reading of a render of ``preset``) with its units' own checks.
-
-    A unit of ``preset.units`` with a ``[unit.own_check]`` (the lids: 6, 7, 43, 45, 46),
-    at an intensity the check counts, judges the measures the report asks for *because of
-    it* (the requirement its ``[check]`` gives at that intensity, as
-    :func:`~elasticgl.face.action_units.composed_check` makes it) by its own check at that
-    intensity (:meth:`OwnCheck.scaled`) on the warp of ``points`` by ``controls``; dlib's
-    rows stay in the report, beside. Only where the check is the units' own, that of
-    their composition (``--au`` alone, a file of units with no ``[check]``, happy's 6+12):
-    a preset's own ``[check]`` table (anger's) stays dlib's. This is what
-    ``bench/aus.py``, ``render --check`` and ``elasticgl check`` judge by.
-    """
-    from elasticgl.face.action_units import (
-        CHECK_MIN_INTENSITY,
-        composed_check,
-        load_library,
-        parse_units,
-    )
-
-    if not preset.units:
-        return report
-    lib = load_library() if library is None else library
-    specs = parse_units(preset.units, library=lib, where=f"preset {preset.name}: units")
-    if {(r.measure, r.amount) for r in preset.check} != {
-        (r.measure, r.amount) for r in composed_check(specs, lib)
-    }:
-        return report
-    wanted = {r.requirement.measure: r.requirement for r in report.rows if r.requirement}
-    verdicts: list[OwnVerdict] = []
-    for spec in specs:
-        unit = lib.unit(spec.number)
-        own = unit.own_requirements(spec.side)
-        if not own or spec.intensity < CHECK_MIN_INTENSITY - 1e-9:
-            continue
-        judged = []
-        for r in unit.requirements(spec.side):
-            amount = math.copysign(max(DIRECTION_MIN, abs(r.amount) * spec.intensity), r.amount)
-            asked = wanted.get(r.measure)
-            if asked is not None and abs(asked.amount - amount) < 1e-9:
-                judged.append(r.measure)
-        if not judged:
-            continue
-        passed, text = own.scaled(spec.intensity).judge(points, controls, mobility=mobility)
-        verdicts.append(OwnVerdict(f"AU{spec.code}", tuple(judged), passed, text))
-    return replace(report, own=report.own + tuple(verdicts)) if verdicts else report

@@ -21,7 +21,8 @@ import numpy as np
 from elasticgl.apps.cli.common import warn
 from elasticgl.errors import UserError
 from elasticgl.face.measures import MEASURES, CheckReport, check_expression
-from elasticgl.face.unit_measures import Warp, with_own_checks
+from elasticgl.face.action_units import with_own_checks
+from elasticgl.face.unit_measures import Warp
 
 if TYPE_CHECKING:
     from elasticgl.face.landmarks import FaceBox
@@ -151,7 +152,7 @@ def check_images(
     so that the renders of one photo (``batch --check``) detect it once.
 
     A preset of action units with lid units (6, 7, 43, 45, 46) is judged on those measures
-    by the units' own checks (:func:`~elasticgl.face.unit_measures.with_own_checks`, dlib's
+    by the units' own checks (:func:`~elasticgl.face.action_units.with_own_checks`, dlib's
     reading beside) on ``warp``, the render's own landmarks, controls and fade; without it
     (two image files) on the preset placed on NEUTRAL's landmarks at intensity 1.
     """
