@@ -10,6 +10,10 @@
 // Cr = (R-Y)/1.402 fixed is equal in R, G, B); it equals blending Y alone, as the reference
 // does, because pyramids, the mask product and the projection are all linear.
 //
+// MOVED (the uniform ``moved``): the cached L_l(S) and m_l are another frame's (a video shot's
+// first), seen through an affine map: this level's texel i is their texel
+// source_linear * i + source_offset, sampled bilinearly (m = 0 beyond them).
+//
 // Defines from Python:
 //   HAS_COARSER  1: add expand(D_{l+1}); 0: l = levels - 1, the coarsest blended level
 //   FINAL        1: l = 0, write T + D_0 (alpha: T's) to the output; 0: write D_l as floats
@@ -25,6 +29,9 @@ uniform sampler2D detail_coarser;  // D_{l+1}
 #endif
 uniform float strength;
 uniform int luma;
+uniform int moved;             // 1: sample L_l(S) and m_l through the map below
+uniform mat2 source_linear;
+uniform vec2 source_offset;
 
 const vec3 LUMA_WEIGHTS = vec3(0.299, 0.587, 0.114);
 
@@ -34,11 +41,21 @@ void main() {
     ivec2 i = ivec2(gl_FragCoord.xy);
     ivec2 n = textureSize(target_level, 0);
     vec4 t = texelFetch(target_level, i, 0);
-    float m = texelFetch(mask_level, i, 0).r;
+    float m;
+    vec2 uv = vec2(0.0);
+    if (moved != 0) {
+        vec2 size = vec2(textureSize(mask_level, 0));
+        vec2 j = source_linear * vec2(i) + source_offset;
+        uv = (j + 0.5) / size;
+        bool inside = all(greaterThanEqual(j, vec2(-0.5))) && all(lessThanEqual(j, size - 0.5));
+        m = inside ? texture(mask_level, uv).r : 0.0;
+    } else {
+        m = texelFetch(mask_level, i, 0).r;
+    }
     vec3 d = vec3(0.0);
     if (m != 0.0) {  // outside the mask the blend adds exactly 0: skip its 7+ fetches
         vec3 band_t = t.rgb - expand_at(target_coarser, i, n).rgb;
-        vec3 band_s = texelFetch(source_band, i, 0).rgb;
+        vec3 band_s = moved != 0 ? texture(source_band, uv).rgb : texelFetch(source_band, i, 0).rgb;
         d = (strength * m) * (band_s - band_t);
         if (luma != 0) d = vec3(dot(d, LUMA_WEIGHTS));
     }

@@ -327,3 +327,95 @@ def test_reload_shaders_keeps_the_result(gl, rng):
     assert all(programs.program(k) is not old[k] for k in old)
     gl.pipeline.render(warp=False)
     np.testing.assert_array_equal(gl.pipeline.read(), before)
+
+
+def _moved_reference(target, source, mask, levels, strength, motion):
+    """The blend of a cached detail seen through ``motion`` (DetailPass.render's), in
+    NumPy: at each level the source's band and the mask's level sampled bilinearly
+    (reference.bilinear_sample; the mask 0 beyond them) where the motion takes the target
+    level's texels (texel i of level l is the point 2^l i + 0.5 of level 0), blended into
+    the target's band, then collapsed."""
+    t, s = target / 255.0, source / 255.0
+    bands_t, bands_s = ref.laplacian_pyramid(t, levels), ref.laplacian_pyramid(s, levels)
+    gauss_m = ref.gaussian_pyramid(mask.astype(np.float64), levels)
+    a, b, c, d, e, f = motion
+    blended = []
+    for l in range(levels):
+        height, width = bands_t[l].shape[:2]
+        cols, rows = np.meshgrid(np.arange(width), np.arange(height))
+        x, y = 2**l * cols + 0.5, 2**l * rows + 0.5
+        jx = (a * x + b * y + c - 0.5) / 2**l  # the source level's texel (centres at j)
+        jy = (d * x + e * y + f - 0.5) / 2**l
+        hs, ws = bands_s[l].shape[:2]
+        inside = (jx >= -0.5) & (jx <= ws - 0.5) & (jy >= -0.5) & (jy <= hs - 0.5)
+        at = np.stack([jx + 0.5, jy + 0.5], axis=-1)
+        band = ref.bilinear_sample(bands_s[l], at)
+        m = ref.bilinear_sample(gauss_m[l][..., None], at)[..., 0] * inside
+        blended.append(bands_t[l] + strength * m[..., None] * (band - bands_t[l]))
+    blended.append(bands_t[levels])
+    return np.clip(ref.collapse(blended) * 255.0, 0.0, 255.0)
+
+
+def _render_moved(gl, target, source, mask, levels, strength, motion):
+    dp = DetailPass(gl.ctx)
+    height, width = target.shape[:2]
+    image = gl.ctx.texture((width, height), 3, np.ascontiguousarray(target), alignment=1)
+    out = gl.ctx.texture((width, height), 3)
+    fbo = gl.ctx.framebuffer(color_attachments=[out])
+    try:
+        dp.set_source(source, mask, levels=levels)
+        dp.render(image, fbo, strength=strength, motion=motion)
+        data = fbo.read(components=3, alignment=1)
+        builds = dp.builds
+    finally:
+        release(gl.ctx, fbo, out, image)
+        dp.release()
+    assert builds == 1
+    return np.frombuffer(data, np.uint8).reshape(height, width, 3)
+
+
+@pytest.mark.parametrize(
+    "motion",
+    [
+        (1.0, 0.0, 0.0, 0.0, 1.0, 0.0),  # the same pixels, as an explicit map
+        (1.0, 0.0, 3.25, 0.0, 1.0, -1.5),  # a shift, the target larger than the source
+        # a turn of 6 degrees and a zoom of 1.08 about the middle, a shift: part of the
+        # target lands beyond the source
+        (
+            np.cos(0.105) / 1.08,
+            np.sin(0.105) / 1.08,
+            -2.0,
+            -np.sin(0.105) / 1.08,
+            np.cos(0.105) / 1.08,
+            5.0,
+        ),
+    ],
+)
+def test_a_moved_detail_matches_its_reference(gl, rng, motion):
+    """A cached detail seen through an affine map (a video shot's layer moved with the
+    head: no upload and no pyramid build per frame) against the NumPy statement of the
+    same. Smooth images (bilinear sampling of noise bands would test llvmpipe's filter
+    weights, not the map): measured max 0.57 level, mean 0.18 (three seeds: the 8-bit
+    output's rounding and the float16 levels); the tolerance is the unmoved pass's, 1
+    level. A map the pass ignored or transposed misses by tens of levels."""
+
+    def smooth(image: np.ndarray) -> np.ndarray:  # the pyramid's own blur, a level down
+        return ref.expand(ref.reduce(image), image.shape[:2])
+
+    levels, strength = 3, 0.9
+    shape, source_shape = (44, 56), (40, 50)
+    target = smooth(rng.uniform(0, 255, (*shape, 3))).astype(np.uint8)
+    source = smooth(rng.uniform(0, 255, (*source_shape, 3))).astype(np.uint8)
+    mask = np.zeros(source_shape, np.float32)
+    mask[8:30, 10:40] = 1.0
+    mask = np.clip(smooth(mask), 0.0, 1.0).astype(np.float32)
+    if motion[2] == 0.0 and motion[5] == 0.0:  # the identity needs equal sizes
+        target = target[: source_shape[0], : source_shape[1]].copy()
+    got = _render_moved(gl, target, source, mask, levels, strength, motion).astype(float)
+    want = _moved_reference(target, source, mask, levels, strength, motion)
+    err = np.abs(got - want)
+    assert err.max() <= OUTPUT_TOL and err.mean() < 0.3, (err.max(), err.mean())
+    assert np.abs(got - target).max() > 20  # the detail is there
+    if motion[2] == 0.0 and motion[5] == 0.0:  # the same as the unmoved pass, bit for bit
+        unmoved = _render_moved(gl, target, source, mask, levels, strength, None)
+        np.testing.assert_array_equal(got, unmoved)

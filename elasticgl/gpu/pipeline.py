@@ -350,6 +350,7 @@ class Pipeline:
         mouth: MouthLayer | Sequence[MouthLayer] | None = None,
         mobility: np.ndarray | None = None,
         creases: PreparedCreases | None = None,
+        detail_motion: tuple[float, float, float, float, float, float] | None = None,
     ) -> moderngl.Texture:
         """One frame: warp ``image`` by ``controls``, blend ``detail`` in and fold the
         ``creases`` (docs/method.md E7); no readback.
@@ -363,12 +364,17 @@ class Pipeline:
         protect mask, docs/method.md 4.12) multiplies the displacement; None: none.
         ``creases`` (prepared for ``image``, by :mod:`elasticgl.face.creases`) adds the
         crease pass; None or strength 0 skips it, so the frame is the same, bit for bit.
-        Returns the output texture.
+        ``detail_motion`` (a, b, c, d, e, f): ``detail`` is another frame's (a video shot's
+        first, of any size), and ``image``'s point (x, y) is its (a x + b y + c,
+        d x + e y + f) (:meth:`DetailPass.render <elasticgl.gpu.passes.detail.DetailPass.render>`):
+        it stays uploaded from frame to frame. Returns the output texture.
         """
         self.set_image(image)
         self.warp_pass.set_mobility(mobility)
         if detail is not None:
-            if detail.shape != image.shape[:2]:
+            if detail_motion is not None and detail.transfer == "ratio":
+                raise ValueError("detail_motion takes a band detail, not a ratio image")
+            if detail_motion is None and detail.shape != image.shape[:2]:
                 raise ValueError(
                     f"the detail was prepared for {detail.shape[1]}x{detail.shape[0]}, "
                     f"the image is {image.shape[1]}x{image.shape[0]}"
@@ -389,6 +395,7 @@ class Pipeline:
             field_step=field_step,
             detail=detail is not None,
             creases=shading,
+            detail_motion=detail_motion,
         )
 
     def _ensure_creased(
@@ -428,6 +435,7 @@ class Pipeline:
         warp: bool = True,
         detail: bool = True,
         creases: CreaseShading | None = None,
+        detail_motion: tuple[float, float, float, float, float, float] | None = None,
     ) -> moderngl.Texture:
         """Run the passes into the output texture and return it (no readback).
 
@@ -436,6 +444,7 @@ class Pipeline:
         ``creases`` shades the folds of docs/method.md E7 onto the warped (and detailed)
         frame when a crease map is set (:meth:`set_creases`); ``None`` or strength 0 skips
         the crease pass, so the frame is the same, bit for bit, as without one.
+        ``detail_motion`` as :meth:`render_frame` (a band detail only).
         """
         if self.source is None or self.output_fbo is None or self.output is None:
             raise RuntimeError("no image: call set_image() first")
@@ -469,6 +478,7 @@ class Pipeline:
                 strength=self._detail_strength,
                 mode=self.detail_mode,
                 first_level=self.detail_first_level,
+                motion=detail_motion,
             )
         if use_creases:
             assert self.crease_pass is not None and creases is not None and creased is not None

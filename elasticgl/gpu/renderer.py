@@ -22,7 +22,7 @@ import warnings
 import weakref
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from types import TracebackType
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
@@ -98,6 +98,7 @@ class Frame:
     mouth: tuple[MouthLayer, ...] = ()
     mobility: np.ndarray | None = None
     creases: PreparedCreases | None = None
+    detail_motion: tuple[float, float, float, float, float, float] | None = None
 
 
 def check_iterations(iterations: object) -> int | None:
@@ -430,10 +431,14 @@ class Renderer:
         mouth: MouthLayer | Sequence[MouthLayer] | None = None,
         mobility: np.ndarray | None = None,
         creases: CreaseSource | PreparedCreases | None = None,
+        detail_motion: tuple[float, float, float, float, float, float] | None = None,
     ) -> Frame:
         """Issue the render of one frame (as :meth:`render`) without waiting for it.
 
-        Returns the :class:`Frame` to pass to :meth:`read`.
+        ``detail_motion``: a prepared ``detail`` of another frame seen through an affine
+        map (:meth:`Pipeline.render_frame <elasticgl.gpu.pipeline.Pipeline.render_frame>`),
+        so a video shot's layer is uploaded once. Returns the :class:`Frame` to pass to
+        :meth:`read`.
         """
         iterations = check_iterations(iterations)
         intensity = float(intensity)
@@ -479,6 +484,9 @@ class Renderer:
         frame = Frame(
             image, controls, prepared, strength, iterations, field_step, layers, mobility, folds
         )
+        if detail_motion is not None:
+            a, b, c, d, e, f = (float(v) for v in detail_motion)
+            frame = replace(frame, detail_motion=(a, b, c, d, e, f))
         with self.current():
             self._draw(frame)
         return frame
@@ -496,6 +504,7 @@ class Renderer:
                 mouth=frame.mouth,
                 mobility=frame.mobility,
                 creases=frame.creases,
+                detail_motion=frame.detail_motion,
             )
         except moderngl.Error as exc:
             raise self._too_large(frame.image, exc) from None

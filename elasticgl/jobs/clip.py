@@ -54,7 +54,7 @@ from elasticgl.io.clip import (
 from elasticgl.io.images import atomic_output
 from elasticgl.io.progress import ProgressBar
 from elasticgl.jobs.clip_plan import LOOKAHEAD_SECONDS, ClipExpression, ClipPlanner, FramePlan
-from elasticgl.jobs.shot import moved_creases, moved_extent, moved_layer, moved_mouth
+from elasticgl.jobs.shot import moved_creases, moved_extent, moved_mouth
 
 if TYPE_CHECKING:
     from elasticgl.core.creases import PreparedCreases
@@ -252,6 +252,8 @@ class _Job:
     colorspace: int | None = None
     detail: PreparedDetail | None = None
     detail_strength: float = 0.0
+    #: the map from the frame's pixels to ``detail``'s (its shot's first frame's; None: same)
+    detail_motion: tuple[float, float, float, float, float, float] | None = None
     mouth: MouthLayer | None = None
     creases: PreparedCreases | None = None
     mobility: np.ndarray | None = None  # the frame's mobility field there (None: 1)
@@ -335,10 +337,8 @@ def _prepare(crop: bool) -> Callable[[ClipFrame, FramePlan], _Job | None]:
                 box = _union((width, height, 0, 0), extent, width, height)
         region = box if box is not None else (0, 0, width, height)
         job = _Job(np.empty((0, 0, 3), np.uint8), controls, box)
-        if layer is not None and layer.shot.prepared is not None:
-            source, mask = moved_layer(layer.shot.prepared, layer.motion, region)
-            spec = layer.shot.spec
-            job.detail = PreparedDetail(source, mask, spec.levels, spec.mode, spec.first_level)
+        if layer is not None and layer.shot.prepared is not None and layer.strength > 0:
+            job.detail, job.detail_motion = layer.shot.on_frame(layer.motion, region)
             job.detail_strength = layer.strength
         if plan.layers.mouth is not None and mouth is not None:
             shot, motion, strength = plan.layers.mouth
@@ -394,6 +394,7 @@ def _render_one(
         mouth=job.mouth,
         mobility=job.mobility,
         creases=job.creases,
+        detail_motion=job.detail_motion,
     )
     out = renderer.read(frame)
     return out[..., :3] if out.shape[2] == 4 else out

@@ -17,6 +17,7 @@ import numpy as np
 
 if TYPE_CHECKING:
     from elasticgl.core.creases import PreparedCreases
+    from elasticgl.core.detail import PreparedDetail
     from elasticgl.core.mouth import MouthInterior, MouthLayer
     from elasticgl.face.creases import CreaseSpec
     from elasticgl.face.detail import DetailSpec
@@ -34,6 +35,10 @@ class ShotDetail:
     start: int  # the frame it is prepared on
     prepared: tuple[np.ndarray, np.ndarray] | None = None  # (source, mask) of that frame
     extent: tuple[float, float, float, float] | None = None  # the mask's box there
+    #: the layer as the GPU takes it, cut to ``region`` of the shot's first frame (made by
+    #: the first :meth:`on_frame`; kept, so the GPU uploads it and builds its pyramids once)
+    layer: PreparedDetail | None = None
+    region: tuple[int, int, int, int] | None = None
 
     def prepare(self, image: np.ndarray) -> None:
         """Prepare the layer on the shot's first frame ``image`` (uint8 (H, W, 3)), once."""
@@ -43,6 +48,54 @@ class ShotDetail:
         ys, xs = np.nonzero(self.prepared[1] > 0)
         if len(xs):
             self.extent = (xs.min() - 2.0, ys.min() - 2.0, xs.max() + 3.0, ys.max() + 3.0)
+
+    def on_frame(
+        self, motion: Similarity | None, region: tuple[int, int, int, int]
+    ) -> tuple[PreparedDetail, tuple[float, float, float, float, float, float] | None]:
+        """The layer of a frame whose ``region`` (x0, y0, x1, y1 of the frame) is rendered,
+        the head moved by ``motion`` from the shot's first frame: the shot's one prepared
+        detail and the affine map ``(a, b, c, d, e, f)`` from the region's pixels to its
+        (``detail_motion`` of :meth:`Renderer.submit <elasticgl.gpu.renderer.Renderer.submit>`;
+        None: the same pixels). The GPU samples its bands there (bilinear), so nothing is
+        resampled on the CPU or uploaded per frame; :func:`moved_layer` is the CPU's move.
+
+        The layer is cut to the first call's region when that is the shot's first frame
+        (``motion`` None: that frame's render is then exact), else to the mask's box and
+        the pyramid's reach around it.
+        """
+        from elasticgl.core.detail import PreparedDetail
+
+        if self.prepared is None:
+            raise RuntimeError("prepare() the shot's first frame first")
+        if self.layer is None or self.region is None:
+            source, mask = self.prepared
+            height, width = mask.shape
+            cut = region
+            if motion is not None:
+                reach = 2 ** (self.spec.levels + 2) + 2
+                x0, y0, x1, y1 = self.extent or (0.0, 0.0, float(width), float(height))
+                cut = (
+                    max(int(x0) - reach, 0),
+                    max(int(y0) - reach, 0),
+                    min(int(np.ceil(x1)) + reach, width),
+                    min(int(np.ceil(y1)) + reach, height),
+                )
+            a0, b0, a1, b1 = cut
+            self.layer = PreparedDetail(
+                np.ascontiguousarray(source[b0:b1, a0:a1]),
+                np.ascontiguousarray(mask[b0:b1, a0:a1]),
+                self.spec.levels,
+                self.spec.mode,
+                self.spec.first_level,
+            )
+            self.region = cut
+        lx, ly = self.region[:2]
+        if motion is None:
+            if region == self.region:
+                return self.layer, None
+            return self.layer, (1.0, 0.0, region[0] - lx, 0.0, 1.0, region[1] - ly)
+        a, b, tx, d, e, ty = _affine(motion, region)
+        return self.layer, (a, b, tx - lx, d, e, ty - ly)
 
 
 @dataclass(frozen=True)

@@ -73,30 +73,42 @@ def working_boxes(mask: np.ndarray, levels: int) -> tuple[list[Box | None], list
     ``l`` to ``l + 1`` the 5-tap footprint of ``reduce[l + 1]``, so its margin doubles
     (plus 4) from each level to the next finer one. All None for an empty mask.
     """
-    height, width = mask.shape
     rows = np.flatnonzero(np.any(mask > 0, axis=1))
     cols = np.flatnonzero(np.any(mask > 0, axis=0))
-    shapes = pyramid_shapes((height, width), levels)
     if len(rows) == 0:
         return [None] * (levels + 1), [None] * (levels + 1)
+    extent = (int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1)
+    return extent_boxes(extent, mask.shape[:2], levels)
+
+
+def extent_boxes(
+    extent: tuple[int, int, int, int], shape: tuple[int, int], levels: int
+) -> tuple[list[Box | None], list[Box | None]]:
+    """:func:`working_boxes` of a mask whose nonzero pixels lie in ``extent`` (x0, y0, x1,
+    y1; x1, y1 exclusive) of a level 0 of ``shape`` (H, W)."""
+    height, width = shape
+    shapes = pyramid_shapes((height, width), levels)
     margin = 2 ** (levels + 2) + 2
-    x0, x1 = int(cols[0]) - margin, int(cols[-1]) + 1 + margin
-    y0, y1 = int(rows[0]) - margin, int(rows[-1]) + 1 + margin
+    x0, x1 = extent[0] - margin, extent[2] + margin
+    y0, y1 = extent[1] - margin, extent[3] + margin
 
     def box(l: int, grow: int) -> Box:
         h, w = shapes[l]
         scale = 2**l
-        bx0 = max(x0 // scale - 1 - grow, 0)
-        by0 = max(y0 // scale - 1 - grow, 0)
-        bx1 = min(-(-x1 // scale) + 1 + grow, w)
-        by1 = min(-(-y1 // scale) + 1 + grow, h)
+        bx0 = min(max(x0 // scale - 1 - grow, 0), w)
+        by0 = min(max(y0 // scale - 1 - grow, 0), h)
+        bx1 = max(min(-(-x1 // scale) + 1 + grow, w), bx0)
+        by1 = max(min(-(-y1 // scale) + 1 + grow, h), by0)
         return (bx0, by0, bx1 - bx0, by1 - by0)
 
     grow = [0] * (levels + 1)
     grow[levels] = 2
     for l in reversed(range(levels)):
         grow[l] = 2 * grow[l + 1] + 4
-    return [box(l, 0) for l in range(levels + 1)], [box(l, grow[l]) for l in range(levels + 1)]
+    blend = [box(l, 0) for l in range(levels + 1)]
+    if min(blend[0][2:]) <= 0 or extent[2] <= extent[0] or extent[3] <= extent[1]:
+        return [None] * (levels + 1), [None] * (levels + 1)  # no mask on this level 0
+    return [*blend], [box(l, grow[l]) for l in range(levels + 1)]
 
 
 class DetailPass:
@@ -125,6 +137,10 @@ class DetailPass:
         self._detail_levels: list[tuple[moderngl.Texture, moderngl.Framebuffer]] = []  # D_1..
         self._blend_boxes: list[Box | None] = []
         self._reduce_boxes: list[Box | None] = []
+        self._extent: tuple[int, int, int, int] | None = None  # the mask's nonzero pixels
+        self._levels_size: tuple[int, int] | None = None  # level 0 of the per-frame levels
+        self._drawn: list[Box | None] | None = None  # the blend boxes D was last drawn in
+        self._drawn_reduce: list[Box | None] = []  # and the reduce boxes
         # T goes to the output by a framebuffer blit (45x faster than a copy pass on
         # llvmpipe); the framebuffer around the image texture is kept for the next frame
         self._image: moderngl.Texture | None = None
@@ -225,13 +241,15 @@ class DetailPass:
         g0 = self.ctx.texture((width, height), 3, rgb, alignment=1)
         gauss = [g0]
         scratch: list[moderngl.Framebuffer] = []
-        self._target_levels = [self._target(size) for size in sizes[1:]]
-        self._detail_levels = [self._target(size) for size in sizes[1:levels]]
-        for _, fbo in (*self._target_levels, *self._detail_levels):
-            # G_l(T) and D_l are only drawn inside their boxes; new textures hold whatever
-            # memory they get, so zero them or reads near a box edge see stale values.
-            fbo.clear()
+        self._ensure_levels((width, height), levels)
         self._blend_boxes, self._reduce_boxes = working_boxes(mask, levels)
+        rows = np.flatnonzero(np.any(mask > 0, axis=1))
+        cols = np.flatnonzero(np.any(mask > 0, axis=0))
+        self._extent = (
+            (int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1)
+            if len(rows)
+            else None
+        )
         try:
             for size in sizes[1:]:  # G_1(S) .. G_levels(S)
                 tex, fbo = self._target(size)
@@ -257,8 +275,25 @@ class DetailPass:
         finally:
             release(self.ctx, *scratch, *gauss)
         self.levels = levels
+        for tex in (*self._source_bands, *self._mask_levels):  # sampled between texels
+            tex.filter = (moderngl.LINEAR, moderngl.LINEAR)  # when moved (render's motion)
         self.size = (width, height)
         self.builds += 1
+
+    def _ensure_levels(self, size: tuple[int, int], levels: int) -> None:
+        """The per-frame levels ``G_1(T) ..`` and ``D_1 ..`` for a level 0 of ``size``
+        (made again only for a new size or level count)."""
+        if self._levels_size == size and len(self._target_levels) == levels:
+            return
+        for tex, fbo in (*self._target_levels, *self._detail_levels):
+            release(self.ctx, fbo, tex)
+        sizes = [(w, h) for h, w in pyramid_shapes((size[1], size[0]), levels)]
+        # G_l(T) and D_l are only drawn inside their boxes; _target zeroes new textures,
+        # which hold whatever memory they get, so reads near a box edge see no stale values
+        self._target_levels = [self._target(one) for one in sizes[1:]]
+        self._detail_levels = [self._target(one) for one in sizes[1:levels]]
+        self._levels_size = size
+        self._drawn = None
 
     def render(
         self,
@@ -268,16 +303,24 @@ class DetailPass:
         strength: float = 1.0,
         mode: str = "rgb",
         first_level: int = 0,
+        motion: tuple[float, float, float, float, float, float] | None = None,
     ) -> None:
         """Blend the cached source detail into ``image`` and draw the result into ``target``.
 
         ``image`` (the warped frame, any colour texture of the source's size) is read on
         the GPU only; ``target`` gets ``T + D_0`` with ``image``'s alpha. Levels below
         ``first_level`` are drawn with strength 0: they only carry the coarser change down.
+
+        ``motion`` ``(a, b, c, d, e, f)`` says the cached source and mask belong to
+        another frame (a video shot's first): the point ``(x, y)`` of ``image`` (pixels,
+        origin top-left) is their point ``(a x + b y + c, d x + e y + f)``; ``image`` may
+        then have any size. Each level's bands and mask are sampled there (bilinear, 0
+        beyond them), so a layer moved with the head needs no upload and no pyramid build
+        per frame. None: the same pixels (texel for texel, as without a motion).
         """
         if not self.has_source:
             raise RuntimeError("no detail source: call set_source() first")
-        if image.size != self.size:
+        if motion is None and image.size != self.size:
             raise ValueError(
                 f"the detail source is {self.size[0]}x{self.size[1]} but the image is "  # type: ignore[index]
                 f"{image.size[0]}x{image.size[1]}; align it to the image first"
@@ -286,15 +329,23 @@ class DetailPass:
             raise ValueError(f"mode must be one of {DETAIL_MODES}, got {mode!r}")
         if not 0 <= first_level < self.levels:
             raise ValueError(f"first_level must be 0..{self.levels - 1}, got {first_level}")
+        self._ensure_levels(image.size, self.levels)
+        if motion is None:
+            blend, reduce = self._blend_boxes, self._reduce_boxes
+        else:
+            blend, reduce = self._moved_boxes(image.size, motion)
+        if blend != self._drawn:  # D_l must be 0 beyond this frame's boxes
+            for _, fbo in self._detail_levels:
+                fbo.clear(0.0, 0.0, 0.0, 0.0)
+            self._drawn = blend
+        self._drawn_reduce = reduce
         gauss = [image] + [tex for tex, _ in self._target_levels]
         self.ctx.copy_framebuffer(target, self._framebuffer_of(image))  # T, exactly
 
-        if self._blend_boxes[0] is None:
+        if blend[0] is None:
             return  # an empty mask: T exactly
         for l in range(self.levels):  # G_{l+1}(T) = reduce(G_l(T))
-            self._draw(
-                "reduce", self._target_levels[l][1], self._reduce_boxes[l + 1], fine=gauss[l]
-            )
+            self._draw("reduce", self._target_levels[l][1], reduce[l + 1], fine=gauss[l])
         for l in reversed(range(self.levels)):
             coarser = int(l < self.levels - 1)
             final = int(l == 0)
@@ -311,10 +362,43 @@ class DetailPass:
                 key = f"blend{coarser}{final}"
                 self.programs.set_uniform(key, "strength", float(strength))
                 self.programs.set_uniform(key, "luma", int(mode == "luma"))
+                self._set_motion(key, motion, l)
             else:  # strength 0 (a level below the coarsest blended one has a coarser)
                 key = f"carry{final}"
                 samplers = {k: samplers[k] for k in ("target_level", "detail_coarser")}
-            self._draw(key, out, self._blend_boxes[l], **samplers)
+            self._draw(key, out, blend[l], **samplers)
+
+    def _set_motion(
+        self, key: str, motion: tuple[float, float, float, float, float, float] | None, l: int
+    ) -> None:
+        """The blend's map from its level-``l`` texels to the cached levels' (texel ``i``
+        of level ``l`` is the point ``2^l i + 0.5`` of level 0)."""
+        if motion is None:
+            self.programs.set_uniform(key, "moved", 0)
+            return
+        a, b, c, d, e, f = (float(v) for v in motion)
+        scale = 2.0**l
+        offset = ((a * 0.5 + b * 0.5 + c - 0.5) / scale, (d * 0.5 + e * 0.5 + f - 0.5) / scale)
+        self.programs.set_uniform(key, "moved", 1)
+        self.programs.set_uniform(key, "source_linear", (a, d, b, e))  # column-major
+        self.programs.set_uniform(key, "source_offset", offset)
+
+    def _moved_boxes(
+        self, size: tuple[int, int], motion: tuple[float, float, float, float, float, float]
+    ) -> tuple[list[Box | None], list[Box | None]]:
+        """The working boxes of an image of ``size`` whose mask is the cached one seen
+        through ``motion``: its nonzero pixels' box mapped back into the image."""
+        if self._extent is None:
+            return [None] * (self.levels + 1), [None] * (self.levels + 1)
+        a, b, c, d, e, f = (float(v) for v in motion)
+        linear = np.array([[a, b], [d, e]])
+        x0, y0, x1, y1 = self._extent
+        corners = np.array([[x0, y0], [x1, y0], [x0, y1], [x1, y1]], float)
+        back = np.linalg.solve(linear, (corners - (c, f)).T).T  # bilinear: a pixel more
+        lo = np.floor(back.min(axis=0)).astype(int) - 1
+        hi = np.ceil(back.max(axis=0)).astype(int) + 1
+        extent = (int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
+        return extent_boxes(extent, (size[1], size[0]), self.levels)
 
     def read_level(self, kind: str, level: int) -> np.ndarray:
         """A cached or last-frame pyramid level as float32 (h, w, C), for tests.
@@ -349,7 +433,7 @@ class DetailPass:
 
     def target_box(self, level: int) -> tuple[slice, slice] | None:
         """(rows, columns) of level ``level`` where ``G_l(T)`` is computed; None if nowhere."""
-        box = self._reduce_boxes[level]
+        box = (self._drawn_reduce or self._reduce_boxes)[level]
         if box is None:
             return None
         x, y, w, h = box
@@ -365,6 +449,10 @@ class DetailPass:
         self._detail_levels = []
         self._blend_boxes = []
         self._reduce_boxes = []
+        self._extent = None
+        self._levels_size = None
+        self._drawn = None
+        self._drawn_reduce = []
         self.levels = 0
         self.size = None
 
