@@ -1,5 +1,6 @@
 """A video shot's layers moved with the head (elasticgl.jobs.shot): the mouth (its seam, side
-vectors, jaw and interior crops) and the crease map, made once on the shot's first frame.
+vectors, jaw and interior crops), the crease map and the detail (sampled by the GPU through
+a map, ShotDetail.on_frame), made once on the shot's first frame.
 
 The face is moved by a known similarity; the render of the moved face with the layers moved
 by :func:`moved_mouth` / :func:`moved_creases` must equal the first render moved the same
@@ -170,3 +171,96 @@ def test_moved_creases_carry_the_map_with_the_face(face, expression):
     assert value[3] == pytest.approx(source[3] / motion.s, rel=1e-5)
     assert value[4] == pytest.approx((source[4] + motion.angle) % np.pi, abs=1e-5)
     assert value[7] == 1.0
+
+
+@pytest.fixture(scope="module")
+def detailed(face):
+    """The happy preset's vectors and detail layer on the face (no mouth, no creases)."""
+    from elasticgl.expression import ExpressionRequest, build_expression
+
+    image, points = face
+    request = ExpressionRequest(
+        presets=(("happy", 1.0),), faces=(points,), protect_face=False, mouth="closed"
+    )
+    built = build_expression(request, shape=image.shape)
+    assert built.detail is not None
+    return built
+
+
+def _render(renderer, image, controls, detail, strength, motion=None):
+    frame = renderer.submit(
+        image, controls, detail=detail, detail_strength=strength, detail_motion=motion
+    )
+    return renderer.read(frame).astype(np.float64)
+
+
+def test_the_detail_moved_on_the_gpu_is_the_first_render_moved(face, detailed, renderer):
+    """ShotDetail.on_frame: the shot's one prepared detail (uploaded once) and the map the
+    GPU samples it through. The first frame renders exactly what ``render`` renders; the
+    moved face with the moved vectors and the mapped detail is the first render moved,
+    within the resampling's error (``base``, 1.68 levels, as for the mouth and creases
+    above) plus at most 1 level (measured 0.13), and within 1 level on average of the
+    CPU's move (:func:`moved_layer`: the source and mask resampled, the pyramids built
+    again; measured 0.56); the detail left where it was misses by 3.1 more."""
+    from elasticgl.core.detail import PreparedDetail
+    from elasticgl.face.track import moved_controls
+    from elasticgl.jobs.shot import ShotDetail, moved_layer
+
+    image, _points = face
+    spec = detailed.detail
+    shot = ShotDetail(spec, 0)
+    shot.prepare(image)
+    box = (0, 0, SIZE, SIZE)
+    layer, same = shot.on_frame(None, box)
+    assert same is None and layer.shape == (SIZE, SIZE)
+    strength = spec.strength
+    first = _render(renderer, image, detailed.controls, layer, strength)
+    np.testing.assert_array_equal(first, renderer.render(image, detailed.controls, detail=spec))
+    plain = renderer.render(image, detailed.controls).astype(np.float64)
+    changed = np.abs(first - plain).max(axis=2) > 3  # what the detail changes
+    motion = _motion()
+    where = _moved(changed[..., None].astype(np.float64), motion)[..., 0] > 0.5
+    assert where.sum() > 300
+    moved_image = np.clip(np.round(_moved(image, motion)), 0, 255).astype(np.uint8)
+    controls = moved_controls(detailed.controls, motion)
+    again, mapping = shot.on_frame(motion, box)
+    assert again is layer and mapping is not None  # nothing made again per frame
+    got = _render(renderer, moved_image, controls, layer, strength, mapping)
+    expected = _moved(first, motion)
+    base = np.abs(_moved(plain, motion) - renderer.render(moved_image, controls)).mean(axis=2)
+    err = np.abs(got - expected).mean(axis=2)
+    assert err[where].mean() < base[where].mean() + 1.0, (err[where].mean(), base[where].mean())
+    source, mask = moved_layer(shot.prepared, motion, box)
+    cpu = PreparedDetail(source, mask, spec.levels, spec.mode, spec.first_level)
+    by_cpu = _render(renderer, moved_image, controls, cpu, strength)
+    assert np.abs(got - by_cpu).mean(axis=2)[where].mean() < 1.0
+    still = _render(renderer, moved_image, controls, layer, strength)  # not moved
+    wrong = np.abs(still - expected).mean(axis=2)
+    assert wrong[where].mean() > err[where].mean() + 2.0, (wrong[where].mean(), err[where].mean())
+
+
+def test_a_detail_mapped_into_a_box_is_the_whole_frame_s_there(face, detailed, renderer):
+    """The map takes a box's pixels (a large frame renders only its box) to the shot's
+    layer: with no vectors (the output is the frame plus the detail) the box's render
+    equals the whole frame's away from the box's edges (where the pyramid of the box's
+    picture reflects at its border): measured equal there (the box's corner is a whole
+    pixel, so the map's shift is too); a map that missed the corner's offset would not be."""
+    from elasticgl.jobs.shot import ShotDetail
+
+    image, _points = face
+    spec = detailed.detail
+    shot = ShotDetail(spec, 0)
+    shot.prepare(image)
+    layer, _ = shot.on_frame(None, (0, 0, SIZE, SIZE))
+    motion = _motion()
+    moved_image = np.clip(np.round(_moved(image, motion)), 0, 255).astype(np.uint8)
+    mapping = shot.on_frame(motion, (0, 0, SIZE, SIZE))[1]
+    whole = _render(renderer, moved_image, (), layer, spec.strength, mapping)
+    box = (16, 8, 144, 152)
+    x0, y0, x1, y1 = box
+    part = np.ascontiguousarray(moved_image[y0:y1, x0:x1])
+    boxed = _render(renderer, part, (), layer, spec.strength, shot.on_frame(motion, box)[1])
+    assert np.abs(whole - moved_image).max() > 20  # the detail is there
+    inner = (slice(y0 + 24, y1 - 24), slice(x0 + 24, x1 - 24))
+    diff = np.abs(boxed[24:-24, 24:-24] - whole[inner])
+    assert diff.max() <= 1 and diff.mean() < 0.05, (diff.max(), diff.mean())
