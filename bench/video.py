@@ -17,7 +17,7 @@ H.264 (crf 18) with an AAC tone. Then, in turn (interleaved over ``--repeats``):
   pass       the command's one pass alone (the model loaded and the context made before):
              decode once, track and plan, render, encode, on four threads
   serial     that pass with the stages one after another on one thread (what the threads
-             gain)
+             gain; ``--no-serial`` skips it, for long clips)
   ratio      video / plain; pass/plain the same without the start-up (seconds per frame);
              cpu the pass's CPU time over plain's (all threads of the process: what a busy
              machine's neighbours do not change much)
@@ -294,6 +294,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--no-detail", action="store_true", help="without the detail layer")
     parser.add_argument(
+        "--no-serial", action="store_true", help="skip the serial pass (its column shows -)"
+    )
+    parser.add_argument(
         "--warp-alone",
         action="store_true",
         help="the warp alone: --no-detail --mouth closed --creases 0",
@@ -339,11 +342,12 @@ def main(argv: list[str] | None = None) -> int:
                 )
                 times.setdefault("pass", []).append(wall)
                 times.setdefault("pass cpu", []).append(cpu)
-                wall, _, _ = one_pass(
-                    src, folder / "serial.mp4", args.preset, extra, renderer, detector,
-                    threads=False,
-                )  # fmt: skip
-                times.setdefault("serial", []).append(wall)
+                if not args.no_serial:
+                    wall, _, _ = one_pass(
+                        src, folder / "serial.mp4", args.preset, extra, renderer, detector,
+                        threads=False,
+                    )  # fmt: skip
+                    times.setdefault("serial", []).append(wall)
             med = {k: statistics.median(v) for k, v in times.items()}
             fps = {k: args.frames / v for k, v in med.items()}
             width = round(height * 16 / 9 / 2) * 2
@@ -352,9 +356,10 @@ def main(argv: list[str] | None = None) -> int:
                 for k in ("decode", "track", "prepare", "render", "encode")
             )
             cpu_ratio = med["pass cpu"] / med["plain cpu"]
+            serial = "-" if args.no_serial else f"{fps['serial']:.1f}"
             print(
                 f"{width:>5}x{height:<4} {fps['plain']:7.1f} {fps['video']:7.1f} "
-                f"{fps['pass']:7.1f} {fps['serial']:7.1f} {med['video'] / med['plain']:6.2f} "
+                f"{fps['pass']:7.1f} {serial:>7} {med['video'] / med['plain']:6.2f} "
                 f"{med['pass'] / med['plain']:10.2f} {cpu_ratio:5.2f}   {spent}",
                 flush=True,
             )

@@ -297,7 +297,7 @@ def _merged_creases(
 
     merged: PreparedCreases | None = None
     for shot, motion, strength in entries:
-        if shot.prepared is None:
+        if shot.prepared is None or strength <= 0.0:  # nothing to fold: not moved either
             continue
         one = moved_creases(shot, motion, region, strength)
         if merged is None:
