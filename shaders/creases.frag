@@ -35,7 +35,17 @@
 uniform sampler2D warped;        // the warped frame, NEAREST (texelFetch)
 uniform sampler2D crease_map;    // (w, P.x, P.y, k) in source pixels, LINEAR, CLAMP_TO_EDGE
 uniform sampler2D crease_normal; // (theta, g, b, support), the same
-uniform vec2 image_size;         // (W, H)
+// the map may be another frame's (a video shot's first, moved with the head): the image's
+// point p is the map's point map_linear p + map_offset (of a map of map_size texels), and
+// a centre P read there is this image's moved_linear P + moved_offset, a wavenumber k its
+// k / moved_scale, an angle theta its theta + moved_angle (identity and the image's size: none)
+uniform mat2 map_linear;
+uniform vec2 map_offset;
+uniform vec2 map_size;
+uniform mat2 moved_linear;
+uniform vec2 moved_offset;
+uniform float moved_scale;
+uniform float moved_angle;
 uniform float strength;          // the crease strength
 uniform float depth;             // D, a fold's depth over its wavelength
 uniform float sharpness;         // K
@@ -150,6 +160,10 @@ float mean_of(float k) {
     return exp(-k) * i0;
 }
 
+vec2 map_uv(vec2 p) {
+    return (map_linear * p + map_offset) / map_size;
+}
+
 float bulge_height(float weight, float det) {
     float gather = clamp(1.0 - det, 0.0, 1.0);
     return bulge * weight * gather / (1.0 + gather / SATURATION);
@@ -159,7 +173,7 @@ float bulge_at(vec2 p) {
     vec2 d;
     mat2 J;
     warp_field(p, d, J);
-    float b = abs(texture(crease_normal, p / image_size).z);
+    float b = abs(texture(crease_normal, map_uv(p)).z);
     return bulge_height(b, determinant(mat2(1.0) + J));
 }
 
@@ -183,7 +197,7 @@ void main() {
     vec2 y0 = x - warp_displacement(x);
     // beyond the map's support (its weights dilated by SUPPORT_RADIUS px) a = 0: skip the
     // strain while the Newton step below moves y0 by less than that radius
-    vec4 at_y0 = texture(crease_normal, y0 / image_size);
+    vec4 at_y0 = texture(crease_normal, map_uv(y0));
     if (at_y0.w == 0.0) {
         frag = colour;
         return;
@@ -205,21 +219,23 @@ void main() {
     v = len < 1e-12 ? vec2(1.0, 0.0) : v / len;
     float c = clamp(1.0 - sqrt(low), 0.0, 1.0);
     float spread = clamp((sqrt(0.5 * (p + r) + radius) - sqrt(low)) / ANISOTROPY, 0.0, 1.0);
-    vec4 m = texture(crease_map, y1 / image_size);
+    vec4 m = texture(crease_map, map_uv(y1));
     float squeeze = STRAIN_GAIN * c * spread;
     float a = strength * squeeze / (1.0 + squeeze / SATURATION) * m.r;
     float raw = 1.0;
     if (a != 0.0) {
-        vec4 expected = texture(crease_normal, y1 / image_size);
-        vec2 normal = vec2(cos(expected.x), sin(expected.x));
+        vec4 expected = texture(crease_normal, map_uv(y1));
+        float angle = expected.x + moved_angle;
+        vec2 normal = vec2(cos(angle), sin(angle));
         float along = dot(v, normal);
         a *= 1.0 - expected.y + expected.y * along * along;
         // the direction the folds run across: v turned toward the region's normal by g
         vec2 u = (1.0 - expected.y) * v + expected.y * along * normal;
         float ulen = length(u);
         u = ulen > 1e-9 ? u / ulen : v;
-        float t = m.a * dot(y1 - m.gb, u);
-        float wavelength = 1.0 / max(m.a, 1e-6);
+        float k = m.a / moved_scale;
+        float t = k * dot(y1 - (moved_linear * m.gb + moved_offset), u);
+        float wavelength = 1.0 / max(k, 1e-6);
         float limit = wavelength / (TAU * AA_SIGMA);
         float sharp = min(min(limit * limit, sharpness), MAX_SHARPNESS);
         float mean = sharp < sharpness ? mean_of(sharp) : profile_mean;

@@ -264,3 +264,64 @@ def test_a_detail_mapped_into_a_box_is_the_whole_frame_s_there(face, detailed, r
     inner = (slice(y0 + 24, y1 - 24), slice(x0 + 24, x1 - 24))
     diff = np.abs(boxed[24:-24, 24:-24] - whole[inner])
     assert diff.max() <= 1 and diff.mean() < 0.05, (diff.max(), diff.mean())
+
+
+def test_the_creases_moved_on_the_gpu_match_the_cpu_s_move(face, expression, renderer, monkeypatch):
+    """ShotCreases.on_frame: the shot's one map (uploaded once, its centres in its own
+    pixels) and the map the GPU samples it through, moving its centres, wavelengths and
+    angles with the head. Against :func:`moved_creases` (the CPU's move: the map
+    resampled, the regions' values from the nearest pixel): the same render where the
+    motion is none (bit for bit), and with the test's turn, zoom and shift at most 12
+    levels where two regions meet (measured 8), 0.05 on average (measured 0.03; the map
+    left unmoved: 10 levels over the folds); over the folds the first render moved
+    within the resampling's error (1.6 levels) plus 1.5 (measured 0.59; the CPU's move
+    0.41). The tiles the pass draws hold every pixel it changes."""
+    import elasticgl.gpu.passes.creases as crease_pass
+    from elasticgl.face.frame import Similarity
+    from elasticgl.face.track import moved_controls
+    from elasticgl.jobs.shot import ShotCreases, moved_creases
+
+    image, _points = face
+    shot = ShotCreases(expression.creases, 0)
+    shot.prepare(image)
+    box = (0, 0, SIZE, SIZE)
+    strength = expression.creases.strength
+    closed = expression.mouth.scaled(0.0)  # the creases alone (and the vectors)
+    first_layer, none = shot.on_frame(None, box, strength)
+    assert none is None  # the first frame: the map as made there
+
+    def render(img, controls, layer, mapping):
+        frame = renderer.submit(img, controls, mouth=closed, creases=layer, creases_motion=mapping)
+        return renderer.read(frame).astype(np.float64)
+
+    first = render(image, expression.controls, first_layer, None)
+    layer, same = shot.on_frame(Similarity(), box, strength)  # no motion, but mapped
+    np.testing.assert_array_equal(render(image, expression.controls, layer, same), first)
+    motion = _motion()
+    moved_image = np.clip(np.round(_moved(image, motion)), 0, 255).astype(np.uint8)
+    controls = moved_controls(expression.controls, motion)
+    layer, mapping = shot.on_frame(motion, box, strength)
+    assert layer.map is shot.on_frame(motion, (0, 0, 80, 80), 0.5)[0].map  # one map a shot
+    got = render(moved_image, controls, layer, mapping)
+    by_cpu = render(moved_image, controls, moved_creases(shot, motion, box, strength), None)
+    plain = renderer.render(moved_image, controls, mouth=closed).astype(np.float64)
+    changed = np.abs(by_cpu - plain).max(axis=2) > 8
+    assert changed.sum() > 150  # the folds are there
+    diff = np.abs(got - by_cpu).max(axis=2)
+    assert diff.max() <= 12 and diff.mean() < 0.05, (diff.max(), diff.mean())
+    still = render(moved_image, controls, first_layer, None)  # the map left unmoved
+    assert np.abs(still - by_cpu).max(axis=2)[changed].mean() > 10 * diff[changed].mean() + 1
+    expected = _moved(first, motion)
+    plain0 = renderer.render(image, expression.controls, mouth=closed).astype(np.float64)
+    where = changed  # the folds where the moved face has them
+    base = np.abs(_moved(plain0, motion) - plain).mean(axis=2)
+    err = np.abs(got - expected).mean(axis=2)
+    assert err[where].mean() < base[where].mean() + 1.5, (err[where].mean(), base[where].mean())
+    everywhere = crease_pass.crease_tiles
+
+    def every_tile(*args, **kwargs):
+        return np.ones_like(everywhere(*args, **kwargs))
+
+    monkeypatch.setattr(crease_pass, "crease_tiles", every_tile)
+    renderer.pipeline.crease_pass._tiles_key = None  # the tiles of the same frame, again
+    np.testing.assert_array_equal(render(moved_image, controls, layer, mapping), got)

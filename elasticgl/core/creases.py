@@ -70,6 +70,7 @@ Images here are float levels [0, 255], as in :func:`elasticgl.core.reference.tra
 from __future__ import annotations
 
 from collections.abc import Sequence
+import copy
 import dataclasses
 from dataclasses import dataclass
 
@@ -435,3 +436,12 @@ class PreparedCreases:
     def strength(self) -> float:
         """The crease strength (0: the layer is off)."""
         return self.shading.strength
+
+    def with_shading(self, shading: CreaseShading) -> PreparedCreases:
+        """The same map (shared: it is read-only, so the GPU keeps it uploaded) with
+        another ``shading`` (a video frame's strength and scale)."""
+        if not isinstance(shading, CreaseShading):
+            raise TypeError(f"shading must be a CreaseShading, got {type(shading).__name__}")
+        other = copy.copy(self)  # no __post_init__: the map is not copied
+        object.__setattr__(other, "shading", shading)
+        return other

@@ -303,10 +303,12 @@ class Pipeline:
         """Make the prepared ``creases`` the crease layer: its map uploaded only when it is
         not the one the crease pass holds (compared by identity: a
         :class:`~elasticgl.core.creases.PreparedCreases` is frozen, its map read-only).
-        Returns its shading."""
+        Returns its shading. Another PreparedCreases of the same map (a video shot's, at
+        each frame's strength) is not uploaded again."""
         if not isinstance(creases, PreparedCreases):
             raise TypeError(f"creases must be PreparedCreases, got {type(creases).__name__}")
-        if creases is not self._creases_held or not self.has_creases:
+        held = self._creases_held
+        if held is None or creases.map is not held.map or not self.has_creases:
             self.set_creases(creases.map)
             self._creases_held = creases
         return creases.shading
@@ -351,6 +353,7 @@ class Pipeline:
         mobility: np.ndarray | None = None,
         creases: PreparedCreases | None = None,
         detail_motion: tuple[float, float, float, float, float, float] | None = None,
+        creases_motion: tuple[float, float, float, float, float, float] | None = None,
     ) -> moderngl.Texture:
         """One frame: warp ``image`` by ``controls``, blend ``detail`` in and fold the
         ``creases`` (docs/method.md E7); no readback.
@@ -367,7 +370,9 @@ class Pipeline:
         ``detail_motion`` (a, b, c, d, e, f): ``detail`` is another frame's (a video shot's
         first, of any size), and ``image``'s point (x, y) is its (a x + b y + c,
         d x + e y + f) (:meth:`DetailPass.render <elasticgl.gpu.passes.detail.DetailPass.render>`):
-        it stays uploaded from frame to frame. Returns the output texture.
+        it stays uploaded from frame to frame. ``creases_motion`` the same for ``creases``
+        (a similarity: :meth:`CreasePass.render <elasticgl.gpu.passes.creases.CreasePass.render>`).
+        Returns the output texture.
         """
         self.set_image(image)
         self.warp_pass.set_mobility(mobility)
@@ -383,7 +388,7 @@ class Pipeline:
             self.detail_strength = detail_strength
         shading = None
         if creases is not None and creases.shading.strength > 0.0:
-            if creases.shape != image.shape[:2]:
+            if creases_motion is None and creases.shape != image.shape[:2]:
                 raise ValueError(
                     f"the creases were prepared for {creases.shape[1]}x{creases.shape[0]}, "
                     f"the image is {image.shape[1]}x{image.shape[0]}"
@@ -396,6 +401,7 @@ class Pipeline:
             detail=detail is not None,
             creases=shading,
             detail_motion=detail_motion,
+            creases_motion=creases_motion,
         )
 
     def _ensure_creased(
@@ -436,6 +442,7 @@ class Pipeline:
         detail: bool = True,
         creases: CreaseShading | None = None,
         detail_motion: tuple[float, float, float, float, float, float] | None = None,
+        creases_motion: tuple[float, float, float, float, float, float] | None = None,
     ) -> moderngl.Texture:
         """Run the passes into the output texture and return it (no readback).
 
@@ -444,7 +451,8 @@ class Pipeline:
         ``creases`` shades the folds of docs/method.md E7 onto the warped (and detailed)
         frame when a crease map is set (:meth:`set_creases`); ``None`` or strength 0 skips
         the crease pass, so the frame is the same, bit for bit, as without one.
-        ``detail_motion`` as :meth:`render_frame` (a band detail only).
+        ``detail_motion`` (a band detail only) and ``creases_motion`` as
+        :meth:`render_frame`.
         """
         if self.source is None or self.output_fbo is None or self.output is None:
             raise RuntimeError("no image: call set_image() first")
@@ -482,7 +490,9 @@ class Pipeline:
             )
         if use_creases:
             assert self.crease_pass is not None and creases is not None and creased is not None
-            self.crease_pass.render(creased, self.output_fbo, creases, field_step=field)
+            self.crease_pass.render(
+                creased, self.output_fbo, creases, field_step=field, motion=creases_motion
+            )
         return self.output
 
     def unconverged(self) -> tuple[int, int]:

@@ -99,6 +99,7 @@ class Frame:
     mobility: np.ndarray | None = None
     creases: PreparedCreases | None = None
     detail_motion: tuple[float, float, float, float, float, float] | None = None
+    creases_motion: tuple[float, float, float, float, float, float] | None = None
 
 
 def check_iterations(iterations: object) -> int | None:
@@ -432,13 +433,14 @@ class Renderer:
         mobility: np.ndarray | None = None,
         creases: CreaseSource | PreparedCreases | None = None,
         detail_motion: tuple[float, float, float, float, float, float] | None = None,
+        creases_motion: tuple[float, float, float, float, float, float] | None = None,
     ) -> Frame:
         """Issue the render of one frame (as :meth:`render`) without waiting for it.
 
         ``detail_motion``: a prepared ``detail`` of another frame seen through an affine
         map (:meth:`Pipeline.render_frame <elasticgl.gpu.pipeline.Pipeline.render_frame>`),
-        so a video shot's layer is uploaded once. Returns the :class:`Frame` to pass to
-        :meth:`read`.
+        so a video shot's layer is uploaded once; ``creases_motion`` the same for prepared
+        ``creases``. Returns the :class:`Frame` to pass to :meth:`read`.
         """
         iterations = check_iterations(iterations)
         intensity = float(intensity)
@@ -487,6 +489,9 @@ class Renderer:
         if detail_motion is not None:
             a, b, c, d, e, f = (float(v) for v in detail_motion)
             frame = replace(frame, detail_motion=(a, b, c, d, e, f))
+        if creases_motion is not None:
+            a, b, c, d, e, f = (float(v) for v in creases_motion)
+            frame = replace(frame, creases_motion=(a, b, c, d, e, f))
         with self.current():
             self._draw(frame)
         return frame
@@ -505,6 +510,7 @@ class Renderer:
                 mobility=frame.mobility,
                 creases=frame.creases,
                 detail_motion=frame.detail_motion,
+                creases_motion=frame.creases_motion,
             )
         except moderngl.Error as exc:
             raise self._too_large(frame.image, exc) from None

@@ -254,6 +254,8 @@ class _Job:
     detail_strength: float = 0.0
     #: the map from the frame's pixels to ``detail``'s (its shot's first frame's; None: same)
     detail_motion: tuple[float, float, float, float, float, float] | None = None
+    #: the same for ``creases`` (its shot's map; None: the frame's own)
+    creases_motion: tuple[float, float, float, float, float, float] | None = None
     mouth: MouthLayer | None = None
     creases: PreparedCreases | None = None
     mobility: np.ndarray | None = None  # the frame's mobility field there (None: 1)
@@ -289,16 +291,22 @@ def _mouth_extent(
 
 def _merged_creases(
     entries: Sequence[tuple[Any, Any, float]], region: tuple[int, int, int, int]
-) -> PreparedCreases | None:
-    """The frame's crease layers over ``region``, one map: where faces meet, the stronger
-    weight's region (as :meth:`~elasticgl.face.creases.CreaseSpec.prepare` merges them),
-    the first face's shading."""
+) -> tuple[PreparedCreases | None, tuple[float, float, float, float, float, float] | None]:
+    """The frame's crease layers over ``region``, and the map from the region's pixels to
+    the layer's (None: the same). One face's: its shot's map, moved on the GPU
+    (:meth:`~elasticgl.jobs.shot.ShotCreases.on_frame`). Several faces': one map moved on
+    the CPU; where faces meet, the stronger weight's region (as
+    :meth:`~elasticgl.face.creases.CreaseSpec.prepare` merges them), the first face's
+    shading."""
     from elasticgl.core.creases import PreparedCreases
 
+    entries = [e for e in entries if e[0].prepared is not None and e[2] > 0.0]  # 0: none
+    if len(entries) == 1:
+        shot, motion, strength = entries[0]
+        layer, mapping = shot.on_frame(motion, region, strength)
+        return layer, mapping
     merged: PreparedCreases | None = None
     for shot, motion, strength in entries:
-        if shot.prepared is None or strength <= 0.0:  # nothing to fold: not moved either
-            continue
         one = moved_creases(shot, motion, region, strength)
         if merged is None:
             merged = one
@@ -308,7 +316,7 @@ def _merged_creases(
         base[take, :6] = other[take, :6]
         base[..., 6:8] = np.maximum(base[..., 6:8], other[..., 6:8])
         merged = PreparedCreases(base, merged.shading)
-    return merged
+    return merged, None
 
 
 def _prepare(crop: bool) -> Callable[[ClipFrame, FramePlan], _Job | None]:
@@ -344,7 +352,7 @@ def _prepare(crop: bool) -> Callable[[ClipFrame, FramePlan], _Job | None]:
             shot, motion, strength = plan.layers.mouth
             job.mouth = moved_mouth(shot.layer.scaled(strength), shot.interior, motion, region)
         if plan.layers.creases and controls:
-            job.creases = _merged_creases(plan.layers.creases, region)
+            job.creases, job.creases_motion = _merged_creases(plan.layers.creases, region)
         if plan.mobility is not None and controls:
             job.mobility = plan.mobility.field(region)
         if box is None:
@@ -395,6 +403,7 @@ def _render_one(
         mobility=job.mobility,
         creases=job.creases,
         detail_motion=job.detail_motion,
+        creases_motion=job.creases_motion,
     )
     out = renderer.read(frame)
     return out[..., :3] if out.shape[2] == 4 else out

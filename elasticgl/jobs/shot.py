@@ -307,6 +307,8 @@ class ShotCreases:
     origin: tuple[int, int] = (0, 0)  # the top-left corner of ``prepared``'s map in the frame
     regions: np.ndarray | None = None  # (n, 5) each region's (P_x, P_y, k, theta, g)
     planes: np.ndarray | None = None  # (h, w, 4) the map's (w, b, s, region index)
+    #: ``prepared`` with its centres in its own pixels: what the GPU moves (on_frame)
+    moving: PreparedCreases | None = None
 
     def prepare(self, image: np.ndarray) -> None:
         """Prepare the layer for the shot's first frame ``image`` (uint8 (H, W, 3)), once,
@@ -339,6 +341,42 @@ class ShotCreases:
             axis=-1,
         )
         self.planes = np.ascontiguousarray(planes, dtype=np.float32)
+
+    def on_frame(
+        self, motion: Similarity | None, region: tuple[int, int, int, int], strength: float
+    ) -> tuple[PreparedCreases, tuple[float, float, float, float, float, float] | None]:
+        """The layer of a frame whose ``region`` (x0, y0, x1, y1) is rendered, the head
+        moved by ``motion`` from the shot's first frame, at ``strength``: on the first
+        frame (``motion`` None) the map as prepared, over the region (as
+        :func:`moved_creases`: that frame renders what ``render`` renders); on the others
+        the shot's one map (uploaded once) and the affine map ``(a, b, c, d, e, f)`` from
+        the region's pixels to its (``creases_motion`` of :meth:`Renderer.submit
+        <elasticgl.gpu.renderer.Renderer.submit>`): the GPU samples it there and moves
+        its centres, wavelengths and angles with the head, so nothing is resampled or
+        uploaded per frame. :func:`moved_creases` is the CPU's move."""
+        import dataclasses
+
+        if self.prepared is None:
+            raise RuntimeError("prepare() the shot's first frame first")
+        if motion is None:
+            return moved_creases(self, None, region, strength), None
+        shading = self.prepared.shading
+        shading = dataclasses.replace(
+            shading,
+            strength=float(strength),
+            bulge=shading.bulge * motion.s,
+            bulge_step=max(shading.bulge_step * motion.s, 1.0),
+        )
+        if self.moving is None:  # the map with its centres in its own pixels, once
+            from elasticgl.core.creases import PreparedCreases
+
+            own = np.array(self.prepared.map)
+            own[..., 1] -= self.origin[0]
+            own[..., 2] -= self.origin[1]
+            self.moving = PreparedCreases(own, self.prepared.shading)
+        a, b, tx, d, e, ty = _affine(motion, region)
+        ox, oy = self.origin
+        return self.moving.with_shading(shading), (a, b, tx - ox, d, e, ty - oy)
 
 
 @dataclass(frozen=True)

@@ -46,6 +46,8 @@ VARIANTS: tuple[tuple[bool, bool], ...] = (
     (True, True),
     (False, True),
 )
+#: An affine map ``(a, b, c, d, e, f)``: the point (x, y) goes to (a x + b y + c, d x + e y + f).
+Affine = tuple[float, float, float, float, float, float]
 #: The side of the tiles the pass draws, pixels.
 TILE = 16
 #: How far (pixels) a tile's skin points may stray from the box of its corners' ones.
@@ -72,11 +74,20 @@ def summed_area(support: np.ndarray) -> np.ndarray:
 
 
 def crease_tiles(
-    table: np.ndarray, controls: Sequence[ControlVector], *, tile: int = TILE
+    table: np.ndarray,
+    controls: Sequence[ControlVector],
+    *,
+    tile: int = TILE,
+    size: tuple[int, int] | None = None,
+    motion: Affine | None = None,
 ) -> np.ndarray:
     """bool (rows, columns): the ``tile``-pixel tiles of an image whose pixels' first-order
-    skin points may lie in the support whose :func:`summed_area` is ``table``."""
-    height, width = table.shape[0] - 1, table.shape[1] - 1
+    skin points may lie in the support whose :func:`summed_area` is ``table``.
+
+    ``motion`` (with the image's ``size``, (W, H)): the map is another frame's, the
+    image's point p its ``motion`` (p) (:meth:`CreasePass.render`)."""
+    map_height, map_width = table.shape[0] - 1, table.shape[1] - 1
+    width, height = (map_width, map_height) if size is None else size
     rows, columns = -(-height // tile), -(-width // tile)
     needed: np.ndarray = np.zeros((rows, columns), dtype=bool)
     # only tiles within reach of the support's bounding box can meet it: a skin point is
@@ -86,24 +97,39 @@ def crease_tiles(
     filled_columns = np.flatnonzero(np.diff(table[-1, :]))
     if not len(filled_rows):
         return needed
+    fx0, fx1 = float(filled_columns[0]), float(filled_columns[-1] + 1)
+    fy0, fy1 = float(filled_rows[0]), float(filled_rows[-1] + 1)
+    margin = TILE_MARGIN
+    linear = np.eye(2)
+    offset = np.zeros(2)
+    if motion is not None:  # the support's box in the image, and the map's pixels per pixel
+        linear = np.array([[motion[0], motion[1]], [motion[3], motion[4]]], float)
+        offset = np.array([motion[2], motion[5]], float)
+        box = np.array([[fx0, fy0], [fx1, fy0], [fx0, fy1], [fx1, fy1]])
+        back = np.linalg.solve(linear, (box - offset).T).T
+        (fx0, fy0), (fx1, fy1) = back.min(axis=0), back.max(axis=0)
+        margin = TILE_MARGIN * float(np.sqrt(abs(np.linalg.det(linear)))) + 1.0
     reach = sum(abs(c.d0) for c in controls) + TILE_MARGIN + 1.0
-    r0 = max(0, int((filled_rows[0] - reach) // tile))
-    r1 = min(rows, int((filled_rows[-1] + 1 + reach) // tile) + 1)
-    c0 = max(0, int((filled_columns[0] - reach) // tile))
-    c1 = min(columns, int((filled_columns[-1] + 1 + reach) // tile) + 1)
+    r0 = max(0, int((fy0 - reach) // tile))
+    r1 = min(rows, int((fy1 + reach) // tile) + 1)
+    c0 = max(0, int((fx0 - reach) // tile))
+    c1 = min(columns, int((fx1 + reach) // tile) + 1)
     if r0 >= r1 or c0 >= c1:
         return needed
     xs = np.minimum(np.arange(c0, c1 + 1) * tile, width).astype(np.float64)
     ys = np.minimum(np.arange(r0, r1 + 1) * tile, height).astype(np.float64)
     corners = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
-    skin = (corners - displacement(corners, controls)).reshape(len(ys), len(xs), 2)
+    skin = corners - displacement(corners, controls)
+    if motion is not None:
+        skin = skin @ linear.T + offset
+    skin = skin.reshape(len(ys), len(xs), 2)
     quads = np.stack([skin[:-1, :-1], skin[:-1, 1:], skin[1:, :-1], skin[1:, 1:]])
-    low = np.floor(quads.min(axis=0) - TILE_MARGIN).astype(np.int64)
-    high = np.ceil(quads.max(axis=0) + TILE_MARGIN).astype(np.int64)
-    x0 = np.clip(low[..., 0], 0, width)
-    x1 = np.clip(high[..., 0], 0, width)
-    y0 = np.clip(low[..., 1], 0, height)
-    y1 = np.clip(high[..., 1], 0, height)
+    low = np.floor(quads.min(axis=0) - margin).astype(np.int64)
+    high = np.ceil(quads.max(axis=0) + margin).astype(np.int64)
+    x0 = np.clip(low[..., 0], 0, map_width)
+    x1 = np.clip(high[..., 0], 0, map_width)
+    y0 = np.clip(low[..., 1], 0, map_height)
+    y1 = np.clip(high[..., 1], 0, map_height)
     inside = table[y1, x1] - table[y0, x1] - table[y1, x0] + table[y0, x0]
     needed[r0:r1, c0:c1] = inside > 0
     return needed
@@ -156,14 +182,14 @@ class CreasePass:
             )
         return vao
 
-    def _ensure_tiles(self, width: int, height: int) -> int:
+    def _ensure_tiles(self, width: int, height: int, motion: Affine | None = None) -> int:
         """Upload the triangles of the tiles the current vectors need; their vertex count."""
         controls = self.warp_pass.controls
-        key = (controls, self._map_version, width, height)
+        key = (controls, self._map_version, width, height, motion)
         if key == self._tiles_key:
             return self._vertex_count
         assert self._support is not None
-        needed = crease_tiles(self._support, controls)
+        needed = crease_tiles(self._support, controls, size=(width, height), motion=motion)
         rects = tile_rects(needed, width, height, TILE)
         rects = rects[rects[:, 4] > 0, :4]
         x0, y0, x1, y1 = rects.T
@@ -227,11 +253,18 @@ class CreasePass:
         shading: CreaseShading,
         *,
         field_step: float | None,
+        motion: Affine | None = None,
     ) -> None:
         """Shade ``image`` (the warped frame) into ``target`` (same size).
 
         The warp pass must have rendered this frame's vectors (with the same
         ``field_step``), so its Controls buffer and field are this frame's.
+
+        ``motion``: the map is another frame's (a video shot's first, of any size, its
+        centres in its own pixels), moved by a similarity: the image's point p is the
+        map's ``motion`` (p); the map's centres are moved back into the image, its
+        wavenumbers and angles with them, so the map stays uploaded from frame to frame.
+        None: the map is the image's.
         """
         width, height = image.size
         self.ctx.copy_framebuffer(target, self._framebuffer(image))
@@ -239,10 +272,10 @@ class CreasePass:
             return
         if not self.warp_pass.controls or shading.strength == 0.0:
             return
-        if self._support.shape != (height + 1, width + 1):
+        if motion is None and self._support.shape != (height + 1, width + 1):
             shape = (self._support.shape[0] - 1, self._support.shape[1] - 1)
             raise ValueError(f"the crease map is {shape}, the image {(height, width)}")
-        count = self._ensure_tiles(width, height)
+        count = self._ensure_tiles(width, height, motion)
         if count == 0:
             return
         from_texture = field_step is not None
@@ -257,7 +290,7 @@ class CreasePass:
         _set(program, "warped", _UNIT_WARPED)
         _set(program, "crease_map", _UNIT_MAP)
         _set(program, "crease_normal", _UNIT_NORMAL)
-        _set(program, "image_size", (float(width), float(height)))
+        self._set_motion(program, motion, (float(width), float(height)))
         _set(program, "strength", float(shading.strength))
         _set(program, "depth", float(shading.depth))
         _set(program, "sharpness", float(shading.sharpness))
@@ -285,6 +318,32 @@ class CreasePass:
             mobility.use(location=_UNIT_MOBILITY)
             _set(program, "mobility_tex", _UNIT_MOBILITY)
         vao.render(moderngl.TRIANGLES, vertices=count)
+
+    def _set_motion(
+        self, program: moderngl.Program, motion: Affine | None, size: tuple[float, float]
+    ) -> None:
+        """The uniforms of ``motion`` (:meth:`render`): identity for None."""
+        assert self._map is not None
+        linear: np.ndarray
+        back: np.ndarray
+        if motion is None:
+            linear, offset, back, back_offset = np.eye(2), np.zeros(2), np.eye(2), np.zeros(2)
+            map_size = size
+        else:
+            linear = np.array([[motion[0], motion[1]], [motion[3], motion[4]]], float)
+            offset = np.array([motion[2], motion[5]], float)
+            back = np.linalg.inv(linear)  # the map's points -> the image's
+            back_offset = -back @ offset
+            map_size = (float(self._map.width), float(self._map.height))
+        scale = float(np.sqrt(abs(np.linalg.det(back))))
+        angle = float(np.arctan2(back[1, 0], back[0, 0]))
+        _set(program, "map_linear", tuple(float(v) for v in linear.T.ravel()))  # columns
+        _set(program, "map_offset", (float(offset[0]), float(offset[1])))
+        _set(program, "map_size", map_size)
+        _set(program, "moved_linear", tuple(float(v) for v in back.T.ravel()))
+        _set(program, "moved_offset", (float(back_offset[0]), float(back_offset[1])))
+        _set(program, "moved_scale", scale)
+        _set(program, "moved_angle", angle)
 
     def reload_shaders(self) -> None:
         """Recompile from the shader files; on a ``ShaderError`` the programs in use stay."""
