@@ -54,7 +54,7 @@ from elasticgl.io.clip import (
 from elasticgl.io.images import atomic_output
 from elasticgl.io.progress import ProgressBar
 from elasticgl.jobs.clip_plan import LOOKAHEAD_SECONDS, ClipExpression, ClipPlanner, FramePlan
-from elasticgl.jobs.shot import moved_creases, moved_extent, moved_layer, moved_mouth
+from elasticgl.jobs.shot import moved_creases, moved_extent, moved_mouth
 
 if TYPE_CHECKING:
     from elasticgl.core.creases import PreparedCreases
@@ -252,6 +252,10 @@ class _Job:
     colorspace: int | None = None
     detail: PreparedDetail | None = None
     detail_strength: float = 0.0
+    #: the map from the frame's pixels to ``detail``'s (its shot's first frame's; None: same)
+    detail_motion: tuple[float, float, float, float, float, float] | None = None
+    #: the same for ``creases`` (its shot's map; None: the frame's own)
+    creases_motion: tuple[float, float, float, float, float, float] | None = None
     mouth: MouthLayer | None = None
     creases: PreparedCreases | None = None
     mobility: np.ndarray | None = None  # the frame's mobility field there (None: 1)
@@ -287,16 +291,22 @@ def _mouth_extent(
 
 def _merged_creases(
     entries: Sequence[tuple[Any, Any, float]], region: tuple[int, int, int, int]
-) -> PreparedCreases | None:
-    """The frame's crease layers over ``region``, one map: where faces meet, the stronger
-    weight's region (as :meth:`~elasticgl.face.creases.CreaseSpec.prepare` merges them),
-    the first face's shading."""
+) -> tuple[PreparedCreases | None, tuple[float, float, float, float, float, float] | None]:
+    """The frame's crease layers over ``region``, and the map from the region's pixels to
+    the layer's (None: the same). One face's: its shot's map, moved on the GPU
+    (:meth:`~elasticgl.jobs.shot.ShotCreases.on_frame`). Several faces': one map moved on
+    the CPU; where faces meet, the stronger weight's region (as
+    :meth:`~elasticgl.face.creases.CreaseSpec.prepare` merges them), the first face's
+    shading."""
     from elasticgl.core.creases import PreparedCreases
 
+    entries = [e for e in entries if e[0].prepared is not None and e[2] > 0.0]  # 0: none
+    if len(entries) == 1:
+        shot, motion, strength = entries[0]
+        layer, mapping = shot.on_frame(motion, region, strength)
+        return layer, mapping
     merged: PreparedCreases | None = None
     for shot, motion, strength in entries:
-        if shot.prepared is None:
-            continue
         one = moved_creases(shot, motion, region, strength)
         if merged is None:
             merged = one
@@ -306,7 +316,7 @@ def _merged_creases(
         base[take, :6] = other[take, :6]
         base[..., 6:8] = np.maximum(base[..., 6:8], other[..., 6:8])
         merged = PreparedCreases(base, merged.shading)
-    return merged
+    return merged, None
 
 
 def _prepare(crop: bool) -> Callable[[ClipFrame, FramePlan], _Job | None]:
@@ -335,16 +345,14 @@ def _prepare(crop: bool) -> Callable[[ClipFrame, FramePlan], _Job | None]:
                 box = _union((width, height, 0, 0), extent, width, height)
         region = box if box is not None else (0, 0, width, height)
         job = _Job(np.empty((0, 0, 3), np.uint8), controls, box)
-        if layer is not None and layer.shot.prepared is not None:
-            source, mask = moved_layer(layer.shot.prepared, layer.motion, region)
-            spec = layer.shot.spec
-            job.detail = PreparedDetail(source, mask, spec.levels, spec.mode, spec.first_level)
+        if layer is not None and layer.shot.prepared is not None and layer.strength > 0:
+            job.detail, job.detail_motion = layer.shot.on_frame(layer.motion, region)
             job.detail_strength = layer.strength
         if plan.layers.mouth is not None and mouth is not None:
             shot, motion, strength = plan.layers.mouth
             job.mouth = moved_mouth(shot.layer.scaled(strength), shot.interior, motion, region)
         if plan.layers.creases and controls:
-            job.creases = _merged_creases(plan.layers.creases, region)
+            job.creases, job.creases_motion = _merged_creases(plan.layers.creases, region)
         if plan.mobility is not None and controls:
             job.mobility = plan.mobility.field(region)
         if box is None:
@@ -394,6 +402,8 @@ def _render_one(
         mouth=job.mouth,
         mobility=job.mobility,
         creases=job.creases,
+        detail_motion=job.detail_motion,
+        creases_motion=job.creases_motion,
     )
     out = renderer.read(frame)
     return out[..., :3] if out.shape[2] == 4 else out

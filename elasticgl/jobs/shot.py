@@ -17,6 +17,7 @@ import numpy as np
 
 if TYPE_CHECKING:
     from elasticgl.core.creases import PreparedCreases
+    from elasticgl.core.detail import PreparedDetail
     from elasticgl.core.mouth import MouthInterior, MouthLayer
     from elasticgl.face.creases import CreaseSpec
     from elasticgl.face.detail import DetailSpec
@@ -34,6 +35,10 @@ class ShotDetail:
     start: int  # the frame it is prepared on
     prepared: tuple[np.ndarray, np.ndarray] | None = None  # (source, mask) of that frame
     extent: tuple[float, float, float, float] | None = None  # the mask's box there
+    #: the layer as the GPU takes it, cut to ``region`` of the shot's first frame (made by
+    #: the first :meth:`on_frame`; kept, so the GPU uploads it and builds its pyramids once)
+    layer: PreparedDetail | None = None
+    region: tuple[int, int, int, int] | None = None
 
     def prepare(self, image: np.ndarray) -> None:
         """Prepare the layer on the shot's first frame ``image`` (uint8 (H, W, 3)), once."""
@@ -43,6 +48,54 @@ class ShotDetail:
         ys, xs = np.nonzero(self.prepared[1] > 0)
         if len(xs):
             self.extent = (xs.min() - 2.0, ys.min() - 2.0, xs.max() + 3.0, ys.max() + 3.0)
+
+    def on_frame(
+        self, motion: Similarity | None, region: tuple[int, int, int, int]
+    ) -> tuple[PreparedDetail, tuple[float, float, float, float, float, float] | None]:
+        """The layer of a frame whose ``region`` (x0, y0, x1, y1 of the frame) is rendered,
+        the head moved by ``motion`` from the shot's first frame: the shot's one prepared
+        detail and the affine map ``(a, b, c, d, e, f)`` from the region's pixels to its
+        (``detail_motion`` of :meth:`Renderer.submit <elasticgl.gpu.renderer.Renderer.submit>`;
+        None: the same pixels). The GPU samples its bands there (bilinear), so nothing is
+        resampled on the CPU or uploaded per frame; :func:`moved_layer` is the CPU's move.
+
+        The layer is cut to the first call's region when that is the shot's first frame
+        (``motion`` None: that frame's render is then exact), else to the mask's box and
+        the pyramid's reach around it.
+        """
+        from elasticgl.core.detail import PreparedDetail
+
+        if self.prepared is None:
+            raise RuntimeError("prepare() the shot's first frame first")
+        if self.layer is None or self.region is None:
+            source, mask = self.prepared
+            height, width = mask.shape
+            cut = region
+            if motion is not None:
+                reach = 2 ** (self.spec.levels + 2) + 2
+                x0, y0, x1, y1 = self.extent or (0.0, 0.0, float(width), float(height))
+                cut = (
+                    max(int(x0) - reach, 0),
+                    max(int(y0) - reach, 0),
+                    min(int(np.ceil(x1)) + reach, width),
+                    min(int(np.ceil(y1)) + reach, height),
+                )
+            a0, b0, a1, b1 = cut
+            self.layer = PreparedDetail(
+                np.ascontiguousarray(source[b0:b1, a0:a1]),
+                np.ascontiguousarray(mask[b0:b1, a0:a1]),
+                self.spec.levels,
+                self.spec.mode,
+                self.spec.first_level,
+            )
+            self.region = cut
+        lx, ly = self.region[:2]
+        if motion is None:
+            if region == self.region:
+                return self.layer, None
+            return self.layer, (1.0, 0.0, region[0] - lx, 0.0, 1.0, region[1] - ly)
+        a, b, tx, d, e, ty = _affine(motion, region)
+        return self.layer, (a, b, tx - lx, d, e, ty - ly)
 
 
 @dataclass(frozen=True)
@@ -254,6 +307,8 @@ class ShotCreases:
     origin: tuple[int, int] = (0, 0)  # the top-left corner of ``prepared``'s map in the frame
     regions: np.ndarray | None = None  # (n, 5) each region's (P_x, P_y, k, theta, g)
     planes: np.ndarray | None = None  # (h, w, 4) the map's (w, b, s, region index)
+    #: ``prepared`` with its centres in its own pixels: what the GPU moves (on_frame)
+    moving: PreparedCreases | None = None
 
     def prepare(self, image: np.ndarray) -> None:
         """Prepare the layer for the shot's first frame ``image`` (uint8 (H, W, 3)), once,
@@ -286,6 +341,42 @@ class ShotCreases:
             axis=-1,
         )
         self.planes = np.ascontiguousarray(planes, dtype=np.float32)
+
+    def on_frame(
+        self, motion: Similarity | None, region: tuple[int, int, int, int], strength: float
+    ) -> tuple[PreparedCreases, tuple[float, float, float, float, float, float] | None]:
+        """The layer of a frame whose ``region`` (x0, y0, x1, y1) is rendered, the head
+        moved by ``motion`` from the shot's first frame, at ``strength``: on the first
+        frame (``motion`` None) the map as prepared, over the region (as
+        :func:`moved_creases`: that frame renders what ``render`` renders); on the others
+        the shot's one map (uploaded once) and the affine map ``(a, b, c, d, e, f)`` from
+        the region's pixels to its (``creases_motion`` of :meth:`Renderer.submit
+        <elasticgl.gpu.renderer.Renderer.submit>`): the GPU samples it there and moves
+        its centres, wavelengths and angles with the head, so nothing is resampled or
+        uploaded per frame. :func:`moved_creases` is the CPU's move."""
+        import dataclasses
+
+        if self.prepared is None:
+            raise RuntimeError("prepare() the shot's first frame first")
+        if motion is None:
+            return moved_creases(self, None, region, strength), None
+        shading = self.prepared.shading
+        shading = dataclasses.replace(
+            shading,
+            strength=float(strength),
+            bulge=shading.bulge * motion.s,
+            bulge_step=max(shading.bulge_step * motion.s, 1.0),
+        )
+        if self.moving is None:  # the map with its centres in its own pixels, once
+            from elasticgl.core.creases import PreparedCreases
+
+            own = np.array(self.prepared.map)
+            own[..., 1] -= self.origin[0]
+            own[..., 2] -= self.origin[1]
+            self.moving = PreparedCreases(own, self.prepared.shading)
+        a, b, tx, d, e, ty = _affine(motion, region)
+        ox, oy = self.origin
+        return self.moving.with_shading(shading), (a, b, tx - ox, d, e, ty - oy)
 
 
 @dataclass(frozen=True)
