@@ -205,7 +205,8 @@ def print_passes(window, frames: int) -> None:  # type: ignore[no-untyped-def]
 
     def rects(vao, first, count, size):  # type: ignore[no-untyped-def]
         moving, mouth, _ = warp._rect_counts
-        two_sided = mouth > 0 and first == moving and count == mouth
+        # the two-sided tiles are drawn by class: general, upper sheet alone, lower alone
+        two_sided = mouth > 0 and moving <= first < moving + mouth
         label = "warp: two-sided (mouth) tiles" if two_sided else "warp: one-sided tiles"
         return timed(label, draw_rects)(vao, first, count, size)
 

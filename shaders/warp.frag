@@ -19,7 +19,11 @@
 //                       (MOUTH: each sheet's D_side, m D_side)
 //   MOUTH               1: the two-sided warp of docs/mouth.md (mouth.glsl): lips that part
 //   MAX_MOUTHS          the faces the Mouths block holds (core.mouths.MAX_MOUTHS; MOUTH)
+//   MOUTH_SIDE          0: the general two-sided path; 1 / 2: the upper / lower sheet alone,
+//                       on the tiles elasticgl.core.seam_tiles finds it decides (one face,
+//                       colour output; the same values the general path gives there)
 // requires: FIELD_FROM_TEXTURE, OUTPUT_POSITIONS, NEWTON_TOLERANCE, MOBILITY, MOUTH
+// requires: MOUTH_SIDE, MAX_MOUTHS
 #include "controls.glsl"
 
 uniform sampler2D neutral;       // the input image, row 0 = top, LINEAR, CLAMP_TO_EDGE
@@ -127,7 +131,20 @@ const float MIN_DAMPING = 1.0 / 64.0;  // backtracking halves the step at most 6
 
 #include "mouth.glsl"
 
-#if MOUTH
+#if MOUTH && MOUTH_SIDE != 0
+#if OUTPUT_POSITIONS || MAX_MOUTHS != 1
+#error "one sheet alone is for one face's colour warp"
+#endif
+void main() {
+    load_mouths();
+    bool converged;
+    // the upper sheet's where its coverage is 1, the lower's where it is 1 and the
+    // upper's 0: what the general path below blends there (cu * upper + (1 - cu) * lower)
+    vec2 y = solve_sheet(MOUTH_SIDE == 1 ? -1 : 0, gl_FragCoord.xy, converged);
+    frag = texture(neutral, y / image_size);
+    status = vec4(converged ? 0.0 : 1.0, 0.0, 0.0, 0.0);
+}
+#elif MOUTH && OUTPUT_POSITIONS
 void main() {
     load_mouths();
     vec2 x = gl_FragCoord.xy;
@@ -135,26 +152,52 @@ void main() {
     vec2 yu = solve_sheet(-1, x, conv_u);
     // a pixel no face owns is the upper sheet's (the sheets are one map there): y_L = y_U
     int face = owner_of(yu);
-#if !OUTPUT_POSITIONS
-    vec4 upper = texture(neutral, yu / image_size);
-    float vu, vl;
-    float cu = face < 0 ? 1.0 : side_coverage(face, true, yu, vu);
+    vec2 yl = yu;
+    if (face >= 0) yl = solve_sheet(face, x, conv_l);
+    frag = vec4(yu, yl);
+}
+#elif MOUTH
+void main() {
+    load_mouths();
+    vec2 x = gl_FragCoord.xy;
+    int face = -1;
+    vec2 yu = x, yl = x;
+    vec4 upper = vec4(0.0), lower = vec4(0.0);
+    float cu = 1.0, cl = 0.0, vu = 0.0, vl = 0.0;
+    bool conv_u = false, conv_l = false;
+    // pass 0 solves the upper sheet, pass 1 the lower one for the pixels the upper does
+    // not cover wholly. A loop, not an if: software GL runs both sides of a branch on
+    // every pixel of a SIMD block, but leaves a loop once no pixel of the block is in it
+    for (int pass = 0; pass < 2; ++pass) {
+        bool up = pass == 0;
+        bool converged;
+        vec2 y = solve_sheet(up ? -1 : face, x, converged);
+        // a pixel no face owns is the upper sheet's (the sheets are one map there)
+        if (up) face = owner_of(y);
+        float v = 0.0;
+        float cover = face < 0 ? 1.0 : side_coverage(max(face, 0), up, y, v);
+        vec4 colour = texture(neutral, y / image_size);
+        if (up) {
+            yu = y;
+            conv_u = converged;
+            cu = cover;
+            vu = v;
+            upper = colour;
+            // no face's, or its upper face: no blend, no lower solve (most pixels)
+            if (cu >= 1.0) break;
+        } else {
+            yl = y;
+            conv_l = converged;
+            cl = cover;
+            vl = v;
+            lower = colour;
+        }
+    }
     if (cu >= 1.0) {
-        // no face's, or its upper face: no blend, and the lower sheet's solve is not
-        // needed (most of the two-sided tiles end here)
         frag = upper;
         status = vec4(conv_u ? 0.0 : 1.0, 0.0, 0.0, 0.0);
         return;
     }
-#endif
-    vec2 yl = yu;
-    conv_l = conv_u;
-    if (face >= 0) yl = solve_sheet(face, x, conv_l);
-#if OUTPUT_POSITIONS
-    frag = vec4(yu, yl);
-#else
-    float cl = side_coverage(face, false, yl, vl);
-    vec4 lower = texture(neutral, yl / image_size);
     if (cu + cl >= 1.0) {
         frag = cu * upper + (1.0 - cu) * lower;  // the upper lip in front of the lower
     } else {
@@ -164,7 +207,6 @@ void main() {
     // the pixel's own side must converge; the other sheet's solve only shades the interior
     bool converged = cl >= 1.0 ? conv_l : (conv_u && conv_l);
     status = vec4(converged ? 0.0 : 1.0, 0.0, 0.0, 0.0);
-#endif
 }
 #else
 void main() {

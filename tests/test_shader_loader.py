@@ -45,6 +45,7 @@ def test_warp_shader_compiles_under_every_define_set(
             "MOUTH": mouth,
             "MAX_MOUTHS": MAX_MOUTHS if sheet_grid == 0 else 1,
             "SHEET_GRID": sheet_grid,
+            "MOUTH_SIDE": 0,  # the one-sheet programs are in VARIANTS (the test below)
         },
     )
     assert "Controls" in program
@@ -103,6 +104,7 @@ def test_warp_and_detail_shaders_declare_their_defines():
         "MOUTH",
         "MAX_MOUTHS",
         "SHEET_GRID",
+        "MOUTH_SIDE",
     }
     assert requires("sheet_fields.frag") == {
         "MAX_CONTROLS",
@@ -129,6 +131,7 @@ def test_a_missing_define_fails_before_compiling(gl):
                 "MOBILITY": 0,
                 "MOUTH": 0,
                 "MAX_MOUTHS": MAX_MOUTHS,
+                "MOUTH_SIDE": 0,
             },
         )
     with pytest.raises(ShaderError, match=r"missing define 'MAX_CONTROLS' \(required by controls"):
@@ -304,6 +307,7 @@ def test_the_newton_tolerance_comes_from_python_only():
             "MOUTH": 0,
             "MAX_MOUTHS": MAX_MOUTHS,
             "SHEET_GRID": 0,
+            "MOUTH_SIDE": 0,
         },
     )
     assert f"#define NEWTON_TOLERANCE {NEWTON_TOLERANCE!r}" in source.text

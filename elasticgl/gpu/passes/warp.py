@@ -36,6 +36,7 @@ from elasticgl.core.mouths import (
     interior_atlas,
     pack_mouths,
 )
+from elasticgl.core.seam_tiles import BOTH, LOWER, NONE, UPPER, seam_tile_sides
 from elasticgl.core.tiles import TILE, moving_tiles, reach_margin, tile_rects
 from elasticgl.gpu.context import max_texture_size, release, uniform_block_capacity
 from elasticgl.gpu.sheet_grid import SheetFields
@@ -58,7 +59,9 @@ _UNIT_MOBILITY = 7
 #: docs/mouth.md), ``"mouthgrid"`` the same sampling the side fields from their grid
 #: (SHEET_GRID = 1, :mod:`elasticgl.gpu.sheet_grid`), which ``"sheets"`` evaluates;
 #: ``"mouths"`` is the two-sided warp of several faces (MAX_MOUTHS = core.mouths.MAX_MOUTHS),
-#: which sums every face's side fields per pixel. Colour warps, the copy and the count of
+#: which sums every face's side fields per pixel; ``"mouth-upper"`` ... ``"mouthgrid-lower"``
+#: are one face's colour warp by one sheet alone (MOUTH_SIDE, :mod:`elasticgl.core.seam_tiles`).
+#: Colour warps, the copy and the count of
 #: pixels that did not converge draw rectangles (rects.vert); the positions output (for
 #: tests) covers the whole target.
 Variant = tuple[str, bool, bool, bool]
@@ -80,12 +83,23 @@ VARIANTS: tuple[Variant, ...] = (
         and (kind != "mouthgrid" or from_texture)
     ),
     ("sheets", False, False, False),
+    *(
+        (f"{kind}-{side}", from_texture, False, mobility)
+        for kind in ("mouth", "mouthgrid")
+        for side in ("upper", "lower")
+        for mobility in (False, True)
+        for from_texture in (True, False)
+        if kind != "mouthgrid" or from_texture
+    ),
 )
+#: MOUTH_SIDE of a one-sheet kind's suffix
+_SIDES = {"upper": 1, "lower": 2}
 
 
 def variant_source(key: Variant, capacity: int) -> ProgramSource:
     """The shader files and defines of a variant, for a Controls block of ``capacity``."""
     kind, from_texture, positions, mobility = key
+    kind, _, side = kind.partition("-")
     if kind == "field":
         return "field_splat.vert", "field.frag", {"MAX_CONTROLS": capacity}
     if kind == "copy":
@@ -114,6 +128,7 @@ def variant_source(key: Variant, capacity: int) -> ProgramSource:
         # one face's block is read at constant offsets (about 10 % faster on llvmpipe)
         "MAX_MOUTHS": MAX_MOUTHS if kind == "mouths" else 1,
         "SHEET_GRID": int(kind == "mouthgrid"),
+        "MOUTH_SIDE": _SIDES.get(side, 0),
     }
     if positions:
         return "fullscreen.vert", "warp.frag", defines
@@ -198,6 +213,10 @@ class WarpPass:
         self._rects: moderngl.Texture | None = None
         self._rects_key: tuple[object, ...] | None = None
         self._rect_counts = (0, 0, 0)  # (moving, mouth, still) rectangles in the texture
+        #: the mouth rectangles by class (general, upper sheet alone, lower alone), and
+        #: whether one face's tiles are classed so (tests turn it off: all general)
+        self._mouth_split = (0, 0, 0)
+        self.seam_sides = True
         #: the last colour render's tiles: bool (rows, columns), True where the warp ran
         self.moving: np.ndarray | None = None
         # the colour warp also writes a status texture (1 where the solve stopped short);
@@ -516,6 +535,9 @@ class WarpPass:
             if output_positions
             else ["warp", two_sided]
         )
+        if not output_positions and two_sided != "mouths":  # the one-sheet tiles' programs
+            counts = zip(_SIDES, self._mouth_split[1:], strict=True)
+            kinds += [f"{two_sided}-{side}" for side, n in counts if n]
         vaos = [self._program(kind, from_texture, output_positions, masked) for kind in kinds]
         target.use()
         self.ubo.bind_to_uniform_block(_BINDING)
@@ -548,9 +570,9 @@ class WarpPass:
                 texture_size = self._field_textures[0].size
                 _set(program, "field_size", (float(texture_size[0]), float(texture_size[1])))
                 _set(program, "field_nodes", (float(grid.columns), float(grid.rows)))
-            if kind == two_sided:
+            if kind.partition("-")[0] == two_sided:
                 self._set_mouth_uniforms(program)
-            if kind == "mouthgrid":
+            if kind.partition("-")[0] == "mouthgrid":
                 self.sheets.bind(program)
         vao = vaos[0]
         if output_positions:
@@ -567,8 +589,11 @@ class WarpPass:
         self._count_fbo = self._status_target(target)
         self._count_fbo.use()
         self._draw_rects(vao, 0, moving, (width, height))
-        if mouth:
-            self._draw_rects(vaos[1], moving, mouth, (width, height))
+        first, split = moving, iter(vaos[1:])
+        for count in self._mouth_split if mouth else ():  # general, upper alone, lower alone
+            if count:
+                self._draw_rects(next(split), first, count, (width, height))
+            first += count
         target.use()
         self._counted = None if moving + mouth else 0
 
@@ -645,7 +670,9 @@ class WarpPass:
         """Classify the tiles for the current vectors and upload their rectangles: the
         plain warp's moving tiles, then the two-sided warp's (docs/mouth.md), then the
         still ones."""
-        key = (self.controls, self.mouths, width, height, field_step, self.tiles, self.tile)
+        mobility = self.mobility_uploads if self._mobility is not None else None
+        key: tuple[object, ...] = (self.controls, self.mouths, width, height, field_step)
+        key += (self.tiles, self.tile, self.seam_sides, mobility)
         if key != self._rects_key or self._rects is None:
             shape = (-(-height // self.tile), -(-width // self.tile))
             margin = reach_margin(field_step)
@@ -660,8 +687,15 @@ class WarpPass:
                 if not self.tiles:
                     two_sided[:] = True
             plain = tile_rects(mask & ~two_sided, width, height, self.tile)
-            mouth_rects = tile_rects(two_sided, width, height, self.tile)
-            mouth_rects = mouth_rects[mouth_rects[:, 4] > 0]
+            sides, side_tile = np.where(two_sided, BOTH, NONE), self.tile
+            if len(self.mouths) == 1 and self.tiles and self.seam_sides:
+                sides, side_tile = seam_tile_sides(
+                    self.mouths[0], self.controls, two_sided, width, height,
+                    tile=self.tile, mobility=self._mobility_data,
+                )  # fmt: skip
+            split = [tile_rects(sides == c, width, height, side_tile) for c in (BOTH, UPPER, LOWER)]
+            split = [r[r[:, 4] > 0] for r in split]
+            mouth_rects = np.concatenate(split)
             still = tile_rects(mask | two_sided, width, height, self.tile)
             still = still[still[:, 4] == 0]
             rects = np.concatenate([plain[plain[:, 4] > 0], mouth_rects, still])
@@ -677,6 +711,7 @@ class WarpPass:
             self._rects.write(data.tobytes(), viewport=(0, 0, RECTS_PER_ROW, rows))
             moving = int((plain[:, 4] > 0).sum())
             self._rect_counts = (moving, len(mouth_rects), len(still))
+            self._mouth_split = (len(split[0]), len(split[1]), len(split[2]))
             self._rects_key = key
             self.moving = mask | two_sided
         return self._rect_counts
