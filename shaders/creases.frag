@@ -29,7 +29,9 @@
 //                       0: the force sum evaluated per pixel (exact)
 //   MOBILITY            1: the warp's displacement is m d (the protect mask, 4.12): the
 //                       strain is that field's, J = m J_d + d grad(m)^T
-// requires: FIELD_FROM_TEXTURE, MOBILITY
+//   BULGES              1: the bulges as above; 0: none (the tiles whose skin points
+//                       meet no bulge weight: what the bulge branch leaves them)
+// requires: FIELD_FROM_TEXTURE, MOBILITY, BULGES
 #include "controls.glsl"
 
 uniform sampler2D warped;        // the warped frame, NEAREST (texelFetch)
@@ -233,11 +235,13 @@ void main() {
         raw = (1.0 - SHADE_LIMIT * tanh(clamp(shade, -10.0, 10.0))) * (1.0 + lit);
     }
     float ratio = raw > 1.0 ? 0.5 * (1.0 + raw) : raw;
+#if BULGES
     if (at_y0.z != 0.0 && bulge > 0.0) {
         float share = 1.0;  // a selective bulge (b < 0): squeezed along the face's x only
         if (at_y0.z < 0.0) share = 1.0 - spread + spread * dot(v, face_axis) * dot(v, face_axis);
         ratio *= 1.0 + (bulge_ratio(y0, abs(at_y0.z), det) - 1.0) * share;
     }
+#endif
     if (ratio == 1.0) {  // nothing compresses, or no crease here: the frame exactly
         frag = colour;
         return;

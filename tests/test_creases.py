@@ -453,3 +453,27 @@ def test_crease_tiles_near_the_support_only_are_the_tiles_of_every_corner(seed):
     got = crease_tiles(table, controls, tile=16)
     assert np.array_equal(got, _all_corner_tiles(table, controls, 16))
     assert got.any() == bool(seed)
+
+
+@pytest.mark.gl
+@pytest.mark.parametrize("field_step", [None, "auto"])
+def test_tiles_clear_of_the_bulges_shade_as_the_bulge_program_does(
+    gl, rng, smooth_image, field_step
+):
+    """The tiles whose skin points meet no bulge weight run the program without the
+    bulges: the same pixels, bit for bit, as every tile by the program with them."""
+    crease = gl.pipeline.crease_pass
+    image = smooth_image(rng, SHAPE)
+    try:
+        crease.bulge_tiles = False
+        every = _render(gl, image, _controls(), _map(), SHADING, field_step)
+        assert crease._bulging_vertices == crease._vertex_count
+        crease.bulge_tiles = True
+        split = _render(gl, image, _controls(), _map(), SHADING, field_step)
+        assert 0 < crease._bulging_vertices < crease._vertex_count  # both programs drew
+        assert np.array_equal(split, every)
+        # no bulge asked for: no tile takes the bulge program
+        _render(gl, image, _controls(), _map(), dataclasses.replace(SHADING, bulge=0.0), None)
+        assert crease._bulging_vertices == 0
+    finally:
+        crease.bulge_tiles = True

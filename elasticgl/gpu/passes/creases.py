@@ -12,7 +12,10 @@ point ``y0 = x - d(x)``. On the CPU, ``y0`` is evaluated at the corners of every
 cutoff); a tile is drawn when the box of its corners' ``y0``, widened by
 :data:`TILE_MARGIN` px (the curvature of ``d`` within a tile, and the field grid's 0.1 px),
 meets the support (a summed-area table). Every other pixel's shader would copy: the blit
-already did. The NumPy
+already did. Of those tiles, the ones whose box also meets the bulge weights' support run
+the program with the bulge (``BULGES = 1``: four more field evaluations a pixel, which
+software GL pays on every pixel of a program that has them); the others run it without,
+which is what the bulge branch leaves them (``b = 0`` at their skin points). The NumPy
 reference is :func:`elasticgl.core.creases.crease_layer`.
 """
 
@@ -39,12 +42,12 @@ _UNIT_FIELD = 2  # and 3
 _UNIT_NORMAL = 4
 _UNIT_MOBILITY = 5
 
-#: The variants (FIELD_FROM_TEXTURE, MOBILITY), for tests/test_shader_loader.py.
-VARIANTS: tuple[tuple[bool, bool], ...] = (
-    (True, False),
-    (False, False),
-    (True, True),
-    (False, True),
+#: The variants (FIELD_FROM_TEXTURE, MOBILITY, BULGES), for tests/test_shader_loader.py.
+VARIANTS: tuple[tuple[bool, bool, bool], ...] = tuple(
+    (from_texture, mobility, bulges)
+    for bulges in (True, False)
+    for mobility in (False, True)
+    for from_texture in (True, False)
 )
 #: The side of the tiles the pass draws, pixels.
 TILE = 16
@@ -52,13 +55,14 @@ TILE = 16
 TILE_MARGIN = 3.0
 
 
-def variant_source(key: tuple[bool, bool], capacity: int) -> ProgramSource:
-    """The shader files and defines of a variant ``(FIELD_FROM_TEXTURE, MOBILITY)``."""
-    from_texture, mobility = key
+def variant_source(key: tuple[bool, bool, bool], capacity: int) -> ProgramSource:
+    """The shader files and defines of a variant ``(FIELD_FROM_TEXTURE, MOBILITY, BULGES)``."""
+    from_texture, mobility, bulges = key
     defines = {
         "MAX_CONTROLS": capacity,
         "FIELD_FROM_TEXTURE": int(from_texture),
         "MOBILITY": int(mobility),
+        "BULGES": int(bulges),
     }
     return "crease_tiles.vert", "creases.frag", defines
 
@@ -76,23 +80,36 @@ def crease_tiles(
 ) -> np.ndarray:
     """bool (rows, columns): the ``tile``-pixel tiles of an image whose pixels' first-order
     skin points may lie in the support whose :func:`summed_area` is ``table``."""
+    return crease_tile_sets(table, controls, tile=tile)[0]
+
+
+def crease_tile_sets(
+    table: np.ndarray,
+    controls: Sequence[ControlVector],
+    *,
+    tile: int = TILE,
+    bulges: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`crease_tiles`, and bool (rows, columns) of those whose skin points may also
+    lie in the bulges' support (its :func:`summed_area` ``bulges``; None: none)."""
     height, width = table.shape[0] - 1, table.shape[1] - 1
     rows, columns = -(-height // tile), -(-width // tile)
     needed: np.ndarray = np.zeros((rows, columns), dtype=bool)
+    bulging: np.ndarray = np.zeros((rows, columns), dtype=bool)
     # only tiles within reach of the support's bounding box can meet it: a skin point is
     # at most sum(d0) from its pixel (|d| <= sum d0 |F|, |F| <= 1), so the force sum is
     # evaluated at those tiles' corners alone (the same values: it is pointwise)
     filled_rows = np.flatnonzero(np.diff(table[:, -1]))
     filled_columns = np.flatnonzero(np.diff(table[-1, :]))
     if not len(filled_rows):
-        return needed
+        return needed, bulging
     reach = sum(abs(c.d0) for c in controls) + TILE_MARGIN + 1.0
     r0 = max(0, int((filled_rows[0] - reach) // tile))
     r1 = min(rows, int((filled_rows[-1] + 1 + reach) // tile) + 1)
     c0 = max(0, int((filled_columns[0] - reach) // tile))
     c1 = min(columns, int((filled_columns[-1] + 1 + reach) // tile) + 1)
     if r0 >= r1 or c0 >= c1:
-        return needed
+        return needed, bulging
     xs = np.minimum(np.arange(c0, c1 + 1) * tile, width).astype(np.float64)
     ys = np.minimum(np.arange(r0, r1 + 1) * tile, height).astype(np.float64)
     corners = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
@@ -104,9 +121,15 @@ def crease_tiles(
     x1 = np.clip(high[..., 0], 0, width)
     y0 = np.clip(low[..., 1], 0, height)
     y1 = np.clip(high[..., 1], 0, height)
-    inside = table[y1, x1] - table[y0, x1] - table[y1, x0] + table[y0, x0]
-    needed[r0:r1, c0:c1] = inside > 0
-    return needed
+
+    def meets(t: np.ndarray) -> np.ndarray:
+        inside: np.ndarray = t[y1, x1] - t[y0, x1] - t[y1, x0] + t[y0, x0] > 0
+        return inside
+
+    needed[r0:r1, c0:c1] = meets(table)
+    if bulges is not None:
+        bulging[r0:r1, c0:c1] = needed[r0:r1, c0:c1] & meets(bulges)
+    return needed, bulging
 
 
 class CreasePass:
@@ -123,7 +146,7 @@ class CreasePass:
     def __init__(self, ctx: moderngl.Context, warp_pass: WarpPass) -> None:
         self.ctx = ctx
         self.warp_pass = warp_pass
-        self.programs: ProgramSet[tuple[bool, bool]] = ProgramSet(
+        self.programs: ProgramSet[tuple[bool, bool, bool]] = ProgramSet(
             ctx,
             lambda key: variant_source(key, warp_pass.capacity),
             make_vertex_array=self._vertex_array,
@@ -132,9 +155,14 @@ class CreasePass:
         self._map: moderngl.Texture | None = None
         self._normal: moderngl.Texture | None = None
         self._support: np.ndarray | None = None  # summed_area of the map's support channel
+        self._bulges: np.ndarray | None = None  # and of its bulge weights' (None: no bulge)
+        #: draw the tiles without bulges by the program without them (tests turn it off)
+        self.bulge_tiles = True
+        self._bulging_vertices = 0  # the first vertices are the bulging tiles'
+        self._bulging_drawn = True  # whether the bulges were asked for (shading.bulge > 0)
         self._tiles_key: tuple[object, ...] | None = None
         self._vertices: moderngl.Buffer | None = None
-        self._vaos: dict[tuple[bool, bool], moderngl.VertexArray] = {}
+        self._vaos: dict[tuple[bool, bool, bool], moderngl.VertexArray] = {}
         self._vertex_count = 0
         self._map_version = 0
         self._fbos: dict[moderngl.Texture, moderngl.Framebuffer] = {}
@@ -145,7 +173,7 @@ class CreasePass:
         program["Controls"].binding = _BINDING  # type: ignore[union-attr]
         return self.ctx.vertex_array(program, [])  # a placeholder: tiles get their own
 
-    def _tiles_vao(self, key: tuple[bool, bool]) -> moderngl.VertexArray:
+    def _tiles_vao(self, key: tuple[bool, bool, bool]) -> moderngl.VertexArray:
         program = self.programs.program(key)
         vao = self._vaos.get(key)
         if vao is None or vao.program is not program:
@@ -159,13 +187,19 @@ class CreasePass:
     def _ensure_tiles(self, width: int, height: int) -> int:
         """Upload the triangles of the tiles the current vectors need; their vertex count."""
         controls = self.warp_pass.controls
-        key = (controls, self._map_version, width, height)
+        key = (controls, self._map_version, width, height, self.bulge_tiles, self._bulging_drawn)
         if key == self._tiles_key:
             return self._vertex_count
         assert self._support is not None
-        needed = crease_tiles(self._support, controls)
-        rects = tile_rects(needed, width, height, TILE)
-        rects = rects[rects[:, 4] > 0, :4]
+        # no bulge asked for or none in the map: no tile needs them; tests: every tile
+        bulges = self._bulges if self._bulging_drawn else None
+        needed, bulging = crease_tile_sets(self._support, controls, bulges=bulges)
+        if bulges is not None and not self.bulge_tiles:
+            bulging = needed
+        split = [tile_rects(part, width, height, TILE) for part in (bulging, needed & ~bulging)]
+        split = [r[r[:, 4] > 0, :4] for r in split]
+        self._bulging_vertices = 6 * len(split[0])
+        rects = np.concatenate(split)
         x0, y0, x1, y1 = rects.T
         corners = np.stack([x0, y0, x1, y0, x0, y1, x1, y0, x1, y1, x0, y1], axis=1)
         data = np.ascontiguousarray(corners, dtype=np.float32).reshape(-1, 2)
@@ -201,6 +235,9 @@ class CreasePass:
         self._map.write(np.ascontiguousarray(data[..., :4]).tobytes())
         self._normal.write(np.ascontiguousarray(data[..., 4:]).tobytes())
         self._support = summed_area(data[..., 7] > 0.0)
+        # the shader samples b bilinearly: a skin point within a pixel of a weight sees it
+        # (TILE_MARGIN covers that pixel)
+        self._bulges = summed_area(data[..., 6] != 0.0) if np.any(data[..., 6]) else None
         self._map_version += 1
         self.uploads += 1
 
@@ -208,7 +245,7 @@ class CreasePass:
         """Forget the crease map (the pass then copies)."""
         release(self.ctx, self._map, self._normal)
         self._map = self._normal = None
-        self._support = None
+        self._support = self._bulges = None
         self._tiles_key = None
 
     def _framebuffer(self, texture: moderngl.Texture) -> moderngl.Framebuffer:
@@ -242,49 +279,55 @@ class CreasePass:
         if self._support.shape != (height + 1, width + 1):
             shape = (self._support.shape[0] - 1, self._support.shape[1] - 1)
             raise ValueError(f"the crease map is {shape}, the image {(height, width)}")
+        self._bulging_drawn = shading.bulge * shading.strength > 0.0
         count = self._ensure_tiles(width, height)
         if count == 0:
             return
         from_texture = field_step is not None
         mobility = self.warp_pass.mobility_texture
-        vao = self._tiles_vao((from_texture, mobility is not None))
-        program = vao.program
-        target.use()
-        self.warp_pass.ubo.bind_to_uniform_block(_BINDING)
-        image.use(location=_UNIT_WARPED)
-        self._map.use(location=_UNIT_MAP)
-        self._normal.use(location=_UNIT_NORMAL)
-        _set(program, "warped", _UNIT_WARPED)
-        _set(program, "crease_map", _UNIT_MAP)
-        _set(program, "crease_normal", _UNIT_NORMAL)
-        _set(program, "image_size", (float(width), float(height)))
-        _set(program, "strength", float(shading.strength))
-        _set(program, "depth", float(shading.depth))
-        _set(program, "sharpness", float(shading.sharpness))
-        _set(program, "profile_mean", shading.profile_mean)
-        _set(program, "light", tuple(float(v) for v in shading.light))
-        _set(program, "bulge", float(shading.bulge * shading.strength))
-        _set(program, "bulge_step", float(shading.bulge_step))
-        _set(program, "face_axis", tuple(float(v) for v in shading.axis))
-        _set(program, "control_count", len(self.warp_pass.controls))
-        _set(program, "target_size", (float(width), float(height)))
-        if from_texture:
-            grid = self.warp_pass.grid
-            textures = self.warp_pass.field_textures
-            assert grid is not None and textures is not None
-            textures[0].use(location=_UNIT_FIELD)
-            textures[1].use(location=_UNIT_FIELD + 1)
-            _set(program, "field_d_j0_tex", _UNIT_FIELD)
-            _set(program, "field_j1_tex", _UNIT_FIELD + 1)
-            _set(program, "field_origin", (grid.origin, grid.origin))
-            _set(program, "field_step", grid.step)
-            size = textures[0].size
-            _set(program, "field_size", (float(size[0]), float(size[1])))
-            _set(program, "field_nodes", (float(grid.columns), float(grid.rows)))
-        if mobility is not None:
-            mobility.use(location=_UNIT_MOBILITY)
-            _set(program, "mobility_tex", _UNIT_MOBILITY)
-        vao.render(moderngl.TRIANGLES, vertices=count)
+        parts = ((True, 0, self._bulging_vertices), (False, self._bulging_vertices, count))
+        for bulges, first, last in parts:
+            n = last - first
+            if n == 0:
+                continue
+            vao = self._tiles_vao((from_texture, mobility is not None, bulges))
+            program = vao.program
+            target.use()
+            self.warp_pass.ubo.bind_to_uniform_block(_BINDING)
+            image.use(location=_UNIT_WARPED)
+            self._map.use(location=_UNIT_MAP)
+            self._normal.use(location=_UNIT_NORMAL)
+            _set(program, "warped", _UNIT_WARPED)
+            _set(program, "crease_map", _UNIT_MAP)
+            _set(program, "crease_normal", _UNIT_NORMAL)
+            _set(program, "image_size", (float(width), float(height)))
+            _set(program, "strength", float(shading.strength))
+            _set(program, "depth", float(shading.depth))
+            _set(program, "sharpness", float(shading.sharpness))
+            _set(program, "profile_mean", shading.profile_mean)
+            _set(program, "light", tuple(float(v) for v in shading.light))
+            _set(program, "bulge", float(shading.bulge * shading.strength))
+            _set(program, "bulge_step", float(shading.bulge_step))
+            _set(program, "face_axis", tuple(float(v) for v in shading.axis))
+            _set(program, "control_count", len(self.warp_pass.controls))
+            _set(program, "target_size", (float(width), float(height)))
+            if from_texture:
+                grid = self.warp_pass.grid
+                textures = self.warp_pass.field_textures
+                assert grid is not None and textures is not None
+                textures[0].use(location=_UNIT_FIELD)
+                textures[1].use(location=_UNIT_FIELD + 1)
+                _set(program, "field_d_j0_tex", _UNIT_FIELD)
+                _set(program, "field_j1_tex", _UNIT_FIELD + 1)
+                _set(program, "field_origin", (grid.origin, grid.origin))
+                _set(program, "field_step", grid.step)
+                size = textures[0].size
+                _set(program, "field_size", (float(size[0]), float(size[1])))
+                _set(program, "field_nodes", (float(grid.columns), float(grid.rows)))
+            if mobility is not None:
+                mobility.use(location=_UNIT_MOBILITY)
+                _set(program, "mobility_tex", _UNIT_MOBILITY)
+            vao.render(moderngl.TRIANGLES, vertices=n, first=first)
 
     def reload_shaders(self) -> None:
         """Recompile from the shader files; on a ``ShaderError`` the programs in use stay."""
