@@ -345,6 +345,37 @@ def test_light_is_estimated_from_the_face():
     )
 
 
+@pytest.mark.parametrize("name", ["hopper", "astronaut"])
+def test_disgust_shortens_the_nose_along_its_length(name):
+    """Issue 23: disgust's nose wrinkles come from its own strain. Its warp (AU9's nose
+    vectors) shortens the bridge and the nose's sides along the nose: the 90th percentile
+    of the compression ``1 - s_min`` is at least 0.18 on both (it was 0.09-0.14, against
+    0.2-0.6 under anger), compressed along the bridge's fold normal, and nowhere folded."""
+    from elasticgl.core.creases import warp_field
+    from elasticgl.face.creases import CREASE_REGIONS, crease_map
+    from elasticgl.face.landmarks import bundled_faces, load_landmarks
+    from elasticgl.face.presets import load_preset
+    from elasticgl.io.images import read_image
+
+    image_path, landmarks_path = bundled_faces()[name]
+    shape = read_image(image_path).shape[:2]
+    points = load_landmarks(landmarks_path)
+    placed = load_preset("disgust").place(points, use_detail=False)
+    for label in ("nose bridge", "nose side"):
+        regions = [r for r in CREASE_REGIONS if r.label == label]
+        cmap = crease_map(points, shape, regions=regions)
+        ys, xs = np.nonzero(cmap[..., 0] >= 0.5)
+        _, jac = warp_field(np.stack([xs + 0.5, ys + 0.5], 1), placed.controls, None)
+        s_min, _, v = strain(np.eye(2) + jac)
+        compression = 1.0 - s_min
+        assert np.percentile(compression, 90) >= 0.18, label
+        assert s_min.min() > 0.3, label  # shortened, not folded over
+        if label == "nose bridge":
+            theta = cmap[ys, xs, 4]
+            along = np.abs(v[:, 0] * np.cos(theta) + v[:, 1] * np.sin(theta))
+            assert np.median(along[compression > 0.1]) >= 0.85
+
+
 @pytest.mark.gl
 def test_gpu_creases_match_the_reference_on_a_face(gl):
     """The bundled face, its own crease map and shading and the disgust preset: the tiles the

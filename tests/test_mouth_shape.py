@@ -85,6 +85,32 @@ def test_happy_shows_teeth_and_surprise_drops_the_jaw_on_every_face(name):
     assert drop[0] / layer.seam.iod >= 0.3
 
 
+@pytest.mark.parametrize(
+    "name",
+    ["hopper", *(pytest.param(n, marks=needs_detector) for n in ("king_neutral", "obama3_neutral"))],
+)
+def test_disgust_raises_the_upper_lip_over_the_teeth(name):
+    """Issue 22: disgust's opening comes from the raised upper lip, not from a dropped lower
+    lip (which read as the "o" of surprise): on a closed start the upper seam's middle rises
+    >= 0.11 IOD, the lower lip's middle drops at most half as far, and the lift is broad
+    (at half way to the corners at least 0.3 of the middle's: a squared arch, not a
+    peak). Before, the middle rose 0.09-0.13 with the sides at 0.15 of it and the lower lip
+    dropped 0.06-0.1."""
+    pts, both, layer = placed_layer(name, "disgust")
+    assert layer is not None and layer.jaw is None
+    seam = layer.seam
+    t = np.array([-0.5, 0.0, 0.5])
+    upper = seam.to_image(t, seam.seam("upper", t)[0])
+    lower = seam.to_image(t, seam.seam("lower", t)[0])
+    with np.errstate(under="ignore"):
+        rise = -(sheet(upper, both, layer, "upper")[0] @ np.array(seam.normal)) / seam.iod
+        drop = (sheet(lower, both, layer, "lower")[0] @ np.array(seam.normal)) / seam.iod
+    assert rise[1] >= 0.11
+    assert drop[1] <= 0.5 * rise[1]
+    assert 0.5 * (rise[0] + rise[2]) >= 0.3 * rise[1]
+    assert load_preset("disgust").mouth.source == "donor:smile"
+
+
 def test_jaw_for_gap_reaches_the_gap_and_never_lowers_the_jaw():
     _, pts = face("hopper")
     placed = load_preset("happy").place(pts, use_detail=False, mouth=True)
