@@ -85,9 +85,11 @@ def test_happy_shows_teeth_and_surprise_drops_the_jaw_on_every_face(name):
     assert drop[0] / layer.seam.iod >= 0.3
 
 
+CLOSED_STARTS = ("king_neutral", "obama3_neutral")
+
+
 @pytest.mark.parametrize(
-    "name",
-    ["hopper", *(pytest.param(n, marks=needs_detector) for n in ("king_neutral", "obama3_neutral"))],
+    "name", ["hopper", *(pytest.param(n, marks=needs_detector) for n in CLOSED_STARTS)]
 )
 def test_disgust_raises_the_upper_lip_over_the_teeth(name):
     """Issue 22: disgust's opening comes from the raised upper lip, not from a dropped lower
@@ -96,7 +98,7 @@ def test_disgust_raises_the_upper_lip_over_the_teeth(name):
     (at half way to the corners at least 0.3 of the middle's: a squared arch, not a
     peak). Before, the middle rose 0.09-0.13 with the sides at 0.15 of it and the lower lip
     dropped 0.06-0.1."""
-    pts, both, layer = placed_layer(name, "disgust")
+    _, both, layer = placed_layer(name, "disgust")
     assert layer is not None and layer.jaw is None
     seam = layer.seam
     t = np.array([-0.5, 0.0, 0.5])
@@ -109,6 +111,17 @@ def test_disgust_raises_the_upper_lip_over_the_teeth(name):
     assert drop[1] <= 0.5 * rise[1]
     assert 0.5 * (rise[0] + rise[2]) >= 0.3 * rise[1]
     assert load_preset("disgust").mouth.source == "donor:smile"
+
+
+@pytest.mark.parametrize("name", ["astronaut", pytest.param("obama_smiling", marks=needs_detector)])
+def test_disgust_closes_a_smile_before_baring_the_upper_teeth(name):
+    """From a smile showing its teeth, disgust's lower lip first closes the smile's own
+    opening (``close = 1``), so the raised upper lip bares the upper row over a lip gap of
+    0.08-0.2 IOD; without it the lips gaped 0.31-0.36 IOD apart and the start's own teeth
+    were stretched tall."""
+    pts, both, layer = placed_layer(name, "disgust")
+    assert layer is not None
+    assert 0.08 <= msh.model_gap(pts, both, layer) <= 0.2
 
 
 def test_jaw_for_gap_reaches_the_gap_and_never_lowers_the_jaw():
