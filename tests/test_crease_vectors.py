@@ -1,5 +1,7 @@
 """Per-vector crease strength (``creases = S`` on a ``[[vector]]``; face/crease_vectors.py):
-parsed and written back, its share of the motion, the render, the manifest, an animation."""
+parsed and written back, its share of the motion, the render, the manifest, an animation.
+The tests take anger, a bundled preset none of whose vectors carries a strength of its own
+(disgust's AU9 bridge lift carries 0.4)."""
 
 from __future__ import annotations
 
@@ -49,7 +51,7 @@ def _with_vector_creases(tmp_path, name: str, value: str, *, which: int | None =
 
 
 def test_a_vector_takes_creases_and_writes_it_back(tmp_path):
-    path = _with_vector_creases(tmp_path, "disgust", "0.5", which=0)
+    path = _with_vector_creases(tmp_path, "anger", "0.5", which=0)
     preset = load_preset(path)
     own = [v.creases for v in preset.vectors[preset.unit_vectors :]]
     assert own[0] == 0.5 and all(c == 1.0 for c in own[1:])
@@ -106,18 +108,18 @@ def test_vector_strengths_scale_the_layer_as_the_global_strength_does(hopper, re
             creases=built.creases,
         ).astype(np.float64)
 
-    without = render("disgust", 0.0)
-    double = render("disgust", 2.0)
+    without = render("anger", 0.0)
+    double = render("anger", 2.0)
     assert np.abs(double - without).max() > 10  # the layer is there
-    assert np.abs(render(_every_vector("disgust", 2.0), 1.0) - double).max() <= 1.0
-    assert np.abs(render(_every_vector("disgust", 0.0), 1.0) - without).max() <= 1.0
-    half = render(_every_vector("disgust", 0.5), 1.0)
-    assert np.abs(half - render("disgust", 0.5)).max() <= 1.0
+    assert np.abs(render(_every_vector("anger", 2.0), 1.0) - double).max() <= 1.0
+    assert np.abs(render(_every_vector("anger", 0.0), 1.0) - without).max() <= 1.0
+    half = render(_every_vector("anger", 0.5), 1.0)
+    assert np.abs(half - render("anger", 0.5)).max() <= 1.0
 
 
 def test_the_provenance_and_the_manifest_record_vector_strengths(tmp_path, hopper):
     image_path, landmarks_path, image, points = hopper
-    path = _with_vector_creases(tmp_path, "disgust", "0.5", which=0)
+    path = _with_vector_creases(tmp_path, "anger", "0.5", which=0)
     built = build_expression(
         ExpressionRequest(presets=((path, 1.0),), faces=(points,), creases=1.0),
         shape=image.shape,
@@ -125,7 +127,7 @@ def test_the_provenance_and_the_manifest_record_vector_strengths(tmp_path, hoppe
     recorded = built.provenance.to_dict()["vector_creases"].split(",")
     assert "0.5" in recorded and len(recorded) == len(built.creases.vectors)
     plain = build_expression(
-        ExpressionRequest(presets=(("disgust", 1.0),), faces=(points,), creases=1.0),
+        ExpressionRequest(presets=(("anger", 1.0),), faces=(points,), creases=1.0),
         shape=image.shape,
     )
     assert "vector_creases" not in plain.provenance.to_dict() and not plain.creases.vectors
@@ -200,10 +202,10 @@ def test_the_preview_takes_a_presets_vector_strengths(tmp_path, hopper):
     from elasticgl.apps.preview.model import PreviewModel
 
     image_path, _, image, points = hopper
-    path = _with_vector_creases(tmp_path, "disgust", "0.5", which=0)
+    path = _with_vector_creases(tmp_path, "anger", "0.5", which=0)
     model = PreviewModel(image, image_path=image_path, preset=str(path), landmarks=points)
     spec = model.frame_request().creases
     assert spec is not None and 0.5 in {c for _, c in spec.vectors}
     assert model.frame_request().creases is spec  # kept while nothing changes
-    plain = PreviewModel(image, image_path=image_path, preset="disgust", landmarks=points)
+    plain = PreviewModel(image, image_path=image_path, preset="anger", landmarks=points)
     assert plain.frame_request().creases.vectors == ()
