@@ -493,8 +493,10 @@ def test_tiles_clear_of_the_bulges_shade_as_the_bulge_program_does(
 ):
     """The tiles whose skin points meet no bulge weight run the program without the
     bulges: the same pixels, bit for bit, as every tile by the program with them."""
-    crease = gl.pipeline.crease_pass
     image = smooth_image(rng, SHAPE)
+    _render(gl, image, _controls(), _map(), SHADING, field_step)  # makes the crease pass
+    crease = gl.pipeline.crease_pass
+    assert crease is not None
     try:
         crease.bulge_tiles = False
         every = _render(gl, image, _controls(), _map(), SHADING, field_step)
