@@ -468,6 +468,15 @@ def test_opening_units_on_a_preset_take_the_larger_jaw():
     assert ue.with_units(load_preset("sad"), ["26"]).mouth.jaw == pytest.approx(
         au.load_library().unit(26).mouth.jaw
     )
+    # a unit's jaw on a preset keeps the preset's least gap, its closing and its interior
+    fear = load_preset("fear")
+    opened = ue.with_units(fear, ["27"]).mouth
+    assert fear.mouth is not None and fear.mouth.gap > 0 and fear.mouth.close > 0
+    assert (opened.gap, opened.close, opened.source) == (
+        fear.mouth.gap,
+        fear.mouth.close,
+        fear.mouth.source,
+    )
     # a unit that does not open keeps the preset's own table (sad's closes a smiling start)
     sad = load_preset("sad")
     assert ue.with_units(sad, ["12"]).mouth == sad.mouth

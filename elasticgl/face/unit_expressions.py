@@ -226,7 +226,13 @@ def _merged_check(
 
 
 def _merged_mouth(own: PresetMouth | None, added: PresetMouth | None) -> PresetMouth | None:
-    """One mouth of a preset's and added units': the larger jaw drop, the preset's source."""
+    """One mouth of a preset's and added units': the larger jaw drop and least gap, the
+    preset's closing of an open start and its source."""
     if own is None or added is None:
         return own if added is None else added
-    return PresetMouth(jaw=max(own.jaw, added.jaw), source=own.source)
+    return PresetMouth(
+        jaw=max(own.jaw, added.jaw),
+        source=own.source,
+        gap=max(own.gap, added.gap),
+        close=own.close,
+    )
