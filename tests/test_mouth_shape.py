@@ -137,7 +137,9 @@ def test_closing_is_continuous_with_intensity():
 def test_fear_opens_from_closed_lips_on_an_open_start():
     """fear closes the start's own opening first, then parts the lips by its least gap."""
     pts, both, layer = placed_layer("astronaut", "fear")
-    assert msh.model_gap(pts, both, layer) == pytest.approx(0.13, abs=5e-3)
+    table = load_preset("fear").mouth
+    assert table is not None and table.close == 1.0 and table.gap >= 0.2
+    assert msh.model_gap(pts, both, layer) == pytest.approx(table.gap, abs=5e-3)
 
 
 def test_closure_vectors_are_empty_on_closed_lips():

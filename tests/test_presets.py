@@ -661,3 +661,63 @@ def test_region_degenerate_on_this_face(tmp_path):
     _, _, points = _face("hopper")
     with pytest.raises(UserError, match=r"region #1 on this face: is degenerate"):
         preset.place(points)
+
+
+def _model_moves(preset: str, face: str) -> dict[str, float]:
+    """How far the preset moves a bundled face's features at intensity 1, in IOD (up and
+    apart positive), from the warp's own maps at the input's landmarks: each point moved
+    by the sheet of its side where the mouth opens, else by the one-sided field."""
+    from elasticgl.core.reference import displacement
+    from elasticgl.face import mouth_shape as msh
+    from elasticgl.face.mouth import moved_landmarks
+
+    _, _, pts = _face(face)
+    placed = ps.load_preset(preset).place(pts, use_detail=False, mouth=True)
+    both, layer = msh.opened_layer(
+        pts, placed.controls, placed.sides, placed.jaw, close=placed.close
+    )
+    if layer is None:
+        moved = pts + displacement(pts, placed.controls)
+    else:
+        moved = moved_landmarks(pts, both, layer)
+    iod = float(np.linalg.norm(pts[36:42].mean(axis=0) - pts[42:48].mean(axis=0)))
+
+    def up(idx: list[int]) -> float:
+        return float(-(moved[idx, 1] - pts[idx, 1]).mean() / iod)
+
+    def apart(a: int, b: int) -> float:
+        return float((np.linalg.norm(moved[b] - moved[a]) - np.linalg.norm(pts[b] - pts[a])) / iod)
+
+    return {
+        "upper_lid": up([37, 38, 43, 44]),
+        "lower_lid": up([40, 41, 46, 47]),
+        "inner_brow": up([21, 22]),
+        "brows_apart": apart(21, 22),
+        "mouth_width": apart(48, 54),
+        "chin": up([8]),
+    }
+
+
+@pytest.mark.parametrize("face", FACES)
+def test_surprise_and_fear_read_apart(face):
+    """Surprise widens the eyes (the upper lids rise at least 0.08 IOD, so the white shows
+    above the iris, and the lower lids do not rise) and narrows the mouth to an oval; fear
+    draws the raised brows together, tenses the lower lids against surprise's and stretches
+    the lips sideways. Measured on the warp's own maps (0.035 IOD of lid rise before the
+    surprise preset took AU5 at E)."""
+    surprise, fear = _model_moves("surprise", face), _model_moves("fear", face)
+    assert surprise["upper_lid"] >= 0.08 and surprise["lower_lid"] <= 0.0
+    assert surprise["mouth_width"] <= -0.05
+    assert fear["upper_lid"] >= 0.08 and fear["inner_brow"] >= 0.1
+    assert fear["brows_apart"] <= -0.1 <= surprise["brows_apart"]
+    assert fear["lower_lid"] >= surprise["lower_lid"] + 0.02
+    assert fear["mouth_width"] >= 0.1
+
+
+@pytest.mark.parametrize("face", FACES)
+def test_anger_lowers_the_brows_hard_and_sad_raises_the_chin(face):
+    """Anger's inner brows come down at least 0.18 IOD and together (AU4 alone: 0.15);
+    sad's chin rises (AU17) while its inner brows go up (AU1)."""
+    anger, sad = _model_moves("anger", face), _model_moves("sad", face)
+    assert anger["inner_brow"] <= -0.18 and anger["brows_apart"] <= -0.1
+    assert sad["chin"] >= 0.02 and sad["inner_brow"] >= 0.1
