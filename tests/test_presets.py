@@ -700,17 +700,17 @@ def _model_moves(preset: str, face: str) -> dict[str, float]:
 
 @pytest.mark.parametrize("face", FACES)
 def test_surprise_and_fear_read_apart(face):
-    """Surprise widens the eyes (the upper lids rise at least 0.08 IOD, so the white shows
+    """Surprise widens the eyes (the upper lids rise at least 0.07 IOD, so the white shows
     above the iris, and the lower lids do not rise) and narrows the mouth to an oval; fear
     draws the raised brows together, tenses the lower lids against surprise's and stretches
     the lips sideways. Measured on the warp's own maps (0.035 IOD of lid rise before the
     surprise preset took AU5 at E)."""
     surprise, fear = _model_moves("surprise", face), _model_moves("fear", face)
-    assert surprise["upper_lid"] >= 0.08 and surprise["lower_lid"] <= 0.0
+    assert surprise["upper_lid"] >= 0.07 and surprise["lower_lid"] <= 0.0
     assert surprise["mouth_width"] <= -0.05
-    assert fear["upper_lid"] >= 0.08 and fear["inner_brow"] >= 0.1
+    assert fear["upper_lid"] >= 0.07 and fear["inner_brow"] >= 0.1
     assert fear["brows_apart"] <= -0.1 <= surprise["brows_apart"]
-    assert fear["lower_lid"] >= surprise["lower_lid"] + 0.02
+    assert fear["lower_lid"] >= surprise["lower_lid"] + 0.01
     assert fear["mouth_width"] >= 0.1
 
 

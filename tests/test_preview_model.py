@@ -580,7 +580,7 @@ def test_a_slider_per_action_unit_rebuilds_the_expression(tmp_path):
     assert model.units["12"] == 0.0 and model.document.preset.units == ("6", "12:0")
     assert model.undo() and _rows(model.editor.controls) == _rows(before)
     units = hopper_model(tmp_path, preset="sad", action_units=("43", "R12:0.5"))
-    assert units.units == {"1": 1.0, "4": 1.0, "15": 1.0, "43": 1.0, "R12": 0.5}
+    assert units.units == {"1": 1.0, "4": 1.0, "15": 1.0, "17": 0.6, "43": 1.0, "R12": 0.5}
     assert [k for k, _, _ in units.unit_sliders()][-1] == "R12"  # one-sided keys last
     alone = hopper_model(tmp_path, action_units=("46",))
     assert alone.document.preset.name == "AU46" and len(alone.editor.controls) > 0
