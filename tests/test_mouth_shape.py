@@ -15,6 +15,7 @@ from elasticgl.face import mouth as fm
 from elasticgl.face import mouth_shape as msh
 from elasticgl.face.frame import interocular_distance
 from elasticgl.face.landmarks import detector_available, sample_landmarks
+from elasticgl.face.mouth_colour import WHITE_HEADROOM
 from elasticgl.face.presets import load_preset
 from elasticgl.io.images import read_image
 from elasticgl.resources import data_dir
@@ -218,6 +219,116 @@ def test_a_wide_skin_spread_never_whitens_the_teeth():
     shrunk = fm.match_colour(lab, source, flat)
     assert shrunk[1, 0] == pytest.approx(64.0 - 40.0 * 0.8)
     assert shrunk[0, 0] < moved[0, 0]
+
+
+def test_a_dark_donors_clipped_teeth_are_not_clipped_on_a_light_face():
+    """The open donor (skin L* 54, its lower teeth clipped at 100) onto a light photo (skin
+    75, lit skin 89): its teeth were shifted past 100 and clipped into a flat white blob;
+    now everything above the donor's white lands below 100, in order, within
+    WHITE_HEADROOM of the subject's white; below the donor's white nothing changed."""
+    from elasticgl.face.donors import load_donor
+
+    donor = load_donor("open")
+    source = fm.FaceColours(donor.skin, donor.skin_std, donor.lips, donor.sclera)
+    target = fm.FaceColours(
+        np.array([74.9, 10.6, 9.9]), np.array([14.9, 2.8, 2.6]), np.array([63.6, 21.6, 9.1]),
+        np.array([79.6, 5.0, -0.9]), 89.3,
+    )  # fmt: skip
+    white = max(source.highlight, float(source.sclera[0]))
+    levels = np.linspace(white + 1.0, 100.0, 12)
+    lab = np.stack([levels, np.full(12, 5.0), np.full(12, 8.0)], axis=1)
+    moved = fm.match_colour(lab, source, target)[:, 0]
+    above = min(1.0, (89.3 - 74.9) / (source.highlight - source.skin[0]))
+    landed = 74.9 + (white - source.skin[0]) * above  # where the donor's white lands
+    assert moved.max() <= max(landed, 89.3) + WHITE_HEADROOM + 1e-9 < 100.0
+    assert (np.diff(moved) > 0.3).all()  # the teeth's shading is kept, not flattened
+    below = np.array([[white - 5.0, 5.0, 8.0], [30.0, 5.0, 8.0]])
+    rise = np.where(below[:, 0] > source.skin[0], above, 1.0)
+    expected = 74.9 + (below[:, 0] - source.skin[0]) * rise
+    np.testing.assert_allclose(fm.match_colour(below, source, target)[:, 0], expected)
+
+
+def test_a_grey_photo_gets_grey_teeth_whatever_its_sclera_reads():
+    """A grey photo whose detected sclera reads a faint blue (b* -3: the turned face) gets
+    no blue teeth: its white's tint is no more saturated than its skin (none)."""
+    source = fm.FaceColours(
+        np.array([60.0, 15.0, 20.0]), np.array([10.0, 3.0, 4.0]),
+        np.array([50.0, 20.0, 12.0]), np.array([75.0, 3.0, 5.0]),
+    )  # fmt: skip
+    grey = fm.FaceColours(
+        np.array([54.2, 0.0, 0.0]), np.array([13.3, 0.0, 0.1]),
+        np.array([33.6, 0.0, 0.0]), np.array([52.7, 0.2, -3.0]),
+    )  # fmt: skip
+    moved = fm.match_colour(np.array([[85.0, 2.0, 8.0], [20.0, 10.0, 5.0]]), source, grey)
+    assert np.abs(moved[:, 1:]).max() < 0.05
+
+
+def _donor_interior(name: str, **options):
+    from elasticgl.face.donors import load_donor
+
+    image, pts = face("hopper")
+    seam = seam_from_landmarks(pts, interocular_distance(pts))
+    donor = load_donor(name)
+    theirs = fm.FaceColours(donor.skin, donor.skin_std, donor.lips, donor.sclera)
+    interior = fm.interior_from_photo(
+        image, seam, fm.face_colours(image, pts), donor.image, donor.seam, theirs,
+        source=f"donor:{name}", **options,
+    )  # fmt: skip
+    return interior, fm.crop_grid(seam, image.shape[:2]), seam, donor
+
+
+def test_a_smiles_upper_teeth_ride_the_upper_face_whole():
+    """The smile donor shows its upper teeth only, down to its lower lip's shadow: the
+    upper crop takes them whole (its rows part at its dark line, past 0.8 of its gap),
+    not cut at the middle of the opening (their lower half rode the jaw, and a dark
+    sliver of cavity opened through the teeth)."""
+    interior, grid, seam, donor = _donor_interior("smile")
+    k = donor.seam.iod / seam.iod
+    gap_d = donor.seam.gap(np.array([0.0]))[0]
+    mid = np.abs(grid.t) < 0.1
+    at = mid & (np.abs(grid.v_upper - 0.75 * gap_d / k) < 0.6)
+    assert at.any() and interior.upper[..., 3][at].min() > 0.9
+    deep = mid & (np.abs(grid.v_lower - 0.5 * gap_d / k) < 0.6)
+    assert interior.lower[..., 3][deep].max() < 0.1  # the lower crop is below its teeth
+
+
+def test_a_crop_is_squeezed_by_as_much_as_its_sheet_stretches_it():
+    """A sheet stretching the opening 2x (a lower lip drawn down over a narrow band) gets a
+    lower crop half as tall, so the donor's lower teeth show at their own size (they were
+    a tall white blob on AU26/27); without a stretch the crop is as before."""
+    ones = np.ones(len(fm.PROFILE_T))
+    plain, grid, _, _ = _donor_interior("open")
+    same, *_ = _donor_interior("open", stretch=(ones, ones))
+    np.testing.assert_array_equal(plain.lower, same.lower)
+    squeezed, *_ = _donor_interior("open", stretch=(ones, 2.0 * ones))
+    mid = (np.abs(grid.t) < 0.2) & (grid.v_lower > 0)
+    tall = [(c[..., 3] > 0.5)[mid].sum() for c in (plain.lower, squeezed.lower)]
+    assert tall[1] == pytest.approx(tall[0] / 2.0, rel=0.15)
+    np.testing.assert_array_equal(plain.upper, squeezed.upper)
+
+
+def test_each_corner_takes_the_light_of_its_own_side():
+    """A face lit from one side (Hopper with the image's right half darkened to a third):
+    the lit corner's fill is the lit lips' shadow, not the whole mouth's mean (the king's
+    lit corner was a shadow's colour, a dark wedge), and a donor's dark corner pixels give
+    way to it."""
+    image, pts = face("hopper")
+    seam = seam_from_landmarks(pts, interocular_distance(pts))
+    shaded = image.copy()
+    middle = round((pts[48, 0] + pts[54, 0]) / 2)
+    shaded[:, middle:] = (shaded[:, middle:] / 3).astype(np.uint8)
+    left, right = fm.corner_lips(shaded, seam)
+    lit, _ = fm.corner_lips(image, seam)
+    assert left[0] == pytest.approx(lit[0], abs=1.0) and right[0] < left[0] - 15.0
+    interior = fm.procedural_interior(shaded, pts, seam)
+    grid = fm.crop_grid(seam, image.shape[:2])
+    lower = interior.lower
+    rgb = lower[..., :3] / np.maximum(lower[..., 3:4], 1e-6)
+    light = fm.srgb_to_lab(np.clip(rgb, 0, 1))[..., 0]
+    band = (np.abs(np.abs(grid.t) - 0.95) < 0.03) & (grid.v_lower > 0) & (grid.v_lower < 3)
+    on_left, on_right = band & (grid.t < 0), band & (grid.t > 0)
+    assert light[on_left].mean() == pytest.approx(left[0] * fm.CORNER_LAB[0], abs=3.0)
+    assert light[on_right].mean() < light[on_left].mean() - 10.0
 
 
 def test_a_donor_interior_fills_a_taller_opening_toward_the_corners():

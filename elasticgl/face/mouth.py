@@ -29,13 +29,20 @@ import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import ParamSpec, TypeVar
+from typing import Literal, ParamSpec, TypeVar
 
 import numpy as np
 
 from elasticgl.core.controls import ControlVector
 from elasticgl.core.dtypes import to_float
 from elasticgl.core.mouth import CLOSED_GAP, MouthInterior, MouthLayer, MouthSeam
+from elasticgl.face.mouth_colour import (
+    FaceColours,
+    face_colours,
+    lab_to_srgb,
+    match_colour,
+    srgb_to_lab,
+)
 
 #: where along the chord (t) a mouth spec records its opened gap (``MouthSpec.profile``)
 PROFILE_T = np.linspace(-1.0, 1.0, 21)
@@ -57,12 +64,22 @@ TONGUE_LAB = np.array([0.8, 0.95, 0.8])
 #: lips' Lab times this, faded in from CORNER_FROM to 1 of the way to each corner (|t|)
 CORNER_LAB = np.array([0.8, 0.95, 0.9])
 CORNER_FROM = 0.45
+#: toward the corners a photo's pixels this much (L*) darker than the fill are cleared
+CORNER_CLEAR = 10.0
 #: a photo's interior fades out between these fractions of the way to the corners (|t|),
 #: where the corner fill (CORNER_LAB) takes over from its dark corners
 PHOTO_FADE = (0.7, 0.98)
 #: a photo's interior is sampled from this far (IOD) inside its inner lips, so that a
 #: landmark a little off the lip edge brings no band of lip into the opening
 LIP_MARGIN = 0.012
+#: where an opened mouth is taller than a photo's, a column's scale shrinks (its rows
+#: grow) to at most 1 / STRETCH_MIN times the IODs' ratio: beyond, the cavity shows
+#: between the rows, as in a mouth that opens wide (a donor's teeth stretched further were
+#: a white blob on a dropped jaw)
+STRETCH_MIN = 0.7
+#: the band (IOD) inside each seam over which a sheet's stretch across the opening is
+#: measured (``MouthSpec.stretch``): about a row of teeth
+STRETCH_BAND = 0.08
 
 
 _P = ParamSpec("_P")
@@ -78,144 +95,6 @@ def _no_underflow(fn: Callable[_P, _R]) -> Callable[_P, _R]:
             return fn(*args, **kwargs)
 
     return run
-
-
-# ------------------------------------------------------------------------------ colour
-
-
-def srgb_to_lab(rgb: np.ndarray) -> np.ndarray:
-    """CIE L*a*b* (D65) of sRGB values in [0, 1], shape (..., 3)."""
-    c = np.asarray(rgb, dtype=np.float64)
-    lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-    m = np.array(
-        [[0.4124564, 0.3575761, 0.1804375], [0.2126729, 0.7151522, 0.0721750],
-         [0.0193339, 0.1191920, 0.9503041]]
-    )  # fmt: skip
-    xyz = lin @ m.T / np.array([0.95047, 1.0, 1.08883])
-    f = np.where(xyz > (6 / 29) ** 3, np.cbrt(xyz), xyz / (3 * (6 / 29) ** 2) + 4 / 29)
-    return np.stack(
-        [116 * f[..., 1] - 16, 500 * (f[..., 0] - f[..., 1]), 200 * (f[..., 1] - f[..., 2])],
-        axis=-1,
-    )
-
-
-def lab_to_srgb(lab: np.ndarray) -> np.ndarray:
-    """The inverse of :func:`srgb_to_lab`, clipped to [0, 1]."""
-    lab = np.asarray(lab, dtype=np.float64)
-    fy = (lab[..., 0] + 16) / 116
-    f = np.stack([fy + lab[..., 1] / 500, fy, fy - lab[..., 2] / 200], axis=-1)
-    xyz = np.where(f > 6 / 29, f**3, 3 * (6 / 29) ** 2 * (f - 4 / 29))
-    xyz = xyz * np.array([0.95047, 1.0, 1.08883])
-    m = np.array(
-        [[3.2404542, -1.5371385, -0.4985314], [-0.9692660, 1.8760108, 0.0415560],
-         [0.0556434, -0.2040259, 1.0572252]]
-    )  # fmt: skip
-    lin = np.clip(xyz @ m.T, 0.0, 1.0)
-    return np.where(lin <= 0.0031308, 12.92 * lin, 1.055 * lin ** (1 / 2.4) - 0.055)
-
-
-@dataclass(frozen=True)
-class FaceColours:
-    """Lab means (and the skin's spread) of a face's skin, lips and sclera; ``skin_high``
-    the lightness of its lit skin (the cheeks' 90th percentile; None: the mean plus 1.28
-    spreads, as a normal spread would give)."""
-
-    skin: np.ndarray
-    skin_std: np.ndarray
-    lips: np.ndarray
-    sclera: np.ndarray
-    skin_high: float | None = None
-
-    @property
-    def highlight(self) -> float:
-        """The lit skin's lightness (L*)."""
-        if self.skin_high is not None:
-            return float(self.skin_high)
-        return float(self.skin[0] + 1.28 * self.skin_std[0])
-
-
-def _polygon_mask(shape: tuple[int, int], polygon: np.ndarray) -> np.ndarray:
-    """bool (H, W): pixel centres inside ``polygon`` (even-odd rule)."""
-    height, width = shape
-    x0, y0 = np.floor(polygon.min(axis=0)).astype(int)
-    x1, y1 = np.ceil(polygon.max(axis=0)).astype(int)
-    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, width), min(y1, height)
-    mask = np.zeros(shape, dtype=bool)
-    if x0 >= x1 or y0 >= y1:
-        return mask
-    ys, xs = np.mgrid[y0:y1, x0:x1] + 0.5
-    inside = np.zeros(xs.shape, dtype=bool)
-    n = len(polygon)
-    for i in range(n):
-        (ax, ay), (bx, by) = polygon[i], polygon[(i + 1) % n]
-        if ay == by:
-            continue
-        crosses = (ay > ys) != (by > ys)
-        x_at = ax + (ys - ay) * (bx - ax) / (by - ay)
-        inside ^= crosses & (xs < x_at)
-    mask[y0:y1, x0:x1] = inside
-    return mask
-
-
-@_no_underflow
-def face_colours(image: np.ndarray, points: np.ndarray) -> FaceColours:
-    """The Lab statistics :func:`procedural_interior` and :func:`match_colour` use.
-
-    Skin: both cheeks (between the eye's lower lid, the nose and the mouth corner); lips:
-    the outer lip ring outside the inner one; sclera: the brightest quarter of both eyes.
-    """
-    rgb = to_float(image)[..., :3]
-    shape = rgb.shape[:2]
-    pts = np.asarray(points, dtype=np.float64)
-    lab = srgb_to_lab(rgb)
-    cheeks = np.zeros(shape, dtype=bool)
-    for eye, nose, corner, jaw in ((41, 31, 48, 3), (46, 35, 54, 13)):
-        cheeks |= _polygon_mask(shape, pts[[eye, nose, corner, jaw]])
-    lips = _polygon_mask(shape, pts[48:60]) & ~_polygon_mask(shape, pts[60:68])
-    eyes = _polygon_mask(shape, pts[36:42]) | _polygon_mask(shape, pts[42:48])
-
-    def mean(mask: np.ndarray, fallback: np.ndarray) -> np.ndarray:
-        return lab[mask].mean(axis=0) if mask.sum() >= 4 else fallback
-
-    skin = mean(cheeks, np.array([65.0, 12.0, 18.0]))
-    skin_std = lab[cheeks].std(axis=0) if cheeks.sum() >= 4 else np.array([8.0, 3.0, 4.0])
-    lip = mean(lips, skin + np.array([-12.0, 14.0, 2.0]))
-    if eyes.sum() >= 8:
-        bright = lab[eyes][:, 0] >= np.quantile(lab[eyes][:, 0], 0.75)
-        sclera = lab[eyes][bright].mean(axis=0)
-    else:
-        sclera = np.array([min(skin[0] + 20.0, 88.0), 0.0, 4.0])
-    high = float(np.quantile(lab[cheeks][:, 0], 0.9)) if cheeks.sum() >= 4 else None
-    return FaceColours(skin, np.maximum(skin_std, 1e-3), lip, sclera, high)
-
-
-def match_colour(lab: np.ndarray, source: FaceColours, target: FaceColours) -> np.ndarray:
-    """Move Lab colours (..., 3) from ``source``'s light onto ``target``'s.
-
-    Lightness: shifted by the skins' means; below the skin's mean scaled by their spreads'
-    ratio (0.7-1 times), above it by the ratio of their lit skins' rise over the mean
-    (:attr:`FaceColours.highlight`), never more than 1 nor than the spreads' ratio. A
-    contrast is shrunk for a flat photo but never stretched: a sepia print with a deep
-    shadow on half the face has a wide spread, not whiter teeth nor a blacker mouth (the
-    donor's white teeth keep their shading, no whiter than the subject's own light).
-    A face matched to itself is unchanged.
-    Colour: the sclera is the white of each photo, so its ``(a, b)`` is the light's cast;
-    a colour's offset from the source's white is scaled by how saturated the target's
-    skin is against its white relative to the source's (0 on a grey photo, at most 1.5),
-    then added to the target's white. A grey photo's interior is grey, a sepia one's sepia.
-    """
-    lab = np.asarray(lab, dtype=np.float64)
-    ratio = float(np.clip(target.skin_std[0] / source.skin_std[0], 0.7, 1.0))
-    out = np.empty_like(lab)
-    rel = lab[..., 0] - source.skin[0]
-    lit = (target.highlight - target.skin[0]) / max(source.highlight - source.skin[0], 1e-3)
-    above = float(np.clip(min(ratio, lit), 0.5, 1.0))
-    out[..., 0] = target.skin[0] + rel * np.where(rel > 0, above, ratio)
-    chroma_s = float(np.hypot(*(source.skin[1:] - source.sclera[1:])))
-    chroma_t = float(np.hypot(*(target.skin[1:] - target.sclera[1:])))
-    saturation = float(np.clip(chroma_t / max(chroma_s, 1e-3), 0.0, 1.5))
-    out[..., 1:] = target.sclera[1:] + (lab[..., 1:] - source.sclera[1:]) * saturation
-    return out
 
 
 # ------------------------------------------------------------------------------- crops
@@ -347,9 +226,18 @@ def _own_open(grid: CropGrid, iod: float) -> bool:
 
 
 def own_split(image: np.ndarray, seam: MouthSeam, grid: CropGrid) -> np.ndarray:
-    """Where the neutral's own upper teeth end: (h, w) pixels below the upper seam.
+    """Where the neutral's own upper teeth end: (h, w) pixels below the upper seam
+    (:func:`split_fractions` of its own opening, times its gap)."""
+    ts, f = split_fractions(image, seam)
+    split: np.ndarray = np.interp(grid.t, ts, f) * grid.gap
+    return split
 
-    Along each of 81 chords across the own opening the split is the darkest point (the
+
+def split_fractions(image: np.ndarray, seam: MouthSeam) -> tuple[np.ndarray, np.ndarray]:
+    """Where an open mouth's upper teeth end, as a fraction of its gap along the chord:
+    ``(t, f)``, 81 values each.
+
+    Along each of 81 chords across the opening the split is the darkest point (the
     luminance smoothed over a tenth of the gap) between 0.35 and 0.95 of the way to the
     lower lip: the dark line between the rows of teeth, or the lower lip's shadow when
     only the upper teeth show (they then ride the upper face whole, not cut in half);
@@ -370,18 +258,61 @@ def own_split(image: np.ndarray, seam: MouthSeam, grid: CropGrid) -> np.ndarray:
     f = fractions[np.argmin(smooth, axis=1)]
     f = np.where(gap >= 2.0, f, 0.5)
     f = np.convolve(np.pad(f, 4, mode="edge"), np.ones(9) / 9.0, "valid")
-    split: np.ndarray = np.interp(grid.t, ts, f) * grid.gap
-    return split
+    return ts, f
+
+
+def corner_lips(image: np.ndarray, seam: MouthSeam) -> tuple[np.ndarray, np.ndarray]:
+    """The Lab of the lips beside each corner (t < 0, t > 0): the mean over the bands
+    0.015-0.06 IOD outside both seams, from 0.5 to 0.9 of the way to that corner. A face
+    lit from one side has a lit corner and a shaded one; the lips' mean over the whole
+    mouth made the lit corner's fill a shadow's (the king's dark corner)."""
+    from elasticgl.core.reference import bilinear_sample
+
+    lab = srgb_to_lab(to_float(image)[..., :3])
+    ts = np.linspace(0.5, 0.9, 9)
+    depth = np.linspace(0.015, 0.06, 4) * seam.iod
+    out = []
+    for sign in (-1.0, 1.0):
+        t = np.repeat(sign * ts, len(depth))
+        o = np.tile(depth, len(ts))
+        upper = seam.to_image(t, seam.seam("upper", t)[0] - o)
+        lower = seam.to_image(t, seam.seam("lower", t)[0] + o)
+        out.append(bilinear_sample(lab, np.concatenate([upper, lower])).mean(axis=0))
+    return out[0], out[1]
+
+
+def _corner_fill(t: np.ndarray) -> np.ndarray:
+    """How much of the corner fill (0-1) a crop's column at ``t`` has: 0 to CORNER_FROM of
+    the way to a corner, smoothly 1 at it."""
+    fill = np.clip((np.abs(t) - CORNER_FROM) / (1.0 - CORNER_FROM), 0.0, 1.0)
+    return fill * fill * (3.0 - 2.0 * fill)
+
+
+def _clear_dark_corners(
+    grid: CropGrid, rgb: np.ndarray, alpha: np.ndarray, lips: tuple[np.ndarray, np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
+    """A photo's crop with its pixels darker than the corner fill made transparent toward
+    the corners (as much as the fill comes in, over ``CORNER_CLEAR`` L*): its teeth stay,
+    its own dark corners of cavity give way to the lips' shadow (a donor's dark corners
+    drawn in a face lit from that side were black wedges there)."""
+    fill_l = np.where(grid.t < 0.0, lips[0][0], lips[1][0]) * CORNER_LAB[0]
+    lightness = srgb_to_lab(np.clip(rgb, 0.0, 1.0))[..., 0]
+    darker = np.clip((fill_l - lightness) / CORNER_CLEAR, 0.0, 1.0)
+    return rgb, alpha * (1.0 - _corner_fill(grid.t) * darker)
 
 
 def _with_corners(
-    grid: CropGrid, rgb_l: np.ndarray, alpha_l: np.ndarray, colours: FaceColours
+    grid: CropGrid,
+    rgb_l: np.ndarray,
+    alpha_l: np.ndarray,
+    lips: tuple[np.ndarray, np.ndarray],
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The lower crop over the mouth's corners inside the lips (CORNER_LAB), so that an
-    opening's corners are the lips' shadow, not black wedges of cavity."""
-    fill = np.clip((np.abs(grid.t) - CORNER_FROM) / (1.0 - CORNER_FROM), 0.0, 1.0)
-    fill = fill * fill * (3.0 - 2.0 * fill) * (grid.v_lower > -1.0)
-    colour = lab_to_srgb(colours.lips * CORNER_LAB)
+    """The lower crop over the mouth's corners inside the lips (the lips beside each
+    corner, :func:`corner_lips`, times CORNER_LAB), so that an opening's corners are the
+    lips' shadow, not black wedges of cavity."""
+    fill = _corner_fill(grid.t) * (grid.v_lower > -1.0)
+    left, right = (lab_to_srgb(side * CORNER_LAB) for side in lips)
+    colour = np.where((grid.t < 0.0)[..., None], left, right)
     alpha = alpha_l + (1.0 - alpha_l) * fill
     rgb = (rgb_l * alpha_l[..., None] + colour * ((1.0 - alpha_l) * fill)[..., None]) / np.maximum(
         alpha, 1e-6
@@ -433,6 +364,7 @@ def _finish_interior(
     colours: FaceColours,
     cavity: np.ndarray,
     source: str,
+    corners: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> MouthInterior:
     """The interior from its upper and lower ``(rgb, alpha)`` layers: the neutral's own
     opening over them (:func:`_with_own_opening`), the corners filled (:func:`_with_corners`),
@@ -441,7 +373,8 @@ def _finish_interior(
     rgb_u, alpha_u, rgb_l, alpha_l = _with_own_opening(
         image, seam, grid, rgb_u, alpha_u, rgb_l, alpha_l
     )
-    rgb_l, alpha_l = _with_corners(grid, rgb_l, alpha_l, colours)
+    lips = corner_lips(image, seam) if corners is None else corners
+    rgb_l, alpha_l = _with_corners(grid, rgb_l, alpha_l, lips)
     return MouthInterior(
         grid.origin,
         _premultiply(rgb_u, alpha_u),
@@ -462,17 +395,23 @@ def interior_from_photo(
     *,
     source: str,
     profile: np.ndarray | None = None,
+    stretch: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> MouthInterior:
     """The interior of ``photo`` (whose inner lips are apart, seam ``their_seam``) mapped
     onto ``seam``.
 
     Column by column (``t`` along each chord), the upper crop at ``v_U`` px below the
     upper seam samples the photo ``v_U * k`` below its upper inner lip, ``k`` the IOD
-    ratio, down to the middle of its opening; the lower crop likewise from its lower
-    inner lip up. With ``profile``, the opened mouth's gap (pixels) at ``PROFILE_T``,
-    ``k`` shrinks per column (to 0.4 of itself at most) where the opened gap is taller
-    than the photo's, so that its teeth reach the middle of the opening there too (no
-    wedge of cavity between two short rows toward the corners). Colours are moved into
+    ratio, down to where the photo's upper teeth end (:func:`split_fractions`: its dark
+    line between the rows, or under a smile's upper teeth); the lower crop likewise from
+    its lower inner lip up to there. With ``profile``, the opened mouth's gap (pixels) at
+    ``PROFILE_T``, ``k`` shrinks per column (to ``STRETCH_MIN`` of itself at most) where
+    the opened gap is taller than the photo's, so that its rows reach further into the
+    opening (fewer wedges of cavity toward the corners). With ``stretch``, each sheet's
+    stretch across the opening at ``PROFILE_T`` (upper, lower; :func:`_stretch`), each
+    crop is squeezed by as much as its sheet will stretch it, so that the photo's teeth
+    show at their own size (a lower lip drawn down over a narrow band stretched a dropped
+    jaw's lower teeth into a tall white blob). Colours are moved into
     the subject's light (:func:`match_colour`); the neutral's own opening, if any, comes
     first (:func:`procedural_interior`).
     """
@@ -486,22 +425,32 @@ def interior_from_photo(
     half_d = (sl_d - su_d) / 2.0
     if profile is not None:
         half_s = np.interp(t, PROFILE_T, np.asarray(profile, dtype=np.float64)) / 2.0
-        k_col = np.clip(half_d / np.maximum(half_s, 1e-6), 0.4 * k, k)  # per column
+        k_col = np.clip(half_d / np.maximum(half_s, 1e-6), STRETCH_MIN * k, k)  # per column
         k = np.where(half_s > 0.5, k_col, k)
     src = to_float(photo)[..., :3]
+    corners = corner_lips(image, seam)
+    # the photo's rows part where its own upper teeth end (its dark line), not at its
+    # middle: a smile's upper teeth ride the upper face whole, never cut in two
+    ts, f = split_fractions(photo, their_seam)
+    split_d = np.interp(t, ts, f) * np.maximum(2.0 * half_d, 0.0)
     layers = []
     margin = LIP_MARGIN * their_seam.iod
-    for v, start, sign in ((grid.v_upper.ravel(), su_d, 1.0), (grid.v_lower.ravel(), sl_d, -1.0)):
-        pts = their_seam.to_image(t, start + sign * (v * k + margin))
+    mags = (np.ones(2), np.ones(2)) if stretch is None else stretch
+    for v, start, sign, reach, mag in (
+        (grid.v_upper.ravel(), su_d, 1.0, split_d, mags[0]),
+        (grid.v_lower.ravel(), sl_d, -1.0, 2.0 * half_d - split_d, mags[1]),
+    ):
+        ks = k * (1.0 if stretch is None else np.interp(t, PROFILE_T, mag))
+        pts = their_seam.to_image(t, start + sign * (v * ks + margin))
         rgb = bilinear_sample(src, pts)
         lab = match_colour(srgb_to_lab(np.clip(rgb, 0, 1)), their_colours, colours)
         fade = np.clip((np.abs(t) - PHOTO_FADE[0]) / (PHOTO_FADE[1] - PHOTO_FADE[0]), 0.0, 1.0)
         fade = 1.0 - fade * fade * (3.0 - 2.0 * fade)
-        alpha = _ramp(v * k, half_d, k) * fade * (v > -1.0) * (half_d > 0)
+        alpha = _ramp(v * ks, reach, ks) * fade * (v > -1.0) * (half_d > 0)
         layers.append((lab_to_srgb(lab).reshape(*grid.shape, 3), alpha.reshape(grid.shape)))
     cavity = lab_to_srgb(colours.lips * CAVITY_LAB)
-    upper, lower = layers
-    return _finish_interior(image, seam, grid, (upper, lower), colours, cavity, source)
+    upper, lower = (_clear_dark_corners(grid, rgb, alpha, corners) for rgb, alpha in layers)
+    return _finish_interior(image, seam, grid, (upper, lower), colours, cavity, source, corners)
 
 
 def interior_for(
@@ -513,6 +462,7 @@ def interior_for(
     opening: tuple[float, float],
     photo: tuple[np.ndarray, np.ndarray, str] | None = None,
     profile: np.ndarray | None = None,
+    stretch: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> MouthInterior:
     """The interior ``mode`` names (``auto``, ``procedural``, ``donor:NAME``, or ``photo``
     given as ``(image, landmarks, label)``), for an opened mouth of shape ``opening``
@@ -520,7 +470,7 @@ def interior_for(
 
     ``auto``: the photo when one is given (the same person's), else the bundled donor
     nearest the opening's shape (:func:`elasticgl.face.donors.choose_donor`). ``profile``:
-    the opened gap along the chord (:func:`interior_from_photo`).
+    the opened gap along the chord, ``stretch`` the sheets' (:func:`interior_from_photo`).
     """
     from elasticgl.core.mouth import seam_from_landmarks
     from elasticgl.face.donors import choose_donor, load_donor
@@ -538,6 +488,7 @@ def interior_for(
             return interior_from_photo(
                 image, seam, colours, their_image, their_seam,
                 face_colours(their_image, their_points), source=label, profile=profile,
+                stretch=stretch,
             )  # fmt: skip
     if mode.startswith("donor:"):
         donor = load_donor(mode.split(":", 1)[1])
@@ -546,7 +497,7 @@ def interior_for(
     their = FaceColours(donor.skin, donor.skin_std, donor.lips, donor.sclera)
     return interior_from_photo(
         image, seam, colours, donor.image, donor.seam, their, source=f"donor:{donor.name}",
-        profile=profile,
+        profile=profile, stretch=stretch,
     )  # fmt: skip
 
 
@@ -566,6 +517,8 @@ class MouthSpec:
     opening: tuple[float, float]
     photo: tuple[np.ndarray, np.ndarray, str] | None = None
     profile: tuple[float, ...] | None = None
+    #: each sheet's stretch across the opening at PROFILE_T (upper, lower), or None
+    stretch: tuple[tuple[float, ...], tuple[float, ...]] | None = None
 
     @property
     def photo_path(self) -> Path | None:
@@ -589,6 +542,9 @@ class MouthSpec:
             opening=self.opening,
             photo=self.photo,
             profile=None if self.profile is None else np.array(self.profile),
+            stretch=None
+            if self.stretch is None
+            else (np.array(self.stretch[0]), np.array(self.stretch[1])),
         )
 
 
@@ -644,7 +600,7 @@ def mouth_geometry(
         return both, None
     spec = MouthSpec(
         mode, np.asarray(points, dtype=np.float64), layer.seam, _opening(both, layer), photo,
-        _profile(both, layer),
+        _profile(both, layer), _stretch(both, layer),
     )  # fmt: skip
     return both, dataclasses.replace(layer, source=spec)
 
@@ -680,6 +636,32 @@ def _profile(both: tuple[ControlVector, ...], layer: MouthLayer) -> tuple[float,
         dl, _ = sheet(pl, both, layer, "lower")
     gap = np.maximum(((pl + dl) - (pu + du)) @ np.array(seam.normal), 0.0)
     return tuple(float(g) for g in gap)
+
+
+def _stretch(
+    both: tuple[ControlVector, ...], layer: MouthLayer
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """How much each sheet stretches the opening's first ``STRETCH_BAND`` IOD inside its
+    seam, across the chord (output over input length, 0.5-3), at ``PROFILE_T``: (upper,
+    lower). The crops are made in the neutral's frame and ride the sheets, so a crop is
+    shown that many times its own height there."""
+    from elasticgl.core.mouth import sheet
+
+    seam = layer.seam
+    n = np.array(seam.normal)
+    band = STRETCH_BAND * seam.iod
+    out = []
+    sides: tuple[tuple[Literal["upper", "lower"], float], ...] = (("upper", 1.0), ("lower", -1.0))
+    for side, inward in sides:
+        o = seam.seam(side, PROFILE_T)[0]
+        p0 = seam.to_image(PROFILE_T, o)
+        p1 = seam.to_image(PROFILE_T, o + inward * band)
+        with np.errstate(under="ignore"):
+            d0, _ = sheet(p0, both, layer, side)
+            d1, _ = sheet(p1, both, layer, side)
+        grow = (((p1 + d1) - (p0 + d0)) @ n) * inward / band
+        out.append(tuple(float(g) for g in np.clip(grow, 0.5, 3.0)))
+    return out[0], out[1]
 
 
 def _opening(both: tuple[ControlVector, ...], layer: MouthLayer) -> tuple[float, float]:

@@ -286,36 +286,59 @@ class _Drag:
     gesture: int
 
 
+#: an undo step: the vectors, the selection and the vectors' sides
+_State = tuple[tuple[ControlVector, ...], int | None, tuple[str | None, ...]]
+
+
+def _padded(sides: Sequence[str | None], count: int) -> tuple[str | None, ...]:
+    """``sides`` cut or padded with None to ``count`` entries."""
+    return tuple(sides[:count]) + (None,) * max(0, count - len(sides))
+
+
 class Editor:
     """The vectors being edited, the selection, the current drag and the undo history.
 
-    ``controls`` are the vectors at full intensity in image pixels; ``revision`` grows by
-    one on every change, so a view can tell when to re-upload them.
+    ``controls`` are the vectors at full intensity in image pixels; ``sides`` each one's
+    ``side`` of the mouth seam (a scene's ``"upper"``, ``"lower"``, ``"both"``, or None where
+    it names none; a new vector names none); ``revision`` grows by one on every change, so a
+    view can tell when to re-upload them.
     """
 
     def __init__(self, controls: Sequence[ControlVector] = (), *, history: int = HISTORY) -> None:
         self.controls: tuple[ControlVector, ...] = tuple(controls)
+        self.sides: tuple[str | None, ...] = (None,) * len(self.controls)
         self.selected: int | None = None
         self.revision = 0
-        self._undo: list[tuple[tuple[ControlVector, ...], int | None]] = []
-        self._redo: list[tuple[tuple[ControlVector, ...], int | None]] = []
+        self._undo: list[_State] = []
+        self._redo: list[_State] = []
         self._history = history
         self._gesture_key: object = None
         self._gestures = 0
         self.drag: _Drag | None = None
 
     # -- history ----------------------------------------------------------------------------
-    def _commit(self, controls: Sequence[ControlVector], *, key: object = None) -> None:
-        """Make ``controls`` current; one undo step unless ``key`` continues the gesture."""
+    def _commit(
+        self,
+        controls: Sequence[ControlVector],
+        *,
+        key: object = None,
+        sides: Sequence[str | None] | None = None,
+    ) -> None:
+        """Make ``controls`` current; one undo step unless ``key`` continues the gesture.
+        ``sides`` are theirs (default: the current ones, None for vectors added at the end)."""
         controls = tuple(controls)
-        if controls == self.controls:
+        if sides is None:
+            sides = self.sides[: len(controls)]
+        named = _padded(sides, len(controls))
+        if controls == self.controls and named == self.sides:
             return
         if key is None or key != self._gesture_key:
-            self._undo.append((self.controls, self.selected))
+            self._undo.append((self.controls, self.selected, self.sides))
             del self._undo[: -self._history]
         self._gesture_key = key
         self._redo.clear()
         self.controls = controls
+        self.sides = named
         if self.selected is not None and self.selected >= len(controls):
             self.selected = None
         self.revision += 1
@@ -339,8 +362,8 @@ class Editor:
         self.cancel_drag()
         if not self._undo:
             return False
-        self._redo.append((self.controls, self.selected))
-        self.controls, self.selected = self._undo.pop()
+        self._redo.append((self.controls, self.selected, self.sides))
+        self.controls, self.selected, self.sides = self._undo.pop()
         self._gesture_key = None
         self.revision += 1
         return True
@@ -350,21 +373,29 @@ class Editor:
         self.cancel_drag()
         if not self._redo:
             return False
-        self._undo.append((self.controls, self.selected))
-        self.controls, self.selected = self._redo.pop()
+        self._undo.append((self.controls, self.selected, self.sides))
+        self.controls, self.selected, self.sides = self._redo.pop()
         self._gesture_key = None
         self.revision += 1
         return True
 
     # -- whole-set changes ------------------------------------------------------------------
-    def replace_all(self, controls: Sequence[ControlVector], *, record: bool = True) -> None:
-        """Replace every vector (a reload from disk); an undo step when ``record``."""
+    def replace_all(
+        self,
+        controls: Sequence[ControlVector],
+        *,
+        record: bool = True,
+        sides: Sequence[str | None] = (),
+    ) -> None:
+        """Replace every vector (a reload from disk), with their ``sides`` (missing ones:
+        None); an undo step when ``record``."""
         self.cancel_drag()
         self.end_gesture()
         if record:
-            self._commit(controls)
+            self._commit(controls, sides=sides)
         else:
             self.controls = tuple(controls)
+            self.sides = _padded(sides, len(self.controls))
             self._undo.clear()
             self._redo.clear()
             self.revision += 1
@@ -416,7 +447,10 @@ class Editor:
             return False
         self.cancel_drag()
         self.end_gesture()
-        self._commit(self.controls[:index] + self.controls[index + 1 :])
+        self._commit(
+            self.controls[:index] + self.controls[index + 1 :],
+            sides=self.sides[:index] + self.sides[index + 1 :],
+        )
         self.end_gesture()
         self.selected = None
         return True

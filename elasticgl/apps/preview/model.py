@@ -166,8 +166,12 @@ class PreviewModel:
         self.intensity = 1.0
         #: how the preset's mouth opens (``--mouth``: auto, closed, procedural, donor:NAME)
         self.mouth_mode = mouth
-        #: the document's mouth layer at intensity 1 (None: the lips stay closed)
+        #: the document's mouth layer at intensity 1 (None: the lips stay closed), face 0's
+        #: of :attr:`mouths`, every opened face's (a preset's on the face, as placed)
         self.mouth: Any = None
+        self.mouths: tuple[Any, ...] = ()
+        #: a scene's mouths, opened on its vectors as they are edited (apps/preview/scenes.py)
+        self.scene_mouths: Any = None
         #: the opening slider: the mouth layer's scale on top of the weight
         self.opening = 1.0
         self.view = View()  # the canvas's zoom and pan
@@ -293,11 +297,11 @@ class PreviewModel:
             built = build_expression(request, shape=self.image.shape)
         except UserError as exc:  # the detail photo is missing or unreadable: warp only
             built = build_expression(replace(request, use_detail=False), shape=self.image.shape)
-            self.mouth = built.mouth
+            self.mouth, self.mouths, self.scene_mouths = built.mouth, built.mouths, None
             return built.controls, None, (*built.notes, f"detail off: {exc}")
         # the vectors that move both sides are edited; the mouth layer (its side vectors
         # and jaw) scales with the intensity and the opening slider
-        self.mouth = built.mouth
+        self.mouth, self.mouths, self.scene_mouths = built.mouth, built.mouths, None
         return built.controls, built.detail, built.notes
 
     def _mobility(self, **request: Any) -> np.ndarray | None:
@@ -321,7 +325,7 @@ class PreviewModel:
         if mask is None and scene is not None:
             mask = scene.protect
         faces = request.get("faces", ()) if self.protect_face and scene is None else ()
-        moving, jaw = face_motion(built.controls, built.mouth)  # a mouth's sides and jaw too
+        moving, jaw = face_motion(built.controls, built.mouths)  # a mouth's sides and jaw too
         fixed = mobility_field(mask, (), shape, moving, jaw=jaw)[0] if mask is not None else None
         face = mobility_field(None, faces, shape, moving, jaw=jaw)[0] if faces else None
         self.mobility_parts = (fixed, face)
@@ -337,10 +341,18 @@ class PreviewModel:
             detail = scene_detail(scene, detail_mode=self.detail_mode)  # type: ignore[arg-type]
         except UserError as exc:
             detail, notes = None, (f"detail off: {exc}",)
-        self.document = Document("scene", path, save_target(path, self.output_dir), scene=scene)
-        self.mouth = None  # a scene's pixel vectors have no sides
+        self.adopt_scene(scene, save_target(path, self.output_dir))
         self.mobility = self._mobility(scene=scene) if scene.controls else None
-        self._set_controls(scene.controls, detail, notes, record=record)
+        self._set_controls(scene.controls, detail, notes, record=record, sides=scene.sides)
+
+    def adopt_scene(self, scene: Any, save_path: Path) -> None:
+        """Make the parsed ``scene`` (a file on disk) the document, saved to ``save_path``;
+        its ``[mouth]`` table opens the photo's faces' mouths on the editor's vectors."""
+        from elasticgl.apps.preview.scenes import scene_mouths
+
+        self.document = Document("scene", scene.path, save_path, scene=scene)
+        self.mouth, self.mouths = None, ()  # the split of each frame's vectors opens them
+        self.scene_mouths = scene_mouths(self, scene)
 
     def _set_controls(
         self,
@@ -349,8 +361,9 @@ class PreviewModel:
         notes: tuple[str, ...],
         *,
         record: bool,
+        sides: Sequence[str | None] = (),
     ) -> None:
-        self.editor.replace_all(controls, record=record)
+        self.editor.replace_all(controls, record=record, sides=sides)
         self.detail = detail
         self.notes = notes
         if not self._quiet:
@@ -486,61 +499,9 @@ class PreviewModel:
         self.message(f"saved preset {saved.name!r} (landmark-relative) to {target}")
 
     def _save_scene(self, target: Path) -> None:
-        from elasticgl.io.scene import load_scene, save_scene
+        from elasticgl.apps.preview.scenes import save_scene_document
 
-        controls = scale_controls(self.editor.controls, self.intensity)
-        image = None
-        if self.image_path is not None:
-            image = Path(
-                os.path.relpath(self.image_path.resolve(), target.resolve().parent)
-            ).as_posix()
-        scene = self.document.scene
-        detail_table = scene.detail_table if scene is not None else None
-        # what the window draws: the detail at strength * slider * intensity, or none
-        # when it is switched off; the saved table says the same, so it renders alike
-        dropped = detail_table is not None and self.detail is not None
-        dropped = dropped and not self.detail_enabled
-        strength_baked = False
-        strength = 0.0
-        if dropped:
-            detail_table = None
-        elif detail_table is not None and self.detail is not None:
-            strength = self.detail.strength * self.detail_strength * self.intensity
-            if strength != self.detail.strength:
-                detail_table = {**detail_table, "strength": strength}
-                strength_baked = True
-        save_scene(
-            target,
-            controls,
-            image=image,
-            detail_table=detail_table,
-            # the table's relative paths (its detail source) are relative to the scene
-            # it came from; a copy written elsewhere (a bundled scene) rebases them
-            base_dir=scene.path.parent if scene is not None and scene.path else None,
-        )
-        baked = self.intensity != 1.0
-        if baked:
-            self.editor.replace_all(controls)
-            self.intensity = 1.0
-        saved_scene = load_scene(target)
-        self.document = Document("scene", target, target, scene=saved_scene)
-        if dropped or strength_baked:
-            # show the saved file: its detail (strength baked in) at slider 1, or none
-            try:
-                from elasticgl.face.detail import scene_detail
-
-                self.detail = scene_detail(saved_scene)
-            except UserError as exc:
-                self.detail = None
-                self.error(f"detail off: {exc}")
-            self.detail_strength = 1.0
-            self.detail_enabled = True
-        self.message(
-            f"saved scene ({len(controls)} vectors, pixels) to {target}"
-            + (" with the intensity baked into d0" if baked else "")
-            + (f", [detail] strength {strength:.3g}" if strength_baked else "")
-            + (" without the detail (switched off)" if dropped else "")
-        )
+        save_scene_document(self, target)
 
     def numbered(self, suffix: str) -> Path:
         """The first free ``<image>-preview-NNN<suffix>`` in the output folder (P and R)."""
@@ -711,9 +672,15 @@ class PreviewModel:
         absent, or waiting for a gesture or playback to end ("draft while moving"; the
         detail pass costs several warps on software GL)."""
         controls = self.effective_controls()
-        mouth = None
-        if self.mouth is not None and self.opening > 0 and self.weight() > 0:
-            mouth = self.mouth.scaled(self.weight() * self.opening)
+        mouth: Any = None
+        layers: tuple[Any, ...] = self.mouths
+        if self.scene_mouths is not None:  # a scene's: its vectors split as they are now
+            both, layers = self.scene_mouths.split(self.editor.controls, self.editor.sides)
+            if layers and self.opening > 0 and self.weight() > 0:
+                controls = scale_controls(both, self.weight())
+        if layers and self.opening > 0 and self.weight() > 0:
+            scaled = tuple(layer.scaled(self.weight() * self.opening) for layer in layers)
+            mouth = scaled[0] if len(scaled) == 1 else scaled
         detail = self.detail if self.detail_enabled else None
         if detail is not None and self.draft_while_moving and self.moving:
             detail = None
@@ -753,6 +720,11 @@ class PreviewModel:
             spec = CreaseSpec((self._landmarks,), strength, vectors) if strength > 0.0 else None
             self._crease_spec = (key, spec)
         return self._crease_spec[1]
+
+    @property
+    def opens_mouth(self) -> bool:
+        """Whether the document parts the lips (a preset's mouth, a scene's ``[mouth]``)."""
+        return bool(self.mouths) or self.scene_mouths is not None
 
     def set_opening(self, value: float) -> None:
         """The mouth's opening (the panel's slider): its side vectors and jaw drop times

@@ -194,7 +194,7 @@ class Panel:
         changed, value = imgui.slider_float("intensity", model.intensity, 0.0, 2.0, "%.2f")
         if changed:
             model.set_intensity(value)
-        if model.mouth is not None:  # a preset that parts the lips (docs/mouth.md)
+        if model.opens_mouth:  # a preset or scene that parts the lips (docs/mouth.md)
             changed, value = imgui.slider_float("mouth opening", model.opening, 0.0, 1.5, "%.2f")
             if changed:
                 model.set_opening(value)
