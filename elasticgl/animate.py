@@ -141,6 +141,19 @@ def place_presets(
     return out
 
 
+def _named_mouth(name: str) -> tuple[str | None, Path | None]:
+    """The interior source a preset's ``[mouth]`` table names (``source``) and the folder
+    its relative paths start from: read from its file, as a placed preset does not keep
+    it; (None, None) for a preset without one or an expression of action units."""
+    try:
+        preset = load_preset(name)
+    except UserError:
+        return None, None
+    if preset.mouth is None or preset.mouth.source is None:
+        return None, None
+    return preset.mouth.source, None if preset.path is None else Path(preset.path).parent
+
+
 def _reversed(placed: PlacedExpression) -> PlacedExpression:
     """The expression with every vector turned around (``d -> -d``), without detail."""
     controls = tuple(c.replace(angle=(c.theta + 180.0) % 360.0) for c in placed.controls)
@@ -341,26 +354,33 @@ class FrameRenderer:
         if self.mouth == "closed" or self.landmarks is None:
             return None
         from elasticgl.face.mouth import mouth_geometry
+        from elasticgl.face.open_mouths import face_layer
 
         items, factors = self._union.parts(weights)
         union = combine(items, factors) if items else None
         if union is None or not union.opens:
             return None
-        opening = [(w, p) for p, w in zip(items, factors, strict=True) if p.opens]
-        _, lead = max(opening, key=lambda pair: pair[0])
-        if lead.name not in self._mouth_sources:
-            _, unit = mouth_geometry(
-                self.landmarks, lead.controls, lead.sides, lead.jaw, mode=self.mouth,
-                close=lead.close,
+        opening = [(float(w), n) for n, w in weights.items() if self._opens(n) and w > 0]
+        _, key = max(opening, key=lambda pair: pair[0])
+        if key not in self._mouth_sources:
+            # the source as render makes it: the preset's [mouth] table's own under auto
+            named, base = _named_mouth(key)
+            _, unit = face_layer(
+                self._union.placed[key], self.landmarks, 0, self.mouth, None,
+                named=named, base=base,
             )  # fmt: skip
-            self._mouth_sources[lead.name] = None if unit is None else unit.source
+            self._mouth_sources[key] = None if unit is None else unit.source
         both, layer = mouth_geometry(
             self.landmarks, union.controls, union.sides, union.jaw, mode=self.mouth,
             close=union.close,
         )  # fmt: skip
         if layer is None:
             return None
-        return both, dataclasses.replace(layer, source=self._mouth_sources[lead.name])
+        return both, dataclasses.replace(layer, source=self._mouth_sources[key])
+
+    def _opens(self, name: str) -> bool:
+        placed = self._union.placed.get(name)
+        return placed is not None and placed.opens
 
     def read(self) -> np.ndarray:
         """Wait for the last submitted frame and read it back: uint8 (H, W, C), a new array."""

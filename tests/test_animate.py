@@ -631,3 +631,37 @@ def test_a_timeline_keys_the_mouth_opening(gl, face):
     middle = built.mouth.scaled(timeline.opening(times[1]))
     np.testing.assert_array_equal(out[1], gl.render(image, built.controls, mouth=middle))
     assert 0 < mae(out[1], shut) < mae(out[2], shut)
+
+
+def test_an_animation_takes_the_interior_its_preset_names_as_render_does(tmp_path, face):
+    """A preset whose [mouth] table names its interior (source = "donor:open"): the clip's
+    mouth layer has the source render gives the still (before, animate chose a donor by
+    the opening's shape and ignored the table's)."""
+    from types import SimpleNamespace
+
+    from elasticgl.expression import ExpressionRequest, build_expression
+    from elasticgl.resources import preset_dir
+
+    image, points = face
+    text = (preset_dir() / "happy.toml").read_text(encoding="utf-8")
+    assert "[mouth]\njaw = 0.1\n" in text
+    path = tmp_path / "named.toml"
+    path.write_text(
+        text.replace("[mouth]\njaw = 0.1\n", '[mouth]\njaw = 0.1\nsource = "donor:open"\n')
+    )
+    still = build_expression(
+        ExpressionRequest(presets=((str(path), 1.0),), faces=(points,), use_detail=False),
+        shape=image.shape,
+    )
+    assert still.mouths[0].source.label == "donor:open"
+    placed = animate.place_presets([str(path)], points, detail=False, mouth=True)
+    source = animate.FrameRenderer(
+        SimpleNamespace(pipeline=None), image, placed, landmarks=points, mouth="auto"
+    )
+    _, layer = source._mouth_layer({str(path): 1.0})
+    assert layer.source.label == "donor:open"
+    # an explicit --mouth still wins over the table, as in render
+    source = animate.FrameRenderer(
+        SimpleNamespace(pipeline=None), image, placed, landmarks=points, mouth="procedural"
+    )
+    assert source._mouth_layer({str(path): 1.0})[1].source.label == "procedural"
