@@ -304,8 +304,9 @@ vec3 interior_colour(int face, vec2 yu, vec2 yl, float vu, float vl) {
     float back = BACK_DARK + (1.0 - BACK_DARK) * exp(-min(d_up, d_lo) / DEPTH_SCALE);
     vec3 base = lo.rgb + (1.0 - lo.a) * mouth_vec(face, 12).rgb * back;
     vec3 colour = up.rgb + (1.0 - up.a) * base;
-    float shade = (1.0 - UPPER_SHADE * exp(-d_up / LIP_SHADOW))
-                * (1.0 - LOWER_SHADE * exp(-d_lo / LIP_SHADOW));
+    // the nearer lip's shadow, not both compounded (a thin corner went black)
+    float shade = 1.0 - max(UPPER_SHADE * exp(-d_up / LIP_SHADOW),
+                            LOWER_SHADE * exp(-d_lo / LIP_SHADOW));
     return colour * shade;
 }
 #endif

@@ -146,7 +146,7 @@ def test_donor_library_has_three_open_licensed_mouths():
 def test_colour_matching_keeps_a_face_and_greys_a_grey_photo(hopper):
     image, pts = hopper
     colours = fm.face_colours(image, pts)
-    lab = np.array([[74.0, 2.0, 12.0], [30.0, 25.0, 10.0]])  # below its white (L* 76.6)
+    lab = np.array([[80.0, 2.0, 12.0], [30.0, 25.0, 10.0]])
     np.testing.assert_allclose(fm.match_colour(lab, colours, colours), lab, atol=1e-9)
     grey = np.repeat(fm.srgb_to_lab(image / 255.0)[..., :1], 3, axis=2) * [1, 0, 0]
     grey_rgb = fm.lab_to_srgb(grey)

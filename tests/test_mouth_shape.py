@@ -15,7 +15,7 @@ from elasticgl.face import mouth as fm
 from elasticgl.face import mouth_shape as msh
 from elasticgl.face.frame import interocular_distance
 from elasticgl.face.landmarks import detector_available, sample_landmarks
-from elasticgl.face.mouth_colour import WHITE_HEADROOM
+from elasticgl.face.mouth_colour import TOP_LIGHTNESS
 from elasticgl.face.presets import load_preset
 from elasticgl.io.images import read_image
 from elasticgl.resources import data_dir
@@ -224,8 +224,8 @@ def test_a_wide_skin_spread_never_whitens_the_teeth():
 def test_a_dark_donors_clipped_teeth_are_not_clipped_on_a_light_face():
     """The open donor (skin L* 54, its lower teeth clipped at 100) onto a light photo (skin
     75, lit skin 89): its teeth were shifted past 100 and clipped into a flat white blob;
-    now everything above the donor's white lands below 100, in order, within
-    WHITE_HEADROOM of the subject's white; below the donor's white nothing changed."""
+    now everything above the donor's white lands below TOP_LIGHTNESS, in order; below the
+    donor's white nothing changed."""
     from elasticgl.face.donors import load_donor
 
     donor = load_donor("open")
@@ -238,10 +238,9 @@ def test_a_dark_donors_clipped_teeth_are_not_clipped_on_a_light_face():
     levels = np.linspace(white + 1.0, 100.0, 12)
     lab = np.stack([levels, np.full(12, 5.0), np.full(12, 8.0)], axis=1)
     moved = fm.match_colour(lab, source, target)[:, 0]
+    assert moved.max() <= TOP_LIGHTNESS + 1e-9
+    assert (np.diff(moved) > 0.5).all()  # the teeth's shading is kept, not flattened
     above = min(1.0, (89.3 - 74.9) / (source.highlight - source.skin[0]))
-    landed = 74.9 + (white - source.skin[0]) * above  # where the donor's white lands
-    assert moved.max() <= max(landed, 89.3) + WHITE_HEADROOM + 1e-9 < 100.0
-    assert (np.diff(moved) > 0.3).all()  # the teeth's shading is kept, not flattened
     below = np.array([[white - 5.0, 5.0, 8.0], [30.0, 5.0, 8.0]])
     rise = np.where(below[:, 0] > source.skin[0], above, 1.0)
     expected = 74.9 + (below[:, 0] - source.skin[0]) * rise

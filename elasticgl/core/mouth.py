@@ -476,7 +476,7 @@ class MouthInterior:
 COVER_FAR = 8.0
 #: the cavity's shading: its brightness falls to BACK_DARK of the colour toward the back
 #: (``DEPTH_SCALE`` IOD from the nearer lip), and the lips shade the first ``LIP_SHADOW``
-#: IOD below (above) them by up to UPPER_SHADE (LOWER_SHADE).
+#: IOD below (above) them by up to UPPER_SHADE (LOWER_SHADE), the nearer lip's only.
 BACK_DARK = 0.3
 DEPTH_SCALE = 0.06
 LIP_SHADOW = 0.025
@@ -502,8 +502,10 @@ def interior_colour(
     cavity = np.array(interior.cavity)[None, :] * back[:, None]
     base = lo[:, :3] + (1.0 - lo[:, 3:4]) * cavity
     colour = up[:, :3] + (1.0 - up[:, 3:4]) * base
-    shade = (1.0 - UPPER_SHADE * np.exp(-d_up / LIP_SHADOW)) * (
-        1.0 - LOWER_SHADE * np.exp(-d_lo / LIP_SHADOW)
+    # the nearer lip's shadow, not both compounded (in a thin corner both lips are near,
+    # and their product took the corner to 0.41 of its colour: a black wedge)
+    shade = 1.0 - np.maximum(
+        UPPER_SHADE * np.exp(-d_up / LIP_SHADOW), LOWER_SHADE * np.exp(-d_lo / LIP_SHADOW)
     )
     shaded: np.ndarray = colour * shade[:, None]
     return shaded

@@ -11,7 +11,7 @@ import numpy as np
 from elasticgl.core.dtypes import to_float
 
 __all__ = [
-    "WHITE_HEADROOM",
+    "TOP_LIGHTNESS",
     "FaceColours",
     "face_colours",
     "lab_to_srgb",
@@ -19,8 +19,8 @@ __all__ = [
     "srgb_to_lab",
 ]
 
-#: a photo's colours above its white land at most this far (L*) above the subject's white
-WHITE_HEADROOM = 6.0
+#: the lightest L* a photo's colours are moved to (a clipped white stays a little below white)
+TOP_LIGHTNESS = 98.0
 
 
 def srgb_to_lab(rgb: np.ndarray) -> np.ndarray:
@@ -142,9 +142,9 @@ def match_colour(lab: np.ndarray, source: FaceColours, target: FaceColours) -> n
     contrast is shrunk for a flat photo but never stretched: a sepia print with a deep
     shadow on half the face has a wide spread, not whiter teeth nor a blacker mouth (the
     donor's white teeth keep their shading, no whiter than the subject's own light).
-    Above the source's white (its lit skin or sclera) the rest of its range to L* 100 is
-    squeezed into ``WHITE_HEADROOM`` above the target's white, so a donor's clipped teeth
-    are not clipped white again. A face matched to itself is unchanged up to its white.
+    Where the source's range above its white (its lit skin or sclera) would be shifted past
+    100, it is squeezed linearly into what is left below ``TOP_LIGHTNESS``, so a donor's
+    clipped teeth are not clipped white again. A face matched to itself is unchanged.
     Colour: the sclera is the white of each photo, so its ``(a, b)`` is the light's cast;
     a colour's offset from the source's white is scaled by how saturated the target's
     skin is against its white relative to the source's (0 on a grey photo, at most 1.5),
@@ -157,16 +157,18 @@ def match_colour(lab: np.ndarray, source: FaceColours, target: FaceColours) -> n
     lit = (target.highlight - target.skin[0]) / max(source.highlight - source.skin[0], 1e-3)
     above = float(np.clip(min(ratio, lit), 0.5, 1.0))
     out[..., 0] = target.skin[0] + rel * np.where(rel > 0, above, ratio)
-    # above the source's white (its lit skin or its sclera, the lighter) the rest of its
-    # range, up to L* 100, goes linearly to WHITE_HEADROOM above where that white lands (or
-    # the target's white, the lighter): a dark-skinned donor's teeth, 30-45 L* above its
-    # skin and clipped in places, are neither clipped nor a flat white on a light face
+    # a dark-skinned donor's teeth are 30-45 L* above its skin and clipped in places: on a
+    # light face that shift takes them past white, and they were clipped into a flat white.
+    # Where the source's range above its white (its lit skin or sclera, the lighter) would
+    # be shifted past 100, it is mapped linearly onto what is left up to TOP_LIGHTNESS
     white = max(source.highlight, float(source.sclera[0]))
     if white < 100.0:
         landed = target.skin[0] + (white - source.skin[0]) * above
-        top = min(100.0, max(landed, target.highlight, float(target.sclera[0])) + WHITE_HEADROOM)
-        squeezed = landed + (lab[..., 0] - white) * max(top - landed, 0.0) / (100.0 - white)
-        out[..., 0] = np.where(lab[..., 0] > white, np.minimum(out[..., 0], squeezed), out[..., 0])
+        reach = landed + (100.0 - white) * above  # where L* 100 lands, shifted
+        if reach > 100.0:
+            room = max(TOP_LIGHTNESS - landed, 0.0)
+            squeezed = landed + (lab[..., 0] - white) * room / (100.0 - white)
+            out[..., 0] = np.where(lab[..., 0] > white, squeezed, out[..., 0])
     white_s, white_t = _white_ab(source), _white_ab(target)
     chroma_s = float(np.hypot(*(source.skin[1:] - white_s)))
     chroma_t = float(np.hypot(*(target.skin[1:] - white_t)))
