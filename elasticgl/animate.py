@@ -70,7 +70,7 @@ def place_presets(
     detail: bool = True,
     image_path: str | os.PathLike[str] | None = None,
     shape: tuple[int, ...] | None = None,
-    mouth: bool = False,
+    mouth: bool | str = False,
     detail_mode: str | None = None,
 ) -> dict[str, PlacedExpression]:
     """Place each named preset once, at intensity 1, on the face: each is built by
@@ -99,7 +99,9 @@ def place_presets(
         does not depend on it); None: unknown, (0, 0).
     mouth
         Place the presets with a ``[mouth]`` table open (their sides, ``open_only``
-        vectors and jaw, docs/mouth.md); False: their closed variants.
+        vectors and jaw, docs/mouth.md); False: their closed variants. True is ``--mouth
+        auto`` (a face turned past the limit keeps its closed variant); a ``--mouth`` mode
+        (``procedural``, ``donor:NAME``) opens it as ``render`` does.
     detail_mode
         ``--detail-mode``: ``"bands"`` or ``"ratio"`` (docs/method.md E8); None: each
         preset's own.
@@ -134,7 +136,7 @@ def place_presets(
             use_detail=detail,
             detail_mode=detail_mode,
             image_path=image_path,
-            mouth="auto" if mouth else "closed",
+            mouth=mouth if isinstance(mouth, str) else "auto" if mouth else "closed",
         )
         built = build_expression(request, shape=(0, 0) if shape is None else shape)
         (out[name],) = built.placed
@@ -500,7 +502,7 @@ def _placed_frames(
         detail=detail,
         image_path=image_path,
         shape=image.shape,
-        mouth=mouth != "closed",
+        mouth=mouth,
     )
     spec = crease_spec(creases, landmarks, timeline.presets, presets, placed=placed)
     return _generate(

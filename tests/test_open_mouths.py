@@ -75,3 +75,21 @@ def load_happy_open_count(points: np.ndarray) -> int:
     from elasticgl.face.presets import load_preset
 
     return len(load_preset("happy").place(points, use_detail=False, mouth=True).controls)
+
+
+@needs_detector
+def test_an_animation_keeps_a_turned_face_closed_as_render_does():
+    """animate places its presets through the builder, so the turned face's clip is its
+    closed variant under --mouth auto (no frame has a mouth layer); procedural opens it."""
+    from types import SimpleNamespace
+
+    from elasticgl import animate
+
+    shape, points = turned()
+    image = np.zeros(shape, np.uint8)
+    for mode, opens in (("auto", False), ("procedural", True)):
+        placed = animate.place_presets(["happy"], points, detail=False, mouth=mode)
+        source = animate.FrameRenderer(
+            SimpleNamespace(pipeline=None), image, placed, landmarks=points, mouth=mode
+        )
+        assert (source._mouth_layer({"happy": 1.0}) is not None) == opens

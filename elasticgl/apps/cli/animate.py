@@ -327,7 +327,7 @@ def _animate(args: argparse.Namespace) -> int:
             detail_mode=args.detail_mode,
             image_path=image_path,
             shape=image.shape,
-            mouth=mouth != "closed",
+            mouth=mouth,
         )
         for message in dict.fromkeys(n for p in placed.values() for n in p.notes):
             warn(message)
