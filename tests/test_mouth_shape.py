@@ -291,6 +291,25 @@ def test_a_smiles_upper_teeth_ride_the_upper_face_whole():
     assert interior.lower[..., 3][deep].max() < 0.1  # the lower crop is below its teeth
 
 
+def test_a_photos_own_lip_inside_its_inner_lips_is_not_interior():
+    """The astronaut donor's inner lower lip lies a little inside her landmarks: a pink band
+    of wet lip at 0.85-1 of her gap, under her upper teeth. It was drawn as interior, a red
+    smear across the teeth on Hopper's and obama3's fear; now it is cleared, the teeth kept."""
+    interior, grid, seam, donor = _donor_interior("astronaut")
+    k = donor.seam.iod / seam.iod
+    gap_d = donor.seam.gap(np.array([0.0]))[0]
+    margin = fm.LIP_MARGIN * donor.seam.iod
+    mid = np.abs(grid.t) < 0.15
+
+    def upper_alpha(f: float) -> float:
+        at = mid & (np.abs(grid.v_upper - (f * gap_d - margin) / k) < 0.5)
+        assert at.any()
+        return float(interior.upper[..., 3][at].mean())
+
+    assert upper_alpha(0.5) > 0.9  # her upper teeth
+    assert upper_alpha(0.87) < 0.5  # her lip, under them
+
+
 def test_a_crop_is_squeezed_by_as_much_as_its_sheet_stretches_it():
     """A sheet stretching the opening 2x (a lower lip drawn down over a narrow band) gets a
     lower crop half as tall, so the donor's lower teeth show at their own size (they were

@@ -72,6 +72,10 @@ PHOTO_FADE = (0.7, 0.98)
 #: a photo's interior is sampled from this far (IOD) inside its inner lips, so that a
 #: landmark a little off the lip edge brings no band of lip into the opening
 LIP_MARGIN = 0.012
+#: within this far (IOD) of a photo's inner lips, pixels within LIP_LIKE (Lab distance,
+#: fully at 8 less) of its lips' colour are its own lip, not its interior: they are cleared
+LIP_BAND = 0.05
+LIP_LIKE = 18.0
 #: where an opened mouth is taller than a photo's, a column's scale shrinks (its rows
 #: grow) to at most 1 / STRETCH_MIN times the IODs' ratio: beyond, the cavity shows
 #: between the rows, as in a mouth that opens wide (a donor's teeth stretched further were
@@ -443,10 +447,19 @@ def interior_from_photo(
         ks = k * (1.0 if stretch is None else np.interp(t, PROFILE_T, mag))
         pts = their_seam.to_image(t, start + sign * (v * ks + margin))
         rgb = bilinear_sample(src, pts)
-        lab = match_colour(srgb_to_lab(np.clip(rgb, 0, 1)), their_colours, colours)
+        theirs = srgb_to_lab(np.clip(rgb, 0, 1))
+        lab = match_colour(theirs, their_colours, colours)
         fade = np.clip((np.abs(t) - PHOTO_FADE[0]) / (PHOTO_FADE[1] - PHOTO_FADE[0]), 0.0, 1.0)
         fade = 1.0 - fade * fade * (3.0 - 2.0 * fade)
         alpha = _ramp(v * ks, reach, ks) * fade * (v > -1.0) * (half_d > 0)
+        # the photo's own lip inside its inner lips (a band of wet lip that its landmarks
+        # left inside, next to a lip): cleared, the subject's own lip and shadow show there
+        depth = v * ks + margin  # photo px from this crop's own lip
+        near = np.minimum(depth, 2.0 * half_d - depth) < LIP_BAND * their_seam.iod
+        lipness = np.clip(
+            (LIP_LIKE - np.linalg.norm(theirs - their_colours.lips, axis=-1)) / 8.0, 0, 1
+        )
+        alpha = alpha * (1.0 - lipness * near)
         layers.append((lab_to_srgb(lab).reshape(*grid.shape, 3), alpha.reshape(grid.shape)))
     cavity = lab_to_srgb(colours.lips * CAVITY_LAB)
     upper, lower = (_clear_dark_corners(grid, rgb, alpha, corners) for rgb, alpha in layers)
