@@ -148,3 +148,18 @@ def test_the_editor_keeps_sides_beside_its_vectors():
     assert editor.sides == ("lower", "both", "upper")
     editor.redo()
     assert editor.sides == ("lower", "upper")
+
+
+def test_a_saved_copy_elsewhere_rebases_the_mouth_photo(hopper_scene):
+    """A [mouth] source that is a photo's relative path points at the same file from the
+    copy's folder; a named source (donor:open) is written as it is."""
+    image_path, scene_path, pts = hopper_scene
+    text = scene_path.read_text().replace('source = "donor:open"', 'source = "smile.jpg"')
+    scene_path.write_text(text)
+    model = _model(image_path, scene_path, pts, mouth="closed")  # no photo is read
+    elsewhere = image_path.parent / "copies" / "lips.toml"
+    elsewhere.parent.mkdir()
+    model.save(elsewhere)
+    source = load_scene(elsewhere).mouth_table["source"]
+    assert source == "../smile.jpg"
+    assert (elsewhere.parent / source).resolve() == (scene_path.parent / "smile.jpg").resolve()
