@@ -143,19 +143,6 @@ def place_presets(
     return out
 
 
-def _named_mouth(name: str) -> tuple[str | None, Path | None]:
-    """The interior source a preset's ``[mouth]`` table names (``source``) and the folder
-    its relative paths start from: read from its file, as a placed preset does not keep
-    it; (None, None) for a preset without one or an expression of action units."""
-    try:
-        preset = load_preset(name)
-    except UserError:
-        return None, None
-    if preset.mouth is None or preset.mouth.source is None:
-        return None, None
-    return preset.mouth.source, None if preset.path is None else Path(preset.path).parent
-
-
 def _reversed(placed: PlacedExpression) -> PlacedExpression:
     """The expression with every vector turned around (``d -> -d``), without detail."""
     controls = tuple(c.replace(angle=(c.theta + 180.0) % 360.0) for c in placed.controls)
@@ -356,7 +343,7 @@ class FrameRenderer:
         if self.mouth == "closed" or self.landmarks is None:
             return None
         from elasticgl.face.mouth import mouth_geometry
-        from elasticgl.face.open_mouths import face_layer
+        from elasticgl.face.open_mouths import face_layer, named_source
 
         items, factors = self._union.parts(weights)
         union = combine(items, factors) if items else None
@@ -366,7 +353,7 @@ class FrameRenderer:
         _, key = max(opening, key=lambda pair: pair[0])
         if key not in self._mouth_sources:
             # the source as render makes it: the preset's [mouth] table's own under auto
-            named, base = _named_mouth(key)
+            named, base = named_source(key)
             _, unit = face_layer(
                 self._union.placed[key], self.landmarks, 0, self.mouth, None,
                 named=named, base=base,

@@ -11,9 +11,17 @@ import numpy as np
 
 from elasticgl.core.controls import ControlVector
 from elasticgl.core.mouth import MouthLayer
+from elasticgl.errors import UserError
 from elasticgl.face.placement import PlacedExpression
 
-__all__ = ["MOUTH_MAX_YAW_DEGREES", "face_layer", "mouth_mode", "open_mouths", "too_turned_to_open"]
+__all__ = [
+    "MOUTH_MAX_YAW_DEGREES",
+    "face_layer",
+    "mouth_mode",
+    "named_source",
+    "open_mouths",
+    "too_turned_to_open",
+]
 
 
 def mouth_mode(value: str) -> str:
@@ -132,3 +140,18 @@ def face_layer(
         photo=photo,
         close=placed.close,
     )
+
+
+def named_source(preset: str) -> tuple[str | None, Path | None]:
+    """The interior source the ``[mouth]`` table of the preset ``preset`` (a name or a
+    file) names, and the folder its relative paths start from, read from its file (a placed
+    preset does not keep it); (None, None) without one, or for what is no preset file."""
+    from elasticgl.face.presets import load_preset
+
+    try:
+        loaded = load_preset(preset)
+    except UserError:
+        return None, None
+    if loaded.mouth is None or loaded.mouth.source is None:
+        return None, None
+    return loaded.mouth.source, None if loaded.path is None else Path(loaded.path).parent
