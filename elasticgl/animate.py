@@ -70,7 +70,7 @@ def place_presets(
     detail: bool = True,
     image_path: str | os.PathLike[str] | None = None,
     shape: tuple[int, ...] | None = None,
-    mouth: bool = False,
+    mouth: bool | str = False,
     detail_mode: str | None = None,
 ) -> dict[str, PlacedExpression]:
     """Place each named preset once, at intensity 1, on the face: each is built by
@@ -99,7 +99,9 @@ def place_presets(
         does not depend on it); None: unknown, (0, 0).
     mouth
         Place the presets with a ``[mouth]`` table open (their sides, ``open_only``
-        vectors and jaw, docs/mouth.md); False: their closed variants.
+        vectors and jaw, docs/mouth.md); False: their closed variants. True is ``--mouth
+        auto`` (a face turned past the limit keeps its closed variant); a ``--mouth`` mode
+        (``procedural``, ``donor:NAME``) opens it as ``render`` does.
     detail_mode
         ``--detail-mode``: ``"bands"`` or ``"ratio"`` (docs/method.md E8); None: each
         preset's own.
@@ -134,7 +136,7 @@ def place_presets(
             use_detail=detail,
             detail_mode=detail_mode,
             image_path=image_path,
-            mouth="auto" if mouth else "closed",
+            mouth=mouth if isinstance(mouth, str) else "auto" if mouth else "closed",
         )
         built = build_expression(request, shape=(0, 0) if shape is None else shape)
         (out[name],) = built.placed
@@ -341,26 +343,33 @@ class FrameRenderer:
         if self.mouth == "closed" or self.landmarks is None:
             return None
         from elasticgl.face.mouth import mouth_geometry
+        from elasticgl.face.open_mouths import face_layer, named_source
 
         items, factors = self._union.parts(weights)
         union = combine(items, factors) if items else None
         if union is None or not union.opens:
             return None
-        opening = [(w, p) for p, w in zip(items, factors, strict=True) if p.opens]
-        _, lead = max(opening, key=lambda pair: pair[0])
-        if lead.name not in self._mouth_sources:
-            _, unit = mouth_geometry(
-                self.landmarks, lead.controls, lead.sides, lead.jaw, mode=self.mouth,
-                close=lead.close,
+        opening = [(float(w), n) for n, w in weights.items() if self._opens(n) and w > 0]
+        _, key = max(opening, key=lambda pair: pair[0])
+        if key not in self._mouth_sources:
+            # the source as render makes it: the preset's [mouth] table's own under auto
+            named, base = named_source(key)
+            _, unit = face_layer(
+                self._union.placed[key], self.landmarks, 0, self.mouth, None,
+                named=named, base=base,
             )  # fmt: skip
-            self._mouth_sources[lead.name] = None if unit is None else unit.source
+            self._mouth_sources[key] = None if unit is None else unit.source
         both, layer = mouth_geometry(
             self.landmarks, union.controls, union.sides, union.jaw, mode=self.mouth,
             close=union.close,
         )  # fmt: skip
         if layer is None:
             return None
-        return both, dataclasses.replace(layer, source=self._mouth_sources[lead.name])
+        return both, dataclasses.replace(layer, source=self._mouth_sources[key])
+
+    def _opens(self, name: str) -> bool:
+        placed = self._union.placed.get(name)
+        return placed is not None and placed.opens
 
     def read(self) -> np.ndarray:
         """Wait for the last submitted frame and read it back: uint8 (H, W, C), a new array."""
@@ -480,7 +489,7 @@ def _placed_frames(
         detail=detail,
         image_path=image_path,
         shape=image.shape,
-        mouth=mouth != "closed",
+        mouth=mouth,
     )
     spec = crease_spec(creases, landmarks, timeline.presets, presets, placed=placed)
     return _generate(
