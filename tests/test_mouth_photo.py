@@ -125,3 +125,27 @@ def test_the_upper_layer_is_opaque_down_to_where_the_lower_one_starts():
     )
     assert near.sum() > 10
     assert interior.upper[..., 3][near].min() > 0.99
+
+
+def test_a_same_persons_photo_keeps_its_lip_pixels_a_donor_does_not():
+    """A donor's own lip inside its inner lips is cleared (the astronaut's wet lower lip was
+    a red smear on another face); a photo of the same person (``interior_for`` with
+    ``photo``) keeps its lip-coloured pixels: cleared, its gums and inner lip opened
+    notches of cavity along its teeth (the fit's obama_smiling render)."""
+    image = read_image(data_dir() / "hopper.jpg")[..., :3]
+    pts = sample_landmarks("hopper")
+    seam = seam_from_landmarks(pts, interocular_distance(pts))
+    photo = read_image(data_dir() / "astronaut.png")[..., :3]
+    their_pts = sample_landmarks("astronaut")
+    their_seam = seam_from_landmarks(their_pts, interocular_distance(their_pts), open_margin=0.0)
+    args = (image, seam, fm.face_colours(image, pts), photo, their_seam)
+    theirs = fm.face_colours(photo, their_pts)
+    cleared = fm.interior_from_photo(*args, theirs, source="photo")
+    kept = fm.interior_from_photo(*args, theirs, source="photo", clear_lip=False)
+    lost = kept.upper[..., 3] - cleared.upper[..., 3]
+    assert lost.max() > 0.5 and lost.min() >= 0.0  # the switch clears lip pixels only
+    as_photo = fm.interior_for(
+        image, pts, seam, "photo", opening=(0.2, 0.6), photo=(photo, their_pts, "photo")
+    )
+    np.testing.assert_array_equal(as_photo.upper, kept.upper)
+    np.testing.assert_array_equal(as_photo.lower, kept.lower)

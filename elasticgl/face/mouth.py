@@ -400,6 +400,7 @@ def interior_from_photo(
     source: str,
     profile: np.ndarray | None = None,
     stretch: tuple[np.ndarray, np.ndarray] | None = None,
+    clear_lip: bool = True,
 ) -> MouthInterior:
     """The interior of ``photo`` (whose inner lips are apart, seam ``their_seam``) mapped
     onto ``seam``.
@@ -417,7 +418,10 @@ def interior_from_photo(
     show at their own size (a lower lip drawn down over a narrow band stretched a dropped
     jaw's lower teeth into a tall white blob). The upper crop reaches half a crop pixel
     past the split, opaque where it meets the lower one (it is drawn over it: two
-    half-covered edges let the cavity through as a dark line). Colours are moved into
+    half-covered edges let the cavity through as a dark line). With ``clear_lip`` (a
+    donor's), pixels of the photo's own lip inside its inner lips are cleared; a photo of
+    the same person keeps them (its gums and inner lip in the subject's own colours:
+    cleared, they opened notches of cavity along its teeth). Colours are moved into
     the subject's light (:func:`match_colour`); the neutral's own opening, if any, comes
     first (:func:`procedural_interior`).
     """
@@ -466,7 +470,7 @@ def interior_from_photo(
         lipness = np.clip(
             (LIP_LIKE - np.linalg.norm(theirs - their_colours.lips, axis=-1)) / 8.0, 0, 1
         )
-        alpha = alpha * (1.0 - lipness * near)
+        alpha = alpha * (1.0 - lipness * near * clear_lip)
         layers.append((lab_to_srgb(lab).reshape(*grid.shape, 3), alpha.reshape(grid.shape)))
     cavity = lab_to_srgb(colours.lips * CAVITY_LAB)
     upper, lower = (_clear_dark_corners(grid, rgb, alpha, corners) for rgb, alpha in layers)
@@ -508,7 +512,7 @@ def interior_for(
             return interior_from_photo(
                 image, seam, colours, their_image, their_seam,
                 face_colours(their_image, their_points), source=label, profile=profile,
-                stretch=stretch,
+                stretch=stretch, clear_lip=False,
             )  # fmt: skip
     if mode.startswith("donor:"):
         donor = load_donor(mode.split(":", 1)[1])
