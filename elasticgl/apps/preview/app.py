@@ -465,6 +465,8 @@ class PreviewApp:
                 mouth=layers.mouth,
                 mobility=mobility,
                 creases=layers.creases,
+                detail_motion=layers.detail_motion,  # moved on the GPU
+                creases_motion=layers.creases_motion,
             )
         except (ValueError, UserError) as exc:
             self.model.error(str(exc))

@@ -271,19 +271,29 @@ class LiveFace:
         return field.field((0, 0, int(shape[1]), int(shape[0])))
 
 
+#: An affine map of pixels (a, b, c, d, e, f): (x, y) -> (a x + b y + c, d x + e y + f).
+Affine = tuple[float, float, float, float, float, float]
+
+
 @dataclass(frozen=True)
 class FrameLayers:
-    """The layers of one live frame, in its pixels, as the pipeline's ``render_frame``
-    takes them (None: that layer left out)."""
+    """The layers of one live frame, as the pipeline's ``render_frame`` takes them (None:
+    that layer left out): the mouth in the frame's pixels; the detail and the crease map
+    each of the frame its layer was made on, with the affine map ``(a, b, c, d, e, f)``
+    from the frame's pixels to its (``detail_motion``, ``creases_motion``; None: the same
+    pixels), so the GPU moves them."""
 
     detail: PreparedDetail | None = None
     detail_strength: float = 0.0
     mouth: MouthLayer | None = None
     creases: PreparedCreases | None = None
+    detail_motion: Affine | None = None
+    creases_motion: Affine | None = None
 
 
-#: A moved layer is kept (the same arrays: nothing uploaded again) while the head has
-#: carried its landmarks less than this many pixels from where the layer was last moved to
+#: A moved layer is kept (the same arrays, and for the detail and the crease map the same
+#: map the GPU samples them through) while the head has carried its landmarks less than
+#: this many pixels from where the layer was last moved to
 #: (a still head's filtered dlib landmarks on a noisy 640x480 frame wander by 0.4 px from
 #: frame to frame, median, 0.7 at the 90th percentile: bench/video.py --live --live-still).
 HOLD_PX = 1.0
@@ -300,7 +310,12 @@ def _shift(a: Similarity | None, b: Similarity | None, points: np.ndarray) -> fl
 class LiveLayers:
     """The detail, mouth and crease layers of live frames, as ``elasticgl video`` carries
     them (:mod:`elasticgl.jobs.shot`): each made once and moved with the head to every
-    later frame (bilinear), so nothing is prepared per frame.
+    later frame (bilinear), so nothing is prepared per frame. The detail and the crease
+    map are moved on the GPU (:meth:`ShotDetail.on_frame
+    <elasticgl.jobs.shot.ShotDetail.on_frame>`, :meth:`ShotCreases.on_frame
+    <elasticgl.jobs.shot.ShotCreases.on_frame>`): each is uploaded once (the detail's
+    pyramids built once) and sampled through the head's motion, so nothing of theirs is
+    resampled or uploaded per frame; the mouth's interior is moved on the CPU.
 
     The layers the editor shows are those of the reference (the first frame with a face).
     The mouth's interior and the crease map are made on the first frame of each track (the
@@ -313,8 +328,9 @@ class LiveLayers:
     new preset, another ``creases`` table), not when its strength does (the sliders).
 
     A moved detail, crease map or mouth interior is kept while the head carries the face's
-    landmarks less than :data:`HOLD_PX` from where it was moved to (a still head: no new
-    upload, no new pyramids); the vectors and the mouth's seam move every frame.
+    landmarks less than :data:`HOLD_PX` from where it was moved to (a still head: the
+    layers stand still, and the mouth's interior is not resampled or uploaded again); the
+    vectors and the mouth's seam move every frame.
     """
 
     def __init__(self, face: LiveFace) -> None:
@@ -362,16 +378,19 @@ class LiveLayers:
             return FrameLayers()
         box = (0, 0, int(shape[1]), int(shape[0]))
         motion = face.motion()
-        prepared = None if detail is None else self._moved_detail(detail, motion, box)
+        prepared, detail_map = (
+            (None, None) if detail is None else self._moved_detail(detail, motion, box)
+        )
         opened = None if mouth is None else self._moved_mouth(mouth, motion, box)
-        folds = None if creases is None else self._moved_creases(creases, box)
-        return FrameLayers(prepared, float(detail_strength), opened, folds)
+        folds, folds_map = (None, None) if creases is None else self._moved_creases(creases, box)
+        return FrameLayers(prepared, float(detail_strength), opened, folds, detail_map, folds_map)
 
     def _moved_detail(
         self, spec: Any, motion: Similarity | None, box: tuple[int, int, int, int]
-    ) -> PreparedDetail | None:
-        from elasticgl.core.detail import PreparedDetail
-        from elasticgl.jobs.shot import ShotDetail, moved_layer
+    ) -> tuple[PreparedDetail | None, Affine | None]:
+        """The detail of ``spec`` (made once, on the reference) and the map from the
+        frame's pixels to the reference's (None: the same): moved on the GPU."""
+        from elasticgl.jobs.shot import ShotDetail
 
         if self._detail is None or self._detail[0] is not spec:
             asked = spec
@@ -391,17 +410,17 @@ class LiveLayers:
         shot = self._detail[1]
         prepared = shot.prepared
         if prepared is None or shot.extent is None:
-            return None
-        spec = shot.spec
+            return None, None
 
-        def make(m: Similarity | None) -> PreparedDetail:
-            source, mask = moved_layer(prepared, m, box)
-            return PreparedDetail(source, mask, spec.levels, spec.mode, spec.first_level)
+        def make(m: Similarity | None) -> tuple[PreparedDetail, Affine | None]:
+            return shot.on_frame(m, box)  # the shot's one layer: uploaded once
 
         assert self.face.reference is not None
         key = (id(shot), box)
-        result: PreparedDetail = self._kept("detail", key, motion, self.face.reference, make)
-        return result
+        moved: tuple[PreparedDetail, Affine | None] = self._kept(
+            "detail", key, motion, self.face.reference, make
+        )
+        return moved
 
     def _moved_mouth(
         self, layer: MouthLayer, motion: Similarity | None, box: tuple[int, int, int, int]
@@ -432,8 +451,13 @@ class LiveLayers:
             interior = self._kept("mouth", key, self.face.shot_motion(), points, make)
         return moved.with_interior(interior)
 
-    def _moved_creases(self, spec: Any, box: tuple[int, int, int, int]) -> PreparedCreases:
-        from elasticgl.jobs.shot import ShotCreases, moved_creases
+    def _moved_creases(
+        self, spec: Any, box: tuple[int, int, int, int]
+    ) -> tuple[PreparedCreases, Affine | None]:
+        """The crease layer of ``spec`` (its map made on the track's first frame) at its
+        strength, and the map from the frame's pixels to the map's (None: the frame's
+        own): moved on the GPU after the track's first frame."""
+        from elasticgl.jobs.shot import ShotCreases
 
         face = self.face
         key = (face.shot, spec.vectors)
@@ -452,10 +476,10 @@ class LiveLayers:
         key, shot, points = self._creases
         strength = float(spec.strength)
 
-        def make(m: Similarity | None) -> PreparedCreases:
-            return moved_creases(shot, m, box, strength)
+        def make(m: Similarity | None) -> tuple[PreparedCreases, Affine | None]:
+            return shot.on_frame(m, box, strength)  # the shot's one map: uploaded once
 
-        result: PreparedCreases = self._kept(
+        result: tuple[PreparedCreases, Affine | None] = self._kept(
             "creases", (key, strength, box), face.shot_motion(), points, make
         )
         return result
