@@ -188,8 +188,8 @@ SHIFTS = [0, 0, 0, None, *([6] * 6)]
 SCALE, CORNER = 320 / 512, (40, 40)
 
 
-def _face_clip(path):
-    """The bundled hopper at 240x240 around the face, shifted by :data:`SHIFTS` (None: a
+def _face_clip(path, shifts=SHIFTS):
+    """The bundled hopper at 240x240 around the face, shifted by ``shifts`` (None: a
     grey frame), lossless at 10 fps; its frames."""
     from PIL import Image
 
@@ -203,7 +203,7 @@ def _face_clip(path):
         np.full((240, 240, 3), 128, np.uint8)
         if k is None
         else np.ascontiguousarray(src[y0 : y0 + 240, x0 + k : x0 + k + 240])
-        for k in SHIFTS
+        for k in shifts
     ]
     write_clip(path, images, rate=10, lossless=True)
     return images
@@ -214,13 +214,13 @@ class _KnownFace:
     landmarks moved as the frame was (dlib's points on this small crop move by pixels
     when the search's box does, which would hide what the layers do)."""
 
-    def __init__(self, images):
+    def __init__(self, images, shifts=SHIFTS):
         from elasticgl.face.landmarks import sample_landmarks
 
         base = sample_landmarks("hopper") * SCALE - np.array(CORNER, float)
         self.points = {
             im.tobytes(): None if k is None else base - (k, 0.0)
-            for im, k in zip(images, SHIFTS, strict=True)
+            for im, k in zip(images, shifts, strict=True)
         }
 
     def detect(self, image, *, upsample=None):
@@ -235,11 +235,13 @@ class _KnownFace:
         return self.points[np.ascontiguousarray(image).tobytes()]
 
 
-def _live_frames(clip, count, options=None, *, detector=None, then=None):
+def _live_frames(clip, count, options=None, *, detector=None, then=None, anchor_every=8):
     """The first ``count`` frames ``preview --source`` shows of ``clip`` (as its CLI opens
     it: the reference shown first), one a source frame, with ``options`` (the window's:
     mouth, creases; and ``no_detail``); with ``then``, one more frame after ``then(model)``
-    (the last source frame again, as a slider's change shows it); (frames, the feed)."""
+    (the last source frame again, as a slider's change shows it); ``anchor_every``: the
+    tracker's (0: the detector looks only to start a track); (frames, the feed), the
+    feed's ``uploads`` counting the pipeline's detail and crease-map uploads."""
     from elasticgl.apps.preview.live import ClipSource, LiveFace, LiveFeed
     from elasticgl.apps.preview.window import Window
     from elasticgl.face.track import DlibDetector, FaceTracker
@@ -248,7 +250,8 @@ def _live_frames(clip, count, options=None, *, detector=None, then=None):
     no_detail = options.pop("no_detail", False)
     clock = _Clock()
     source = ClipSource(clip, clock=clock, loop=False)
-    tracker = FaceTracker(DlibDetector() if detector is None else detector, fps=10.0)
+    found = DlibDetector() if detector is None else detector
+    tracker = FaceTracker(found, fps=10.0, anchor_every=anchor_every)
     face = LiveFace(tracker, fps=10.0)
     while face.reference is None:
         face.update(source.read())
@@ -264,6 +267,16 @@ def _live_frames(clip, count, options=None, *, detector=None, then=None):
     window.app.model.detail_enabled = not no_detail
     feed = LiveFeed(source, face, first=face.reference_frame, clock=clock)
     window.app.live = feed
+    uploads = {"detail": 0, "creases": 0}
+    feed.uploads = uploads  # type: ignore[attr-defined]
+    for name in uploads:
+        inner = getattr(window.pipeline, f"set_{name}")
+
+        def counted(*args, _inner=inner, _name=name, **kwargs):
+            uploads[_name] += 1
+            return _inner(*args, **kwargs)
+
+        setattr(window.pipeline, f"set_{name}", counted)
     shown = []
     try:
         while len(shown) < count:
@@ -320,10 +333,13 @@ def test_the_first_live_frame_is_render_of_it_with_its_layers(display, tmp_path)
 def test_live_layers_move_with_the_head_and_are_made_again_after_a_loss(display, tmp_path):
     """After a frame without a face the tracker searches again: the mouth and crease
     layers are made again on that frame (the detail is made once, on the reference); each
-    layer is moved once per still stretch and then held (no new upload); and the frame
-    shown, its face 6 px to the left, is the first one's moved 6 px: the motion
-    is a whole number of pixels, so the moved layers and vectors resample nothing (within
-    2 levels: the face's fade and the GPU's sampling)."""
+    layer is moved once per still stretch and then held; the detail and the crease map are
+    moved on the GPU, so the detail is uploaded once and each track's crease map twice (its
+    first frame's, cut to the frame as ``render`` makes it; then the map the GPU moves),
+    however many frames move; and the frame shown, its face 6 px to the left, is the first
+    one's moved 6 px: the motion is a whole number of pixels, so the moved layers and
+    vectors resample nothing (within 2 levels: the face's fade and the GPU's sampling,
+    the bilinear taps falling on texel centres)."""
     clip = tmp_path / "clip.mkv"
     images = _face_clip(clip)
     known = _KnownFace(images)
@@ -332,6 +348,8 @@ def test_live_layers_move_with_the_head_and_are_made_again_after_a_loss(display,
     assert feed.layers.made == {"detail": 1, "mouth": 2, "creases": 2}
     # moved once per still stretch (the reference's, the shifted one's), then held
     assert feed.layers.moves == {"detail": 2, "mouth": 2, "creases": 2}
+    # the second track's first frame has no motion (its map as made), the rest move it
+    assert feed.uploads == {"detail": 1, "creases": 2}
     first, last = shown[0].astype(int), shown[-1].astype(int)
     inner = (slice(0, 240), slice(0, 234))
     diff = np.abs(first[:, 6:][inner] - last[:, :-6][inner])
@@ -342,6 +360,50 @@ def test_live_layers_move_with_the_head_and_are_made_again_after_a_loss(display,
     )
     mouth = (slice(150, 190), slice(80, 150))
     assert np.abs(last[mouth] - alone[-1][mouth].astype(int)).max() > 60
+
+
+#: A face that moves within one track: still, then 6 px to the left and held there (the
+#: causal filter settles on the new place within a pixel's tenth by the last frame).
+MOVES = [0, 0, 0, *([6] * 14)]
+
+
+def test_the_crease_map_and_the_detail_move_on_the_gpu_within_a_track(display, tmp_path):
+    """The face moves 6 px within one track: the crease map made on the track's first frame
+    is uploaded once more (its centres in its own pixels) and moved on the GPU, as the
+    detail is (uploaded once), and the last frame shown is the first one's moved 6 px:
+    within 2 levels but on the folds' edges (under 1 % of the pixels, at most 24 levels,
+    0.1 on average; measured 0.4 %, 18, 0.053), where main's CPU move of the crease map
+    (Pillow's resampling, uploaded per move) measured the same on this clip (0.053, 18):
+    the move of the map, not the GPU's sampling of it. The mouth is closed here: its
+    interior, moved on the CPU, is checked across a new track above."""
+    clip = tmp_path / "clip.mkv"
+    images = _face_clip(clip, MOVES)
+    known = _KnownFace(images, MOVES)
+    shown, feed = _live_frames(
+        clip, len(MOVES), {"mouth": "closed"}, detector=known, anchor_every=0
+    )
+    assert feed.face.shot == 1 and feed.layers.made == {"detail": 1, "mouth": 0, "creases": 1}
+    motion = feed.face.motion()  # the filter has settled: 6 px within 0.002
+    assert motion is not None and abs(motion.t[0] + 6.0) < 0.002 and abs(motion.t[1]) < 1e-6
+    assert feed.uploads == {"detail": 1, "creases": 2}
+    first, last = shown[0].astype(int), shown[-1].astype(int)
+    inner = (slice(0, 240), slice(0, 234))
+    diff = np.abs(first[:, 6:][inner] - last[:, :-6][inner])
+    off = diff.max(axis=2) > 2  # the pixels more than 2 levels off: on the folds' edges
+    assert diff.mean() < 0.1 and off.mean() < 0.01 and diff.max() <= 24, (
+        diff.mean(),
+        off.mean(),
+        diff.max(),
+    )
+    # and the moved layers are there: the last frame is far from its warp alone
+    alone, _ = _live_frames(
+        clip,
+        len(MOVES),
+        {"mouth": "closed", "creases": 0.0, "no_detail": True},
+        detector=known,
+        anchor_every=0,
+    )
+    assert np.abs(last - alone[-1].astype(int)).max() > 40
 
 
 def test_preview_live_honours_the_layer_options(display, tmp_path, capsys):
