@@ -29,7 +29,8 @@ that), the happy preset applied, for S seconds in a hidden window (run it under
 ``xvfb-run -a``), twice: with the defaults (the detail, mouth and crease layers) and with
 the warp alone (``--mouth closed --creases 0 --no-detail``). It prints the frames per second
 the window showed over its last 2 s, the process's CPU ms per shown frame and that CPU
-split by stage (the decode, the tracking, each layer's move, the fade, the render).
+split by stage (the decode, the tracking, each layer for the frame, the fade, the render:
+the detail and crease map are moved inside the render, on the GPU).
 
 The figures are medians over the repeats. This machine has 2 cores shared by llvmpipe's
 threads, libx264's and Python: compare the columns of one run.
@@ -136,11 +137,11 @@ def one_pass(
 LIVE_STAGES = (
     ("read", "the clip frame's decode and RGB (ClipSource.read)"),
     ("track", "the shape predictor and the filter (LiveFace.update)"),
-    ("detail", "the detail layer moved to the frame (LiveLayers._moved_detail)"),
-    ("mouth", "the mouth layer moved (LiveLayers._moved_mouth)"),
-    ("creases", "the crease map moved (LiveLayers._moved_creases)"),
+    ("detail", "the detail layer and its map to the frame (LiveLayers._moved_detail)"),
+    ("mouth", "the mouth layer moved, its interior resampled (LiveLayers._moved_mouth)"),
+    ("creases", "the crease layer and its map to the frame (LiveLayers._moved_creases)"),
     ("mobility", "the face's fade moved (LiveFeed.mobility)"),
-    ("render", "uploads and the GPU passes (Pipeline.render_frame)"),
+    ("render", "uploads and the GPU passes, the layers' moves (Pipeline.render_frame)"),
 )
 
 #: ``--live``'s two runs: the defaults, and the warp alone.
