@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import functools
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -492,9 +492,13 @@ def build_expression(
         controls: tuple[ControlVector, ...] = ()
         if opening:
             first = loaded[0][0]
-            per_face, controls, mouths = _open_mouths(
-                request,
+            from elasticgl.face.open_mouths import open_mouths
+
+            per_face, controls, mouths = open_mouths(
                 per_face,
+                request.faces,
+                mouth=request.mouth,
+                mouth_landmarks=request.mouth_landmarks,
                 named=first.mouth.source if first.mouth is not None else None,
                 base=None if first.path is None else Path(first.path).parent,
                 reclose=lambda k: _place_face(
@@ -730,32 +734,6 @@ def _place_face(
     return combine(parts)
 
 
-def _open_mouths(
-    request: ExpressionRequest,
-    placed: Sequence[PlacedExpression],
-    *,
-    named: str | None,
-    base: Path | None,
-    reclose: Callable[[int], PlacedExpression],
-) -> tuple[
-    list[PlacedExpression],
-    tuple[ControlVector, ...],
-    tuple[tuple[MouthLayer, ...], tuple[tuple[int, str], ...]],
-]:
-    """:func:`elasticgl.face.open_mouths.open_mouths` on the request's faces and mouth."""
-    from elasticgl.face.open_mouths import open_mouths
-
-    return open_mouths(
-        placed,
-        request.faces,
-        mouth=request.mouth,
-        mouth_landmarks=request.mouth_landmarks,
-        named=named,
-        base=base,
-        reclose=reclose,
-    )
-
-
 def _scene_mouths(
     request: ExpressionRequest,
     scene: Scene,
@@ -767,17 +745,20 @@ def _scene_mouths(
     renders closed): each vector goes to its nearest face with its side
     (:mod:`elasticgl.face.scene_mouth`), each face with vectors drops its jaw by ``jaw``
     IOD times ``intensity``; returns the controls that move both sides, the opened faces'
-    layers and the faces left closed (:func:`_open_mouths`)."""
+    layers and the faces left closed (:func:`elasticgl.face.open_mouths.open_mouths`)."""
     from elasticgl.face.mouth_spec import parse_mouth
+    from elasticgl.face.open_mouths import open_mouths
     from elasticgl.face.scene_mouth import scene_placements
 
     table = parse_mouth(scene.mouth_table, where=f"{origin}: [mouth]")
     if not request.faces or not controls:
         return controls, (), ()
     placed = scene_placements(controls, scene.sides, request.faces, table.jaw * intensity)
-    _, both, (layers, closed) = _open_mouths(
-        request,
+    _, both, (layers, closed) = open_mouths(
         placed,
+        request.faces,
+        mouth=request.mouth,
+        mouth_landmarks=request.mouth_landmarks,
         named=table.source,
         base=None if scene.path is None else scene.path.parent,
         reclose=lambda k: replace(placed[k], sides=(), jaw=0.0),
