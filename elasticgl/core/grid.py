@@ -20,6 +20,20 @@ def pixel_centres(shape: tuple[int, int]) -> np.ndarray:
     return np.stack(np.meshgrid(xs, ys), axis=-1)
 
 
+def inside_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
+    """bool (...): which ``points`` (..., 2) lie inside the closed ``polygon`` (K, 2), by the
+    even-odd rule (a ray towards +x crosses its outline an odd number of times)."""
+    pts = np.asarray(points, dtype=np.float64)
+    px, py = pts[..., 0], pts[..., 1]
+    poly = np.asarray(polygon, dtype=np.float64)
+    inside: np.ndarray = np.zeros(px.shape, dtype=bool)
+    for a, b in zip(poly, np.roll(poly, -1, axis=0), strict=True):
+        straddles = (a[1] > py) != (b[1] > py)
+        x_cross = a[0] + (py - a[1]) * (b[0] - a[0]) / np.where(straddles, b[1] - a[1], 1.0)
+        inside ^= straddles & (px < x_cross)
+    return inside
+
+
 def pyramid_shapes(shape: tuple[int, int], levels: int) -> list[tuple[int, int]]:
     """(H, W) of pyramid levels 0..levels: each side halves, rounding up."""
     height, width = shape

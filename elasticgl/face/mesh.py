@@ -17,6 +17,7 @@ import functools
 
 import numpy as np
 
+from elasticgl.core.grid import inside_polygon
 from elasticgl.face.frame import CANONICAL_SHAPE, canonical_to_image
 from elasticgl.face.landmarks import JAW, LEFT_BROW, N_LANDMARKS, RIGHT_BROW
 
@@ -159,18 +160,9 @@ def skin_triangles() -> np.ndarray:
     tri = face_triangles()
     centroids = nodes[tri].mean(axis=1)
 
-    def inside(polygon: np.ndarray) -> np.ndarray:
-        px, py = centroids[:, 0], centroids[:, 1]
-        result = np.zeros(len(centroids), dtype=bool)
-        for a, b in zip(polygon, np.roll(polygon, -1, axis=0), strict=True):
-            straddles = (a[1] > py) != (b[1] > py)
-            x_cross = a[0] + (py - a[1]) * (b[0] - a[0]) / np.where(straddles, b[1] - a[1], 1.0)
-            result ^= straddles & (px < x_cross)
-        return result
-
-    skin = inside(nodes[list(OUTLINE_NODES)])
+    skin = inside_polygon(centroids, nodes[list(OUTLINE_NODES)])
     for hole in (RIGHT_EYE, LEFT_EYE, MOUTH_INNER):
-        skin &= ~inside(nodes[list(hole)])
+        skin &= ~inside_polygon(centroids, nodes[list(hole)])
     skin.setflags(write=False)
     return skin
 

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from elasticgl.core.dtypes import to_float
+from elasticgl.core.grid import inside_polygon
 
 __all__ = [
     "FaceColours",
@@ -80,16 +81,7 @@ def _polygon_mask(shape: tuple[int, int], polygon: np.ndarray) -> np.ndarray:
     if x0 >= x1 or y0 >= y1:
         return mask
     ys, xs = np.mgrid[y0:y1, x0:x1] + 0.5
-    inside = np.zeros(xs.shape, dtype=bool)
-    n = len(polygon)
-    for i in range(n):
-        (ax, ay), (bx, by) = polygon[i], polygon[(i + 1) % n]
-        if ay == by:
-            continue
-        crosses = (ay > ys) != (by > ys)
-        x_at = ax + (ys - ay) * (bx - ax) / (by - ay)
-        inside ^= crosses & (xs < x_at)
-    mask[y0:y1, x0:x1] = inside
+    mask[y0:y1, x0:x1] = inside_polygon(np.stack([xs, ys], axis=-1), polygon)
     return mask
 
 

@@ -22,6 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from elasticgl.core.controls import ControlVector
+from elasticgl.core.grid import inside_polygon
 from elasticgl.core.mouth import MouthSeam, seam_from_landmarks
 from elasticgl.face.placement import PlacedExpression
 
@@ -41,16 +42,6 @@ def nearest_faces(controls: Sequence[ControlVector], faces: Sequence[np.ndarray]
     return nearest
 
 
-def _inside(point: np.ndarray, polygon: np.ndarray) -> bool:
-    """Whether ``point`` lies inside the closed ``polygon`` (K, 2) (even-odd rule)."""
-    x, y = float(point[0]), float(point[1])
-    inside = False
-    for (x0, y0), (x1, y1) in zip(polygon, np.roll(polygon, -1, axis=0), strict=True):
-        if (y0 > y) != (y1 > y) and x < x0 + (y - y0) * (x1 - x0) / (y1 - y0):
-            inside = not inside
-    return inside
-
-
 def position_side(point: tuple[float, float], face: np.ndarray, seam: MouthSeam) -> str:
     """The side a vector at ``point`` (pixels) moves on ``face`` (68, 2) with its ``seam``
     (module docstring)."""
@@ -66,7 +57,7 @@ def position_side(point: tuple[float, float], face: np.ndarray, seam: MouthSeam)
         return "upper"
     split = seam.split_offset + seam.split_width  # beyond it the split is wholly lower
     below = o0 > float(seam.seam("lower", clamped)[0][0]) + near if within else o0 > split
-    if below and _inside(p[0], pts[3:14]):
+    if below and bool(inside_polygon(p[0], pts[3:14])):
         return "lower"
     return "both"
 

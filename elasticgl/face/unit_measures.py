@@ -31,6 +31,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from elasticgl.core.controls import ControlVector
+from elasticgl.core.grid import inside_polygon
 from elasticgl.core.reference import displacement, jacobian
 from elasticgl.errors import UserError
 from elasticgl.face.measures import (
@@ -70,19 +71,6 @@ def moved_landmarks(
     return pts + displacement(pts, controls, mobility=mobility)
 
 
-def _inside(polygon: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """Even-odd point-in-polygon test: (N,) bool for points ``xy`` (N, 2)."""
-    x, y = xy[:, 0], xy[:, 1]
-    inside = np.zeros(len(xy), dtype=bool)
-    for (x0, y0), (x1, y1) in zip(polygon, np.roll(polygon, -1, axis=0), strict=True):
-        if y0 == y1:
-            continue
-        crosses = (y0 > y) != (y1 > y)
-        at = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
-        inside ^= crosses & (x < at)
-    return inside
-
-
 def opening_shown(
     points: np.ndarray,
     controls: Sequence[ControlVector],
@@ -111,7 +99,7 @@ def opening_shown(
     xs = np.arange(lo[0] + step / 2, hi[0], step)
     ys = np.arange(lo[1] + step / 2, hi[1], step)
     grid = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
-    samples = grid[_inside(polygon, grid)]
+    samples = grid[inside_polygon(grid, polygon)]
     if len(samples) == 0:
         raise ValueError(f"the {eye} eye's polygon covers no sample: not an eye")
     jac = jacobian(samples, controls, mobility=mobility)
